@@ -1,0 +1,187 @@
+//! The `lightprobe` command line. Thin: parsing, progress bars and exit codes;
+//! the work is in the library.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use lightprobe::bracket::latency::measure_latency;
+use lightprobe::bracket::{Progress, Roi};
+use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
+use lightprobe::config::Config;
+
+/// The default config, built in so that `lightprobe capture` works anywhere.
+const DEFAULT_CONFIG: &str = include_str!("../../configs/sim.toml");
+
+#[derive(Parser)]
+#[command(
+    name = "lightprobe",
+    version,
+    about = "Light-probe capture, HDR and camera calibration for AR lighting"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Bracket a light probe into a capture folder (default: the simulated camera).
+    Capture {
+        /// Config file (default: the built-in configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Folder that receives the capture folder (default: output.dir, `captures`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Derive the stops from a metering frame instead of the config's list.
+        #[arg(long)]
+        auto: bool,
+    },
+    /// Measure how many frames an exposure change takes to land, and store it in the profile.
+    MeasureLatency {
+        /// Config file (default: the built-in configs/sim.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Switches to time.
+        #[arg(long, default_value_t = 6)]
+        trials: u32,
+        /// Profile file to write (default: camera.profile_file from the config).
+        #[arg(long)]
+        write_profile: Option<PathBuf>,
+    },
+}
+
+fn load_config(path: Option<&Path>) -> Result<Config> {
+    Ok(match path {
+        Some(p) => Config::load(p)?,
+        None => Config::parse(DEFAULT_CONFIG, Path::new("configs/sim.toml (built in)")).map(
+            |mut c| {
+                c.base_dir = PathBuf::from(".");
+                c
+            },
+        )?,
+    })
+}
+
+fn progress_bar() -> ProgressBar {
+    let pb = ProgressBar::new(0);
+    if !std::io::stderr().is_terminal() {
+        pb.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} frames  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb
+}
+
+fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool) -> Result<()> {
+    let cfg = load_config(config.as_deref())?;
+    let out = out.unwrap_or_else(|| cfg.output.dir.clone());
+    tracing::info!(backend = ?cfg.camera.backend, "opening camera");
+    let opened = open_camera(&cfg)?;
+    let pb = progress_bar();
+    let mut on_progress = |p: Progress| match p {
+        Progress::Stop {
+            index,
+            total,
+            label,
+        } => {
+            pb.set_message(format!("stop {}/{total}: {label}", index + 1));
+        }
+        Progress::Frame => pb.inc(1),
+    };
+    let total: u64 = if auto {
+        0
+    } else {
+        lightprobe::capture::requested_stops(&cfg)?.len() as u64
+    };
+    pb.set_length(total);
+    let summary = run_capture(
+        &cfg,
+        opened,
+        &out,
+        CaptureOptions {
+            auto: auto || cfg.bracket.auto,
+            cancel: None,
+            progress: &mut on_progress,
+        },
+    )?;
+    pb.finish_and_clear();
+    let m = &summary.manifest;
+    for w in &m.warnings {
+        tracing::warn!("{w}");
+    }
+    println!(
+        "{}: {} frames in {} stops, {:.2} s wall (physical minimum {:.2} s)",
+        summary.dir.display(),
+        m.frames.len(),
+        m.frames.iter().map(|f| f.stop).max().map_or(0, |s| s + 1),
+        m.timing.wall_s,
+        m.timing.physical_min_s
+    );
+    Ok(())
+}
+
+fn latency(config: Option<PathBuf>, trials: u32, write_profile: Option<PathBuf>) -> Result<()> {
+    let cfg = load_config(config.as_deref())?;
+    let mut opened = open_camera(&cfg)?;
+    let roi = cfg
+        .probe
+        .ball_circle
+        .or(opened
+            .truth
+            .as_ref()
+            .map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]))
+        .map(|[cx, cy, r]| Roi { cx, cy, r });
+    let report = measure_latency(opened.camera.as_mut(), roi, trials)?;
+    println!(
+        "settle_frames = {} (stale frames per trial {:?}, exposures {} / {}, levels {:.1} / {:.1})",
+        report.settle_frames,
+        report.per_trial,
+        report.exposures.0,
+        report.exposures.1,
+        report.levels.0,
+        report.levels.1
+    );
+    let target = write_profile.or(cfg.camera.profile_file.as_ref().map(|p| cfg.resolve(p)));
+    if let Some(path) = target {
+        let mut profile = cfg.camera_profile()?;
+        profile.settle_frames = report.settle_frames;
+        profile.settle_measured = true;
+        let text = toml::to_string_pretty(&profile).context("serialising the profile")?;
+        lightprobe::io::atomic::write_atomic(&path, text.as_bytes())?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Capture { config, out, auto } => capture(config, out, auto),
+        Command::MeasureLatency {
+            config,
+            trials,
+            write_profile,
+        } => latency(config, trials, write_profile),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,338 @@
+//! Has the exposure settled? Frame statistics and the settle check.
+//!
+//! UVC frames carry no record of their exposure, and a change lands 2–5
+//! frames late, so after draining and skipping the profile's settle frames
+//! the executor checks a window of W frames:
+//! 1. **Consistent:** every frame's mean code is within tolerance of the
+//!    window's median. The tolerance is 3% (plus one code) normally; when the
+//!    exposure is shorter than one flicker period of the configured mains
+//!    (1/(2f)), frames legitimately differ, and the tolerance widens to 40%.
+//! 2. **Moved:** compared with the previous stop, the window's mean moved in
+//!    the expected direction by at least 2% of full scale — unless the move
+//!    is unobservable (brighter from above 85% of full scale, darker from
+//!    below 10%).
+//! 3. **Ratio** (when the profile has a response curve): the median per-pixel
+//!    ratio of linearised values, over pixels well exposed (25–90% of full
+//!    scale) in both, is within
+//!    15% (40% under flicker) of the expected ratio of effective exposures.
+
+use crate::camera::Frame;
+
+/// Subsampling stride for statistics (every `STRIDE`-th pixel in x and y).
+pub const STRIDE: u32 = 4;
+
+/// A circle in pixels (region of interest).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Roi {
+    /// Centre x.
+    pub cx: f64,
+    /// Centre y.
+    pub cy: f64,
+    /// Radius.
+    pub r: f64,
+}
+
+/// Inverse camera response: code → relative linear exposure, per channel.
+#[derive(Clone, Debug)]
+pub struct Linearizer {
+    /// `table[c][code]`.
+    pub table: [Vec<f64>; 3],
+}
+
+impl Linearizer {
+    /// From a response curve f: x = f⁻¹(code / max).
+    pub fn from_fn(bits: u8, inverse: impl Fn(f64) -> f64) -> Self {
+        let max = ((1u32 << bits) - 1) as f64;
+        let t: Vec<f64> = (0..=max as u32).map(|c| inverse(c as f64 / max)).collect();
+        Linearizer {
+            table: [t.clone(), t.clone(), t],
+        }
+    }
+}
+
+/// Statistics of one frame over the ROI, on a subsampled grid.
+#[derive(Clone, Debug)]
+pub struct FrameStats {
+    /// Mean code over all channels.
+    pub mean: f64,
+    /// Fraction of ROI pixel channels at or above the clip level.
+    pub clipped: f64,
+    /// Fraction of ROI pixel channels at or below the dark level.
+    pub dark: f64,
+    /// The subsampled codes (for pixelwise ratios and `--auto`).
+    pub samples: Vec<u16>,
+    /// Full-scale code.
+    pub max_code: u16,
+}
+
+/// Computes [`FrameStats`]. `clip` and `dark` are fractions of full scale.
+/// Clipped and dark fractions count every ROI pixel (a sun's reflection can
+/// be a pixel wide); `samples` keep every `STRIDE`-th pixel.
+pub fn frame_stats(frame: &Frame, roi: Option<Roi>, clip: f64, dark: f64) -> FrameStats {
+    frame_stats_strided(frame, roi, clip, dark, STRIDE)
+}
+
+/// [`frame_stats`] keeping every `stride`-th pixel in `samples`.
+pub fn frame_stats_strided(
+    frame: &Frame,
+    roi: Option<Roi>,
+    clip: f64,
+    dark: f64,
+    stride: u32,
+) -> FrameStats {
+    let stride = stride.max(1);
+    let max = frame.max_code();
+    let (clip_code, dark_code) = (
+        (clip * max as f64).round() as u16,
+        (dark * max as f64).round() as u16,
+    );
+    let (mut x0, mut x1, mut y0, mut y1) = (0u32, frame.width, 0u32, frame.height);
+    if let Some(r) = roi {
+        x0 = (r.cx - r.r).floor().max(0.0) as u32;
+        y0 = (r.cy - r.r).floor().max(0.0) as u32;
+        x1 = ((r.cx + r.r).ceil() as u32 + 1).min(frame.width);
+        y1 = ((r.cy + r.r).ceil() as u32 + 1).min(frame.height);
+    }
+    let mut samples = Vec::new();
+    let (mut n, mut clipped, mut darkn) = (0usize, 0usize, 0usize);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if let Some(r) = roi {
+                let (dx, dy) = (x as f64 - r.cx, y as f64 - r.cy);
+                if dx * dx + dy * dy > r.r * r.r {
+                    continue;
+                }
+            }
+            let keep = x % stride == 0 && y % stride == 0;
+            for c in 0..3 {
+                let v = frame.at(x, y, c);
+                n += 1;
+                clipped += (v >= clip_code) as usize;
+                darkn += (v <= dark_code) as usize;
+                if keep {
+                    samples.push(v);
+                }
+            }
+        }
+    }
+    let mean = samples.iter().map(|&v| v as f64).sum::<f64>() / samples.len().max(1) as f64;
+    let n = n.max(1) as f64;
+    FrameStats {
+        mean,
+        clipped: clipped as f64 / n,
+        dark: darkn as f64 / n,
+        samples,
+        max_code: max,
+    }
+}
+
+/// The previous stop, for the direction and ratio checks.
+#[derive(Clone, Debug)]
+pub struct Previous {
+    /// Its window's mean statistics (last frame's samples).
+    pub stats: FrameStats,
+    /// Its effective exposure (time × gain × T), seconds.
+    pub effective_s: f64,
+}
+
+/// Settle-check settings.
+#[derive(Clone, Debug)]
+pub struct SettleCheck<'a> {
+    /// Mains frequency (0 = no flicker expected).
+    pub mains_hz: f64,
+    /// Response, for the ratio check.
+    pub linearizer: Option<&'a Linearizer>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+impl SettleCheck<'_> {
+    /// Checks a window; `Err` says what failed, in words for the operator.
+    pub fn check(
+        &self,
+        window: &[FrameStats],
+        exposure_s: f64,
+        effective_s: f64,
+        prev: Option<&Previous>,
+    ) -> Result<(), String> {
+        let flicker = self.mains_hz > 0.0 && exposure_s < 1.0 / (2.0 * self.mains_hz);
+        let means: Vec<f64> = window.iter().map(|s| s.mean).collect();
+        let med = median(means.clone());
+        let tol = if flicker { 0.40 } else { 0.03 } * med + 1.0;
+        if let Some(bad) = means.iter().find(|m| (*m - med).abs() > tol) {
+            return Err(format!(
+                "frame means {:?} disagree (one is {bad:.1}, median {med:.1}, tolerance ±{tol:.1}): frames still changing",
+                means.iter().map(|m| (m * 10.0).round() / 10.0).collect::<Vec<_>>()
+            ));
+        }
+        let Some(prev) = prev else { return Ok(()) };
+        let ratio = effective_s / prev.effective_s;
+        let mean_now = means.iter().sum::<f64>() / means.len().max(1) as f64;
+        let full = window[0].max_code as f64;
+        if (ratio - 1.0).abs() > 0.2 {
+            let moved = mean_now - prev.stats.mean;
+            let up = ratio > 1.0;
+            // Near full scale a brighter exposure cannot raise the mean much,
+            // and near black a darker one cannot lower it: unobservable.
+            let observable = if up {
+                prev.stats.mean < 0.85 * full
+            } else {
+                prev.stats.mean > 0.10 * full
+            };
+            let min_step = (0.02 * full).max(2.0);
+            if observable && ((up && moved < min_step) || (!up && -moved < min_step)) {
+                return Err(format!(
+                    "brightness went from {:.1} to {mean_now:.1} but the exposure changed {ratio:.2}×: the new exposure has not arrived, or the control is stuck",
+                    prev.stats.mean
+                ));
+            }
+        }
+        if let Some(lin) = self.linearizer {
+            if let Some(measured) =
+                pixel_ratio(lin, &prev.stats, window.last().unwrap_or(&window[0]))
+            {
+                let tol = if flicker { 0.40 } else { 0.15 };
+                if (measured / ratio - 1.0).abs() > tol {
+                    return Err(format!(
+                        "linearised brightness ratio {measured:.3} differs from the expected {ratio:.3} by more than {:.0}%",
+                        tol * 100.0
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Median ratio lin(b)/lin(a) over samples well exposed (25–90% of full
+/// scale) in both. The floor is high because a camera's tone curve lifts
+/// read noise far above black (with γ = 2.2, 4 e⁻ of read noise in a 12k e⁻
+/// well reads as code ≈ 17 of 255). `None` if fewer than 50 such samples:
+/// then the ratio is unobservable and not checked.
+pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats) -> Option<f64> {
+    if a.samples.len() != b.samples.len() {
+        return None;
+    }
+    let (lo, hi) = (
+        (0.25 * a.max_code as f64) as u16,
+        (0.90 * a.max_code as f64) as u16,
+    );
+    let ratios: Vec<f64> = a
+        .samples
+        .iter()
+        .zip(&b.samples)
+        .enumerate()
+        .filter(|(_, (&x, &y))| (lo..=hi).contains(&x) && (lo..=hi).contains(&y))
+        .filter_map(|(i, (&x, &y))| {
+            let t = &lin.table[i % 3];
+            let (lx, ly) = (*t.get(x as usize)?, *t.get(y as usize)?);
+            (lx > 0.0).then(|| ly / lx)
+        })
+        .collect();
+    (ratios.len() >= 50).then(|| median(ratios))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stats(mean: f64) -> FrameStats {
+        FrameStats {
+            mean,
+            clipped: 0.0,
+            dark: 0.0,
+            samples: vec![mean as u16; 300],
+            max_code: 255,
+        }
+    }
+
+    #[test]
+    fn stale_frame_in_window_fails_consistency() {
+        let c = SettleCheck {
+            mains_hz: 0.0,
+            linearizer: None,
+        };
+        assert!(c
+            .check(&[stats(100.0), stats(100.5), stats(99.8)], 0.01, 0.01, None)
+            .is_ok());
+        let e = c
+            .check(&[stats(50.0), stats(100.0), stats(100.0)], 0.01, 0.01, None)
+            .unwrap_err();
+        assert!(e.contains("still changing"), "{e}");
+    }
+
+    #[test]
+    fn flicker_widens_tolerance_only_for_short_exposures() {
+        let c = SettleCheck {
+            mains_hz: 50.0,
+            linearizer: None,
+        };
+        let w = [stats(100.0), stats(120.0), stats(85.0)];
+        assert!(c.check(&w, 1.0 / 200.0, 1.0 / 200.0, None).is_ok());
+        assert!(c.check(&w, 1.0 / 30.0, 1.0 / 30.0, None).is_err());
+    }
+
+    #[test]
+    fn unmoved_brightness_is_caught() {
+        let c = SettleCheck {
+            mains_hz: 0.0,
+            linearizer: None,
+        };
+        let prev = Previous {
+            stats: stats(60.0),
+            effective_s: 0.005,
+        };
+        let e = c
+            .check(
+                &[stats(60.0), stats(60.0), stats(60.0)],
+                0.01,
+                0.01,
+                Some(&prev),
+            )
+            .unwrap_err();
+        assert!(e.contains("stuck"), "{e}");
+        assert!(c
+            .check(
+                &[stats(90.0), stats(90.0), stats(90.0)],
+                0.01,
+                0.01,
+                Some(&prev)
+            )
+            .is_ok());
+        // Both saturated: direction unobservable, accepted.
+        let prev = Previous {
+            stats: stats(254.0),
+            effective_s: 0.5,
+        };
+        assert!(c
+            .check(&vec![stats(254.0); 3], 1.0, 1.0, Some(&prev))
+            .is_ok());
+    }
+
+    #[test]
+    fn ratio_check_uses_the_response() {
+        let lin = Linearizer::from_fn(8, |y| y * y);
+        let c = SettleCheck {
+            mains_hz: 0.0,
+            linearizer: Some(&lin),
+        };
+        // Code 100 → 200 under y = sqrt(x): linear ratio 4.
+        let prev = Previous {
+            stats: stats(100.0),
+            effective_s: 0.01,
+        };
+        assert!(c
+            .check(&vec![stats(200.0); 3], 0.04, 0.04, Some(&prev))
+            .is_ok());
+        let e = c
+            .check(&vec![stats(200.0); 3], 0.02, 0.02, Some(&prev))
+            .unwrap_err();
+        assert!(e.contains("ratio"), "{e}");
+    }
+}

@@ -1,0 +1,462 @@
+//! The simulated camera (`SimCamera`): the ground truth of every test.
+//!
+//! In: [`SimParams`] and an [`Environment`]. Out: [`Frame`]s, plus
+//! [`SimTruth`] — per-pixel radiance, the response curve, the ball's circle
+//! and the exposure each frame really had.
+//!
+//! Models (see [`sensor`] for the photon-to-code chain and [`scene`] for the
+//! optics):
+//! - **Latency.** When a control is written, `queued_buffers` frames are
+//!   already captured and the sensor is exposing the next one; the new value
+//!   takes effect `latency_frames` frames after the queue. Draining discards
+//!   the queue, so after a drain exactly `latency_frames` stale frames remain.
+//! - **Exposure** is quantised to 100 µs and limited to
+//!   `exposure_min_s..=exposure_max_s`; without dynamic frame rate also to the
+//!   frame interval. With it, a long exposure stretches the frame interval.
+//! - **Flicker.** Light ∝ 1 + m·cos(4πf t); a frame exposed over [t₀, t₀+T]
+//!   integrates to 1 + m·(sin 4πf(t₀+T) − sin 4πf t₀)/(4πfT).
+//! - **Faults**: dropped frames (sequence gaps), a disconnect, a stuck
+//!   exposure control.
+//! - **Determinism.** Frame k's noise comes from `Rng::stream(seed, k, row)`.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use rayon::prelude::*;
+
+use crate::camera::{Camera, CameraInfo, CameraLimits, Frame};
+use crate::envmap::{Environment, ProceduralSky};
+use crate::error::{CameraError, ConfigError};
+use crate::geom::CameraModel;
+use crate::rng::Rng;
+use crate::units::{nd_transmission, quantize_100us};
+
+pub mod params;
+pub mod scene;
+pub mod sensor;
+
+pub use params::{SimParams, SimProfile};
+use scene::{BallCircle, RadianceImage, Scene};
+use sensor::SensorParams;
+
+/// What one frame really had (the simulator's record).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameTruth {
+    /// Sequence number.
+    pub seq: u64,
+    /// Exposure the sensor applied.
+    pub exposure: Duration,
+    /// Gain applied.
+    pub gain: f64,
+    /// ND transmission in the light path.
+    pub transmission: f64,
+    /// Mean flicker factor over the exposure.
+    pub flicker: f64,
+    /// Dropped by the "driver" (never delivered).
+    pub dropped: bool,
+}
+
+/// Ground truth for tests. Cloning shares the per-frame log.
+#[derive(Clone)]
+pub struct SimTruth {
+    /// Per-pixel scene radiance and ball coverage.
+    pub radiance: Arc<RadianceImage>,
+    /// Sensor parameters, including the response curve.
+    pub sensor: SensorParams,
+    /// The ball's circle in the image.
+    pub ball: BallCircle,
+    /// The lens.
+    pub camera: CameraModel,
+    /// Every frame the sensor produced, delivered or not.
+    pub frames: Arc<Mutex<Vec<FrameTruth>>>,
+}
+
+impl SimTruth {
+    /// Truth for sequence number `seq`.
+    pub fn frame(&self, seq: u64) -> Option<FrameTruth> {
+        self.frames
+            .lock()
+            .ok()?
+            .iter()
+            .find(|f| f.seq == seq)
+            .cloned()
+    }
+}
+
+/// Builds the environment named by `params.environment`.
+pub fn load_environment(params: &SimParams) -> Result<Environment, crate::Error> {
+    if params.environment == "builtin" {
+        return Ok(Environment::Procedural(ProceduralSky::default()));
+    }
+    let path = std::path::Path::new(&params.environment);
+    Ok(Environment::LatLong(crate::io::exr::read_latlong(path)?))
+}
+
+/// The image-forming part of the simulator: radiance and sensor, no timing.
+/// Shared by the streaming webcam and the simulated DSLR body.
+#[derive(Clone)]
+pub struct SimImager {
+    radiance: Arc<RadianceImage>,
+    vignette: Option<Arc<Vec<f32>>>,
+    sensor: SensorParams,
+    seed: u64,
+}
+
+impl SimImager {
+    /// Exposes frame `seq` for `exposure` at `gain` through transmission
+    /// `transmission`, with flicker factor `flicker`.
+    pub fn expose(
+        &self,
+        seq: u64,
+        exposure: Duration,
+        gain: f64,
+        transmission: f64,
+        flicker: f64,
+    ) -> Vec<u16> {
+        let (w, h) = (self.radiance.width as usize, self.radiance.height as usize);
+        let s = &self.sensor;
+        let k: [f64; 3] = std::array::from_fn(|c| {
+            s.mean_electrons(1.0, c, exposure.as_secs_f64(), transmission) * flicker
+        });
+        let mut out = vec![0u16; w * h * 3];
+        out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
+            let mut rng = Rng::stream(self.seed, seq, y as u64);
+            for x in 0..w {
+                let l = self.radiance.radiance[y * w + x];
+                let v = self.vignette.as_ref().map_or(1.0, |m| m[y * w + x] as f64);
+                for c in 0..3 {
+                    row[x * 3 + c] = s.sample(l[c] as f64 * k[c] * v, gain, &mut rng);
+                }
+            }
+        });
+        out
+    }
+
+    /// Width and height.
+    pub fn size(&self) -> (u32, u32) {
+        (self.radiance.width, self.radiance.height)
+    }
+
+    /// Output bit depth.
+    pub fn bit_depth(&self) -> u8 {
+        self.sensor.output_bits
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Controls {
+    exposure: Duration,
+    gain: f64,
+    transmission: f64,
+}
+
+/// The simulated streaming camera (webcam profile).
+pub struct SimCamera {
+    params: SimParams,
+    info: CameraInfo,
+    imager: SimImager,
+    truth: SimTruth,
+    /// (first seq with these controls, controls), in order.
+    timeline: Vec<(u64, Controls)>,
+    /// Next seq the app would dequeue.
+    head: u64,
+    /// Start time of frame `head` on the virtual clock.
+    clock: Duration,
+    delivered: u64,
+    exposure_sets: u64,
+    disconnected: bool,
+    od: f64,
+}
+
+impl SimCamera {
+    /// Builds the camera and traces its scene (the expensive part).
+    pub fn new(params: SimParams, env: &Environment) -> Result<Self, ConfigError> {
+        params.validate()?;
+        let camera = params.camera_model();
+        let ball = params.ball.clone();
+        let scene = Scene {
+            camera: &camera,
+            world_from_cam: scene::rig_pose(
+                ball.distance_m,
+                params.yaw_deg.to_radians(),
+                params.pitch_deg.to_radians(),
+            ),
+            ball: &ball,
+            env,
+            flat: params.flat_radiance,
+        };
+        let radiance = Arc::new(scene.render(params.antialias));
+        let circle = scene.ball_circle();
+        let vignette = (params.sensor.vignetting > 0.0)
+            .then(|| Arc::new(vignette_map(&camera, params.sensor.vignetting)));
+        let imager = SimImager {
+            radiance: radiance.clone(),
+            vignette,
+            sensor: params.sensor.clone(),
+            seed: params.seed,
+        };
+        let truth = SimTruth {
+            radiance,
+            sensor: params.sensor.clone(),
+            ball: circle,
+            camera,
+            frames: Arc::new(Mutex::new(Vec::new())),
+        };
+        let interval = Duration::from_secs_f64(params.frame_interval_s);
+        let max = if params.dynamic_framerate {
+            Duration::from_secs_f64(params.exposure_max_s)
+        } else {
+            Duration::from_secs_f64(params.exposure_max_s.min(params.frame_interval_s))
+        };
+        let info = CameraInfo {
+            id: format!("sim-{}", params.seed),
+            backend: "sim".into(),
+            model: format!("lightprobe SimCamera ({:?})", params.profile).to_lowercase(),
+            width: params.width,
+            height: params.height,
+            bit_depth: params.sensor.output_bits,
+            limits: CameraLimits {
+                exposure_min: quantize_100us(Duration::from_secs_f64(params.exposure_min_s))
+                    .max(Duration::from_micros(100)),
+                exposure_max: quantize_100us(max),
+                exposure_step: Duration::from_micros(100),
+                gain_min: 1.0,
+                gain_max: params.gain_max,
+                frame_interval: interval,
+                nd_available: true,
+            },
+            on_demand: false,
+        };
+        let initial = Controls {
+            exposure: quantize_100us(Duration::from_secs_f64(1.0 / 60.0)),
+            gain: 1.0,
+            transmission: 1.0,
+        };
+        Ok(SimCamera {
+            params,
+            info,
+            imager,
+            truth,
+            timeline: vec![(0, initial)],
+            head: 0,
+            clock: Duration::ZERO,
+            delivered: 0,
+            exposure_sets: 0,
+            disconnected: false,
+            od: 0.0,
+        })
+    }
+
+    /// Ground truth (radiance, response, ball circle, per-frame log).
+    pub fn truth(&self) -> SimTruth {
+        self.truth.clone()
+    }
+
+    /// The imager, for building a simulated DSLR body on the same scene.
+    pub fn imager(&self) -> SimImager {
+        self.imager.clone()
+    }
+
+    fn controls_at(&self, seq: u64) -> Controls {
+        self.timeline
+            .iter()
+            .rev()
+            .find(|(s, _)| *s <= seq)
+            .map(|(_, c)| *c)
+            .unwrap_or(self.timeline[0].1)
+    }
+
+    fn current(&self) -> Controls {
+        self.timeline
+            .last()
+            .map(|(_, c)| *c)
+            .unwrap_or(self.timeline[0].1)
+    }
+
+    fn change(&mut self, delay: u64, f: impl FnOnce(&mut Controls)) {
+        let eff = self.head + self.params.queued_buffers + delay;
+        let mut c = self.current();
+        f(&mut c);
+        self.timeline.retain(|(s, _)| *s < eff);
+        self.timeline.push((eff, c));
+    }
+
+    fn flicker(&self, start: Duration, exposure: Duration) -> f64 {
+        let f = self.params.flicker.mains_hz;
+        if f == 0.0 {
+            return 1.0;
+        }
+        let w = 4.0 * std::f64::consts::PI * f;
+        let (t0, t) = (start.as_secs_f64(), exposure.as_secs_f64());
+        1.0 + self.params.flicker.depth * ((w * (t0 + t)).sin() - (w * t0).sin()) / (w * t)
+    }
+
+    fn check_connected(&self) -> Result<(), CameraError> {
+        if self.disconnected {
+            return Err(CameraError::Disconnected {
+                camera: self.info.id.clone(),
+                detail: "simulated disconnect".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Advances the virtual clock by one frame; returns its truth.
+    fn produce(&mut self) -> FrameTruth {
+        let seq = self.head;
+        let c = self.controls_at(seq);
+        let interval = self.info.limits.frame_interval.max(c.exposure);
+        let dropped = self.params.faults.drop_every > 0
+            && seq > 0
+            && seq.is_multiple_of(self.params.faults.drop_every);
+        let t = FrameTruth {
+            seq,
+            exposure: c.exposure,
+            gain: c.gain,
+            transmission: c.transmission,
+            flicker: self.flicker(self.clock, c.exposure),
+            dropped,
+        };
+        if let Ok(mut log) = self.truth.frames.lock() {
+            log.push(t.clone());
+        }
+        self.head += 1;
+        self.clock += interval;
+        t
+    }
+
+    /// Produces frames until one is delivered (skipping dropped ones).
+    fn deliver(&mut self) -> Result<(FrameTruth, Duration), CameraError> {
+        self.check_connected()?;
+        if let Some(n) = self.params.faults.disconnect_after_frames {
+            if self.delivered >= n {
+                self.disconnected = true;
+                self.check_connected()?;
+            }
+        }
+        loop {
+            let start = self.clock;
+            let t = self.produce();
+            if !t.dropped {
+                self.delivered += 1;
+                return Ok((t, start));
+            }
+        }
+    }
+}
+
+fn vignette_map(cam: &CameraModel, strength: f64) -> Vec<f32> {
+    let mut v = Vec::with_capacity((cam.width * cam.height) as usize);
+    for y in 0..cam.height {
+        for x in 0..cam.width {
+            let ray = cam.unproject(glam::DVec2::new(x as f64, y as f64));
+            v.push((1.0 - strength * (1.0 - ray.z.powi(4))) as f32);
+        }
+    }
+    v
+}
+
+impl Camera for SimCamera {
+    fn info(&self) -> &CameraInfo {
+        &self.info
+    }
+
+    fn set_exposure(&mut self, exposure: Duration) -> Result<Duration, CameraError> {
+        self.check_connected()?;
+        let lim = &self.info.limits;
+        let applied = quantize_100us(exposure);
+        if applied < lim.exposure_min || applied > lim.exposure_max {
+            return Err(CameraError::ControlOutOfRange {
+                control: "exposure_time_absolute".into(),
+                value: format!("{:?}", exposure),
+                min: format!("{:?}", lim.exposure_min),
+                max: format!("{:?}", lim.exposure_max),
+            });
+        }
+        self.exposure_sets += 1;
+        let stuck = self
+            .params
+            .faults
+            .stuck_exposure_after_sets
+            .is_some_and(|n| self.exposure_sets > n);
+        if !stuck {
+            self.change(self.params.latency_frames, |c| c.exposure = applied);
+        }
+        Ok(applied)
+    }
+
+    fn set_gain(&mut self, gain: f64) -> Result<f64, CameraError> {
+        self.check_connected()?;
+        let lim = &self.info.limits;
+        if !(gain >= lim.gain_min && gain <= lim.gain_max) {
+            return Err(CameraError::ControlOutOfRange {
+                control: "gain".into(),
+                value: gain.to_string(),
+                min: lim.gain_min.to_string(),
+                max: lim.gain_max.to_string(),
+            });
+        }
+        // UVC gain is an integer control; the simulator quantises to 1/16.
+        let applied = (gain * 16.0).round() / 16.0;
+        self.change(self.params.latency_frames, |c| c.gain = applied);
+        Ok(applied)
+    }
+
+    fn set_nd(&mut self, od: f64) -> Result<f64, CameraError> {
+        self.check_connected()?;
+        if !(0.0..=6.0).contains(&od) {
+            return Err(CameraError::ControlOutOfRange {
+                control: "nd_optical_density".into(),
+                value: od.to_string(),
+                min: "0".into(),
+                max: "6".into(),
+            });
+        }
+        let t = nd_transmission(od);
+        if od != self.od {
+            // The filter is in the light path from the next exposure on.
+            self.change(0, |c| c.transmission = t);
+            self.od = od;
+        }
+        Ok(t)
+    }
+
+    fn drain(&mut self) -> Result<usize, CameraError> {
+        self.check_connected()?;
+        let n = self.params.queued_buffers;
+        for _ in 0..n {
+            self.produce();
+        }
+        Ok(n as usize)
+    }
+
+    fn next_frame(&mut self) -> Result<Frame, CameraError> {
+        let (t, start) = self.deliver()?;
+        let pixels = self
+            .imager
+            .expose(t.seq, t.exposure, t.gain, t.transmission, t.flicker);
+        Ok(Frame {
+            seq: t.seq,
+            timestamp: start,
+            width: self.info.width,
+            height: self.info.height,
+            bit_depth: self.info.bit_depth,
+            pixels,
+            reported: None,
+        })
+    }
+
+    fn skip_frames(&mut self, n: usize) -> Result<(), CameraError> {
+        for _ in 0..n {
+            self.deliver()?;
+        }
+        Ok(())
+    }
+}
+
+impl SimCamera {
+    /// Virtual time since the stream started (what a real camera would have taken).
+    pub fn clock(&self) -> Duration {
+        self.clock
+    }
+}

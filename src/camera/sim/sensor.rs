@@ -1,0 +1,271 @@
+//! The simulated sensor: radiance → electrons → codes.
+//!
+//! For each pixel and channel c (a three-channel sensor, no mosaic):
+//! 1. mean electrons λ = L · t · T · S_c · (2.4/N)² · v(x, y) · φ, with L the
+//!    scene radiance (scene units), t the exposure, T the ND transmission,
+//!    S_c the sensitivity in e⁻ per (scene unit · s) at f/2.4, v the
+//!    vignetting and φ the mains-flicker factor of this frame;
+//! 2. photo-electrons e ~ Poisson(λ), clipped at the full well W;
+//! 3. read noise: e + σ_r · N(0, 1) (electrons, referred to the input);
+//! 4. analogue gain g and normalisation to the ADC's full scale, set at 98%
+//!    of the full well (as real cameras put their white level just below
+//!    saturation, so that a full pixel reads full scale despite read noise):
+//!    x = g · e / (0.98 W), clipped to [0, 1];
+//! 5. ADC: a = round(x · (2^b_adc − 1));
+//! 6. the camera's response curve f and output quantisation:
+//!    code = round(f(a / (2^b_adc − 1)) · (2^b_out − 1)).
+//!
+//! So the code-domain variance of a flat patch is, to first order,
+//! (f'(x) · (2^b_out − 1))² · (g/(0.98 W))² · (λ + σ_r²) plus quantisation terms.
+
+use serde::{Deserialize, Serialize};
+
+use crate::rng::Rng;
+
+/// A camera response curve f: [0, 1] → [0, 1], monotone, f(0) = 0, f(1) = 1.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ResponseCurve {
+    /// f(x) = x (RAW).
+    Linear,
+    /// f(x) = x^(1/γ).
+    Gamma {
+        /// γ.
+        gamma: f64,
+    },
+    /// A gamma with a soft shoulder, like a consumer camera's tone curve:
+    /// f(x) = (1 + a) · s / (s + a), s = x^(1/γ).
+    Film {
+        /// γ.
+        gamma: f64,
+        /// Shoulder a > 0 (smaller = stronger highlight compression).
+        shoulder: f64,
+    },
+}
+
+impl Default for ResponseCurve {
+    fn default() -> Self {
+        ResponseCurve::Film {
+            gamma: 2.2,
+            shoulder: 0.6,
+        }
+    }
+}
+
+impl ResponseCurve {
+    /// f(x).
+    pub fn forward(&self, x: f64) -> f64 {
+        let x = x.clamp(0.0, 1.0);
+        match *self {
+            ResponseCurve::Linear => x,
+            ResponseCurve::Gamma { gamma } => x.powf(1.0 / gamma),
+            ResponseCurve::Film { gamma, shoulder: a } => {
+                let s = x.powf(1.0 / gamma);
+                (1.0 + a) * s / (s + a)
+            }
+        }
+    }
+
+    /// f⁻¹(y).
+    pub fn inverse(&self, y: f64) -> f64 {
+        let y = y.clamp(0.0, 1.0);
+        match *self {
+            ResponseCurve::Linear => y,
+            ResponseCurve::Gamma { gamma } => y.powf(gamma),
+            ResponseCurve::Film { gamma, shoulder: a } => (a * y / (1.0 + a - y)).powf(gamma),
+        }
+    }
+
+    /// f'(x), numerically.
+    pub fn slope(&self, x: f64) -> f64 {
+        let h = 1e-6;
+        let (a, b) = ((x - h).max(0.0), (x + h).min(1.0));
+        (self.forward(b) - self.forward(a)) / (b - a)
+    }
+
+    /// Checks the parameters; returns a message naming the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        match *self {
+            ResponseCurve::Linear => Ok(()),
+            ResponseCurve::Gamma { gamma } | ResponseCurve::Film { gamma, .. }
+                if !(gamma > 0.1 && gamma < 10.0) =>
+            {
+                Err(format!("gamma = {gamma} must be in (0.1, 10)"))
+            }
+            ResponseCurve::Film { shoulder, .. } if !(shoulder > 0.0 && shoulder.is_finite()) => {
+                Err(format!("shoulder = {shoulder} must be positive"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Sensor parameters. Defaults are the documented "default sensor profile".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorParams {
+    /// Full-well capacity, electrons.
+    pub full_well_e: f64,
+    /// Read noise, electrons RMS.
+    pub read_noise_e: f64,
+    /// ADC bits.
+    pub adc_bits: u8,
+    /// Output bits (8, 10, 12 or 16).
+    pub output_bits: u8,
+    /// Electrons per (scene radiance unit · second) at f/2.4, gain 1, per channel.
+    pub sensitivity_e: [f64; 3],
+    /// Tone curve.
+    pub response: ResponseCurve,
+    /// Vignetting strength: v = 1 − s·(1 − cos⁴θ); 0 = none.
+    pub vignetting: f64,
+    /// f-number of the lens.
+    pub f_number: f64,
+}
+
+impl Default for SensorParams {
+    fn default() -> Self {
+        SensorParams {
+            full_well_e: 12_000.0,
+            read_noise_e: 4.0,
+            adc_bits: 12,
+            output_bits: 8,
+            sensitivity_e: [48_000.0, 54_000.0, 42_000.0],
+            response: ResponseCurve::default(),
+            vignetting: 0.0,
+            f_number: crate::units::PAPER_F_NUMBER,
+        }
+    }
+}
+
+impl SensorParams {
+    /// Checks ranges; the error names the key (relative to `[sim.sensor]`).
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(self.full_well_e >= 100.0 && self.full_well_e.is_finite()) {
+            return Err((
+                "full_well_e",
+                format!("{} must be at least 100 electrons", self.full_well_e),
+            ));
+        }
+        if !(self.read_noise_e >= 0.0 && self.read_noise_e < self.full_well_e) {
+            return Err((
+                "read_noise_e",
+                format!("{} must be in [0, full_well_e)", self.read_noise_e),
+            ));
+        }
+        if !(8..=16).contains(&self.adc_bits) {
+            return Err(("adc_bits", format!("{} must be 8..=16", self.adc_bits)));
+        }
+        if ![8, 10, 12, 16].contains(&self.output_bits) {
+            return Err((
+                "output_bits",
+                format!("{} must be 8, 10, 12 or 16", self.output_bits),
+            ));
+        }
+        if self
+            .sensitivity_e
+            .iter()
+            .any(|s| !(*s > 0.0 && s.is_finite()))
+        {
+            return Err(("sensitivity_e", "every channel must be positive".into()));
+        }
+        if !(0.0..=1.0).contains(&self.vignetting) {
+            return Err((
+                "vignetting",
+                format!("{} must be in [0, 1]", self.vignetting),
+            ));
+        }
+        if !(self.f_number >= 0.5 && self.f_number <= 64.0) {
+            return Err((
+                "f_number",
+                format!("{} must be in [0.5, 64]", self.f_number),
+            ));
+        }
+        self.response.validate().map_err(|m| ("response", m))
+    }
+
+    /// Mean photo-electrons for radiance `l` in channel `c`, before clipping.
+    pub fn mean_electrons(&self, l: f64, c: usize, exposure_s: f64, transmission: f64) -> f64 {
+        let aperture = (crate::units::PAPER_F_NUMBER / self.f_number).powi(2);
+        l * exposure_s * transmission * self.sensitivity_e[c] * aperture
+    }
+
+    /// Electrons (at gain 1) that reach the ADC's full scale: 0.98 W.
+    pub fn adc_full_scale_e(&self) -> f64 {
+        0.98 * self.full_well_e
+    }
+
+    /// Noise-free code for `electrons` at gain `gain` (the sensor's mean
+    /// transfer, ignoring ADC rounding): f(g·e/(0.98 W)) · (2^b_out − 1).
+    pub fn ideal_code(&self, electrons: f64, gain: f64) -> f64 {
+        let x = (electrons.min(self.full_well_e) * gain / self.adc_full_scale_e()).clamp(0.0, 1.0);
+        self.response.forward(x) * self.max_code() as f64
+    }
+
+    /// Largest output code.
+    pub fn max_code(&self) -> u16 {
+        ((1u32 << self.output_bits) - 1) as u16
+    }
+
+    /// Converts one sample: mean electrons λ → an output code, drawing noise from `rng`.
+    #[inline]
+    pub fn sample(&self, lambda: f64, gain: f64, rng: &mut Rng) -> u16 {
+        let e = rng.poisson(lambda).min(self.full_well_e) + self.read_noise_e * rng.normal();
+        let x = (e * gain / self.adc_full_scale_e()).clamp(0.0, 1.0);
+        let adc_max = ((1u32 << self.adc_bits) - 1) as f64;
+        let a = (x * adc_max).round() / adc_max;
+        (self.response.forward(a) * self.max_code() as f64).round() as u16
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn response_curves_invert_and_are_monotone() {
+        for r in [
+            ResponseCurve::Linear,
+            ResponseCurve::Gamma { gamma: 2.2 },
+            ResponseCurve::default(),
+        ] {
+            assert_eq!(r.forward(0.0), 0.0);
+            assert!((r.forward(1.0) - 1.0).abs() < 1e-12);
+            let mut prev = -1.0;
+            for i in 0..=1000 {
+                let x = i as f64 / 1000.0;
+                let y = r.forward(x);
+                assert!(y > prev, "{r:?} not monotone at {x}");
+                prev = y;
+                assert!((r.inverse(y) - x).abs() < 1e-9, "{r:?} inverse at {x}");
+            }
+        }
+    }
+
+    #[test]
+    fn full_well_saturates_to_max_code() {
+        let s = SensorParams::default();
+        let mut rng = Rng::new(1);
+        for _ in 0..100 {
+            assert_eq!(s.sample(1e9, 1.0, &mut rng), 255);
+        }
+        let quiet = SensorParams {
+            read_noise_e: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(quiet.sample(0.0, 1.0, &mut rng), 0);
+    }
+
+    #[test]
+    fn validation_names_the_key() {
+        let s = SensorParams {
+            output_bits: 9,
+            ..Default::default()
+        };
+        assert_eq!(s.validate().unwrap_err().0, "output_bits");
+        let s = SensorParams {
+            response: ResponseCurve::Gamma { gamma: -1.0 },
+            ..Default::default()
+        };
+        assert_eq!(s.validate().unwrap_err().0, "response");
+    }
+}

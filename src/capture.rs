@@ -1,0 +1,352 @@
+//! `lightprobe capture`: one bracket from one camera into one capture folder.
+//!
+//! In: a [`Config`]. Out: `<out>/<name>/` with `frames/*.png` and
+//! `manifest.json`. The folder is built as `<out>/.staging-<name>` and renamed
+//! into place only when every frame and the manifest are written; a failed
+//! capture is renamed to `<name>.failed` with `status: "failed"` and the
+//! error in its manifest, so nothing half-written ever looks complete.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::{Instant, SystemTime};
+
+use crate::bracket::auto::auto_plan;
+use crate::bracket::{
+    execute_bracket, plan_bracket, ExecOptions, KeptFrame, Linearizer, Plan, Progress,
+    RequestedStop, Roi, SettleCheck,
+};
+use crate::camera::sim::{load_environment, SimCamera, SimTruth};
+use crate::camera::Camera;
+use crate::config::{Backend, CameraProfile, Config};
+use crate::error::{ConfigError, Error};
+use crate::io::png::write_frame_png;
+use crate::manifest::{iso8601, FrameRecord, Manifest, ProbePose, Status, Timing};
+use crate::units::{nd_transmission, parse_exposure};
+
+/// An opened camera and what the simulator knows about it.
+pub struct OpenedCamera {
+    /// The camera; the capture thread owns it.
+    pub camera: Box<dyn Camera>,
+    /// Ground truth when simulated.
+    pub truth: Option<SimTruth>,
+}
+
+/// Opens the camera the config names.
+pub fn open_camera(cfg: &Config) -> Result<OpenedCamera, Error> {
+    match cfg.camera.backend {
+        Backend::Sim => {
+            let mut params = cfg.sim.clone();
+            if params.environment != "builtin" {
+                params.environment = cfg
+                    .resolve(Path::new(&params.environment))
+                    .to_string_lossy()
+                    .into_owned();
+            }
+            let env = load_environment(&params)?;
+            let cam = SimCamera::new(params, &env)?;
+            let truth = cam.truth();
+            Ok(OpenedCamera {
+                camera: Box::new(cam),
+                truth: Some(truth),
+            })
+        }
+        Backend::V4l2 | Backend::Dslr => crate::capture_rig::open_hardware(cfg),
+    }
+}
+
+/// The inverse response named by the profile, for the settle ratio check.
+pub fn profile_linearizer(
+    profile: &CameraProfile,
+    truth: Option<&SimTruth>,
+    bits: u8,
+    cfg: &Config,
+) -> Result<Option<Linearizer>, Error> {
+    match profile.response.as_deref() {
+        None => Ok(None),
+        Some("sim") => {
+            let t = truth.ok_or_else(|| {
+                ConfigError::invalid("profile.response", "\"sim\" needs camera.backend = \"sim\"")
+            })?;
+            let r = t.sensor.response.clone();
+            Ok(Some(Linearizer::from_fn(bits, move |y| r.inverse(y))))
+        }
+        Some(csv) => Ok(Some(read_response_csv(&cfg.resolve(Path::new(csv)), bits)?)),
+    }
+}
+
+/// Reads DESIGN.md's response CSV (`code,r,g,b`, g = ln exposure).
+pub fn read_response_csv(path: &Path, bits: u8) -> Result<Linearizer, Error> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| Error::io("cannot read response", path, e))?;
+    let n = 1usize << bits;
+    let mut table = [vec![f64::NAN; n], vec![f64::NAN; n], vec![f64::NAN; n]];
+    for (lineno, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.starts_with("code") {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = || {
+            Error::bad_input(
+                path,
+                format!("line {}: expected `code,r,g,b`, got {line:?}", lineno + 1),
+            )
+        };
+        if f.len() != 4 {
+            return Err(bad());
+        }
+        let code: usize = f[0].trim().parse().map_err(|_| bad())?;
+        if code >= n {
+            return Err(Error::bad_input(
+                path,
+                format!("line {}: code {code} exceeds {bits}-bit range", lineno + 1),
+            ));
+        }
+        for c in 0..3 {
+            let g: f64 = f[c + 1].trim().parse().map_err(|_| bad())?;
+            table[c][code] = g.exp();
+        }
+    }
+    if table.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+        return Err(Error::bad_input(
+            path,
+            format!("response must list every code 0..{}", n - 1),
+        ));
+    }
+    Ok(Linearizer { table })
+}
+
+/// Requested stops from the config's fixed plan.
+pub fn requested_stops(cfg: &Config) -> Result<Vec<RequestedStop>, Error> {
+    let mut v = Vec::new();
+    for (i, s) in cfg.bracket.stops.iter().enumerate() {
+        let exposure = parse_exposure(s)
+            .map_err(|m| ConfigError::invalid(format!("bracket.stops[{i}]"), m))?;
+        v.push(RequestedStop { exposure, od: 0.0 });
+    }
+    for (i, s) in cfg.bracket.nd_stops.iter().enumerate() {
+        let exposure = parse_exposure(&s.exposure)
+            .map_err(|m| ConfigError::invalid(format!("bracket.nd_stops[{i}].exposure"), m))?;
+        v.push(RequestedStop { exposure, od: s.od });
+    }
+    Ok(v)
+}
+
+/// Options for one capture.
+pub struct CaptureOptions<'a> {
+    /// Derive the plan from metering frames.
+    pub auto: bool,
+    /// Cancellation flag.
+    pub cancel: Option<&'a AtomicBool>,
+    /// Progress callback.
+    pub progress: &'a mut dyn FnMut(Progress),
+}
+
+/// A finished capture.
+pub struct CaptureSummary {
+    /// The capture folder.
+    pub dir: PathBuf,
+    /// Its manifest.
+    pub manifest: Manifest,
+}
+
+fn unique_name(out: &Path, base: &str) -> String {
+    let mut name = base.to_string();
+    let mut i = 1;
+    while out.join(&name).exists()
+        || out.join(format!(".staging-{name}")).exists()
+        || out.join(format!("{name}.failed")).exists()
+    {
+        i += 1;
+        name = format!("{base}-{i}");
+    }
+    name
+}
+
+/// Runs one capture with an already opened camera.
+pub fn run_capture(
+    cfg: &Config,
+    opened: OpenedCamera,
+    out: &Path,
+    opts: CaptureOptions<'_>,
+) -> Result<CaptureSummary, Error> {
+    let OpenedCamera { mut camera, truth } = opened;
+    std::fs::create_dir_all(out).map_err(|e| Error::io("cannot create output folder", out, e))?;
+    let started = SystemTime::now();
+    let stamp: String = iso8601(started)
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .collect();
+    let name = unique_name(out, &format!("capture-{stamp}-{}", camera.info().id));
+    let staging = out.join(format!(".staging-{name}"));
+    let frames_dir = staging.join("frames");
+    std::fs::create_dir_all(&frames_dir).map_err(|e| Error::io("cannot create", &frames_dir, e))?;
+
+    let profile = cfg.camera_profile()?;
+    let lin = profile_linearizer(&profile, truth.as_ref(), camera.info().bit_depth, cfg)?;
+    let circle = cfg.probe.ball_circle.or(truth
+        .as_ref()
+        .map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]));
+    let roi = circle.map(|[cx, cy, r]| Roi { cx, cy, r });
+    let exec = ExecOptions {
+        settle_frames: profile.settle_frames,
+        window: cfg.bracket.settle_window,
+        check: SettleCheck {
+            mains_hz: cfg.bracket.mains_hz,
+            linearizer: lin.as_ref(),
+        },
+        roi,
+        clip: cfg.bracket.auto_limits.clip_level,
+        dark: cfg.bracket.auto_limits.noise_floor,
+        cancel: opts.cancel,
+    };
+    let mut manifest = Manifest {
+        format: "lightprobe-capture/1".into(),
+        status: Status::Failed,
+        error: None,
+        created_utc: iso8601(started),
+        lightprobe_version: env!("CARGO_PKG_VERSION").into(),
+        camera: serde_json::to_value(camera.info()).unwrap_or_default(),
+        profile: serde_json::to_value(&profile).unwrap_or_default(),
+        f_number: cfg.bracket.f_number,
+        plan: serde_json::Value::Null,
+        frames: Vec::new(),
+        warnings: Vec::new(),
+        probe: ProbePose {
+            frame: cfg.probe.frame.clone(),
+            position_m: cfg.probe.position_m,
+            orientation_deg: cfg.probe.orientation_deg,
+            ball_diameter_m: cfg.probe.ball_diameter_m,
+            ball_circle: circle,
+            source: "config".into(),
+        },
+        timing: Timing::default(),
+    };
+    if !profile.settle_measured && !camera.info().on_demand {
+        manifest.warnings.push(format!(
+            "settle_frames = {} is assumed, not measured: run `lightprobe measure-latency`",
+            profile.settle_frames
+        ));
+    }
+    let started_at = Instant::now();
+    let result = shoot(
+        cfg,
+        camera.as_mut(),
+        &exec,
+        opts,
+        &frames_dir,
+        &mut manifest,
+        roi.is_some(),
+    );
+    manifest.timing.wall_s = started_at.elapsed().as_secs_f64();
+    match result {
+        Ok(()) => {
+            manifest.status = Status::Complete;
+            manifest.write(&staging)?;
+            let dir = out.join(&name);
+            crate::io::atomic::rename_dir(&staging, &dir)?;
+            Ok(CaptureSummary { dir, manifest })
+        }
+        Err(e) => {
+            manifest.error = Some(e.to_string());
+            let failed = out.join(format!("{name}.failed"));
+            // Best effort: the original error matters more than these.
+            let _ = manifest.write(&staging);
+            let _ = crate::io::atomic::rename_dir(&staging, &failed);
+            tracing::error!(folder = %failed.display(), "capture failed: {e}");
+            Err(e)
+        }
+    }
+}
+
+fn shoot(
+    cfg: &Config,
+    camera: &mut dyn Camera,
+    exec: &ExecOptions<'_>,
+    opts: CaptureOptions<'_>,
+    frames_dir: &Path,
+    manifest: &mut Manifest,
+    has_roi: bool,
+) -> Result<(), Error> {
+    let mut decisions = Vec::new();
+    let requested = if opts.auto {
+        let note = if has_roi {
+            "the ball"
+        } else {
+            "the whole frame (no ball circle configured)"
+        };
+        let a = auto_plan(camera, exec, &cfg.bracket.auto_limits, note)?;
+        decisions = a.decisions;
+        manifest.warnings.extend(a.warnings);
+        a.stops
+    } else {
+        decisions.push(format!(
+            "fixed plan from the config: {}",
+            cfg.bracket.stops.join(", ")
+        ));
+        requested_stops(cfg)?
+    };
+    let info = camera.info().clone();
+    let mut plan: Plan = plan_bracket(
+        &requested,
+        &info.limits,
+        cfg.bracket.gain,
+        cfg.bracket.frames_per_stop,
+        info.on_demand,
+    );
+    plan.decisions.splice(0..0, decisions);
+    if plan.stops.is_empty() {
+        return Err(ConfigError::invalid(
+            "bracket.stops",
+            format!(
+                "no stop can be shot on this camera: {}",
+                plan.warnings.join("; ")
+            ),
+        )
+        .into());
+    }
+    manifest.warnings.extend(plan.warnings.iter().cloned());
+    manifest.warnings.extend(plan.stops.iter().flat_map(|s| {
+        s.warnings
+            .iter()
+            .map(move |w| format!("{}: {w}", s.label()))
+    }));
+    manifest.plan = serde_json::to_value(&plan).unwrap_or_default();
+    let mut records = Vec::new();
+    let mut sink = |k: KeptFrame| -> Result<(), Error> {
+        let stop = &plan.stops[k.stop];
+        let file = format!("frames/stop{:02}_{:03}.png", k.stop, k.stack_index);
+        write_frame_png(
+            &frames_dir.join(file.trim_start_matches("frames/")),
+            &k.frame,
+        )?;
+        records.push(FrameRecord {
+            file,
+            stop: k.stop,
+            stop_label: stop.label(),
+            stack_index: k.stack_index,
+            requested_exposure_s: stop.exposure.as_secs_f64(),
+            exposure_s: k.exposure.as_secs_f64(),
+            reported_exposure_s: k.frame.reported.as_ref().map(|r| r.exposure.as_secs_f64()),
+            requested_gain: cfg.bracket.gain,
+            gain: k.gain,
+            nd_od: stop.od,
+            nd_transmission: nd_transmission(stop.od),
+            seq: k.frame.seq,
+            timestamp_s: k.frame.timestamp.as_secs_f64(),
+            settle_frames_skipped: k.settle_skipped,
+            settle_attempts: k.attempts,
+            clipped_fraction: k.stats.clipped,
+            dark_fraction: k.stats.dark,
+            bit_depth: if k.frame.bit_depth <= 8 { 8 } else { 16 },
+        });
+        Ok(())
+    };
+    let report = execute_bracket(camera, &plan, exec, &mut sink, opts.progress);
+    manifest.frames = records;
+    let report = report?;
+    manifest.warnings.extend(report.warnings);
+    manifest.timing.physical_min_s = report.physical_min.as_secs_f64();
+    manifest.timing.frames_read = report.frames_read;
+    Ok(())
+}

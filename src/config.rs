@@ -1,0 +1,546 @@
+//! The TOML configuration (`configs/*.toml`): camera backend, simulator,
+//! camera profile, bracket plan and probe placement.
+//!
+//! Unknown keys are errors (`deny_unknown_fields`), so a typo names its key.
+//! Relative paths are relative to the config file's folder.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::sim::SimParams;
+use crate::error::ConfigError;
+use crate::units::parse_exposure;
+
+/// The whole configuration file.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Which camera and how to reach it.
+    pub camera: CameraSection,
+    /// The simulated camera (used when `camera.backend = "sim"`).
+    pub sim: SimParams,
+    /// Camera profile defaults (overridden by `camera.profile_file` if it exists).
+    pub profile: CameraProfile,
+    /// The bracket plan.
+    pub bracket: BracketSection,
+    /// Where the probe is.
+    pub probe: ProbeSection,
+    /// V4L2 backend options.
+    pub v4l2: V4l2Section,
+    /// DSLR backend options.
+    pub dslr: DslrSection,
+    /// Serial shutter.
+    pub shutter: ShutterSection,
+    /// ND filter changer.
+    pub filter: FilterSection,
+    /// Output.
+    pub output: OutputSection,
+    /// Folder of the config file (not a key; set by [`Config::load`]).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+/// Camera backend selection.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSection {
+    /// `sim`, `v4l2` or `dslr`.
+    pub backend: Backend,
+    /// Optional profile file (TOML) written by `lightprobe measure-latency`.
+    pub profile_file: Option<PathBuf>,
+}
+
+impl Default for CameraSection {
+    fn default() -> Self {
+        CameraSection {
+            backend: Backend::Sim,
+            profile_file: None,
+        }
+    }
+}
+
+/// Camera backends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// The simulator.
+    Sim,
+    /// A V4L2/UVC camera.
+    V4l2,
+    /// A DSLR through a serial shutter and a watched folder.
+    Dslr,
+}
+
+/// Per-camera facts measured once and stored: settle frames, response.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraProfile {
+    /// Frames to skip after an exposure change (after draining the queue).
+    pub settle_frames: u32,
+    /// Whether `settle_frames` was measured (`measure-latency`) or assumed.
+    pub settle_measured: bool,
+    /// Response for the settle ratio check: `sim` (the simulator's truth) or a
+    /// CSV path (`code,r,g,b`, g = ln exposure). None: no ratio check.
+    pub response: Option<String>,
+}
+
+impl Default for CameraProfile {
+    fn default() -> Self {
+        CameraProfile {
+            settle_frames: 3,
+            settle_measured: false,
+            response: None,
+        }
+    }
+}
+
+/// The bracket plan.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BracketSection {
+    /// Exposure times: `"1/200"`, `"0.5"`, `"2"`.
+    pub stops: Vec<String>,
+    /// Extra stops shot through an ND filter.
+    pub nd_stops: Vec<NdStop>,
+    /// Linear gain for every stop.
+    pub gain: f64,
+    /// Lens f-number (recorded for absolute radiance).
+    pub f_number: f64,
+    /// Frames saved per stop (more averages noise).
+    pub frames_per_stop: u32,
+    /// Frames in the settle check window.
+    pub settle_window: u32,
+    /// Derive the plan from a metering frame instead of `stops`.
+    pub auto: bool,
+    /// `--auto` limits.
+    pub auto_limits: AutoLimits,
+    /// Mains frequency for the flicker-tolerant settle check (0 = unknown/none).
+    pub mains_hz: f64,
+}
+
+impl Default for BracketSection {
+    fn default() -> Self {
+        BracketSection {
+            stops: ["1/200", "1/100", "1/30", "1/2", "1", "2"]
+                .map(String::from)
+                .to_vec(),
+            nd_stops: Vec::new(),
+            gain: 1.0,
+            f_number: crate::units::PAPER_F_NUMBER,
+            frames_per_stop: 1,
+            settle_window: 3,
+            auto: false,
+            auto_limits: AutoLimits::default(),
+            mains_hz: 0.0,
+        }
+    }
+}
+
+/// A stop through a neutral-density filter.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NdStop {
+    /// Exposure time.
+    pub exposure: String,
+    /// Optical density (3.0 = 1000×).
+    pub od: f64,
+}
+
+/// Limits for `--auto`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AutoLimits {
+    /// Most stops in the final plan.
+    pub max_stops: u32,
+    /// Total exposure-time budget, seconds.
+    pub time_budget_s: f64,
+    /// Step between candidate stops, in EV (factor 2^step).
+    pub step_ev: f64,
+    /// Code at or above which a pixel counts as clipped (fraction of max).
+    pub clip_level: f64,
+    /// The darkest `dark_percentile` % of ball pixels must sit above this
+    /// code (fraction of max), the noise floor.
+    pub noise_floor: f64,
+    /// Percentile for the dark check.
+    pub dark_percentile: f64,
+    /// ND optical density `--auto` may add when the shortest stop still clips.
+    pub nd_od: Option<f64>,
+}
+
+impl Default for AutoLimits {
+    fn default() -> Self {
+        AutoLimits {
+            max_stops: 9,
+            time_budget_s: 30.0,
+            step_ev: 2.0,
+            clip_level: 0.98,
+            noise_floor: 0.06,
+            dark_percentile: 1.0,
+            nd_od: None,
+        }
+    }
+}
+
+/// Probe placement, recorded in the manifest (later from the marker pose).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProbeSection {
+    /// Frame the pose is given in: `world` or `marker`.
+    pub frame: String,
+    /// Ball centre position, metres.
+    pub position_m: [f64; 3],
+    /// Orientation of the rig: yaw, pitch, roll in degrees.
+    pub orientation_deg: [f64; 3],
+    /// Ball diameter, metres.
+    pub ball_diameter_m: f64,
+    /// Ball circle in the image (cx, cy, r pixels); the simulator supplies it if absent.
+    pub ball_circle: Option<[f64; 3]>,
+}
+
+impl Default for ProbeSection {
+    fn default() -> Self {
+        ProbeSection {
+            frame: "world".into(),
+            position_m: [0.0; 3],
+            orientation_deg: [0.0; 3],
+            ball_diameter_m: 0.1,
+            ball_circle: None,
+        }
+    }
+}
+
+/// V4L2 options.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct V4l2Section {
+    /// Device path or udev symlink.
+    pub device: PathBuf,
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// `exposure_dynamic_framerate` (auto priority).
+    pub dynamic_framerate: Option<bool>,
+    /// `power_line_frequency`: 0, 50 or 60.
+    pub power_line_hz: Option<u32>,
+    /// Raw gain value meaning 1×.
+    pub gain_raw_per_unity: f64,
+    /// mmap buffers.
+    pub buffers: u32,
+}
+
+impl Default for V4l2Section {
+    fn default() -> Self {
+        V4l2Section {
+            device: "/dev/video0".into(),
+            width: 1280,
+            height: 720,
+            dynamic_framerate: Some(true),
+            power_line_hz: Some(50),
+            gain_raw_per_unity: 1.0,
+            buffers: 4,
+        }
+    }
+}
+
+/// DSLR options.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DslrSection {
+    /// Folder the tether software writes frames into.
+    pub watch_dir: PathBuf,
+    /// `bulb` (the daemon times the exposure) or `body` (the body does).
+    pub mode: String,
+    /// Seconds to wait for a frame to arrive after firing.
+    pub timeout_s: f64,
+    /// Bulb timing jitter of the body (simulator; also bounds bulb accuracy), ms.
+    pub bulb_jitter_ms: f64,
+}
+
+impl Default for DslrSection {
+    fn default() -> Self {
+        DslrSection {
+            watch_dir: "incoming".into(),
+            mode: "bulb".into(),
+            timeout_s: 30.0,
+            bulb_jitter_ms: 2.0,
+        }
+    }
+}
+
+/// Serial shutter.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShutterSection {
+    /// Port path or udev symlink; `sim` for the simulated port.
+    pub port: String,
+    /// Baud rate (protocol wiring).
+    pub baud: u32,
+    /// `protocol` (microcontroller: FOCUS / FIRE ms / RELEASE) or `rts-dtr`.
+    pub wiring: String,
+    /// Half-press before firing, ms.
+    pub focus_lead_ms: u64,
+    /// Press length for a body-timed shot, ms.
+    pub press_ms: u64,
+}
+
+impl Default for ShutterSection {
+    fn default() -> Self {
+        ShutterSection {
+            port: "sim".into(),
+            baud: 115_200,
+            wiring: "protocol".into(),
+            focus_lead_ms: 300,
+            press_ms: 100,
+        }
+    }
+}
+
+/// ND filter changer.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FilterSection {
+    /// `none`, `prompt` (ask the operator) or `sim`.
+    pub kind: String,
+}
+
+impl Default for FilterSection {
+    fn default() -> Self {
+        FilterSection {
+            kind: "none".into(),
+        }
+    }
+}
+
+/// Output.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputSection {
+    /// Folder that receives capture folders.
+    pub dir: PathBuf,
+}
+
+impl Default for OutputSection {
+    fn default() -> Self {
+        OutputSection {
+            dir: "captures".into(),
+        }
+    }
+}
+
+impl Config {
+    /// Parses TOML text. `path` is used in messages and for relative paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let mut cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+            path: path.to_path_buf(),
+            message: e.to_string().trim().replace('\n', " "),
+        })?;
+        cfg.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads and validates a config file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        Config::parse(&text, path)
+    }
+
+    /// Resolves a path from the config relative to the config's folder.
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+
+    /// Checks values that parse but make no sense.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let b = &self.bracket;
+        if b.stops.is_empty() && b.nd_stops.is_empty() && !b.auto {
+            return Err(ConfigError::invalid(
+                "bracket.stops",
+                "no stops: list at least one exposure, or set auto = true",
+            ));
+        }
+        for (i, s) in b.stops.iter().enumerate() {
+            parse_exposure(s)
+                .map_err(|m| ConfigError::invalid(format!("bracket.stops[{i}]"), m))?;
+        }
+        for (i, s) in b.nd_stops.iter().enumerate() {
+            parse_exposure(&s.exposure)
+                .map_err(|m| ConfigError::invalid(format!("bracket.nd_stops[{i}].exposure"), m))?;
+            if !(s.od > 0.0 && s.od <= 6.0) {
+                return Err(ConfigError::invalid(
+                    format!("bracket.nd_stops[{i}].od"),
+                    format!("{} must be in (0, 6]", s.od),
+                ));
+            }
+        }
+        if !(b.gain >= 1.0 && b.gain.is_finite()) {
+            return Err(ConfigError::invalid(
+                "bracket.gain",
+                format!("{} must be ≥ 1", b.gain),
+            ));
+        }
+        if !(b.f_number >= 0.5 && b.f_number <= 64.0) {
+            return Err(ConfigError::invalid(
+                "bracket.f_number",
+                format!("{} must be in [0.5, 64]", b.f_number),
+            ));
+        }
+        if !(1..=64).contains(&b.frames_per_stop) {
+            return Err(ConfigError::invalid(
+                "bracket.frames_per_stop",
+                "must be 1..=64",
+            ));
+        }
+        if !(2..=16).contains(&b.settle_window) {
+            return Err(ConfigError::invalid(
+                "bracket.settle_window",
+                "must be 2..=16 frames",
+            ));
+        }
+        if ![0.0, 50.0, 60.0].contains(&b.mains_hz) {
+            return Err(ConfigError::invalid(
+                "bracket.mains_hz",
+                "must be 0, 50 or 60",
+            ));
+        }
+        let a = &b.auto_limits;
+        if !(1..=32).contains(&a.max_stops) {
+            return Err(ConfigError::invalid(
+                "bracket.auto_limits.max_stops",
+                "must be 1..=32",
+            ));
+        }
+        if !(a.time_budget_s > 0.0) {
+            return Err(ConfigError::invalid(
+                "bracket.auto_limits.time_budget_s",
+                "must be positive",
+            ));
+        }
+        if !(a.step_ev >= 0.5 && a.step_ev <= 4.0) {
+            return Err(ConfigError::invalid(
+                "bracket.auto_limits.step_ev",
+                "must be in [0.5, 4] EV",
+            ));
+        }
+        if self.profile.settle_frames > 60 {
+            return Err(ConfigError::invalid(
+                "profile.settle_frames",
+                "more than 60 frames is not a latency",
+            ));
+        }
+        if !["world", "marker"].contains(&self.probe.frame.as_str()) {
+            return Err(ConfigError::invalid(
+                "probe.frame",
+                format!("{:?} must be \"world\" or \"marker\"", self.probe.frame),
+            ));
+        }
+        if !["bulb", "body"].contains(&self.dslr.mode.as_str()) {
+            return Err(ConfigError::invalid(
+                "dslr.mode",
+                format!("{:?} must be \"bulb\" or \"body\"", self.dslr.mode),
+            ));
+        }
+        if !["protocol", "rts-dtr"].contains(&self.shutter.wiring.as_str()) {
+            return Err(ConfigError::invalid(
+                "shutter.wiring",
+                format!(
+                    "{:?} must be \"protocol\" or \"rts-dtr\"",
+                    self.shutter.wiring
+                ),
+            ));
+        }
+        if !["none", "prompt", "sim"].contains(&self.filter.kind.as_str()) {
+            return Err(ConfigError::invalid(
+                "filter.kind",
+                format!("{:?} must be none, prompt or sim", self.filter.kind),
+            ));
+        }
+        if self.camera.backend == Backend::Sim {
+            self.sim.validate()?;
+        }
+        Ok(())
+    }
+
+    /// The camera profile: from `camera.profile_file` when it exists, else `[profile]`.
+    pub fn camera_profile(&self) -> Result<CameraProfile, ConfigError> {
+        match &self.camera.profile_file {
+            Some(p) if self.resolve(p).exists() => {
+                let path = self.resolve(p);
+                let text = std::fs::read_to_string(&path).map_err(|e| ConfigError::Io {
+                    path: path.clone(),
+                    source: e,
+                })?;
+                toml::from_str(&text).map_err(|e| ConfigError::Syntax {
+                    path,
+                    message: e.to_string().trim().replace('\n', " "),
+                })
+            }
+            _ => Ok(self.profile.clone()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(t: &str) -> Result<Config, ConfigError> {
+        Config::parse(t, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn empty_config_is_the_paper_plan_on_the_simulator() {
+        let c = parse("").unwrap();
+        assert_eq!(c.camera.backend, Backend::Sim);
+        assert_eq!(c.bracket.stops.len(), 6);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = parse("[bracket]\nstopz = [\"1/30\"]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("stopz") && e.contains("test.toml"), "{e}");
+        let e = parse("[sim.sensor]\nfull_wel_e = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("full_wel_e"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        for (t, key) in [
+            ("[bracket]\nstops = [\"1/0\"]", "bracket.stops[0]"),
+            (
+                "[bracket]\nstops = [\"1/30\", \"fast\"]",
+                "bracket.stops[1]",
+            ),
+            ("[bracket]\ngain = 0.5", "bracket.gain"),
+            (
+                "[[bracket.nd_stops]]\nexposure = \"1/200\"\nod = -1",
+                "bracket.nd_stops[0].od",
+            ),
+            ("[sim.sensor]\noutput_bits = 9", "sim.sensor.output_bits"),
+            (
+                "[sim.ball]\nreflectance = [0.6, 0.6, 1.5]",
+                "sim.ball.reflectance",
+            ),
+            ("[sim.flicker]\nmains_hz = 55", "sim.flicker.mains_hz"),
+            ("[shutter]\nwiring = \"usb\"", "shutter.wiring"),
+        ] {
+            let e = parse(t).unwrap_err().to_string();
+            assert!(e.contains(key), "{t:?}: {e}");
+        }
+        let e = parse("[bracket]\ngain = \"loud\"").unwrap_err().to_string();
+        assert!(e.contains("gain"), "{e}");
+    }
+}

@@ -1,0 +1,185 @@
+//! Typed errors, grouped by what the caller can do about them.
+//!
+//! - [`CameraError`]: the device — reconnect, fix permissions, pick another
+//!   control value.
+//! - [`ConfigError`]: the operator's configuration — edit the named key.
+//! - [`Error`]: everything a pipeline stage can return, wrapping the two above
+//!   plus I/O (disk), bad input files and capture failures.
+//!
+//! Every message names the cause and, where there is one, the fix.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Errors from a camera backend.
+#[derive(Debug, thiserror::Error)]
+pub enum CameraError {
+    /// The device went away (unplugged, USB reset, serial port lost).
+    #[error("camera {camera} disconnected: {detail}; check the cable and restart the capture")]
+    Disconnected {
+        /// Camera id.
+        camera: String,
+        /// What was observed.
+        detail: String,
+    },
+    /// No frame arrived in time.
+    #[error("camera {camera} sent no frame for {waited:?}; it may be hung (unplug it, or let the daemon reset it)")]
+    Timeout {
+        /// Camera id.
+        camera: String,
+        /// How long we waited.
+        waited: Duration,
+    },
+    /// The device has no such control.
+    #[error("camera {camera} has no control {control:?} (it offers: {available})")]
+    ControlMissing {
+        /// Camera id.
+        camera: String,
+        /// The control's name.
+        control: String,
+        /// The controls the device does offer.
+        available: String,
+    },
+    /// A value outside the control's range.
+    #[error("{control} = {value} is outside the camera's range {min}..={max}")]
+    ControlOutOfRange {
+        /// The control's name.
+        control: String,
+        /// The value asked for.
+        value: String,
+        /// Minimum the device accepts.
+        min: String,
+        /// Maximum the device accepts.
+        max: String,
+    },
+    /// The backend cannot do this at all.
+    #[error("camera {camera} cannot {what}")]
+    Unsupported {
+        /// Camera id.
+        camera: String,
+        /// What was asked.
+        what: String,
+    },
+    /// The driver refused an operation.
+    #[error("camera {camera}: {context}: {source}")]
+    Device {
+        /// Camera id.
+        camera: String,
+        /// What we were doing.
+        context: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The device produced data we cannot use.
+    #[error("camera {camera}: {detail}")]
+    BadData {
+        /// Camera id.
+        camera: String,
+        /// What was wrong.
+        detail: String,
+    },
+}
+
+/// Errors in a configuration file or in command-line plan values.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key or wrong type. The message names the key.
+    #[error("config {path}: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, naming the key and line.
+        message: String,
+    },
+    /// A value that parses but makes no sense.
+    #[error("config key `{key}`: {message}")]
+    Invalid {
+        /// Dotted key, e.g. `sim.sensor.full_well_e`.
+        key: String,
+        /// Why and what to use instead.
+        message: String,
+    },
+}
+
+impl ConfigError {
+    /// Builds an [`ConfigError::Invalid`].
+    pub fn invalid(key: impl Into<String>, message: impl Into<String>) -> Self {
+        ConfigError::Invalid {
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Any error a lightprobe stage can return.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// From the camera.
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    /// From the configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// An exposure never settled.
+    #[error("stop {stop}: exposure did not settle: {detail}")]
+    NotSettled {
+        /// The stop, formatted (`1/200 s`).
+        stop: String,
+        /// What the check saw and what to do.
+        detail: String,
+    },
+    /// A file or folder could not be written or read.
+    #[error("{context} {path}: {source}")]
+    Io {
+        /// What we were doing.
+        context: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An input file is corrupt or of the wrong kind.
+    #[error("{path}: {detail}")]
+    BadInput {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it and how to fix it.
+        detail: String,
+    },
+    /// The job was cancelled.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl Error {
+    /// Wraps an I/O error with its path.
+    pub fn io(context: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            context,
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// A corrupt or unsuitable input file.
+    pub fn bad_input(path: impl Into<PathBuf>, detail: impl Into<String>) -> Self {
+        Error::BadInput {
+            path: path.into(),
+            detail: detail.into(),
+        }
+    }
+}
+
+/// Shorthand.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,235 @@
+//! Camera geometry: intrinsics, lens distortion, rigid transforms.
+//!
+//! Pixel convention: OpenCV's, the centre of pixel (0,0) is at (0,0). A camera
+//! point `p_cam` (x right, y down, z forward) projects to
+//! `q = (fx·x_d + cx, fy·y_d + cy)` where `(x_d, y_d)` is the distorted
+//! normalised point. The distortion models are OpenCV's
+//! (`cv::projectPoints`, `cv::fisheye::projectPoints`; OpenCV 4.6 docs,
+//! "Camera Calibration and 3D Reconstruction"):
+//! - `pinhole5`: k1, k2, p1, p2, k3 — radial 1 + k1 r² + k2 r⁴ + k3 r⁶ and
+//!   tangential (2p1xy + p2(r² + 2x²), p1(r² + 2y²) + 2p2xy);
+//! - `rational8`: k1..k6 with radial (1 + k1r² + k2r⁴ + k3r⁶)/(1 + k4r² + k5r⁴ + k6r⁶);
+//! - `fisheye4`: θ_d = θ(1 + k1θ² + k2θ⁴ + k3θ⁶ + k4θ⁸), θ = atan(r).
+
+use glam::{DMat3, DVec2, DVec3};
+
+/// Distortion model and coefficients, in OpenCV's order.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "model", rename_all = "lowercase")]
+pub enum Distortion {
+    /// k1, k2, p1, p2, k3.
+    Pinhole5 {
+        /// Coefficients.
+        k: [f64; 5],
+    },
+    /// k1, k2, p1, p2, k3, k4, k5, k6.
+    Rational8 {
+        /// Coefficients.
+        k: [f64; 8],
+    },
+    /// k1..k4 of `cv::fisheye`.
+    Fisheye4 {
+        /// Coefficients.
+        k: [f64; 4],
+    },
+}
+
+impl Distortion {
+    /// No distortion.
+    pub fn none() -> Self {
+        Distortion::Pinhole5 { k: [0.0; 5] }
+    }
+
+    /// Maps an undistorted normalised point to its distorted position.
+    pub fn distort(&self, p: DVec2) -> DVec2 {
+        let (x, y) = (p.x, p.y);
+        let r2 = x * x + y * y;
+        match self {
+            Distortion::Pinhole5 { k } => {
+                let [k1, k2, p1, p2, k3] = *k;
+                let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                tangential(x, y, r2, radial, p1, p2)
+            }
+            Distortion::Rational8 { k } => {
+                let [k1, k2, p1, p2, k3, k4, k5, k6] = *k;
+                let radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+                    / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
+                tangential(x, y, r2, radial, p1, p2)
+            }
+            Distortion::Fisheye4 { k } => {
+                let r = r2.sqrt();
+                if r < 1e-12 {
+                    return p;
+                }
+                let th = r.atan();
+                let t2 = th * th;
+                let thd = th * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))));
+                p * (thd / r)
+            }
+        }
+    }
+
+    /// Inverts [`Distortion::distort`] by fixed-point iteration, as
+    /// `cv::undistortPoints` does, refined with Newton steps on a numerical
+    /// Jacobian so that the result is exact to ~1e-12.
+    pub fn undistort(&self, pd: DVec2) -> DVec2 {
+        let mut p = pd;
+        for _ in 0..20 {
+            let d = self.distort(p);
+            p += pd - d;
+        }
+        for _ in 0..4 {
+            let e = self.distort(p) - pd;
+            if e.length() < 1e-14 {
+                break;
+            }
+            let h = 1e-7;
+            let jx = (self.distort(p + DVec2::new(h, 0.0)) - self.distort(p)) / h;
+            let jy = (self.distort(p + DVec2::new(0.0, h)) - self.distort(p)) / h;
+            let det = jx.x * jy.y - jy.x * jx.y;
+            if det.abs() < 1e-15 {
+                break;
+            }
+            p -= DVec2::new(jy.y * e.x - jy.x * e.y, -jx.y * e.x + jx.x * e.y) / det;
+        }
+        p
+    }
+}
+
+fn tangential(x: f64, y: f64, r2: f64, radial: f64, p1: f64, p2: f64) -> DVec2 {
+    DVec2::new(
+        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+    )
+}
+
+/// Pinhole intrinsics with distortion: OpenCV's camera model.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CameraModel {
+    /// Focal length in pixels, x.
+    pub fx: f64,
+    /// Focal length in pixels, y.
+    pub fy: f64,
+    /// Principal point x (pixel-centre convention).
+    pub cx: f64,
+    /// Principal point y.
+    pub cy: f64,
+    /// Lens distortion.
+    pub distortion: Distortion,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+impl CameraModel {
+    /// Projects a point in the camera frame to a pixel. `None` behind the camera.
+    pub fn project(&self, p_cam: DVec3) -> Option<DVec2> {
+        if p_cam.z <= 1e-12 {
+            return None;
+        }
+        let d = self
+            .distortion
+            .distort(DVec2::new(p_cam.x / p_cam.z, p_cam.y / p_cam.z));
+        Some(DVec2::new(self.fx * d.x + self.cx, self.fy * d.y + self.cy))
+    }
+
+    /// The unit ray (camera frame) through pixel `q`.
+    pub fn unproject(&self, q: DVec2) -> DVec3 {
+        let pd = DVec2::new((q.x - self.cx) / self.fx, (q.y - self.cy) / self.fy);
+        let p = self.distortion.undistort(pd);
+        DVec3::new(p.x, p.y, 1.0).normalize()
+    }
+}
+
+/// A rigid transform `b_from_a`: `p_b = rotation · p_a + translation`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rigid {
+    /// Rotation.
+    pub rotation: DMat3,
+    /// Translation (metres).
+    pub translation: DVec3,
+}
+
+impl Rigid {
+    /// Applies the transform to a point.
+    pub fn apply(&self, p: DVec3) -> DVec3 {
+        self.rotation * p + self.translation
+    }
+    /// Applies the rotation only (directions).
+    pub fn rotate(&self, v: DVec3) -> DVec3 {
+        self.rotation * v
+    }
+    /// The inverse transform.
+    pub fn inverse(&self) -> Rigid {
+        let rt = self.rotation.transpose();
+        Rigid {
+            rotation: rt,
+            translation: -(rt * self.translation),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model(d: Distortion) -> CameraModel {
+        CameraModel {
+            fx: 1000.0,
+            fy: 990.0,
+            cx: 639.5,
+            cy: 479.5,
+            distortion: d,
+            width: 1280,
+            height: 960,
+        }
+    }
+
+    #[test]
+    fn unproject_inverts_project_for_every_model() {
+        for d in [
+            Distortion::Pinhole5 {
+                k: [-0.2, 0.05, 0.001, -0.0005, 0.0],
+            },
+            Distortion::Rational8 {
+                k: [-0.1, 0.02, 0.0, 0.0, 0.0, 0.05, 0.0, 0.0],
+            },
+            Distortion::Fisheye4 {
+                k: [0.05, -0.01, 0.002, 0.0],
+            },
+        ] {
+            let m = model(d);
+            for &(u, v) in &[(0.0, 0.0), (100.0, 800.0), (1279.0, 959.0), (640.0, 10.0)] {
+                let q = DVec2::new(u, v);
+                let ray = m.unproject(q);
+                let back = m.project(ray).unwrap();
+                assert!(
+                    (back - q).length() < 1e-6,
+                    "{:?}: {q} -> {back}",
+                    m.distortion
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn principal_point_is_on_axis() {
+        let m = model(Distortion::Pinhole5 {
+            k: [-0.3, 0.1, 0.0, 0.0, 0.0],
+        });
+        let q = m.project(DVec3::new(0.0, 0.0, 2.0)).unwrap();
+        assert_eq!(q, DVec2::new(639.5, 479.5));
+        assert!(m.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
+    }
+
+    #[test]
+    fn rigid_inverse_round_trips() {
+        let r = Rigid {
+            rotation: DMat3::from_rotation_y(0.3) * DMat3::from_rotation_x(-0.2),
+            translation: DVec3::new(0.1, -0.2, 0.5),
+        };
+        let p = DVec3::new(0.3, 0.4, 1.0);
+        assert!((r.inverse().apply(r.apply(p)) - p).length() < 1e-12);
+    }
+}

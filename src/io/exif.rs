@@ -1,0 +1,479 @@
+//! A minimal EXIF writer, and a reader for the exposure a camera recorded.
+//!
+//! In (writer): an [`ExifRecord`] — make, model, exposure time, f-number,
+//! ISO, capture date. Out: a TIFF blob ([`build_exif`]: little-endian header,
+//! IFD0 with `Make` (0x010F), `Model` (0x0110) and the Exif IFD pointer
+//! (0x8769); the Exif IFD with `ExposureTime` (0x829A, RATIONAL), `FNumber`
+//! (0x829D, RATIONAL), `PhotographicSensitivity` (0x8827, SHORT),
+//! `ExifVersion` (0x9000), `DateTimeOriginal` (0x9003) and optionally
+//! `SubSecTimeOriginal` (0x9291)), embedded in a JPEG ([`embed_in_jpeg`]: an
+//! APP1 `Exif\0\0` segment right after SOI) or a PNG ([`encode_png_with_exif`]:
+//! an `eXIf` chunk before IDAT, PNG 1.5 / "Extensions to the PNG 1.2
+//! specification" v1.5.0).
+//!
+//! In (reader): a JPEG or PNG file or its bytes. Out:
+//! [`ReportedExposure`] through the `exif` crate (kamadak-exif 0.6). A file
+//! without EXIF, or whose EXIF has no `ExposureTime`, is
+//! [`Error::BadInput`] naming the file and what is missing; truncated or
+//! corrupt files are errors too, never panics.
+//!
+//! Exposure times are written as photographers read them: 1/200 s as `1/200`,
+//! 2 s as `2/1`, and anything else as a rational exact to 1 µs
+//! ([`exposure_rational`]).
+//!
+//! Sources: EXIF 2.32 (CIPA DC-008-2019) §4.6; TIFF 6.0 §2 (IFD layout, word
+//! alignment of value offsets).
+
+use std::path::Path;
+use std::time::{Duration, SystemTime};
+
+use crate::camera::ReportedExposure;
+use crate::error::Error;
+
+const ASCII: u16 = 2;
+const SHORT: u16 = 3;
+const LONG: u16 = 4;
+const RATIONAL: u16 = 5;
+const UNDEFINED: u16 = 7;
+
+/// What [`build_exif`] records.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExifRecord {
+    /// `Make`.
+    pub make: String,
+    /// `Model`.
+    pub model: String,
+    /// `ExposureTime`.
+    pub exposure: Duration,
+    /// `FNumber`.
+    pub f_number: Option<f64>,
+    /// `PhotographicSensitivity` (clamped to 65535).
+    pub iso: Option<u32>,
+    /// `DateTimeOriginal`, `YYYY:MM:DD HH:MM:SS` (see [`exif_datetime`]).
+    pub date_time_original: Option<String>,
+    /// `SubSecTimeOriginal`, decimal digits of the second's fraction.
+    pub sub_sec: Option<String>,
+}
+
+/// `ExposureTime` as a rational exact to 1 µs: whole seconds as `n/1`,
+/// 1/N s (to the µs) as `1/N`, otherwise µs/10⁶ reduced.
+pub fn exposure_rational(d: Duration) -> (u32, u32) {
+    let us = (d.as_nanos() + 500) / 1000;
+    if us == 0 {
+        return (0, 1);
+    }
+    if us.is_multiple_of(1_000_000) {
+        return (u32::try_from(us / 1_000_000).unwrap_or(u32::MAX), 1);
+    }
+    let n = (1e6 / us as f64).round() as u128;
+    if (2..=u32::MAX as u128).contains(&n) && (1_000_000 + n / 2) / n == us {
+        return (1, n as u32);
+    }
+    let g = gcd(us, 1_000_000);
+    match u32::try_from(us / g) {
+        Ok(num) => (num, (1_000_000 / g) as u32),
+        Err(_) => (
+            u32::try_from((us + 500_000) / 1_000_000).unwrap_or(u32::MAX),
+            1,
+        ),
+    }
+}
+
+/// The duration a rational `ExposureTime` reads back as (whole
+/// nanoseconds, truncated); `None` for a zero denominator.
+pub fn rational_duration(num: u32, denom: u32) -> Option<Duration> {
+    if denom == 0 {
+        return None;
+    }
+    let nanos = u128::from(num) * 1_000_000_000 / u128::from(denom);
+    Some(Duration::from_nanos(
+        u64::try_from(nanos).unwrap_or(u64::MAX),
+    ))
+}
+
+fn gcd(mut a: u128, mut b: u128) -> u128 {
+    while b != 0 {
+        (a, b) = (b, a % b);
+    }
+    a
+}
+
+/// `DateTimeOriginal` and `SubSecTimeOriginal` (milliseconds) for `t`, in UTC.
+pub fn exif_datetime(t: SystemTime) -> (String, String) {
+    let d = t.duration_since(SystemTime::UNIX_EPOCH).unwrap_or_default();
+    let (days, secs) = ((d.as_secs() / 86_400) as i64, d.as_secs() % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant, "chrono-Compatible
+    // Low-Level Date Algorithms").
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    let (h, m, s) = (secs / 3600, secs / 60 % 60, secs % 60);
+    (
+        format!("{year:04}:{month:02}:{day:02} {h:02}:{m:02}:{s:02}"),
+        format!("{:03}", d.subsec_millis()),
+    )
+}
+
+struct Entry {
+    tag: u16,
+    typ: u16,
+    count: u32,
+    data: Vec<u8>,
+}
+
+fn ascii(tag: u16, s: &str) -> Entry {
+    let mut data: Vec<u8> = s.bytes().filter(|b| b.is_ascii() && *b != 0).collect();
+    data.push(0);
+    Entry {
+        tag,
+        typ: ASCII,
+        count: data.len() as u32,
+        data,
+    }
+}
+
+fn rational(tag: u16, (n, d): (u32, u32)) -> Entry {
+    let mut data = n.to_le_bytes().to_vec();
+    data.extend_from_slice(&d.to_le_bytes());
+    Entry {
+        tag,
+        typ: RATIONAL,
+        count: 1,
+        data,
+    }
+}
+
+/// Lays out one IFD (entries sorted by tag) and its value area at `base`.
+fn ifd(mut entries: Vec<Entry>, base: usize) -> Vec<u8> {
+    entries.sort_by_key(|e| e.tag);
+    let mut data_off = base + 2 + 12 * entries.len() + 4;
+    let (mut dir, mut area) = (Vec::new(), Vec::new());
+    dir.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+    for e in &entries {
+        dir.extend_from_slice(&e.tag.to_le_bytes());
+        dir.extend_from_slice(&e.typ.to_le_bytes());
+        dir.extend_from_slice(&e.count.to_le_bytes());
+        if e.data.len() <= 4 {
+            let mut v = e.data.clone();
+            v.resize(4, 0);
+            dir.extend_from_slice(&v);
+        } else {
+            dir.extend_from_slice(&(data_off as u32).to_le_bytes());
+            area.extend_from_slice(&e.data);
+            if area.len() % 2 == 1 {
+                area.push(0); // word alignment
+            }
+            data_off = base + 2 + 12 * entries.len() + 4 + area.len();
+        }
+    }
+    dir.extend_from_slice(&0u32.to_le_bytes()); // no next IFD
+    dir.extend_from_slice(&area);
+    dir
+}
+
+/// Builds the TIFF-structured EXIF blob (without the JPEG `Exif\0\0` prefix).
+pub fn build_exif(rec: &ExifRecord) -> Vec<u8> {
+    let mut exif = vec![rational(0x829A, exposure_rational(rec.exposure))];
+    if let Some(f) = rec.f_number {
+        let hundredths = (f.max(0.0) * 100.0).round().min(u32::MAX as f64) as u128;
+        let g = gcd(hundredths, 100).max(1);
+        exif.push(rational(
+            0x829D,
+            ((hundredths / g) as u32, (100 / g) as u32),
+        ));
+    }
+    if let Some(iso) = rec.iso {
+        let v = iso.min(u16::MAX as u32) as u16;
+        exif.push(Entry {
+            tag: 0x8827,
+            typ: SHORT,
+            count: 1,
+            data: v.to_le_bytes().to_vec(),
+        });
+    }
+    exif.push(Entry {
+        tag: 0x9000,
+        typ: UNDEFINED,
+        count: 4,
+        data: b"0232".to_vec(),
+    });
+    if let Some(dt) = &rec.date_time_original {
+        exif.push(ascii(0x9003, dt));
+    }
+    if let Some(ss) = &rec.sub_sec {
+        exif.push(ascii(0x9291, ss));
+    }
+    let ifd0 = |exif_at: u32| {
+        let pointer = Entry {
+            tag: 0x8769,
+            typ: LONG,
+            count: 1,
+            data: exif_at.to_le_bytes().to_vec(),
+        };
+        ifd(
+            vec![ascii(0x010F, &rec.make), ascii(0x0110, &rec.model), pointer],
+            8,
+        )
+    };
+    let exif_at = 8 + ifd0(0).len();
+    let mut out = b"II\x2a\x00\x08\x00\x00\x00".to_vec();
+    out.extend_from_slice(&ifd0(exif_at as u32));
+    out.extend_from_slice(&ifd(exif, exif_at));
+    out
+}
+
+/// Inserts `tiff` as an APP1 `Exif\0\0` segment right after the JPEG's SOI,
+/// dropping any Exif APP1 the JPEG already had.
+pub fn embed_in_jpeg(jpeg: &[u8], tiff: &[u8]) -> Result<Vec<u8>, Error> {
+    if jpeg.len() < 4 || jpeg[..2] != [0xFF, 0xD8] {
+        return Err(Error::bad_input("<jpeg>", "not a JPEG (no SOI marker)"));
+    }
+    let len = 2 + 6 + tiff.len();
+    let seg_len = u16::try_from(len).map_err(|_| {
+        Error::bad_input(
+            "<jpeg>",
+            format!("EXIF blob of {len} bytes exceeds one APP1 segment"),
+        )
+    })?;
+    let mut out = Vec::with_capacity(jpeg.len() + len + 2);
+    out.extend_from_slice(&[0xFF, 0xD8, 0xFF, 0xE1]);
+    out.extend_from_slice(&seg_len.to_be_bytes());
+    out.extend_from_slice(b"Exif\0\0");
+    out.extend_from_slice(tiff);
+    // Copy the header segments, skipping old Exif APP1s, then the rest verbatim.
+    let mut i = 2;
+    while i + 4 <= jpeg.len() && jpeg[i] == 0xFF && (0xE0..=0xEF).contains(&jpeg[i + 1]) {
+        let n = u16::from_be_bytes([jpeg[i + 2], jpeg[i + 3]]) as usize;
+        if n < 2 {
+            break; // corrupt length: copy the rest verbatim
+        }
+        let end = (i + 2 + n).min(jpeg.len());
+        let is_exif = jpeg[i + 1] == 0xE1 && jpeg[i + 4..end].starts_with(b"Exif\0\0");
+        if !is_exif {
+            out.extend_from_slice(&jpeg[i..end]);
+        }
+        i = end;
+    }
+    out.extend_from_slice(&jpeg[i..]);
+    Ok(out)
+}
+
+/// Encodes RGB samples (`3 * width * height`, 8 or 16 significant bits) as a
+/// PNG with `tiff` in an `eXIf` chunk before the image data.
+pub fn encode_png_with_exif(
+    width: u32,
+    height: u32,
+    bit_depth: u8,
+    rgb: &[u16],
+    tiff: &[u8],
+) -> Result<Vec<u8>, Error> {
+    let bad = |d: String| Error::bad_input("<png>", d);
+    if rgb.len() != 3 * width as usize * height as usize {
+        return Err(bad(format!(
+            "{} samples for a {width}×{height} RGB image",
+            rgb.len()
+        )));
+    }
+    let data: Vec<u8> = match bit_depth {
+        8 => rgb.iter().map(|&v| v.min(255) as u8).collect(),
+        16 => rgb.iter().flat_map(|v| v.to_be_bytes()).collect(),
+        b => return Err(bad(format!("PNG frames are 8 or 16 bits, not {b}"))),
+    };
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, width, height);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(if bit_depth == 8 {
+        png::BitDepth::Eight
+    } else {
+        png::BitDepth::Sixteen
+    });
+    let mut w = enc
+        .write_header()
+        .map_err(|e| bad(format!("PNG encoder: {e}")))?;
+    w.write_chunk(png::chunk::eXIf, tiff)
+        .map_err(|e| bad(format!("PNG encoder: {e}")))?;
+    w.write_image_data(&data)
+        .map_err(|e| bad(format!("PNG encoder: {e}")))?;
+    w.finish().map_err(|e| bad(format!("PNG encoder: {e}")))?;
+    Ok(out)
+}
+
+/// Reads the recorded exposure from a JPEG or PNG file.
+pub fn read_exposure(path: &Path) -> Result<ReportedExposure, Error> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+    read_exposure_from_bytes(&bytes, path)
+}
+
+/// Reads the recorded exposure from a JPEG's or PNG's bytes; `path` names
+/// the file in errors.
+pub fn read_exposure_from_bytes(bytes: &[u8], path: &Path) -> Result<ReportedExposure, Error> {
+    use exif::{In, Tag, Value};
+    let parsed = exif::Reader::new()
+        .read_from_container(&mut std::io::Cursor::new(bytes))
+        .map_err(|e| {
+            let detail = match e {
+                exif::Error::NotFound(_) => {
+                    "has no EXIF metadata, so its exposure is unknown; make the tether/upload \
+                     software keep metadata"
+                        .to_string()
+                }
+                exif::Error::Io(e) => format!("truncated or unreadable EXIF ({e})"),
+                e => format!("corrupt EXIF ({e})"),
+            };
+            Error::bad_input(path, detail)
+        })?;
+    let rational = |tag: Tag| match parsed.get_field(tag, In::PRIMARY).map(|f| &f.value) {
+        Some(Value::Rational(v)) => v.first().copied(),
+        _ => None,
+    };
+    let t = rational(Tag::ExposureTime).ok_or_else(|| {
+        Error::bad_input(
+            path,
+            "EXIF has no ExposureTime (RATIONAL); cannot tell the exposure",
+        )
+    })?;
+    let exposure = rational_duration(t.num, t.denom).ok_or_else(|| {
+        Error::bad_input(path, format!("EXIF ExposureTime {}/0 is invalid", t.num))
+    })?;
+    let f_number = rational(Tag::FNumber)
+        .filter(|r| r.denom != 0)
+        .map(|r| r.to_f64());
+    let iso = parsed
+        .get_field(Tag::PhotographicSensitivity, In::PRIMARY)
+        .and_then(|f| f.value.get_uint(0));
+    Ok(ReportedExposure {
+        exposure,
+        f_number,
+        iso,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(exposure: Duration) -> ExifRecord {
+        let (dt, ss) =
+            exif_datetime(SystemTime::UNIX_EPOCH + Duration::from_millis(1_700_000_000_123));
+        ExifRecord {
+            make: "lightprobe".into(),
+            model: "sim".into(),
+            exposure,
+            f_number: Some(5.6),
+            iso: Some(100),
+            date_time_original: Some(dt),
+            sub_sec: Some(ss),
+        }
+    }
+
+    #[test]
+    fn rationals_read_like_a_photographer() {
+        assert_eq!(exposure_rational(Duration::from_millis(5)), (1, 200));
+        assert_eq!(exposure_rational(Duration::from_secs(2)), (2, 1));
+        assert_eq!(
+            exposure_rational(Duration::from_secs_f64(1.0 / 30.0)),
+            (1, 30)
+        );
+        assert_eq!(exposure_rational(Duration::from_micros(125)), (1, 8000));
+        assert_eq!(exposure_rational(Duration::from_millis(300)), (3, 10));
+        assert_eq!(
+            exposure_rational(Duration::from_micros(1_234_567)),
+            (1_234_567, 1_000_000)
+        );
+        assert_eq!(
+            exif_datetime(SystemTime::UNIX_EPOCH + Duration::from_secs(951_782_400)).0,
+            "2000:02:29 00:00:00"
+        );
+    }
+
+    fn image_bytes(jpeg: bool, rec: &ExifRecord) -> Vec<u8> {
+        let tiff = build_exif(rec);
+        let rgb: Vec<u16> = (0..3 * 4 * 2).map(|i| (i * 10) as u16).collect();
+        if !jpeg {
+            return encode_png_with_exif(4, 2, 8, &rgb, &tiff).expect("png");
+        }
+        let px: Vec<u8> = rgb.iter().map(|&v| v as u8).collect();
+        let mut out = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+            .encode(&px, 4, 2, image::ExtendedColorType::Rgb8)
+            .expect("jpeg");
+        embed_in_jpeg(&out, &tiff).expect("embed")
+    }
+
+    #[test]
+    fn round_trip_jpeg_and_png() {
+        for jpeg in [false, true] {
+            for exposure in [
+                Duration::from_millis(5),
+                Duration::from_secs(2),
+                Duration::from_micros(71_234),
+            ] {
+                let bytes = image_bytes(jpeg, &record(exposure));
+                let r = read_exposure_from_bytes(&bytes, Path::new("x")).expect("read");
+                assert_eq!(r.exposure, exposure, "jpeg={jpeg}");
+                assert_eq!(r.f_number, Some(5.6));
+                assert_eq!(r.iso, Some(100));
+                // The image still decodes.
+                let img = image::load_from_memory(&bytes).expect("decodes");
+                assert_eq!((img.width(), img.height()), (4, 2));
+            }
+        }
+        let exif = exif::Reader::new()
+            .read_from_container(&mut std::io::Cursor::new(image_bytes(
+                true,
+                &record(Duration::from_millis(5)),
+            )))
+            .expect("parse");
+        let dt = exif
+            .get_field(exif::Tag::DateTimeOriginal, exif::In::PRIMARY)
+            .expect("date");
+        assert_eq!(dt.display_value().to_string(), "2023-11-14 22:13:20");
+    }
+
+    #[test]
+    fn missing_exif_and_missing_exposure_are_clear_errors() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("plain.png");
+        let img = image::RgbImage::new(2, 2);
+        img.save(&p).expect("save");
+        let e = read_exposure(&p).expect_err("no exif").to_string();
+        assert!(e.contains("plain.png") && e.contains("no EXIF"), "{e}");
+        // EXIF present but without ExposureTime: hand-built IFD0 only.
+        let tiff = [
+            &b"II\x2a\x00\x08\x00\x00\x00"[..],
+            &ifd(vec![ascii(0x010F, "x")], 8),
+        ]
+        .concat();
+        let bytes = encode_png_with_exif(1, 1, 8, &[0, 0, 0], &tiff).expect("png");
+        let e = read_exposure_from_bytes(&bytes, Path::new("noexp.png")).expect_err("no exposure");
+        assert!(
+            e.to_string().contains("noexp.png") && e.to_string().contains("ExposureTime"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn truncated_files_are_errors_not_panics() {
+        let tiff = build_exif(&record(Duration::from_millis(5)));
+        assert!(embed_in_jpeg(&[0xFF, 0xD8, 0xFF, 0xE1, 0, 0, 1, 2], &tiff).is_ok());
+        assert!(embed_in_jpeg(b"GIF89a", &tiff).is_err());
+        for jpeg in [false, true] {
+            let bytes = image_bytes(jpeg, &record(Duration::from_millis(5)));
+            for cut in [0, 3, 10, 30, 60, 100] {
+                let r =
+                    read_exposure_from_bytes(&bytes[..cut.min(bytes.len())], Path::new("cut.img"));
+                if let Err(e) = r {
+                    assert!(e.to_string().contains("cut.img"), "{e}");
+                } else {
+                    assert!(cut > 60, "jpeg={jpeg} cut={cut} read EXIF from a stub");
+                }
+            }
+        }
+    }
+}

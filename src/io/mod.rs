@@ -1,0 +1,6 @@
+//! File input and output: atomic writes, PNG frames, EXIF, EXR.
+
+pub mod atomic;
+pub mod exif;
+pub mod exr;
+pub mod png;

@@ -1,0 +1,153 @@
+//! Frames as PNG: 8-bit for 8-bit sensors, 16-bit (left-aligned, so that a
+//! 10- or 12-bit code v is stored as v·2^(16−bits)) otherwise. Written
+//! atomically. Also reads them back, with clear errors for corrupt files.
+
+use std::path::Path;
+
+use crate::camera::Frame;
+use crate::error::Error;
+use crate::io::atomic::write_atomic_with;
+
+/// Encodes `frame` as PNG bytes.
+pub fn encode_frame(frame: &Frame) -> Result<Vec<u8>, Error> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, frame.width, frame.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_compression(png::Compression::Fast);
+        let data: Vec<u8> = if frame.bit_depth <= 8 {
+            enc.set_depth(png::BitDepth::Eight);
+            frame.pixels.iter().map(|&v| v.min(255) as u8).collect()
+        } else {
+            enc.set_depth(png::BitDepth::Sixteen);
+            let shift = 16 - frame.bit_depth.min(16) as u32;
+            frame
+                .pixels
+                .iter()
+                .flat_map(|&v| (v << shift).to_be_bytes())
+                .collect()
+        };
+        let mut w = enc
+            .write_header()
+            .map_err(|e| Error::bad_input("<frame>", format!("PNG encoder: {e}")))?;
+        w.write_image_data(&data)
+            .map_err(|e| Error::bad_input("<frame>", format!("PNG encoder: {e}")))?;
+    }
+    Ok(out)
+}
+
+/// Writes a frame as PNG, atomically.
+pub fn write_frame_png(path: &Path, frame: &Frame) -> Result<(), Error> {
+    let bytes = encode_frame(frame)?;
+    write_atomic_with(path, |w| std::io::Write::write_all(w, &bytes))
+}
+
+/// An image read back from disk: RGB samples and their bit depth (8 or 16).
+#[derive(Debug, Clone)]
+pub struct RgbImage {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// 8 or 16.
+    pub bit_depth: u8,
+    /// RGB interleaved samples.
+    pub pixels: Vec<u16>,
+}
+
+/// Reads an 8- or 16-bit PNG (grey, RGB or RGBA) as RGB.
+pub fn read_png(path: &Path) -> Result<RgbImage, Error> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io("cannot open", path, e))?;
+    let corrupt = |e: png::DecodingError| {
+        Error::bad_input(
+            path,
+            format!("not a readable PNG ({e}); re-export or re-capture the frame"),
+        )
+    };
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec.read_info().map_err(corrupt)?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| Error::bad_input(path, "PNG too large to decode"))?;
+    let mut buf = vec![0u8; size];
+    let info = reader.next_frame(&mut buf).map_err(corrupt)?;
+    let (ct, depth) = reader.output_color_type();
+    let channels = ct.samples();
+    let sixteen = depth == png::BitDepth::Sixteen;
+    let samples: Vec<u16> = if sixteen {
+        buf[..info.buffer_size()]
+            .chunks_exact(2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]))
+            .collect()
+    } else {
+        buf[..info.buffer_size()]
+            .iter()
+            .map(|&b| b as u16)
+            .collect()
+    };
+    let n = (info.width * info.height) as usize;
+    let mut pixels = Vec::with_capacity(n * 3);
+    for p in samples.chunks_exact(channels).take(n) {
+        match channels {
+            1 | 2 => pixels.extend_from_slice(&[p[0], p[0], p[0]]),
+            _ => pixels.extend_from_slice(&p[..3]),
+        }
+    }
+    Ok(RgbImage {
+        width: info.width,
+        height: info.height,
+        bit_depth: if sixteen { 16 } else { 8 },
+        pixels,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    fn frame(bits: u8) -> Frame {
+        let max = (1u32 << bits) - 1;
+        let pixels = (0..3 * 8 * 4)
+            .map(|i| ((i * 37) as u32 % (max + 1)) as u16)
+            .collect();
+        Frame {
+            seq: 0,
+            timestamp: Duration::ZERO,
+            width: 8,
+            height: 4,
+            bit_depth: bits,
+            pixels,
+            reported: None,
+        }
+    }
+
+    #[test]
+    fn eight_and_sixteen_bit_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        for bits in [8u8, 10, 12, 16] {
+            let f = frame(bits);
+            let p = dir.path().join(format!("f{bits}.png"));
+            write_frame_png(&p, &f).unwrap();
+            let img = read_png(&p).unwrap();
+            let shift = if bits <= 8 { 0 } else { 16 - bits as u32 };
+            let back: Vec<u16> = img.pixels.iter().map(|&v| v >> shift).collect();
+            assert_eq!(back, f.pixels, "bits {bits}");
+        }
+    }
+
+    #[test]
+    fn corrupt_png_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.png");
+        let mut bytes = encode_frame(&frame(8)).unwrap();
+        bytes.truncate(bytes.len() / 2);
+        std::fs::write(&p, &bytes).unwrap();
+        let e = read_png(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.png") && e.contains("not a readable PNG"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,50 @@
+//! # lightprobe
+//!
+//! Light-probe capture, HDR and camera calibration for image-based lighting in
+//! augmented reality, after Agusanto et al., *Photorealistic rendering for
+//! augmented reality using environment illumination* (ISMAR 2003).
+//!
+//! Data flows `camera → bracket → hdr → probe → illum → render`; a module only
+//! uses the modules upstream of it.
+//!
+//! ## Conventions (followed everywhere in this crate)
+//! - **Radiance** is linear, scene-referred `f32`. Unless an absolute
+//!   calibration is given its unit is "camera digital number per second at
+//!   gain 1"; colour is the camera's RGB. The simulator's ground-truth
+//!   radiance is in its own *scene units* (see [`camera::sim`]); tests fit one
+//!   global scale per channel before comparing.
+//! - **Time** is [`std::time::Duration`]. V4L2's `exposure_time_absolute` is in
+//!   units of 100 µs and is converted only at the V4L2 boundary
+//!   ([`units::v4l2_units_from_duration`]).
+//! - **Frames.** The world is right-handed and Y-up. Cameras follow OpenCV: x
+//!   right, y down, z forward. Transforms are named `world_from_cam`: they map
+//!   camera coordinates into world coordinates.
+//! - **Pixels.** Camera pixel coordinates follow OpenCV: the centre of pixel
+//!   (0,0) is at (0,0). Normalised texture coordinates u, v ∈ [0, 1] have texel
+//!   centres at ((i + 0.5)/W, (j + 0.5)/H). The conversion lives in
+//!   [`envmap::texel_center_uv`] and nowhere else.
+//! - **Lat-long maps.** Direction (x, y, z) ↦ u = atan2(x, −z)/(2π) + 0.5,
+//!   v = acos(y)/π ([`envmap::dir_to_latlong_uv`]).
+//! - **Gain** is a linear factor (1 = unity); ND filters are given by optical
+//!   density, transmission T = 10^−OD. A frame's *effective exposure* is
+//!   time × gain × T.
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+// Validation writes `!(x > lo)` on purpose: NaN must fail it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod bracket;
+pub mod camera;
+pub mod capture;
+pub mod capture_rig;
+pub mod config;
+pub mod envmap;
+pub mod error;
+pub mod geom;
+pub mod io;
+pub mod manifest;
+pub mod rng;
+pub mod shutter;
+pub mod units;
+
+pub use error::{CameraError, ConfigError, Error};

@@ -1,0 +1,198 @@
+//! `manifest.json`: what a capture did, frame by frame.
+//!
+//! Written atomically, last, into the capture folder; `status` is
+//! `complete` only when every frame was written. The HDR merge reads the
+//! `frames` list (file, applied exposure, gain, ND transmission).
+
+use std::path::Path;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::Error;
+
+/// Serialises a [`Duration`] as seconds (f64).
+pub mod secs {
+    use serde::{Deserialize, Deserializer, Serializer};
+    use std::time::Duration;
+
+    /// Serialise.
+    pub fn serialize<S: Serializer>(d: &Duration, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_f64(d.as_secs_f64())
+    }
+    /// Deserialise.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
+        let v = f64::deserialize(d)?;
+        Duration::try_from_secs_f64(v).map_err(serde::de::Error::custom)
+    }
+}
+
+/// Capture status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Every frame and the manifest were written.
+    Complete,
+    /// The capture stopped with an error; frames present are kept for forensics.
+    Failed,
+}
+
+/// One saved frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameRecord {
+    /// File name inside the capture folder.
+    pub file: String,
+    /// Index of its stop in `plan.stops`.
+    pub stop: usize,
+    /// Stop label (`2 s (10×1/5 s)`).
+    pub stop_label: String,
+    /// Index within a stack (0 if not stacked).
+    pub stack_index: u32,
+    /// Exposure asked for this frame, seconds.
+    pub requested_exposure_s: f64,
+    /// Exposure the camera applied, seconds (EXIF for a DSLR).
+    pub exposure_s: f64,
+    /// Exposure recorded in the frame's EXIF, if any.
+    pub reported_exposure_s: Option<f64>,
+    /// Gain asked for.
+    pub requested_gain: f64,
+    /// Gain applied.
+    pub gain: f64,
+    /// ND optical density in the light path.
+    pub nd_od: f64,
+    /// ND transmission (10^−OD); the merge uses exposure × gain × transmission.
+    pub nd_transmission: f64,
+    /// Device sequence number.
+    pub seq: u64,
+    /// Device timestamp, seconds since the stream started.
+    pub timestamp_s: f64,
+    /// Frames skipped after the exposure change (drained + settle).
+    pub settle_frames_skipped: u32,
+    /// Settle attempts (1, or 2 after a retry).
+    pub settle_attempts: u32,
+    /// Fraction of ball samples clipped.
+    pub clipped_fraction: f64,
+    /// Fraction of ball samples dark.
+    pub dark_fraction: f64,
+    /// Bits per sample in the file.
+    pub bit_depth: u8,
+}
+
+/// Where the probe was.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProbePose {
+    /// `world` or `marker`.
+    pub frame: String,
+    /// Ball centre, metres.
+    pub position_m: [f64; 3],
+    /// Yaw, pitch, roll, degrees.
+    pub orientation_deg: [f64; 3],
+    /// Ball diameter, metres.
+    pub ball_diameter_m: f64,
+    /// Ball circle in the image (cx, cy, r), pixels.
+    pub ball_circle: Option<[f64; 3]>,
+    /// Where the pose came from (`config`, later `marker`).
+    pub source: String,
+}
+
+/// Timing of the bracket.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Wall-clock seconds the bracket took here.
+    pub wall_s: f64,
+    /// Sum of kept exposure times plus settle frames × frame interval: the
+    /// physical minimum for this plan on this camera.
+    pub physical_min_s: f64,
+    /// Frames read from the camera in all (kept, settle, drained, checks).
+    pub frames_read: u64,
+}
+
+/// The manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format tag.
+    pub format: String,
+    /// Complete or failed.
+    pub status: Status,
+    /// The error, for a failed capture.
+    pub error: Option<String>,
+    /// UTC time the capture started, ISO 8601.
+    pub created_utc: String,
+    /// lightprobe version.
+    pub lightprobe_version: String,
+    /// Camera identity, limits and backend.
+    pub camera: serde_json::Value,
+    /// Camera profile used (settle frames, response).
+    pub profile: serde_json::Value,
+    /// Lens f-number.
+    pub f_number: f64,
+    /// The plan, with its decisions and warnings.
+    pub plan: serde_json::Value,
+    /// Saved frames.
+    pub frames: Vec<FrameRecord>,
+    /// Everything the operator should know.
+    pub warnings: Vec<String>,
+    /// The probe's placement.
+    pub probe: ProbePose,
+    /// Timing.
+    pub timing: Timing,
+}
+
+impl Manifest {
+    /// Writes `manifest.json` atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), Error> {
+        let json = serde_json::to_vec_pretty(self)
+            .map_err(|e| Error::bad_input(dir, format!("manifest: {e}")))?;
+        crate::io::atomic::write_atomic(&dir.join("manifest.json"), &json)
+    }
+
+    /// Reads a manifest.
+    pub fn read(path: &Path) -> Result<Manifest, Error> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+        serde_json::from_slice(&bytes)
+            .map_err(|e| Error::bad_input(path, format!("not a lightprobe manifest: {e}")))
+    }
+}
+
+/// Formats a system time as ISO 8601 UTC (`2026-12-13T07:52:24Z`).
+pub fn iso8601(t: SystemTime) -> String {
+    let secs = t
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or(Duration::ZERO)
+        .as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil-from-days (H. Hinnant, "chrono-Compatible Low-Level Date Algorithms").
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iso8601_known_dates() {
+        assert_eq!(iso8601(UNIX_EPOCH), "1970-01-01T00:00:00Z");
+        assert_eq!(
+            iso8601(UNIX_EPOCH + Duration::from_secs(951_782_400)),
+            "2000-02-29T00:00:00Z"
+        );
+        assert_eq!(
+            iso8601(UNIX_EPOCH + Duration::from_secs(1_796_975_544)),
+            "2026-12-11T07:52:24Z"
+        );
+    }
+}

@@ -1,0 +1,172 @@
+//! `run_capture` end to end on the simulator: folder layout, manifest, truth,
+//! atomicity on failure.
+
+use std::path::Path;
+
+use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
+use lightprobe::config::Config;
+use lightprobe::manifest::{Manifest, Status};
+
+use crate::common::small_config;
+
+fn capture(
+    cfg: &Config,
+    out: &Path,
+) -> Result<
+    (
+        lightprobe::capture::CaptureSummary,
+        lightprobe::camera::sim::SimTruth,
+    ),
+    lightprobe::Error,
+> {
+    let opened = open_camera(cfg)?;
+    let truth = opened.truth.clone().expect("simulated");
+    let s = run_capture(
+        cfg,
+        opened,
+        out,
+        CaptureOptions {
+            auto: false,
+            cancel: None,
+            progress: &mut |_| {},
+        },
+    )?;
+    Ok((s, truth))
+}
+
+fn folders(out: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn capture_writes_six_stops_whose_exposures_match_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config("");
+    let (s, truth) = capture(&cfg, dir.path()).unwrap();
+    let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
+    assert_eq!(m.status, Status::Complete);
+    assert_eq!(m.frames.len(), s.manifest.frames.len());
+    assert_eq!(m.frames[0].file, s.manifest.frames[0].file);
+    let stops: std::collections::BTreeSet<usize> = m.frames.iter().map(|f| f.stop).collect();
+    assert_eq!(stops.len(), 6);
+    for f in &m.frames {
+        assert!(s.dir.join(&f.file).is_file(), "{} missing", f.file);
+        let t = truth.frame(f.seq).unwrap();
+        assert!(
+            (t.exposure.as_secs_f64() - f.exposure_s).abs() < 1e-12,
+            "{}: manifest {} truth {:?}",
+            f.file,
+            f.exposure_s,
+            t.exposure
+        );
+        assert_eq!(t.gain, f.gain);
+        assert!(f.settle_frames_skipped >= 3);
+    }
+    // The long stops are stacks, recorded as such, with a warning each.
+    let stacked: Vec<u32> = (3..6)
+        .map(|s| m.frames.iter().filter(|f| f.stop == s).count() as u32)
+        .collect();
+    assert_eq!(stacked, vec![3, 5, 10]);
+    assert_eq!(
+        m.warnings.iter().filter(|w| w.contains("stacking")).count(),
+        3,
+        "{:?}",
+        m.warnings
+    );
+    assert_eq!(m.f_number, 2.4);
+    assert_eq!(m.probe.source, "config");
+    assert!(m.probe.ball_circle.is_some());
+    assert!(m.timing.physical_min_s > 3.5, "{:?}", m.timing);
+    // Nothing but the finished folder is left behind.
+    assert_eq!(
+        folders(dir.path()),
+        vec![s.dir.file_name().unwrap().to_string_lossy().into_owned()]
+    );
+}
+
+#[test]
+fn disconnect_mid_bracket_leaves_no_capture_looking_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config("[sim.faults]\ndisconnect_after_frames = 25\n");
+    let err = capture(&cfg, dir.path()).err().expect("must fail");
+    assert!(err.to_string().contains("disconnected"), "{err}");
+    let names = folders(dir.path());
+    assert_eq!(names.len(), 1, "{names:?}");
+    assert!(names[0].ends_with(".failed"), "{names:?}");
+    let m = Manifest::read(&dir.path().join(&names[0]).join("manifest.json")).unwrap();
+    assert_eq!(m.status, Status::Failed);
+    assert!(m.error.unwrap().contains("disconnected"));
+    assert!(m.frames.len() < 21);
+}
+
+#[test]
+fn nd_stops_from_the_config_are_recorded_for_the_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config(
+        "[bracket]\nstops = [\"1/200\"]\nnd_stops = [{ exposure = \"1/200\", od = 3.0 }]\n",
+    );
+    let (s, truth) = capture(&cfg, dir.path()).unwrap();
+    let nd: Vec<_> = s
+        .manifest
+        .frames
+        .iter()
+        .filter(|f| f.nd_od == 3.0)
+        .collect();
+    assert_eq!(nd.len(), 1);
+    assert!((nd[0].nd_transmission - 1e-3).abs() < 1e-12);
+    assert!((truth.frame(nd[0].seq).unwrap().transmission - 1e-3).abs() < 1e-12);
+    assert_eq!(nd[0].clipped_fraction, 0.0);
+}
+
+#[test]
+fn auto_capture_records_its_decisions() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config("[bracket.auto_limits]\nnd_od = 3.0\n");
+    let opened = open_camera(&cfg).unwrap();
+    let s = run_capture(
+        &cfg,
+        opened,
+        dir.path(),
+        CaptureOptions {
+            auto: true,
+            cancel: None,
+            progress: &mut |_| {},
+        },
+    )
+    .unwrap();
+    let decisions = s.manifest.plan["decisions"].as_array().unwrap();
+    assert!(
+        decisions
+            .iter()
+            .any(|d| d.as_str().unwrap().starts_with("metered")),
+        "{decisions:?}"
+    );
+    assert!(s.manifest.frames.iter().any(|f| f.nd_od == 3.0));
+}
+
+#[test]
+fn cancel_fails_the_capture_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config("");
+    let cancel = std::sync::atomic::AtomicBool::new(true);
+    let opened = open_camera(&cfg).unwrap();
+    let err = run_capture(
+        &cfg,
+        opened,
+        dir.path(),
+        CaptureOptions {
+            auto: false,
+            cancel: Some(&cancel),
+            progress: &mut |_| {},
+        },
+    )
+    .err()
+    .expect("cancelled");
+    assert!(matches!(err, lightprobe::Error::Cancelled));
+    assert!(folders(dir.path()).iter().all(|n| n.ends_with(".failed")));
+}

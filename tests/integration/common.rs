@@ -1,0 +1,69 @@
+//! Helpers shared by the integration tests.
+
+use lightprobe::camera::sim::{SimCamera, SimParams};
+use lightprobe::config::Config;
+use lightprobe::envmap::{Environment, ProceduralSky};
+
+/// A small, fast simulated webcam (320×240, same field of view as the default).
+pub fn small_params() -> SimParams {
+    let mut p = SimParams {
+        width: 320,
+        height: 240,
+        ..SimParams::default()
+    };
+    p.lens.fx = 275.0;
+    p.lens.fy = 275.0;
+    p
+}
+
+/// The built-in sky.
+pub fn sky() -> Environment {
+    Environment::Procedural(ProceduralSky::default())
+}
+
+/// A small simulated camera.
+pub fn small_camera(f: impl FnOnce(&mut SimParams)) -> SimCamera {
+    let mut p = small_params();
+    f(&mut p);
+    SimCamera::new(p, &sky()).expect("valid sim params")
+}
+
+/// The default config with the small simulator, with `extra` TOML merged
+/// over it (tables merge key by key).
+pub fn small_config(extra: &str) -> Config {
+    let mut base: toml::Table = include_str!("../../configs/sim.toml")
+        .parse()
+        .expect("sim.toml parses");
+    let small: toml::Table =
+        "[sim]\nwidth = 320\nheight = 240\n[sim.lens]\nfx = 275.0\nfy = 275.0\n"
+            .parse()
+            .unwrap();
+    merge(&mut base, small);
+    merge(&mut base, extra.parse().expect("test TOML parses"));
+    let text = toml::to_string(&base).expect("serialises");
+    Config::parse(&text, std::path::Path::new("test-config.toml")).expect("test config is valid")
+}
+
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Path of the shared data folder; panics with a pointer to its README if absent.
+pub fn shared_data(rel: &str) -> std::path::PathBuf {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(rel);
+    assert!(
+        p.exists(),
+        "shared test data missing: {} (see ../shared/data/README.md)",
+        p.display()
+    );
+    p
+}

@@ -1,0 +1,9 @@
+//! lightprobe's integration tests: one binary (so OpenCV and wgpu link once).
+//! Each test gets its own temporary folder. Shared real data is read from
+//! `../shared/data` (see its README).
+
+mod bracket;
+mod capture;
+mod cli;
+mod common;
+mod sim_physics;
