@@ -12,8 +12,7 @@ use std::time::{Instant, SystemTime};
 
 use crate::bracket::auto::auto_plan;
 use crate::bracket::{
-    execute_bracket, plan_bracket, ExecOptions, KeptFrame, Linearizer, Plan, Progress,
-    RequestedStop, Roi, SettleCheck,
+    execute_bracket, plan_bracket, ExecOptions, KeptFrame, Linearizer, Plan, Progress, RequestedStop, Roi, SettleCheck,
 };
 use crate::camera::sim::{load_environment, SimCamera, SimTruth};
 use crate::camera::Camera;
@@ -34,6 +33,9 @@ pub struct OpenedCamera {
 /// Opens the camera the config names.
 pub fn open_camera(cfg: &Config) -> Result<OpenedCamera, Error> {
     match cfg.camera.backend {
+        Backend::Sim if cfg.sim.profile == crate::camera::sim::SimProfile::Dslr => {
+            crate::capture_rig::open_hardware(cfg)
+        }
         Backend::Sim => {
             let mut params = cfg.sim.clone();
             if params.environment != "builtin" {
@@ -64,9 +66,8 @@ pub fn profile_linearizer(
     match profile.response.as_deref() {
         None => Ok(None),
         Some("sim") => {
-            let t = truth.ok_or_else(|| {
-                ConfigError::invalid("profile.response", "\"sim\" needs camera.backend = \"sim\"")
-            })?;
+            let t = truth
+                .ok_or_else(|| ConfigError::invalid("profile.response", "\"sim\" needs camera.backend = \"sim\""))?;
             let r = t.sensor.response.clone();
             Ok(Some(Linearizer::from_fn(bits, move |y| r.inverse(y))))
         }
@@ -76,8 +77,7 @@ pub fn profile_linearizer(
 
 /// Reads DESIGN.md's response CSV (`code,r,g,b`, g = ln exposure).
 pub fn read_response_csv(path: &Path, bits: u8) -> Result<Linearizer, Error> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| Error::io("cannot read response", path, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io("cannot read response", path, e))?;
     let n = 1usize << bits;
     let mut table = [vec![f64::NAN; n], vec![f64::NAN; n], vec![f64::NAN; n]];
     for (lineno, line) in text.lines().enumerate() {
@@ -120,8 +120,7 @@ pub fn read_response_csv(path: &Path, bits: u8) -> Result<Linearizer, Error> {
 pub fn requested_stops(cfg: &Config) -> Result<Vec<RequestedStop>, Error> {
     let mut v = Vec::new();
     for (i, s) in cfg.bracket.stops.iter().enumerate() {
-        let exposure = parse_exposure(s)
-            .map_err(|m| ConfigError::invalid(format!("bracket.stops[{i}]"), m))?;
+        let exposure = parse_exposure(s).map_err(|m| ConfigError::invalid(format!("bracket.stops[{i}]"), m))?;
         v.push(RequestedStop { exposure, od: 0.0 });
     }
     for (i, s) in cfg.bracket.nd_stops.iter().enumerate() {
@@ -173,10 +172,7 @@ pub fn run_capture(
     let OpenedCamera { mut camera, truth } = opened;
     std::fs::create_dir_all(out).map_err(|e| Error::io("cannot create output folder", out, e))?;
     let started = SystemTime::now();
-    let stamp: String = iso8601(started)
-        .chars()
-        .filter(|c| c.is_ascii_alphanumeric())
-        .collect();
+    let stamp: String = iso8601(started).chars().filter(|c| c.is_ascii_alphanumeric()).collect();
     let name = unique_name(out, &format!("capture-{stamp}-{}", camera.info().id));
     let staging = out.join(format!(".staging-{name}"));
     let frames_dir = staging.join("frames");
@@ -184,9 +180,10 @@ pub fn run_capture(
 
     let profile = cfg.camera_profile()?;
     let lin = profile_linearizer(&profile, truth.as_ref(), camera.info().bit_depth, cfg)?;
-    let circle = cfg.probe.ball_circle.or(truth
-        .as_ref()
-        .map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]));
+    let circle = cfg
+        .probe
+        .ball_circle
+        .or(truth.as_ref().map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]));
     let roi = circle.map(|[cx, cy, r]| Roi { cx, cy, r });
     let exec = ExecOptions {
         settle_frames: profile.settle_frames,
@@ -280,10 +277,7 @@ fn shoot(
         manifest.warnings.extend(a.warnings);
         a.stops
     } else {
-        decisions.push(format!(
-            "fixed plan from the config: {}",
-            cfg.bracket.stops.join(", ")
-        ));
+        decisions.push(format!("fixed plan from the config: {}", cfg.bracket.stops.join(", ")));
         requested_stops(cfg)?
     };
     let info = camera.info().clone();
@@ -298,28 +292,22 @@ fn shoot(
     if plan.stops.is_empty() {
         return Err(ConfigError::invalid(
             "bracket.stops",
-            format!(
-                "no stop can be shot on this camera: {}",
-                plan.warnings.join("; ")
-            ),
+            format!("no stop can be shot on this camera: {}", plan.warnings.join("; ")),
         )
         .into());
     }
     manifest.warnings.extend(plan.warnings.iter().cloned());
-    manifest.warnings.extend(plan.stops.iter().flat_map(|s| {
-        s.warnings
+    manifest.warnings.extend(
+        plan.stops
             .iter()
-            .map(move |w| format!("{}: {w}", s.label()))
-    }));
+            .flat_map(|s| s.warnings.iter().map(move |w| format!("{}: {w}", s.label()))),
+    );
     manifest.plan = serde_json::to_value(&plan).unwrap_or_default();
     let mut records = Vec::new();
     let mut sink = |k: KeptFrame| -> Result<(), Error> {
         let stop = &plan.stops[k.stop];
         let file = format!("frames/stop{:02}_{:03}.png", k.stop, k.stack_index);
-        write_frame_png(
-            &frames_dir.join(file.trim_start_matches("frames/")),
-            &k.frame,
-        )?;
+        write_frame_png(&frames_dir.join(file.trim_start_matches("frames/")), &k.frame)?;
         records.push(FrameRecord {
             file,
             stop: k.stop,

@@ -26,10 +26,7 @@ pub fn latlong_uv_to_dir(u: f64, v: f64) -> DVec3 {
 
 /// Normalised texture coordinates of texel (i, j)'s centre in a W×H map.
 pub fn texel_center_uv(i: u32, j: u32, width: u32, height: u32) -> (f64, f64) {
-    (
-        (i as f64 + 0.5) / width as f64,
-        (j as f64 + 0.5) / height as f64,
-    )
+    ((i as f64 + 0.5) / width as f64, (j as f64 + 0.5) / height as f64)
 }
 
 /// A lat-long RGB radiance map, row-major from the top (v = 0, +Y).
@@ -74,10 +71,7 @@ impl LatLongMap {
 
     /// Largest finite value in the map.
     pub fn peak(&self) -> f32 {
-        self.data
-            .iter()
-            .flat_map(|p| p.iter().copied())
-            .fold(0.0, f32::max)
+        self.data.iter().flat_map(|p| p.iter().copied()).fold(0.0, f32::max)
     }
 }
 
@@ -154,9 +148,7 @@ impl ProceduralSky {
         let elevation = d.y.clamp(-1.0, 1.0).asin();
         let azimuth = d.x.atan2(-d.z);
         for w in &self.windows {
-            if (w.azimuth.0..=w.azimuth.1).contains(&azimuth)
-                && (w.elevation.0..=w.elevation.1).contains(&elevation)
-            {
+            if (w.azimuth.0..=w.azimuth.1).contains(&azimuth) && (w.elevation.0..=w.elevation.1).contains(&elevation) {
                 return w.radiance;
             }
         }
@@ -207,11 +199,7 @@ impl Environment {
                 data[(j * width + i) as usize] = acc;
             }
         }
-        LatLongMap {
-            width,
-            height,
-            data,
-        }
+        LatLongMap { width, height, data }
     }
 }
 
@@ -248,10 +236,7 @@ mod tests {
     #[test]
     fn procedural_sky_has_known_sun_and_ground() {
         let s = ProceduralSky::default();
-        assert_eq!(
-            s.radiance(DVec3::from_array(s.sun_direction)),
-            s.sun_radiance
-        );
+        assert_eq!(s.radiance(DVec3::from_array(s.sun_direction)), s.sun_radiance);
         assert_eq!(s.radiance(DVec3::new(0.0, -1.0, 0.0)), s.ground);
         assert_eq!(s.radiance(DVec3::Y), s.zenith);
     }

@@ -52,8 +52,7 @@ impl Distortion {
             }
             Distortion::Rational8 { k } => {
                 let [k1, k2, p1, p2, k3, k4, k5, k6] = *k;
-                let radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)))
-                    / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
+                let radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)));
                 tangential(x, y, r2, radial, p1, p2)
             }
             Distortion::Fisheye4 { k } => {
@@ -204,11 +203,7 @@ mod tests {
                 let q = DVec2::new(u, v);
                 let ray = m.unproject(q);
                 let back = m.project(ray).unwrap();
-                assert!(
-                    (back - q).length() < 1e-6,
-                    "{:?}: {q} -> {back}",
-                    m.distortion
-                );
+                assert!((back - q).length() < 1e-6, "{:?}: {q} -> {back}", m.distortion);
             }
         }
     }

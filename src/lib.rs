@@ -33,6 +33,7 @@
 // Validation writes `!(x > lo)` on purpose: NaN must fail it.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod bench;
 pub mod bracket;
 pub mod camera;
 pub mod capture;

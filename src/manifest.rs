@@ -141,25 +141,20 @@ pub struct Manifest {
 impl Manifest {
     /// Writes `manifest.json` atomically.
     pub fn write(&self, dir: &Path) -> Result<(), Error> {
-        let json = serde_json::to_vec_pretty(self)
-            .map_err(|e| Error::bad_input(dir, format!("manifest: {e}")))?;
+        let json = serde_json::to_vec_pretty(self).map_err(|e| Error::bad_input(dir, format!("manifest: {e}")))?;
         crate::io::atomic::write_atomic(&dir.join("manifest.json"), &json)
     }
 
     /// Reads a manifest.
     pub fn read(path: &Path) -> Result<Manifest, Error> {
         let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
-        serde_json::from_slice(&bytes)
-            .map_err(|e| Error::bad_input(path, format!("not a lightprobe manifest: {e}")))
+        serde_json::from_slice(&bytes).map_err(|e| Error::bad_input(path, format!("not a lightprobe manifest: {e}")))
     }
 }
 
 /// Formats a system time as ISO 8601 UTC (`2026-12-13T07:52:24Z`).
 pub fn iso8601(t: SystemTime) -> String {
-    let secs = t
-        .duration_since(UNIX_EPOCH)
-        .unwrap_or(Duration::ZERO)
-        .as_secs() as i64;
+    let secs = t.duration_since(UNIX_EPOCH).unwrap_or(Duration::ZERO).as_secs() as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Civil-from-days (H. Hinnant, "chrono-Compatible Low-Level Date Algorithms").
     let z = days + 719_468;

@@ -23,19 +23,13 @@ impl Rng {
     pub fn new(seed: u64) -> Self {
         let mut x = seed;
         Rng {
-            s: [
-                splitmix(&mut x),
-                splitmix(&mut x),
-                splitmix(&mut x),
-                splitmix(&mut x),
-            ],
+            s: [splitmix(&mut x), splitmix(&mut x), splitmix(&mut x), splitmix(&mut x)],
         }
     }
 
     /// An independent stream for (seed, a, b), e.g. (seed, frame, row).
     pub fn stream(seed: u64, a: u64, b: u64) -> Self {
-        let mut x =
-            seed ^ a.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ b.wrapping_mul(0xABC9_8388_FB8F_AC03);
+        let mut x = seed ^ a.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ b.wrapping_mul(0xABC9_8388_FB8F_AC03);
         Rng::new(splitmix(&mut x))
     }
 
@@ -105,14 +99,8 @@ mod tests {
         let mut r = Rng::new(7);
         for lambda in [0.5, 4.0, 29.0, 31.0, 1000.0] {
             let (m, v) = moments(|| r.poisson(lambda), 200_000);
-            assert!(
-                (m - lambda).abs() < 0.02 * lambda + 0.01,
-                "λ={lambda} mean {m}"
-            );
-            assert!(
-                (v - lambda).abs() < 0.03 * lambda + 0.02,
-                "λ={lambda} var {v}"
-            );
+            assert!((m - lambda).abs() < 0.02 * lambda + 0.01, "λ={lambda} mean {m}");
+            assert!((v - lambda).abs() < 0.03 * lambda + 0.02, "λ={lambda} var {v}");
         }
     }
 
@@ -123,9 +111,6 @@ mod tests {
         assert!(m.abs() < 0.01 && (v - 1.0).abs() < 0.01, "{m} {v}");
         let a: Vec<u64> = (0..4).map(|_| Rng::stream(3, 4, 5).next_u64()).collect();
         assert!(a.iter().all(|&x| x == a[0]));
-        assert_ne!(
-            Rng::stream(3, 4, 5).next_u64(),
-            Rng::stream(3, 4, 6).next_u64()
-        );
+        assert_ne!(Rng::stream(3, 4, 5).next_u64(), Rng::stream(3, 4, 6).next_u64());
     }
 }

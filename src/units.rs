@@ -58,14 +58,8 @@ pub fn parse_exposure(text: &str) -> Result<Duration, String> {
         None => (t, 1.0),
     };
     let secs = if let Some((n, d)) = t.split_once('/') {
-        let n: f64 = n
-            .trim()
-            .parse()
-            .map_err(|_| format!("bad numerator in {text:?}"))?;
-        let d: f64 = d
-            .trim()
-            .parse()
-            .map_err(|_| format!("bad denominator in {text:?}"))?;
+        let n: f64 = n.trim().parse().map_err(|_| format!("bad numerator in {text:?}"))?;
+        let d: f64 = d.trim().parse().map_err(|_| format!("bad denominator in {text:?}"))?;
         n / d
     } else {
         t.parse::<f64>()
@@ -98,16 +92,10 @@ mod tests {
     #[test]
     fn v4l2_units_round_trip() {
         assert_eq!(v4l2_units_from_duration(Duration::from_millis(5)), 50);
-        assert_eq!(
-            v4l2_units_from_duration(Duration::from_secs_f64(1.0 / 30.0)),
-            333
-        );
+        assert_eq!(v4l2_units_from_duration(Duration::from_secs_f64(1.0 / 30.0)), 333);
         assert_eq!(v4l2_units_from_duration(Duration::from_micros(149)), 1);
         assert_eq!(v4l2_units_from_duration(Duration::from_micros(150)), 2);
-        assert_eq!(
-            duration_from_v4l2_units(2047),
-            Duration::from_micros(204_700)
-        );
+        assert_eq!(duration_from_v4l2_units(2047), Duration::from_micros(204_700));
         assert_eq!(duration_from_v4l2_units(-5), Duration::ZERO);
         for u in [1i64, 3, 333, 2047, 10000] {
             assert_eq!(v4l2_units_from_duration(duration_from_v4l2_units(u)), u);
@@ -116,10 +104,7 @@ mod tests {
 
     #[test]
     fn exposure_parse_and_format() {
-        assert_eq!(
-            parse_exposure("1/200").unwrap(),
-            Duration::from_secs_f64(0.005)
-        );
+        assert_eq!(parse_exposure("1/200").unwrap(), Duration::from_secs_f64(0.005));
         assert_eq!(parse_exposure("2 s").unwrap(), Duration::from_secs(2));
         assert_eq!(parse_exposure("500ms").unwrap(), Duration::from_millis(500));
         assert!(parse_exposure("0").is_err());

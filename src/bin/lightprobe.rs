@@ -53,17 +53,33 @@ enum Command {
         #[arg(long)]
         write_profile: Option<PathBuf>,
     },
+    /// Print speed-against-accuracy tables for a stage.
+    Bench {
+        #[command(subcommand)]
+        stage: BenchStage,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchStage {
+    /// Bracket time against the physical minimum, for settle counts 0–6.
+    Bracket {
+        /// Pace the simulator in real time, as a real camera would (slow: ~6 s a row).
+        #[arg(long)]
+        realtime: bool,
+        /// Frame width (height is 3/4 of it).
+        #[arg(long, default_value_t = 1280)]
+        width: u32,
+    },
 }
 
 fn load_config(path: Option<&Path>) -> Result<Config> {
     Ok(match path {
         Some(p) => Config::load(p)?,
-        None => Config::parse(DEFAULT_CONFIG, Path::new("configs/sim.toml (built in)")).map(
-            |mut c| {
-                c.base_dir = PathBuf::from(".");
-                c
-            },
-        )?,
+        None => Config::parse(DEFAULT_CONFIG, Path::new("configs/sim.toml (built in)")).map(|mut c| {
+            c.base_dir = PathBuf::from(".");
+            c
+        })?,
     })
 }
 
@@ -86,11 +102,7 @@ fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool) -> Result<
     let opened = open_camera(&cfg)?;
     let pb = progress_bar();
     let mut on_progress = |p: Progress| match p {
-        Progress::Stop {
-            index,
-            total,
-            label,
-        } => {
+        Progress::Stop { index, total, label } => {
             pb.set_message(format!("stop {}/{total}: {label}", index + 1));
         }
         Progress::Frame => pb.inc(1),
@@ -133,10 +145,7 @@ fn latency(config: Option<PathBuf>, trials: u32, write_profile: Option<PathBuf>)
     let roi = cfg
         .probe
         .ball_circle
-        .or(opened
-            .truth
-            .as_ref()
-            .map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]))
+        .or(opened.truth.as_ref().map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]))
         .map(|[cx, cy, r]| Roi { cx, cy, r });
     let report = measure_latency(opened.camera.as_mut(), roi, trials)?;
     println!(
@@ -162,9 +171,7 @@ fn latency(config: Option<PathBuf>, trials: u32, write_profile: Option<PathBuf>)
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
@@ -176,6 +183,11 @@ fn main() -> ExitCode {
             trials,
             write_profile,
         } => latency(config, trials, write_profile),
+        Command::Bench {
+            stage: BenchStage::Bracket { realtime, width },
+        } => lightprobe::bench::bracket::run(realtime, width, width * 3 / 4)
+            .map(|rows| print!("{}", lightprobe::bench::bracket::table(&rows)))
+            .map_err(Into::into),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -52,9 +52,7 @@ impl Metered {
     fn percentile(&self, p: f64) -> f32 {
         let mut v = self.samples.clone();
         v.sort_by(f32::total_cmp);
-        v.get(((p / 100.0) * v.len() as f64) as usize)
-            .copied()
-            .unwrap_or(0.0)
+        v.get(((p / 100.0) * v.len() as f64) as usize).copied().unwrap_or(0.0)
     }
     fn well(&self, lim: &AutoLimits) -> Vec<bool> {
         let (lo, hi) = (
@@ -65,11 +63,7 @@ impl Metered {
     }
 }
 
-fn meter(
-    cam: &mut dyn Camera,
-    opts: &ExecOptions<'_>,
-    stop: RequestedStop,
-) -> Result<Metered, Error> {
+fn meter(cam: &mut dyn Camera, opts: &ExecOptions<'_>, stop: RequestedStop) -> Result<Metered, Error> {
     let lim = cam.info().limits.clone();
     let k = (stop.exposure.as_secs_f64() / lim.exposure_max.as_secs_f64() - 1e-9)
         .ceil()
@@ -121,14 +115,7 @@ pub fn auto_plan(
     let step = 2f64.powf(lim.step_ev);
     let mut out = AutoOutcome::default();
     let t0 = Duration::from_secs_f64(1.0 / 30.0).clamp(limits.exposure_min, limits.exposure_max);
-    let mut metered = vec![meter(
-        cam,
-        opts,
-        RequestedStop {
-            exposure: t0,
-            od: 0.0,
-        },
-    )?];
+    let mut metered = vec![meter(cam, opts, RequestedStop { exposure: t0, od: 0.0 })?];
     out.decisions
         .push(format!("metered {} over {roi_note}", fmt_exposure(t0)));
     let budget = |m: &[Metered]| m.iter().map(|x| x.stop.exposure.as_secs_f64()).sum::<f64>();
@@ -150,10 +137,8 @@ pub fn auto_plan(
                 od: 0.0,
             }
         } else if let (Some(od), true) = (lim.nd_od, limits.nd_available) {
-            let t = (want / nd_transmission(od)).clamp(
-                limits.exposure_min.as_secs_f64(),
-                limits.exposure_max.as_secs_f64(),
-            );
+            let t = (want / nd_transmission(od))
+                .clamp(limits.exposure_min.as_secs_f64(), limits.exposure_max.as_secs_f64());
             if last.stop.od == od && last.stop.exposure <= limits.exposure_min {
                 out.warnings.push(format!(
                     "{:.3}% of ball samples clip even at the minimum exposure through ND {od}",
@@ -174,11 +159,8 @@ pub fn auto_plan(
             break;
         };
         let m = meter(cam, opts, next)?;
-        out.decisions.push(format!(
-            "{}: {:.3}% clipped",
-            label(&m.stop),
-            m.clipped() * 100.0
-        ));
+        out.decisions
+            .push(format!("{}: {:.3}% clipped", label(&m.stop), m.clipped() * 100.0));
         metered.push(m);
     }
 
@@ -195,9 +177,7 @@ pub fn auto_plan(
         }
         let t = last.stop.exposure.as_secs_f64() * step;
         let max_single = limits.exposure_max.as_secs_f64();
-        if (on_demand && last.stop.exposure >= limits.exposure_max)
-            || budget(&metered) + t > lim.time_budget_s
-        {
+        if (on_demand && last.stop.exposure >= limits.exposure_max) || budget(&metered) + t > lim.time_budget_s {
             out.warnings.push(format!(
                 "the darkest {}% of ball samples stay at code {p:.1}, below the noise floor {:.1}, at {} (limit: {})",
                 lim.dark_percentile,
@@ -241,16 +221,11 @@ fn prune(metered: &mut Vec<Metered>, lim: &AutoLimits, out: &mut AutoOutcome) {
                 .filter(|&s| wells[i][s] && !(0..wells.len()).any(|j| j != i && wells[j][s]))
                 .count()
         };
-        let overlap = |a: usize, b: usize| {
-            (0..n_samples)
-                .filter(|&s| wells[a][s] && wells[b][s])
-                .count()
-        };
+        let overlap = |a: usize, b: usize| (0..n_samples).filter(|&s| wells[a][s] && wells[b][s]).count();
         let over_cap = metered.len() as u32 > lim.max_stops;
         let candidate = (0..metered.len())
             .filter(|&i| {
-                let neighbours_ok =
-                    i == 0 || i + 1 == metered.len() || overlap(i - 1, i + 1) * 100 >= n_samples;
+                let neighbours_ok = i == 0 || i + 1 == metered.len() || overlap(i - 1, i + 1) * 100 >= n_samples;
                 over_cap || (neighbours_ok && unique(i) == 0)
             })
             .min_by_key(|&i| unique(i));

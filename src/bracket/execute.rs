@@ -178,35 +178,17 @@ pub fn execute_bracket(
         if prev.is_none() {
             prev = Some(baseline(&mut ctx, stop, gain, transmission)?);
         }
-        let kept = shoot_streaming(
-            &mut ctx,
-            i,
-            stop,
-            gain,
-            transmission,
-            prev.as_ref(),
-            sink,
-            progress,
-        )?;
+        let kept = shoot_streaming(&mut ctx, i, stop, gain, transmission, prev.as_ref(), sink, progress)?;
         prev = Some(kept);
         ctx.report.physical_min += interval * opts.settle_frames;
     }
-    ctx.report.physical_min += plan
-        .stops
-        .iter()
-        .map(|s| s.exposure * s.frames)
-        .sum::<Duration>();
+    ctx.report.physical_min += plan.stops.iter().map(|s| s.exposure * s.frames).sum::<Duration>();
     ctx.report.wall = start.elapsed();
     Ok(ctx.report)
 }
 
 /// Measures a reference 4× away from the first stop, with a generous settle.
-fn baseline(
-    ctx: &mut Ctx<'_, '_>,
-    first: &Stop,
-    gain: f64,
-    transmission: f64,
-) -> Result<Previous, Error> {
+fn baseline(ctx: &mut Ctx<'_, '_>, first: &Stop, gain: f64, transmission: f64) -> Result<Previous, Error> {
     let lim = ctx.cam.info().limits.clone();
     let up = first.exposure * 4;
     let t = if up <= lim.exposure_max {
@@ -247,11 +229,7 @@ fn shoot_streaming(
         let skip = if attempt == 1 { n } else { (2 * n).max(n + 4) };
         let (frames, stats, s) = ctx.settle_window(skip)?;
         skipped += s;
-        match ctx
-            .opts
-            .check
-            .check(&stats, applied.as_secs_f64(), effective, prev)
-        {
+        match ctx.opts.check.check(&stats, applied.as_secs_f64(), effective, prev) {
             Ok(()) => {
                 let median = stats[stats.len() / 2].mean;
                 let keep = Keep {

@@ -34,11 +34,7 @@ fn level(cam: &mut dyn Camera, roi: Option<Roi>) -> Result<f64, Error> {
 }
 
 /// Measures exposure latency on `cam`.
-pub fn measure_latency(
-    cam: &mut dyn Camera,
-    roi: Option<Roi>,
-    trials: u32,
-) -> Result<LatencyReport, Error> {
+pub fn measure_latency(cam: &mut dyn Camera, roi: Option<Roi>, trials: u32) -> Result<LatencyReport, Error> {
     let lim = cam.info().limits.clone();
     let mut lo = Duration::from_millis(5).clamp(lim.exposure_min, lim.exposure_max);
     let mut levels = (0.0, 0.0);
@@ -93,7 +89,9 @@ pub fn measure_latency(
             if stale >= MAX_WAIT {
                 return Err(Error::NotSettled {
                     stop: fmt_exposure(target),
-                    detail: format!("brightness did not change within {MAX_WAIT} frames: the exposure control may be stuck"),
+                    detail: format!(
+                        "brightness did not change within {MAX_WAIT} frames: the exposure control may be stuck"
+                    ),
                 });
             }
         }

@@ -81,9 +81,7 @@ fn quantize(t: Duration, step: Duration) -> Duration {
     if step.is_zero() {
         return t;
     }
-    let n = (t.as_nanos() as f64 / step.as_nanos() as f64)
-        .round()
-        .max(1.0);
+    let n = (t.as_nanos() as f64 / step.as_nanos() as f64).round().max(1.0);
     Duration::from_nanos((n * step.as_nanos() as f64) as u64)
 }
 
@@ -182,8 +180,7 @@ pub fn plan_bracket(
         plan.stops.push(stop);
     }
     plan.stops.sort_by(|a, b| {
-        (a.effective_exposure_s() * a.frames as f64)
-            .total_cmp(&(b.effective_exposure_s() * b.frames as f64))
+        (a.effective_exposure_s() * a.frames as f64).total_cmp(&(b.effective_exposure_s() * b.frames as f64))
     });
     plan
 }
@@ -206,9 +203,7 @@ mod tests {
     }
 
     fn req(ts: &[Duration]) -> Vec<RequestedStop> {
-        ts.iter()
-            .map(|&exposure| RequestedStop { exposure, od: 0.0 })
-            .collect()
+        ts.iter().map(|&exposure| RequestedStop { exposure, od: 0.0 }).collect()
     }
 
     #[test]
@@ -242,11 +237,7 @@ mod tests {
         assert!(p.stops.iter().all(|s| s.frames == 1 && !s.stacked));
         // 1 s and 2 s both clamp to 1 s: one is dropped as a duplicate.
         assert_eq!(p.stops.len(), 5);
-        assert!(
-            p.warnings.iter().any(|w| w.contains("same as")),
-            "{:?}",
-            p.warnings
-        );
+        assert!(p.warnings.iter().any(|w| w.contains("same as")), "{:?}", p.warnings);
     }
 
     #[test]

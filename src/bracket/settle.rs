@@ -7,10 +7,11 @@
 //!    window's median. The tolerance is 3% (plus one code) normally; when the
 //!    exposure is shorter than one flicker period of the configured mains
 //!    (1/(2f)), frames legitimately differ, and the tolerance widens to 40%.
-//! 2. **Moved:** compared with the previous stop, the window's mean moved in
-//!    the expected direction by at least 2% of full scale — unless the move
-//!    is unobservable (brighter from above 85% of full scale, darker from
-//!    below 10%).
+//! 2. **Moved:** compared with the previous stop (exposure ratio r), the
+//!    window's mean moved in the expected direction by at least
+//!    max(1, 2%·min(|r − 1|, 1)) of full scale — unless the move is
+//!    unobservable (brighter from above 85% of full scale, darker from below
+//!    10%).
 //! 3. **Ratio** (when the profile has a response curve): the median per-pixel
 //!    ratio of linearised values, over pixels well exposed (25–90% of full
 //!    scale) in both, is within
@@ -73,19 +74,10 @@ pub fn frame_stats(frame: &Frame, roi: Option<Roi>, clip: f64, dark: f64) -> Fra
 }
 
 /// [`frame_stats`] keeping every `stride`-th pixel in `samples`.
-pub fn frame_stats_strided(
-    frame: &Frame,
-    roi: Option<Roi>,
-    clip: f64,
-    dark: f64,
-    stride: u32,
-) -> FrameStats {
+pub fn frame_stats_strided(frame: &Frame, roi: Option<Roi>, clip: f64, dark: f64, stride: u32) -> FrameStats {
     let stride = stride.max(1);
     let max = frame.max_code();
-    let (clip_code, dark_code) = (
-        (clip * max as f64).round() as u16,
-        (dark * max as f64).round() as u16,
-    );
+    let (clip_code, dark_code) = ((clip * max as f64).round() as u16, (dark * max as f64).round() as u16);
     let (mut x0, mut x1, mut y0, mut y1) = (0u32, frame.width, 0u32, frame.height);
     if let Some(r) = roi {
         x0 = (r.cx - r.r).floor().max(0.0) as u32;
@@ -175,7 +167,7 @@ impl SettleCheck<'_> {
         let ratio = effective_s / prev.effective_s;
         let mean_now = means.iter().sum::<f64>() / means.len().max(1) as f64;
         let full = window[0].max_code as f64;
-        if (ratio - 1.0).abs() > 0.2 {
+        if (ratio - 1.0).abs() > 0.05 {
             let moved = mean_now - prev.stats.mean;
             let up = ratio > 1.0;
             // Near full scale a brighter exposure cannot raise the mean much,
@@ -185,7 +177,10 @@ impl SettleCheck<'_> {
             } else {
                 prev.stats.mean > 0.10 * full
             };
-            let min_step = (0.02 * full).max(2.0);
+            // A change by a factor r moves a mid-grey mean by well over
+            // 2%·|r − 1| of full scale under any usual tone curve; frame means
+            // over thousands of samples are far more precise than that.
+            let min_step = (0.02 * full * (ratio - 1.0).abs().min(1.0)).max(1.0);
             if observable && ((up && moved < min_step) || (!up && -moved < min_step)) {
                 return Err(format!(
                     "brightness went from {:.1} to {mean_now:.1} but the exposure changed {ratio:.2}×: the new exposure has not arrived, or the control is stuck",
@@ -194,9 +189,7 @@ impl SettleCheck<'_> {
             }
         }
         if let Some(lin) = self.linearizer {
-            if let Some(measured) =
-                pixel_ratio(lin, &prev.stats, window.last().unwrap_or(&window[0]))
-            {
+            if let Some(measured) = pixel_ratio(lin, &prev.stats, window.last().unwrap_or(&window[0])) {
                 let tol = if flicker { 0.40 } else { 0.15 };
                 if (measured / ratio - 1.0).abs() > tol {
                     return Err(format!(
@@ -219,10 +212,7 @@ pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats) -> Option<f
     if a.samples.len() != b.samples.len() {
         return None;
     }
-    let (lo, hi) = (
-        (0.25 * a.max_code as f64) as u16,
-        (0.90 * a.max_code as f64) as u16,
-    );
+    let (lo, hi) = ((0.25 * a.max_code as f64) as u16, (0.90 * a.max_code as f64) as u16);
     let ratios: Vec<f64> = a
         .samples
         .iter()
@@ -289,30 +279,18 @@ mod tests {
             effective_s: 0.005,
         };
         let e = c
-            .check(
-                &[stats(60.0), stats(60.0), stats(60.0)],
-                0.01,
-                0.01,
-                Some(&prev),
-            )
+            .check(&[stats(60.0), stats(60.0), stats(60.0)], 0.01, 0.01, Some(&prev))
             .unwrap_err();
         assert!(e.contains("stuck"), "{e}");
         assert!(c
-            .check(
-                &[stats(90.0), stats(90.0), stats(90.0)],
-                0.01,
-                0.01,
-                Some(&prev)
-            )
+            .check(&[stats(90.0), stats(90.0), stats(90.0)], 0.01, 0.01, Some(&prev))
             .is_ok());
         // Both saturated: direction unobservable, accepted.
         let prev = Previous {
             stats: stats(254.0),
             effective_s: 0.5,
         };
-        assert!(c
-            .check(&vec![stats(254.0); 3], 1.0, 1.0, Some(&prev))
-            .is_ok());
+        assert!(c.check(&vec![stats(254.0); 3], 1.0, 1.0, Some(&prev)).is_ok());
     }
 
     #[test]
@@ -327,12 +305,8 @@ mod tests {
             stats: stats(100.0),
             effective_s: 0.01,
         };
-        assert!(c
-            .check(&vec![stats(200.0); 3], 0.04, 0.04, Some(&prev))
-            .is_ok());
-        let e = c
-            .check(&vec![stats(200.0); 3], 0.02, 0.02, Some(&prev))
-            .unwrap_err();
+        assert!(c.check(&vec![stats(200.0); 3], 0.04, 0.04, Some(&prev)).is_ok());
+        let e = c.check(&vec![stats(200.0); 3], 0.02, 0.02, Some(&prev)).unwrap_err();
         assert!(e.contains("ratio"), "{e}");
     }
 }

@@ -43,11 +43,7 @@ pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
     let u = i32::from(u) - 128;
     let v = i32::from(v) - 128;
     let fin = |x: i32| ((x + (1 << 15)) >> 16).clamp(0, 255) as u8;
-    [
-        fin(y + C_RV * v),
-        fin(y - C_GU * u - C_GV * v),
-        fin(y + C_BU * u),
-    ]
+    [fin(y + C_RV * v), fin(y - C_GU * u - C_GV * v), fin(y + C_BU * u)]
 }
 
 /// Number of RGB samples for a `width × height` frame, or `BadData`.
@@ -74,13 +70,7 @@ fn bad(camera: &str, detail: String) -> CameraError {
 /// (`2 * width`). Errors: odd or zero width, a stride shorter than a row, or a
 /// buffer shorter than `stride * (height − 1) + 2 * width` (a truncated frame,
 /// typically USB bandwidth trouble).
-pub fn yuyv_to_rgb(
-    camera: &str,
-    data: &[u8],
-    width: u32,
-    height: u32,
-    stride: usize,
-) -> Result<Vec<u16>, CameraError> {
+pub fn yuyv_to_rgb(camera: &str, data: &[u8], width: u32, height: u32, stride: usize) -> Result<Vec<u16>, CameraError> {
     let n = sample_count(camera, width, height)?;
     if !width.is_multiple_of(2) {
         return Err(bad(
@@ -126,12 +116,7 @@ pub fn yuyv_to_rgb(
 /// Inserts the standard Huffman tables when the frame has none (see the
 /// module docs). A buffer that is not a JPEG, a corrupt one, or one of the
 /// wrong size is `BadData`.
-pub fn mjpeg_to_rgb(
-    camera: &str,
-    data: &[u8],
-    width: u32,
-    height: u32,
-) -> Result<Vec<u16>, CameraError> {
+pub fn mjpeg_to_rgb(camera: &str, data: &[u8], width: u32, height: u32) -> Result<Vec<u16>, CameraError> {
     let n = sample_count(camera, width, height)?;
     if data.len() < 4 || data[0] != 0xFF || data[1] != 0xD8 {
         return Err(bad(
@@ -145,21 +130,9 @@ pub fn mjpeg_to_rgb(
     let jpeg = with_default_huffman_tables(data);
     // A decoder bug must not take the capture thread down: treat a panic in
     // the decoder as a corrupt frame.
-    let decoded = std::panic::catch_unwind(|| {
-        image::load_from_memory_with_format(&jpeg, image::ImageFormat::Jpeg)
-    })
-    .map_err(|_| {
-        bad(
-            camera,
-            "corrupt MJPEG frame: the JPEG decoder panicked".into(),
-        )
-    })?
-    .map_err(|e| {
-        bad(
-            camera,
-            format!("corrupt MJPEG frame ({} bytes): {e}", data.len()),
-        )
-    })?;
+    let decoded = std::panic::catch_unwind(|| image::load_from_memory_with_format(&jpeg, image::ImageFormat::Jpeg))
+        .map_err(|_| bad(camera, "corrupt MJPEG frame: the JPEG decoder panicked".into()))?
+        .map_err(|e| bad(camera, format!("corrupt MJPEG frame ({} bytes): {e}", data.len())))?;
     let rgb = decoded.to_rgb8();
     if rgb.width() != width || rgb.height() != height {
         return Err(bad(
@@ -284,10 +257,7 @@ mod tests {
         // so both pixels of the pair are neutral). Stride 6 = 4 + 2 padding bytes.
         let data = [235, 128, 235, 128, 9, 9, 16, 128, 126, 128];
         let rgb = yuyv_to_rgb("t", &data, 2, 2, 6).unwrap();
-        assert_eq!(
-            rgb,
-            vec![255, 255, 255, 255, 255, 255, 0, 0, 0, 128, 128, 128]
-        );
+        assert_eq!(rgb, vec![255, 255, 255, 255, 255, 255, 0, 0, 0, 128, 128, 128]);
         // Chroma order: Y0 U Y1 V; U = 150, V = 80 → the colour above.
         let rgb = yuyv_to_rgb("t", &[100, 150, 100, 80], 2, 1, 0).unwrap();
         assert_eq!(rgb, vec![21, 128, 142, 21, 128, 142]);
@@ -311,9 +281,7 @@ mod tests {
     }
 
     fn encode_jpeg(w: u32, h: u32) -> (Vec<u8>, image::RgbImage) {
-        let img = image::RgbImage::from_fn(w, h, |x, y| {
-            image::Rgb([(x * 255 / w) as u8, (y * 255 / h) as u8, 90])
-        });
+        let img = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 255 / w) as u8, (y * 255 / h) as u8, 90]));
         let mut buf = Vec::new();
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 95)
             .encode_image(&img)
@@ -354,10 +322,7 @@ mod tests {
     #[test]
     fn mjpeg_without_huffman_tables_gets_the_standard_ones() {
         let (jpeg, _) = encode_jpeg(16, 16);
-        assert!(matches!(
-            with_default_huffman_tables(&jpeg),
-            Cow::Borrowed(_)
-        ));
+        assert!(matches!(with_default_huffman_tables(&jpeg), Cow::Borrowed(_)));
         let stripped = strip_dht(&jpeg);
         assert!(stripped.len() < jpeg.len() - 400);
         // Without the fix-up the decoder cannot read it ...

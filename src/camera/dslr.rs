@@ -62,9 +62,8 @@ pub enum DslrMode {
     Body,
 }
 
-/// Optional filter changer: fits optical density `od`, returns the
-/// transmission now in the light path.
-pub type NdChanger = Box<dyn FnMut(f64) -> Result<f64, CameraError> + Send>;
+/// The filter changer type, shared by every backend (see [`super::NdChanger`]).
+pub use super::NdChanger;
 
 /// Configuration of a [`DslrCamera`].
 #[derive(Clone, Debug, PartialEq)]
@@ -187,8 +186,7 @@ impl DslrCamera {
         cam.seen = cam.list()?.into_iter().collect();
         let start = Instant::now();
         let mut quiet_since = Instant::now();
-        while quiet_since.elapsed() < cam.cfg.arm_quiet && start.elapsed() < cam.cfg.arm_quiet * 10
-        {
+        while quiet_since.elapsed() < cam.cfg.arm_quiet && start.elapsed() < cam.cfg.arm_quiet * 10 {
             std::thread::sleep(cam.cfg.poll_interval.min(cam.cfg.arm_quiet));
             if cam.absorb_strays("while arming (a shot fired by the port's open glitch?)")? > 0 {
                 quiet_since = Instant::now();
@@ -220,8 +218,8 @@ impl DslrCamera {
     /// All names in the watch folder.
     fn list(&self) -> Result<Vec<OsString>, CameraError> {
         let dir = &self.cfg.watch_dir;
-        let rd = std::fs::read_dir(dir)
-            .map_err(|e| self.dir_error(format!("read watch folder {}", dir.display()), e))?;
+        let rd =
+            std::fs::read_dir(dir).map_err(|e| self.dir_error(format!("read watch folder {}", dir.display()), e))?;
         Ok(rd.filter_map(|e| e.ok()).map(|e| e.file_name()).collect())
     }
 
@@ -288,11 +286,7 @@ impl DslrCamera {
             }
             if start.elapsed() >= limit {
                 return Err(CameraError::Timeout {
-                    camera: format!(
-                        "{} (no new file in {})",
-                        self.cfg.id,
-                        self.cfg.watch_dir.display()
-                    ),
+                    camera: format!("{} (no new file in {})", self.cfg.id, self.cfg.watch_dir.display()),
                     waited: limit,
                 });
             }
@@ -306,36 +300,24 @@ impl DslrCamera {
             camera: self.cfg.id.clone(),
             detail,
         };
-        let bytes = std::fs::read(path)
-            .map_err(|e| self.dir_error(format!("read frame {}", path.display()), e))?;
+        let bytes = std::fs::read(path).map_err(|e| self.dir_error(format!("read frame {}", path.display()), e))?;
         let img = image::load_from_memory(&bytes).map_err(|e| {
             bad(format!(
                 "{}: cannot decode as JPEG/PNG ({e}); the file is corrupt or was not written atomically",
                 path.display()
             ))
         })?;
-        let reported = crate::io::exif::read_exposure_from_bytes(&bytes, path)
-            .map_err(|e| bad(e.to_string()))?;
+        let reported = crate::io::exif::read_exposure_from_bytes(&bytes, path).map_err(|e| bad(e.to_string()))?;
         let color = img.color();
         let bits = u32::from(color.bytes_per_pixel()) * 8 / u32::from(color.channel_count().max(1));
         let (width, height) = (img.width(), img.height());
         let (bit_depth, pixels) = if bits > 8 {
             (16u8, img.into_rgb16().into_raw())
         } else {
-            (
-                8u8,
-                img.into_rgb8()
-                    .into_raw()
-                    .into_iter()
-                    .map(u16::from)
-                    .collect(),
-            )
+            (8u8, img.into_rgb8().into_raw().into_iter().map(u16::from).collect())
         };
         let first = self.info.width == 0;
-        if !first
-            && (self.info.width, self.info.height, self.info.bit_depth)
-                != (width, height, bit_depth)
-        {
+        if !first && (self.info.width, self.info.height, self.info.bit_depth) != (width, height, bit_depth) {
             warn!(camera = %self.cfg.id, file = %path.display(), width, height, bit_depth, "frame format changed");
         }
         (self.info.width, self.info.height, self.info.bit_depth) = (width, height, bit_depth);
@@ -443,78 +425,5 @@ impl Camera for DslrCamera {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::shutter::sim as shsim;
-
-    fn shutter() -> Box<dyn Shutter> {
-        let wiring = crate::shutter::Wiring::default();
-        let port = shsim::SimPortConfig::new(shsim::SimDevice::for_wiring(&wiring));
-        let timing = crate::shutter::ShutterTiming::default();
-        let (s, _) =
-            shsim::sim_shutter(wiring, timing, port, Box::new(|_| Ok(()))).expect("shutter");
-        Box::new(s)
-    }
-
-    fn camera(dir: &Path, mode: DslrMode) -> DslrCamera {
-        let mut cfg = DslrConfig::new(dir, mode);
-        cfg.arm_quiet = Duration::ZERO;
-        DslrCamera::new(shutter(), cfg).expect("arm")
-    }
-
-    #[test]
-    fn names_filtered() {
-        assert!(
-            is_temp_name(".IMG_0001.JPG.tmp-1-2")
-                && is_temp_name("a.jpg.part")
-                && is_temp_name("x.TMP")
-        );
-        assert!(!is_temp_name("IMG_0001.JPG"));
-        assert!(
-            is_image_name("IMG_0001.JPG")
-                && is_image_name("a.png")
-                && !is_image_name("IMG_0001.CR2")
-        );
-    }
-
-    #[test]
-    fn bulb_quantised_and_limited_body_passes_through() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let mut cam = camera(dir.path(), DslrMode::Bulb);
-        assert!(cam.info().on_demand);
-        assert_eq!(
-            cam.set_exposure(Duration::from_micros(123_456))
-                .expect("bulb"),
-            Duration::from_millis(123)
-        );
-        let e = cam
-            .set_exposure(Duration::from_millis(5))
-            .expect_err("below bulb_min");
-        assert!(matches!(e, CameraError::ControlOutOfRange { .. }), "{e}");
-        assert_eq!(cam.drain().expect("drain"), 0);
-        assert!(matches!(
-            cam.set_nd(1.0),
-            Err(CameraError::Unsupported { .. })
-        ));
-        let mut cam =
-            camera(dir.path(), DslrMode::Body).with_nd_changer(Box::new(|od| Ok(10f64.powf(-od))));
-        assert_eq!(
-            cam.set_exposure(Duration::from_millis(5)).expect("body"),
-            Duration::from_millis(5)
-        );
-        assert!(cam.set_exposure(Duration::from_secs(31)).is_err());
-        assert!((cam.set_nd(2.0).expect("nd") - 0.01).abs() < 1e-12);
-        assert!(cam.info().limits.nd_available);
-    }
-
-    #[test]
-    fn missing_watch_folder_is_an_error() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let cfg = DslrConfig::new(dir.path().join("nope"), DslrMode::Body);
-        let e = DslrCamera::new(shutter(), cfg)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
-        assert!(e.contains("nope"), "{e}");
-    }
-}
+#[path = "dslr_tests.rs"]
+mod tests;

@@ -21,6 +21,12 @@ pub mod dslr;
 pub mod sim;
 pub mod v4l2;
 
+/// A filter changer (a filter wheel, or a prompt to the operator; configured
+/// from the `[filter]` config section): fits a neutral-density filter of
+/// optical density `od` (0 = remove), returns the transmission now in the
+/// light path. Backends without an ND control use it for [`Camera::set_nd`].
+pub type NdChanger = Box<dyn FnMut(f64) -> Result<f64, CameraError> + Send>;
+
 /// What a camera can do, read once when it is opened.
 ///
 /// UVC caches its exposure range at probe time (`uvc_ctrl_populate_cache`), so

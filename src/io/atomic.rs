@@ -97,9 +97,6 @@ mod tests {
     #[test]
     fn missing_folder_is_a_clear_error() {
         let err = write_atomic(Path::new("/nonexistent-dir-xyz/a.txt"), b"x").unwrap_err();
-        assert!(
-            err.to_string().contains("/nonexistent-dir-xyz/a.txt"),
-            "{err}"
-        );
+        assert!(err.to_string().contains("/nonexistent-dir-xyz/a.txt"), "{err}");
     }
 }

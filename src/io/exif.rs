@@ -72,10 +72,7 @@ pub fn exposure_rational(d: Duration) -> (u32, u32) {
     let g = gcd(us, 1_000_000);
     match u32::try_from(us / g) {
         Ok(num) => (num, (1_000_000 / g) as u32),
-        Err(_) => (
-            u32::try_from((us + 500_000) / 1_000_000).unwrap_or(u32::MAX),
-            1,
-        ),
+        Err(_) => (u32::try_from((us + 500_000) / 1_000_000).unwrap_or(u32::MAX), 1),
     }
 }
 
@@ -86,9 +83,7 @@ pub fn rational_duration(num: u32, denom: u32) -> Option<Duration> {
         return None;
     }
     let nanos = u128::from(num) * 1_000_000_000 / u128::from(denom);
-    Some(Duration::from_nanos(
-        u64::try_from(nanos).unwrap_or(u64::MAX),
-    ))
+    Some(Duration::from_nanos(u64::try_from(nanos).unwrap_or(u64::MAX)))
 }
 
 fn gcd(mut a: u128, mut b: u128) -> u128 {
@@ -183,10 +178,7 @@ pub fn build_exif(rec: &ExifRecord) -> Vec<u8> {
     if let Some(f) = rec.f_number {
         let hundredths = (f.max(0.0) * 100.0).round().min(u32::MAX as f64) as u128;
         let g = gcd(hundredths, 100).max(1);
-        exif.push(rational(
-            0x829D,
-            ((hundredths / g) as u32, (100 / g) as u32),
-        ));
+        exif.push(rational(0x829D, ((hundredths / g) as u32, (100 / g) as u32)));
     }
     if let Some(iso) = rec.iso {
         let v = iso.min(u16::MAX as u32) as u16;
@@ -216,10 +208,7 @@ pub fn build_exif(rec: &ExifRecord) -> Vec<u8> {
             count: 1,
             data: exif_at.to_le_bytes().to_vec(),
         };
-        ifd(
-            vec![ascii(0x010F, &rec.make), ascii(0x0110, &rec.model), pointer],
-            8,
-        )
+        ifd(vec![ascii(0x010F, &rec.make), ascii(0x0110, &rec.model), pointer], 8)
     };
     let exif_at = 8 + ifd0(0).len();
     let mut out = b"II\x2a\x00\x08\x00\x00\x00".to_vec();
@@ -235,12 +224,8 @@ pub fn embed_in_jpeg(jpeg: &[u8], tiff: &[u8]) -> Result<Vec<u8>, Error> {
         return Err(Error::bad_input("<jpeg>", "not a JPEG (no SOI marker)"));
     }
     let len = 2 + 6 + tiff.len();
-    let seg_len = u16::try_from(len).map_err(|_| {
-        Error::bad_input(
-            "<jpeg>",
-            format!("EXIF blob of {len} bytes exceeds one APP1 segment"),
-        )
-    })?;
+    let seg_len = u16::try_from(len)
+        .map_err(|_| Error::bad_input("<jpeg>", format!("EXIF blob of {len} bytes exceeds one APP1 segment")))?;
     let mut out = Vec::with_capacity(jpeg.len() + len + 2);
     out.extend_from_slice(&[0xFF, 0xD8, 0xFF, 0xE1]);
     out.extend_from_slice(&seg_len.to_be_bytes());
@@ -275,10 +260,7 @@ pub fn encode_png_with_exif(
 ) -> Result<Vec<u8>, Error> {
     let bad = |d: String| Error::bad_input("<png>", d);
     if rgb.len() != 3 * width as usize * height as usize {
-        return Err(bad(format!(
-            "{} samples for a {width}×{height} RGB image",
-            rgb.len()
-        )));
+        return Err(bad(format!("{} samples for a {width}×{height} RGB image", rgb.len())));
     }
     let data: Vec<u8> = match bit_depth {
         8 => rgb.iter().map(|&v| v.min(255) as u8).collect(),
@@ -293,9 +275,7 @@ pub fn encode_png_with_exif(
     } else {
         png::BitDepth::Sixteen
     });
-    let mut w = enc
-        .write_header()
-        .map_err(|e| bad(format!("PNG encoder: {e}")))?;
+    let mut w = enc.write_header().map_err(|e| bad(format!("PNG encoder: {e}")))?;
     w.write_chunk(png::chunk::eXIf, tiff)
         .map_err(|e| bad(format!("PNG encoder: {e}")))?;
     w.write_image_data(&data)
@@ -318,11 +298,9 @@ pub fn read_exposure_from_bytes(bytes: &[u8], path: &Path) -> Result<ReportedExp
         .read_from_container(&mut std::io::Cursor::new(bytes))
         .map_err(|e| {
             let detail = match e {
-                exif::Error::NotFound(_) => {
-                    "has no EXIF metadata, so its exposure is unknown; make the tether/upload \
+                exif::Error::NotFound(_) => "has no EXIF metadata, so its exposure is unknown; make the tether/upload \
                      software keep metadata"
-                        .to_string()
-                }
+                    .to_string(),
                 exif::Error::Io(e) => format!("truncated or unreadable EXIF ({e})"),
                 e => format!("corrupt EXIF ({e})"),
             };
@@ -332,18 +310,11 @@ pub fn read_exposure_from_bytes(bytes: &[u8], path: &Path) -> Result<ReportedExp
         Some(Value::Rational(v)) => v.first().copied(),
         _ => None,
     };
-    let t = rational(Tag::ExposureTime).ok_or_else(|| {
-        Error::bad_input(
-            path,
-            "EXIF has no ExposureTime (RATIONAL); cannot tell the exposure",
-        )
-    })?;
-    let exposure = rational_duration(t.num, t.denom).ok_or_else(|| {
-        Error::bad_input(path, format!("EXIF ExposureTime {}/0 is invalid", t.num))
-    })?;
-    let f_number = rational(Tag::FNumber)
-        .filter(|r| r.denom != 0)
-        .map(|r| r.to_f64());
+    let t = rational(Tag::ExposureTime)
+        .ok_or_else(|| Error::bad_input(path, "EXIF has no ExposureTime (RATIONAL); cannot tell the exposure"))?;
+    let exposure = rational_duration(t.num, t.denom)
+        .ok_or_else(|| Error::bad_input(path, format!("EXIF ExposureTime {}/0 is invalid", t.num)))?;
+    let f_number = rational(Tag::FNumber).filter(|r| r.denom != 0).map(|r| r.to_f64());
     let iso = parsed
         .get_field(Tag::PhotographicSensitivity, In::PRIMARY)
         .and_then(|f| f.value.get_uint(0));
@@ -355,125 +326,5 @@ pub fn read_exposure_from_bytes(bytes: &[u8], path: &Path) -> Result<ReportedExp
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn record(exposure: Duration) -> ExifRecord {
-        let (dt, ss) =
-            exif_datetime(SystemTime::UNIX_EPOCH + Duration::from_millis(1_700_000_000_123));
-        ExifRecord {
-            make: "lightprobe".into(),
-            model: "sim".into(),
-            exposure,
-            f_number: Some(5.6),
-            iso: Some(100),
-            date_time_original: Some(dt),
-            sub_sec: Some(ss),
-        }
-    }
-
-    #[test]
-    fn rationals_read_like_a_photographer() {
-        assert_eq!(exposure_rational(Duration::from_millis(5)), (1, 200));
-        assert_eq!(exposure_rational(Duration::from_secs(2)), (2, 1));
-        assert_eq!(
-            exposure_rational(Duration::from_secs_f64(1.0 / 30.0)),
-            (1, 30)
-        );
-        assert_eq!(exposure_rational(Duration::from_micros(125)), (1, 8000));
-        assert_eq!(exposure_rational(Duration::from_millis(300)), (3, 10));
-        assert_eq!(
-            exposure_rational(Duration::from_micros(1_234_567)),
-            (1_234_567, 1_000_000)
-        );
-        assert_eq!(
-            exif_datetime(SystemTime::UNIX_EPOCH + Duration::from_secs(951_782_400)).0,
-            "2000:02:29 00:00:00"
-        );
-    }
-
-    fn image_bytes(jpeg: bool, rec: &ExifRecord) -> Vec<u8> {
-        let tiff = build_exif(rec);
-        let rgb: Vec<u16> = (0..3 * 4 * 2).map(|i| (i * 10) as u16).collect();
-        if !jpeg {
-            return encode_png_with_exif(4, 2, 8, &rgb, &tiff).expect("png");
-        }
-        let px: Vec<u8> = rgb.iter().map(|&v| v as u8).collect();
-        let mut out = Vec::new();
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
-            .encode(&px, 4, 2, image::ExtendedColorType::Rgb8)
-            .expect("jpeg");
-        embed_in_jpeg(&out, &tiff).expect("embed")
-    }
-
-    #[test]
-    fn round_trip_jpeg_and_png() {
-        for jpeg in [false, true] {
-            for exposure in [
-                Duration::from_millis(5),
-                Duration::from_secs(2),
-                Duration::from_micros(71_234),
-            ] {
-                let bytes = image_bytes(jpeg, &record(exposure));
-                let r = read_exposure_from_bytes(&bytes, Path::new("x")).expect("read");
-                assert_eq!(r.exposure, exposure, "jpeg={jpeg}");
-                assert_eq!(r.f_number, Some(5.6));
-                assert_eq!(r.iso, Some(100));
-                // The image still decodes.
-                let img = image::load_from_memory(&bytes).expect("decodes");
-                assert_eq!((img.width(), img.height()), (4, 2));
-            }
-        }
-        let exif = exif::Reader::new()
-            .read_from_container(&mut std::io::Cursor::new(image_bytes(
-                true,
-                &record(Duration::from_millis(5)),
-            )))
-            .expect("parse");
-        let dt = exif
-            .get_field(exif::Tag::DateTimeOriginal, exif::In::PRIMARY)
-            .expect("date");
-        assert_eq!(dt.display_value().to_string(), "2023-11-14 22:13:20");
-    }
-
-    #[test]
-    fn missing_exif_and_missing_exposure_are_clear_errors() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let p = dir.path().join("plain.png");
-        let img = image::RgbImage::new(2, 2);
-        img.save(&p).expect("save");
-        let e = read_exposure(&p).expect_err("no exif").to_string();
-        assert!(e.contains("plain.png") && e.contains("no EXIF"), "{e}");
-        // EXIF present but without ExposureTime: hand-built IFD0 only.
-        let tiff = [
-            &b"II\x2a\x00\x08\x00\x00\x00"[..],
-            &ifd(vec![ascii(0x010F, "x")], 8),
-        ]
-        .concat();
-        let bytes = encode_png_with_exif(1, 1, 8, &[0, 0, 0], &tiff).expect("png");
-        let e = read_exposure_from_bytes(&bytes, Path::new("noexp.png")).expect_err("no exposure");
-        assert!(
-            e.to_string().contains("noexp.png") && e.to_string().contains("ExposureTime"),
-            "{e}"
-        );
-    }
-
-    #[test]
-    fn truncated_files_are_errors_not_panics() {
-        let tiff = build_exif(&record(Duration::from_millis(5)));
-        assert!(embed_in_jpeg(&[0xFF, 0xD8, 0xFF, 0xE1, 0, 0, 1, 2], &tiff).is_ok());
-        assert!(embed_in_jpeg(b"GIF89a", &tiff).is_err());
-        for jpeg in [false, true] {
-            let bytes = image_bytes(jpeg, &record(Duration::from_millis(5)));
-            for cut in [0, 3, 10, 30, 60, 100] {
-                let r =
-                    read_exposure_from_bytes(&bytes[..cut.min(bytes.len())], Path::new("cut.img"));
-                if let Err(e) = r {
-                    assert!(e.to_string().contains("cut.img"), "{e}");
-                } else {
-                    assert!(cut > 60, "jpeg={jpeg} cut={cut} read EXIF from a stub");
-                }
-            }
-        }
-    }
-}
+#[path = "exif_tests.rs"]
+mod tests;

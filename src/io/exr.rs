@@ -27,10 +27,7 @@ pub fn read_latlong(path: &Path) -> Result<LatLongMap, Error> {
     .map_err(|e| exr_error(path, compression, e))?;
     let size = image.layer_data.size;
     let (_, data) = image.layer_data.channel_data.pixels;
-    if let Some(bad) = data
-        .iter()
-        .position(|p| p.iter().any(|v| !v.is_finite() || *v < 0.0))
-    {
+    if let Some(bad) = data.iter().position(|p| p.iter().any(|v| !v.is_finite() || *v < 0.0)) {
         return Err(Error::bad_input(
             path,
             format!(
@@ -76,10 +73,7 @@ mod tests {
         let m = read_latlong(&p).unwrap();
         assert_eq!((m.width, m.height), (1024, 512));
         let peak = m.peak();
-        assert!(
-            (40.0..70.0).contains(&peak),
-            "courtyard peaks near 55, got {peak}"
-        );
+        assert!((40.0..70.0).contains(&peak), "courtyard peaks near 55, got {peak}");
     }
 
     #[test]

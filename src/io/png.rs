@@ -21,11 +21,7 @@ pub fn encode_frame(frame: &Frame) -> Result<Vec<u8>, Error> {
         } else {
             enc.set_depth(png::BitDepth::Sixteen);
             let shift = 16 - frame.bit_depth.min(16) as u32;
-            frame
-                .pixels
-                .iter()
-                .flat_map(|&v| (v << shift).to_be_bytes())
-                .collect()
+            frame.pixels.iter().flat_map(|&v| (v << shift).to_be_bytes()).collect()
         };
         let mut w = enc
             .write_header()
@@ -81,10 +77,7 @@ pub fn read_png(path: &Path) -> Result<RgbImage, Error> {
             .map(|b| u16::from_be_bytes([b[0], b[1]]))
             .collect()
     } else {
-        buf[..info.buffer_size()]
-            .iter()
-            .map(|&b| b as u16)
-            .collect()
+        buf[..info.buffer_size()].iter().map(|&b| b as u16).collect()
     };
     let n = (info.width * info.height) as usize;
     let mut pixels = Vec::with_capacity(n * 3);
@@ -109,9 +102,7 @@ mod tests {
 
     fn frame(bits: u8) -> Frame {
         let max = (1u32 << bits) - 1;
-        let pixels = (0..3 * 8 * 4)
-            .map(|i| ((i * 37) as u32 % (max + 1)) as u16)
-            .collect();
+        let pixels = (0..3 * 8 * 4).map(|i| ((i * 37) as u32 % (max + 1)) as u16).collect();
         Frame {
             seq: 0,
             timestamp: Duration::ZERO,
@@ -145,9 +136,6 @@ mod tests {
         bytes.truncate(bytes.len() / 2);
         std::fs::write(&p, &bytes).unwrap();
         let e = read_png(&p).unwrap_err().to_string();
-        assert!(
-            e.contains("bad.png") && e.contains("not a readable PNG"),
-            "{e}"
-        );
+        assert!(e.contains("bad.png") && e.contains("not a readable PNG"), "{e}");
     }
 }

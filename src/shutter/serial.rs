@@ -70,11 +70,7 @@ fn is_gone(e: &io::Error) -> bool {
     use io::ErrorKind as K;
     if matches!(
         e.kind(),
-        K::BrokenPipe
-            | K::NotConnected
-            | K::ConnectionReset
-            | K::ConnectionAborted
-            | K::UnexpectedEof
+        K::BrokenPipe | K::NotConnected | K::ConnectionReset | K::ConnectionAborted | K::UnexpectedEof
     ) {
         return true;
     }
@@ -84,14 +80,9 @@ fn is_gone(e: &io::Error) -> bool {
         return true;
     }
     let msg = e.to_string();
-    [
-        "I/O error",
-        "Input/output error",
-        "No such device",
-        "Broken pipe",
-    ]
-    .iter()
-    .any(|m| msg.contains(m))
+    ["I/O error", "Input/output error", "No such device", "Broken pipe"]
+        .iter()
+        .any(|m| msg.contains(m))
 }
 
 fn is_rejected_ioctl(msg: &str) -> bool {
@@ -138,9 +129,7 @@ fn map_serial(port: &str, what: &str, e: serialport::Error) -> CameraError {
     if line_control && is_rejected_ioctl(&e.description) {
         return CameraError::Unsupported {
             camera: port.to_string(),
-            what: format!(
-                "{what}: the port rejects modem-line control (a PTY?); use the simulator"
-            ),
+            what: format!("{what}: the port rejects modem-line control (a PTY?); use the simulator"),
         };
     }
     map_io(port, what, io::Error::from(e))
@@ -185,11 +174,7 @@ impl LinePort for SerialLinePort {
                     })
                 }
                 Ok(n) => self.pending.extend_from_slice(&buf[..n]),
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        io::ErrorKind::TimedOut | io::ErrorKind::Interrupted
-                    ) => {}
+                Err(e) if matches!(e.kind(), io::ErrorKind::TimedOut | io::ErrorKind::Interrupted) => {}
                 Err(e) => return Err(map_io(&self.name, "read", e)),
             }
         }
@@ -226,10 +211,7 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.contains("/dev/lightprobe-no-such-port"), "{e}");
-        assert!(
-            e.contains("disconnected") || e.contains("not present"),
-            "{e}"
-        );
+        assert!(e.contains("disconnected") || e.contains("not present"), "{e}");
     }
 
     #[test]
@@ -246,10 +228,7 @@ mod tests {
             );
         }
         let denied = io::Error::new(io::ErrorKind::PermissionDenied, "Permission denied");
-        assert!(matches!(
-            map_io("p", "open", denied),
-            CameraError::Device { .. }
-        ));
+        assert!(matches!(map_io("p", "open", denied), CameraError::Device { .. }));
     }
 
     /// Over a PTY pair: lines both ways, modem lines rejected, hang-up →
@@ -263,15 +242,9 @@ mod tests {
         let mut dev = SerialLinePort::from_port(Box::new(master), "pty-master");
         let mut host = SerialLinePort::from_port(Box::new(slave), "pty-slave");
         dev.write_line("READY\r").expect("write");
-        assert_eq!(
-            host.read_line(Duration::from_secs(2)).expect("read"),
-            "READY"
-        );
+        assert_eq!(host.read_line(Duration::from_secs(2)).expect("read"), "READY");
         host.write_line("FIRE 5").expect("write");
-        assert_eq!(
-            dev.read_line(Duration::from_secs(2)).expect("read"),
-            "FIRE 5"
-        );
+        assert_eq!(dev.read_line(Duration::from_secs(2)).expect("read"), "FIRE 5");
         assert!(matches!(
             host.read_line(Duration::from_millis(50)),
             Err(CameraError::Timeout { .. })

@@ -5,9 +5,7 @@ use std::time::Duration;
 
 use lightprobe::bracket::auto::auto_plan;
 use lightprobe::bracket::latency::measure_latency;
-use lightprobe::bracket::{
-    execute_bracket, plan_bracket, ExecOptions, Linearizer, RequestedStop, Roi, SettleCheck,
-};
+use lightprobe::bracket::{execute_bracket, plan_bracket, ExecOptions, Linearizer, RequestedStop, Roi, SettleCheck};
 use lightprobe::camera::sim::{SimCamera, SimTruth};
 use lightprobe::camera::Camera;
 use lightprobe::config::AutoLimits;
@@ -98,11 +96,7 @@ fn with_three_frames_of_latency_no_stale_frame_is_kept() {
     let mut cam = small_camera(|p| p.latency_frames = 3);
     let truth = cam.truth();
     let shots = run(&mut cam, &paper(), 3, 0.0, None).unwrap();
-    assert_eq!(
-        shots.len(),
-        1 + 1 + 1 + 3 + 5 + 10,
-        "stacked frames for the long stops"
-    );
+    assert_eq!(shots.len(), 1 + 1 + 1 + 3 + 5 + 10, "stacked frames for the long stops");
     assert_no_stale(&truth, &shots);
 }
 
@@ -127,10 +121,7 @@ fn stacked_stops_are_frames_at_the_maximum_from_the_same_camera() {
     }];
     let shots = run(&mut cam, &stops, 3, 0.0, None).unwrap();
     assert_eq!(shots.len(), 10);
-    let total: Duration = shots
-        .iter()
-        .map(|s| truth.frame(s.seq).unwrap().exposure)
-        .sum();
+    let total: Duration = shots.iter().map(|s| truth.frame(s.seq).unwrap().exposure).sum();
     assert!((total.as_secs_f64() - 2.0).abs() < 1e-9, "{total:?}");
     let mut seqs: Vec<u64> = shots.iter().map(|s| s.seq).collect();
     seqs.dedup();
@@ -156,10 +147,7 @@ fn a_stuck_exposure_control_is_caught_by_the_brightness_check() {
         .expect("stuck control must fail the bracket");
     let msg = err.to_string();
     assert!(matches!(err, Error::NotSettled { .. }), "{msg}");
-    assert!(
-        msg.contains("stuck") && msg.contains("measure-latency"),
-        "{msg}"
-    );
+    assert!(msg.contains("stuck") && msg.contains("measure-latency"), "{msg}");
 }
 
 #[test]
@@ -178,14 +166,8 @@ fn nd_stop_records_its_transmission_and_unclips_the_sun() {
     ];
     let shots = run(&mut cam, &stops, 3, 0.0, None).unwrap();
     assert_no_stale(&truth, &shots);
-    let nd = shots
-        .iter()
-        .find(|s| s.transmission < 0.5)
-        .expect("ND frame");
-    let clear = shots
-        .iter()
-        .find(|s| s.transmission == 1.0)
-        .expect("clear frame");
+    let nd = shots.iter().find(|s| s.transmission < 0.5).expect("ND frame");
+    let clear = shots.iter().find(|s| s.transmission == 1.0).expect("clear frame");
     assert!((nd.transmission - 1e-3).abs() < 1e-12);
     assert!(clear.clipped > 0.0, "the sun and windows clip at 1/200 s");
     assert_eq!(nd.clipped, 0.0, "ND 3.0 at 1/200 s resolves the sun");
@@ -194,14 +176,9 @@ fn nd_stop_records_its_transmission_and_unclips_the_sun() {
 #[test]
 fn disconnect_mid_bracket_is_a_camera_error() {
     let mut cam = small_camera(|p| p.faults.disconnect_after_frames = Some(20));
-    let err = run(&mut cam, &paper(), 3, 0.0, None)
-        .err()
-        .expect("must fail");
+    let err = run(&mut cam, &paper(), 3, 0.0, None).err().expect("must fail");
     assert!(
-        matches!(
-            err,
-            Error::Camera(lightprobe::CameraError::Disconnected { .. })
-        ),
+        matches!(err, Error::Camera(lightprobe::CameraError::Disconnected { .. })),
         "{err}"
     );
 }
@@ -236,11 +213,7 @@ fn auto_adds_nd_for_the_sun_and_drops_redundant_stops() {
         "the sun needs ND: {:?}",
         out.decisions
     );
-    assert!(
-        out.warnings.iter().all(|w| !w.contains("clip")),
-        "{:?}",
-        out.warnings
-    );
+    assert!(out.warnings.iter().all(|w| !w.contains("clip")), "{:?}", out.warnings);
     assert!(out.stops.len() as u32 <= lim.max_stops);
     assert!(
         out.decisions.iter().any(|d| d.starts_with("dropped")),
@@ -302,4 +275,71 @@ fn measure_latency_finds_the_simulated_latency() {
         assert_eq!(r.settle_frames as u64, latency, "{r:?}");
         assert!(r.per_trial.iter().all(|&n| n as u64 == latency), "{r:?}");
     }
+}
+
+#[test]
+fn a_small_exposure_step_with_no_response_still_never_keeps_a_stale_frame() {
+    // 1/6 s → 1/5 s is a 1.2× step; with 0 settle frames and no response
+    // curve only the direction check can see the stale frames.
+    let mut cam = small_camera(|p| p.latency_frames = 3);
+    let truth = cam.truth();
+    let stops = [
+        RequestedStop {
+            exposure: Duration::from_micros(166_700),
+            od: 0.0,
+        },
+        RequestedStop {
+            exposure: Duration::from_millis(200),
+            od: 0.0,
+        },
+    ];
+    let shots = run(&mut cam, &stops, 0, 0.0, None).unwrap();
+    assert_no_stale(&truth, &shots);
+}
+
+#[test]
+fn dslr_bracket_records_the_exif_exposure_not_the_plan() {
+    use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = crate::common::small_config(
+        "[sim]\nprofile = \"dslr\"\n[dslr]\nmode = \"bulb\"\nbulb_jitter_ms = 3.0\n[bracket]\nstops = [\"1/2\", \"1\", \"2\"]\n",
+    );
+    let opened = open_camera(&cfg).unwrap();
+    assert!(opened.camera.info().on_demand);
+    let truth = opened.truth.clone().unwrap();
+    let s = run_capture(
+        &cfg,
+        opened,
+        dir.path(),
+        CaptureOptions {
+            auto: false,
+            cancel: None,
+            progress: &mut |_| {},
+        },
+    )
+    .unwrap();
+    let shots = truth.frames.lock().unwrap().clone();
+    assert_eq!(s.manifest.frames.len(), 3);
+    assert_eq!(shots.len(), 3, "one shot per frame, no settle frames on a DSLR");
+    for (f, t) in s.manifest.frames.iter().zip(&shots) {
+        let exif = f.reported_exposure_s.expect("EXIF exposure");
+        assert!(
+            (exif - t.exposure.as_secs_f64()).abs() < 1e-6,
+            "EXIF {exif} vs body truth {:?}",
+            t.exposure
+        );
+        assert_eq!(f.exposure_s, exif, "the manifest records the EXIF value");
+    }
+    assert!(
+        s.manifest
+            .frames
+            .iter()
+            .any(|f| (f.exposure_s - f.requested_exposure_s).abs() > 1e-5),
+        "bulb jitter must show: {:?}",
+        s.manifest
+            .frames
+            .iter()
+            .map(|f| (f.requested_exposure_s, f.exposure_s))
+            .collect::<Vec<_>>()
+    );
 }

@@ -12,13 +12,7 @@ use crate::common::small_config;
 fn capture(
     cfg: &Config,
     out: &Path,
-) -> Result<
-    (
-        lightprobe::capture::CaptureSummary,
-        lightprobe::camera::sim::SimTruth,
-    ),
-    lightprobe::Error,
-> {
+) -> Result<(lightprobe::capture::CaptureSummary, lightprobe::camera::sim::SimTruth), lightprobe::Error> {
     let opened = open_camera(cfg)?;
     let truth = opened.truth.clone().expect("simulated");
     let s = run_capture(
@@ -107,16 +101,9 @@ fn disconnect_mid_bracket_leaves_no_capture_looking_complete() {
 #[test]
 fn nd_stops_from_the_config_are_recorded_for_the_merge() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = small_config(
-        "[bracket]\nstops = [\"1/200\"]\nnd_stops = [{ exposure = \"1/200\", od = 3.0 }]\n",
-    );
+    let cfg = small_config("[bracket]\nstops = [\"1/200\"]\nnd_stops = [{ exposure = \"1/200\", od = 3.0 }]\n");
     let (s, truth) = capture(&cfg, dir.path()).unwrap();
-    let nd: Vec<_> = s
-        .manifest
-        .frames
-        .iter()
-        .filter(|f| f.nd_od == 3.0)
-        .collect();
+    let nd: Vec<_> = s.manifest.frames.iter().filter(|f| f.nd_od == 3.0).collect();
     assert_eq!(nd.len(), 1);
     assert!((nd[0].nd_transmission - 1e-3).abs() < 1e-12);
     assert!((truth.frame(nd[0].seq).unwrap().transmission - 1e-3).abs() < 1e-12);
@@ -141,9 +128,7 @@ fn auto_capture_records_its_decisions() {
     .unwrap();
     let decisions = s.manifest.plan["decisions"].as_array().unwrap();
     assert!(
-        decisions
-            .iter()
-            .any(|d| d.as_str().unwrap().starts_with("metered")),
+        decisions.iter().any(|d| d.as_str().unwrap().starts_with("metered")),
         "{decisions:?}"
     );
     assert!(s.manifest.frames.iter().any(|f| f.nd_od == 3.0));

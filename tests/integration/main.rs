@@ -6,4 +6,5 @@ mod bracket;
 mod capture;
 mod cli;
 mod common;
+mod files;
 mod sim_physics;

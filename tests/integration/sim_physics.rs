@@ -28,22 +28,12 @@ fn settled_frame(cam: &mut SimCamera, t: Duration, gain: f64) -> Frame {
     cam.skip_frames(3).unwrap();
     let f = cam.next_frame().unwrap();
     let truth = cam.truth().frame(f.seq).unwrap();
-    assert_eq!(
-        truth.exposure, t,
-        "frame {} still had the old exposure",
-        f.seq
-    );
+    assert_eq!(truth.exposure, t, "frame {} still had the old exposure", f.seq);
     f
 }
 
 fn channel_stats(f: &Frame, c: usize) -> (f64, f64) {
-    let v: Vec<f64> = f
-        .pixels
-        .iter()
-        .skip(c)
-        .step_by(3)
-        .map(|&x| x as f64)
-        .collect();
+    let v: Vec<f64> = f.pixels.iter().skip(c).step_by(3).map(|&x| x as f64).collect();
     let m = v.iter().sum::<f64>() / v.len() as f64;
     let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
     (m, var)
@@ -102,18 +92,14 @@ fn signal_saturates_at_full_well_and_adc_clip() {
     assert!(f.pixels.iter().skip(1).step_by(3).all(|&v| v == 4095));
     let mut bright = flat_camera(100.0, 8.0);
     let f = settled_frame(&mut bright, Duration::from_millis(10), 1.0);
-    assert!(
-        f.pixels.iter().all(|&v| v == 4095),
-        "54000 e ≫ full well must saturate"
-    );
+    assert!(f.pixels.iter().all(|&v| v == 4095), "54000 e ≫ full well must saturate");
 }
 
 #[test]
 fn exposure_is_quantised_and_bounded_like_uvc() {
     let mut cam = small_camera(|_| {});
     assert_eq!(
-        cam.set_exposure(Duration::from_secs_f64(1.0 / 30.0))
-            .unwrap(),
+        cam.set_exposure(Duration::from_secs_f64(1.0 / 30.0)).unwrap(),
         Duration::from_micros(33_300)
     );
     assert_eq!(
@@ -121,16 +107,10 @@ fn exposure_is_quantised_and_bounded_like_uvc() {
         Duration::from_micros(100)
     );
     let err = cam.set_exposure(Duration::from_millis(300)).unwrap_err();
-    assert!(
-        matches!(err, CameraError::ControlOutOfRange { .. }),
-        "{err}"
-    );
+    assert!(matches!(err, CameraError::ControlOutOfRange { .. }), "{err}");
     assert!(err.to_string().contains("exposure_time_absolute"));
     let fixed = small_camera(|p| p.dynamic_framerate = false);
-    assert_eq!(
-        fixed.info().limits.exposure_max,
-        Duration::from_micros(33_300)
-    );
+    assert_eq!(fixed.info().limits.exposure_max, Duration::from_micros(33_300));
 }
 
 #[test]
@@ -143,21 +123,14 @@ fn latency_queue_and_drain_follow_the_model() {
     cam.set_exposure(Duration::from_millis(5)).unwrap();
     assert_eq!(cam.drain().unwrap(), 2);
     let seqs: Vec<u64> = (0..5).map(|_| cam.next_frame().unwrap().seq).collect();
-    let exposures: Vec<Duration> = seqs
-        .iter()
-        .map(|&s| truth.frame(s).unwrap().exposure)
-        .collect();
+    let exposures: Vec<Duration> = seqs.iter().map(|&s| truth.frame(s).unwrap().exposure).collect();
     // Three stale frames after the drain, then the new exposure.
     assert!(
-        exposures[..3]
-            .iter()
-            .all(|&e| e != Duration::from_millis(5)),
+        exposures[..3].iter().all(|&e| e != Duration::from_millis(5)),
         "{exposures:?}"
     );
     assert!(
-        exposures[3..]
-            .iter()
-            .all(|&e| e == Duration::from_millis(5)),
+        exposures[3..].iter().all(|&e| e == Duration::from_millis(5)),
         "{exposures:?}"
     );
 }
@@ -178,12 +151,8 @@ fn mains_flicker_varies_short_exposures_only() {
             .collect()
     };
     let short = factors(&mut cam, Duration::from_millis(5));
-    let spread = short.iter().cloned().fold(f64::MIN, f64::max)
-        - short.iter().cloned().fold(f64::MAX, f64::min);
-    assert!(
-        spread > 0.2,
-        "1/200 s under 50 Hz flicker should vary: {short:?}"
-    );
+    let spread = short.iter().cloned().fold(f64::MIN, f64::max) - short.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 0.2, "1/200 s under 50 Hz flicker should vary: {short:?}");
     // 1/100 s is exactly one flicker period (light at 100 Hz): no variation.
     for f in factors(&mut cam, Duration::from_millis(10)) {
         assert!((f - 1.0).abs() < 1e-9, "{f}");
@@ -243,8 +212,7 @@ fn ball_truth_matches_the_rendered_image() {
 fn reflects_a_real_latlong_map_from_shared_data() {
     use lightprobe::camera::sim::scene::rig_pose;
     use lightprobe::envmap::Environment;
-    let map = lightprobe::io::exr::read_latlong(&crate::common::shared_data("envmaps/sunset.exr"))
-        .unwrap();
+    let map = lightprobe::io::exr::read_latlong(&crate::common::shared_data("envmaps/sunset.exr")).unwrap();
     let env = Environment::LatLong(map);
     let cam = SimCamera::new(crate::common::small_params(), &env).unwrap();
     let t = cam.truth();
@@ -262,7 +230,6 @@ fn reflects_a_real_latlong_map_from_shared_data() {
         );
     }
     // The ball centre reflects the camera body; elsewhere the ball is 0.65 × the map.
-    let centre = t.radiance.radiance
-        [(t.ball.cy.round() as u32 * t.radiance.width + t.ball.cx.round() as u32) as usize];
+    let centre = t.radiance.radiance[(t.ball.cy.round() as u32 * t.radiance.width + t.ball.cx.round() as u32) as usize];
     assert!(centre.iter().all(|&v| v < 0.05), "{centre:?}");
 }

@@ -74,12 +74,7 @@ pub struct SimTruth {
 impl SimTruth {
     /// Truth for sequence number `seq`.
     pub fn frame(&self, seq: u64) -> Option<FrameTruth> {
-        self.frames
-            .lock()
-            .ok()?
-            .iter()
-            .find(|f| f.seq == seq)
-            .cloned()
+        self.frames.lock().ok()?.iter().find(|f| f.seq == seq).cloned()
     }
 }
 
@@ -105,19 +100,11 @@ pub struct SimImager {
 impl SimImager {
     /// Exposes frame `seq` for `exposure` at `gain` through transmission
     /// `transmission`, with flicker factor `flicker`.
-    pub fn expose(
-        &self,
-        seq: u64,
-        exposure: Duration,
-        gain: f64,
-        transmission: f64,
-        flicker: f64,
-    ) -> Vec<u16> {
+    pub fn expose(&self, seq: u64, exposure: Duration, gain: f64, transmission: f64, flicker: f64) -> Vec<u16> {
         let (w, h) = (self.radiance.width as usize, self.radiance.height as usize);
         let s = &self.sensor;
-        let k: [f64; 3] = std::array::from_fn(|c| {
-            s.mean_electrons(1.0, c, exposure.as_secs_f64(), transmission) * flicker
-        });
+        let k: [f64; 3] =
+            std::array::from_fn(|c| s.mean_electrons(1.0, c, exposure.as_secs_f64(), transmission) * flicker);
         let mut out = vec![0u16; w * h * 3];
         out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
             let mut rng = Rng::stream(self.seed, seq, y as u64);
@@ -166,6 +153,8 @@ pub struct SimCamera {
     exposure_sets: u64,
     disconnected: bool,
     od: f64,
+    /// Wall-clock start of the stream (for `realtime`).
+    started: std::time::Instant,
 }
 
 impl SimCamera {
@@ -187,8 +176,8 @@ impl SimCamera {
         };
         let radiance = Arc::new(scene.render(params.antialias));
         let circle = scene.ball_circle();
-        let vignette = (params.sensor.vignetting > 0.0)
-            .then(|| Arc::new(vignette_map(&camera, params.sensor.vignetting)));
+        let vignette =
+            (params.sensor.vignetting > 0.0).then(|| Arc::new(vignette_map(&camera, params.sensor.vignetting)));
         let imager = SimImager {
             radiance: radiance.clone(),
             vignette,
@@ -244,6 +233,7 @@ impl SimCamera {
             exposure_sets: 0,
             disconnected: false,
             od: 0.0,
+            started: std::time::Instant::now(),
         })
     }
 
@@ -267,10 +257,7 @@ impl SimCamera {
     }
 
     fn current(&self) -> Controls {
-        self.timeline
-            .last()
-            .map(|(_, c)| *c)
-            .unwrap_or(self.timeline[0].1)
+        self.timeline.last().map(|(_, c)| *c).unwrap_or(self.timeline[0].1)
     }
 
     fn change(&mut self, delay: u64, f: impl FnOnce(&mut Controls)) {
@@ -306,9 +293,7 @@ impl SimCamera {
         let seq = self.head;
         let c = self.controls_at(seq);
         let interval = self.info.limits.frame_interval.max(c.exposure);
-        let dropped = self.params.faults.drop_every > 0
-            && seq > 0
-            && seq.is_multiple_of(self.params.faults.drop_every);
+        let dropped = self.params.faults.drop_every > 0 && seq > 0 && seq.is_multiple_of(self.params.faults.drop_every);
         let t = FrameTruth {
             seq,
             exposure: c.exposure,
@@ -322,6 +307,12 @@ impl SimCamera {
         }
         self.head += 1;
         self.clock += interval;
+        if self.params.realtime {
+            // A real camera delivers frame k no earlier than its end of exposure.
+            if let Some(wait) = self.clock.checked_sub(self.started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
         t
     }
 
@@ -432,9 +423,7 @@ impl Camera for SimCamera {
 
     fn next_frame(&mut self) -> Result<Frame, CameraError> {
         let (t, start) = self.deliver()?;
-        let pixels = self
-            .imager
-            .expose(t.seq, t.exposure, t.gain, t.transmission, t.flicker);
+        let pixels = self.imager.expose(t.seq, t.exposure, t.gain, t.transmission, t.flicker);
         Ok(Frame {
             seq: t.seq,
             timestamp: start,

@@ -124,6 +124,9 @@ pub struct SimParams {
     pub flicker: FlickerParams,
     /// Faults.
     pub faults: FaultParams,
+    /// Pace frames in real time (sleep until the virtual clock), as a real
+    /// camera would; off by default so tests run at compute speed.
+    pub realtime: bool,
 }
 
 impl Default for SimParams {
@@ -150,6 +153,7 @@ impl Default for SimParams {
             gain_max: 8.0,
             flicker: FlickerParams::default(),
             faults: FaultParams::default(),
+            realtime: false,
         }
     }
 }
@@ -176,27 +180,17 @@ impl SimParams {
         if !(16..=8192).contains(&self.width) || !(16..=8192).contains(&self.height) {
             return bad(
                 "width",
-                format!(
-                    "{}x{} must be within 16..=8192 on each side",
-                    self.width, self.height
-                ),
+                format!("{}x{} must be within 16..=8192 on each side", self.width, self.height),
             );
         }
-        if !(self.lens.fx > 0.0
-            && self.lens.fy > 0.0
-            && self.lens.fx.is_finite()
-            && self.lens.fy.is_finite())
-        {
+        if !(self.lens.fx > 0.0 && self.lens.fy > 0.0 && self.lens.fx.is_finite() && self.lens.fy.is_finite()) {
             return bad("lens.fx", "focal lengths must be positive pixels".into());
         }
         let b = &self.ball;
         if !(b.radius_m > 0.0 && b.distance_m > b.radius_m * 1.01) {
             return bad(
                 "ball.distance_m",
-                format!(
-                    "{} must exceed the ball radius {}",
-                    b.distance_m, b.radius_m
-                ),
+                format!("{} must exceed the ball radius {}", b.distance_m, b.radius_m),
             );
         }
         if b.reflectance.iter().any(|r| !(*r > 0.0 && *r <= 1.0)) {
@@ -214,10 +208,7 @@ impl SimParams {
                 format!("{} must be in (0, 1] seconds", self.frame_interval_s),
             );
         }
-        if !(self.exposure_min_s > 0.0
-            && self.exposure_min_s < self.exposure_max_s
-            && self.exposure_max_s <= 3600.0)
-        {
+        if !(self.exposure_min_s > 0.0 && self.exposure_min_s < self.exposure_max_s && self.exposure_max_s <= 3600.0) {
             return bad(
                 "exposure_max_s",
                 "need 0 < exposure_min_s < exposure_max_s ≤ 3600".into(),
@@ -233,16 +224,10 @@ impl SimParams {
             );
         }
         if !(0.0..=1.0).contains(&self.flicker.depth) {
-            return bad(
-                "flicker.depth",
-                format!("{} must be in [0, 1]", self.flicker.depth),
-            );
+            return bad("flicker.depth", format!("{} must be in [0, 1]", self.flicker.depth));
         }
         if self.latency_frames > 30 || self.queued_buffers > 32 {
-            return bad(
-                "latency_frames",
-                "latency ≤ 30 frames and queued_buffers ≤ 32".into(),
-            );
+            return bad("latency_frames", "latency ≤ 30 frames and queued_buffers ≤ 32".into());
         }
         if let Some([r, g, bb]) = self.flat_radiance {
             if [r, g, bb].iter().any(|v| !(v.is_finite() && *v >= 0.0)) {

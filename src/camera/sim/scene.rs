@@ -104,11 +104,7 @@ pub fn rig_pose(distance_m: f64, yaw: f64, pitch: f64) -> Rigid {
 impl Scene<'_> {
     /// Ball centre in the camera frame.
     pub fn ball_center_cam(&self) -> DVec3 {
-        DVec3::new(
-            self.ball.offset_m[0],
-            self.ball.offset_m[1],
-            self.ball.distance_m,
-        )
+        DVec3::new(self.ball.offset_m[0], self.ball.offset_m[1], self.ball.distance_m)
     }
 
     /// Radiance along a camera-frame ray `d` (unit), and whether it hit the ball.
@@ -209,8 +205,7 @@ impl Scene<'_> {
         let pts: Vec<DVec2> = (0..360)
             .filter_map(|i| {
                 let a = i as f64 * std::f64::consts::TAU / 360.0;
-                self.camera
-                    .project(centre + rho * (a.cos() * e1 + a.sin() * e2))
+                self.camera.project(centre + rho * (a.cos() * e1 + a.sin() * e2))
             })
             .collect();
         fit_circle(&pts)
@@ -221,8 +216,7 @@ impl Scene<'_> {
 pub fn fit_circle(pts: &[DVec2]) -> BallCircle {
     let n = pts.len().max(1) as f64;
     let mean = pts.iter().fold(DVec2::ZERO, |a, p| a + *p) / n;
-    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) =
-        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for p in pts {
         let (u, v) = (p.x - mean.x, p.y - mean.y);
         suu += u * u;
@@ -322,10 +316,7 @@ mod tests {
             let n = (d * t - c) / 0.05;
             s.world_from_cam.rotate(d - 2.0 * d.dot(n) * n)
         };
-        assert!(
-            dir.y > 0.9,
-            "reflection near the ball's top should point up, got {dir}"
-        );
+        assert!(dir.y > 0.9, "reflection near the ball's top should point up, got {dir}");
         assert!((l[2] as f64 - env.radiance(dir)[2] as f64 * 0.65).abs() < 1e-6);
     }
 }

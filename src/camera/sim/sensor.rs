@@ -87,9 +87,7 @@ impl ResponseCurve {
     pub fn validate(&self) -> Result<(), String> {
         match *self {
             ResponseCurve::Linear => Ok(()),
-            ResponseCurve::Gamma { gamma } | ResponseCurve::Film { gamma, .. }
-                if !(gamma > 0.1 && gamma < 10.0) =>
-            {
+            ResponseCurve::Gamma { gamma } | ResponseCurve::Film { gamma, .. } if !(gamma > 0.1 && gamma < 10.0) => {
                 Err(format!("gamma = {gamma} must be in (0.1, 10)"))
             }
             ResponseCurve::Film { shoulder, .. } if !(shoulder > 0.0 && shoulder.is_finite()) => {
@@ -156,29 +154,16 @@ impl SensorParams {
             return Err(("adc_bits", format!("{} must be 8..=16", self.adc_bits)));
         }
         if ![8, 10, 12, 16].contains(&self.output_bits) {
-            return Err((
-                "output_bits",
-                format!("{} must be 8, 10, 12 or 16", self.output_bits),
-            ));
+            return Err(("output_bits", format!("{} must be 8, 10, 12 or 16", self.output_bits)));
         }
-        if self
-            .sensitivity_e
-            .iter()
-            .any(|s| !(*s > 0.0 && s.is_finite()))
-        {
+        if self.sensitivity_e.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
             return Err(("sensitivity_e", "every channel must be positive".into()));
         }
         if !(0.0..=1.0).contains(&self.vignetting) {
-            return Err((
-                "vignetting",
-                format!("{} must be in [0, 1]", self.vignetting),
-            ));
+            return Err(("vignetting", format!("{} must be in [0, 1]", self.vignetting)));
         }
         if !(self.f_number >= 0.5 && self.f_number <= 64.0) {
-            return Err((
-                "f_number",
-                format!("{} must be in [0.5, 64]", self.f_number),
-            ));
+            return Err(("f_number", format!("{} must be in [0.5, 64]", self.f_number)));
         }
         self.response.validate().map_err(|m| ("response", m))
     }

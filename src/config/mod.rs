@@ -12,6 +12,9 @@ use crate::camera::sim::SimParams;
 use crate::error::ConfigError;
 use crate::units::parse_exposure;
 
+mod hardware;
+pub use hardware::{DslrSection, FilterSection, ShutterSection, V4l2Section};
+
 /// The whole configuration file.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -122,9 +125,7 @@ pub struct BracketSection {
 impl Default for BracketSection {
     fn default() -> Self {
         BracketSection {
-            stops: ["1/200", "1/100", "1/30", "1/2", "1", "2"]
-                .map(String::from)
-                .to_vec(),
+            stops: ["1/200", "1/100", "1/30", "1/2", "1", "2"].map(String::from).to_vec(),
             nd_stops: Vec::new(),
             gain: 1.0,
             f_number: crate::units::PAPER_F_NUMBER,
@@ -210,109 +211,6 @@ impl Default for ProbeSection {
     }
 }
 
-/// V4L2 options.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct V4l2Section {
-    /// Device path or udev symlink.
-    pub device: PathBuf,
-    /// Width.
-    pub width: u32,
-    /// Height.
-    pub height: u32,
-    /// `exposure_dynamic_framerate` (auto priority).
-    pub dynamic_framerate: Option<bool>,
-    /// `power_line_frequency`: 0, 50 or 60.
-    pub power_line_hz: Option<u32>,
-    /// Raw gain value meaning 1×.
-    pub gain_raw_per_unity: f64,
-    /// mmap buffers.
-    pub buffers: u32,
-}
-
-impl Default for V4l2Section {
-    fn default() -> Self {
-        V4l2Section {
-            device: "/dev/video0".into(),
-            width: 1280,
-            height: 720,
-            dynamic_framerate: Some(true),
-            power_line_hz: Some(50),
-            gain_raw_per_unity: 1.0,
-            buffers: 4,
-        }
-    }
-}
-
-/// DSLR options.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DslrSection {
-    /// Folder the tether software writes frames into.
-    pub watch_dir: PathBuf,
-    /// `bulb` (the daemon times the exposure) or `body` (the body does).
-    pub mode: String,
-    /// Seconds to wait for a frame to arrive after firing.
-    pub timeout_s: f64,
-    /// Bulb timing jitter of the body (simulator; also bounds bulb accuracy), ms.
-    pub bulb_jitter_ms: f64,
-}
-
-impl Default for DslrSection {
-    fn default() -> Self {
-        DslrSection {
-            watch_dir: "incoming".into(),
-            mode: "bulb".into(),
-            timeout_s: 30.0,
-            bulb_jitter_ms: 2.0,
-        }
-    }
-}
-
-/// Serial shutter.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ShutterSection {
-    /// Port path or udev symlink; `sim` for the simulated port.
-    pub port: String,
-    /// Baud rate (protocol wiring).
-    pub baud: u32,
-    /// `protocol` (microcontroller: FOCUS / FIRE ms / RELEASE) or `rts-dtr`.
-    pub wiring: String,
-    /// Half-press before firing, ms.
-    pub focus_lead_ms: u64,
-    /// Press length for a body-timed shot, ms.
-    pub press_ms: u64,
-}
-
-impl Default for ShutterSection {
-    fn default() -> Self {
-        ShutterSection {
-            port: "sim".into(),
-            baud: 115_200,
-            wiring: "protocol".into(),
-            focus_lead_ms: 300,
-            press_ms: 100,
-        }
-    }
-}
-
-/// ND filter changer.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FilterSection {
-    /// `none`, `prompt` (ask the operator) or `sim`.
-    pub kind: String,
-}
-
-impl Default for FilterSection {
-    fn default() -> Self {
-        FilterSection {
-            kind: "none".into(),
-        }
-    }
-}
-
 /// Output.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -323,9 +221,7 @@ pub struct OutputSection {
 
 impl Default for OutputSection {
     fn default() -> Self {
-        OutputSection {
-            dir: "captures".into(),
-        }
+        OutputSection { dir: "captures".into() }
     }
 }
 
@@ -369,8 +265,7 @@ impl Config {
             ));
         }
         for (i, s) in b.stops.iter().enumerate() {
-            parse_exposure(s)
-                .map_err(|m| ConfigError::invalid(format!("bracket.stops[{i}]"), m))?;
+            parse_exposure(s).map_err(|m| ConfigError::invalid(format!("bracket.stops[{i}]"), m))?;
         }
         for (i, s) in b.nd_stops.iter().enumerate() {
             parse_exposure(&s.exposure)
@@ -383,10 +278,7 @@ impl Config {
             }
         }
         if !(b.gain >= 1.0 && b.gain.is_finite()) {
-            return Err(ConfigError::invalid(
-                "bracket.gain",
-                format!("{} must be ≥ 1", b.gain),
-            ));
+            return Err(ConfigError::invalid("bracket.gain", format!("{} must be ≥ 1", b.gain)));
         }
         if !(b.f_number >= 0.5 && b.f_number <= 64.0) {
             return Err(ConfigError::invalid(
@@ -395,29 +287,17 @@ impl Config {
             ));
         }
         if !(1..=64).contains(&b.frames_per_stop) {
-            return Err(ConfigError::invalid(
-                "bracket.frames_per_stop",
-                "must be 1..=64",
-            ));
+            return Err(ConfigError::invalid("bracket.frames_per_stop", "must be 1..=64"));
         }
         if !(2..=16).contains(&b.settle_window) {
-            return Err(ConfigError::invalid(
-                "bracket.settle_window",
-                "must be 2..=16 frames",
-            ));
+            return Err(ConfigError::invalid("bracket.settle_window", "must be 2..=16 frames"));
         }
         if ![0.0, 50.0, 60.0].contains(&b.mains_hz) {
-            return Err(ConfigError::invalid(
-                "bracket.mains_hz",
-                "must be 0, 50 or 60",
-            ));
+            return Err(ConfigError::invalid("bracket.mains_hz", "must be 0, 50 or 60"));
         }
         let a = &b.auto_limits;
         if !(1..=32).contains(&a.max_stops) {
-            return Err(ConfigError::invalid(
-                "bracket.auto_limits.max_stops",
-                "must be 1..=32",
-            ));
+            return Err(ConfigError::invalid("bracket.auto_limits.max_stops", "must be 1..=32"));
         }
         if !(a.time_budget_s > 0.0) {
             return Err(ConfigError::invalid(
@@ -452,10 +332,7 @@ impl Config {
         if !["protocol", "rts-dtr"].contains(&self.shutter.wiring.as_str()) {
             return Err(ConfigError::invalid(
                 "shutter.wiring",
-                format!(
-                    "{:?} must be \"protocol\" or \"rts-dtr\"",
-                    self.shutter.wiring
-                ),
+                format!("{:?} must be \"protocol\" or \"rts-dtr\"", self.shutter.wiring),
             ));
         }
         if !["none", "prompt", "sim"].contains(&self.filter.kind.as_str()) {
@@ -506,13 +383,9 @@ mod tests {
 
     #[test]
     fn unknown_key_is_named() {
-        let e = parse("[bracket]\nstopz = [\"1/30\"]\n")
-            .unwrap_err()
-            .to_string();
+        let e = parse("[bracket]\nstopz = [\"1/30\"]\n").unwrap_err().to_string();
         assert!(e.contains("stopz") && e.contains("test.toml"), "{e}");
-        let e = parse("[sim.sensor]\nfull_wel_e = 3\n")
-            .unwrap_err()
-            .to_string();
+        let e = parse("[sim.sensor]\nfull_wel_e = 3\n").unwrap_err().to_string();
         assert!(e.contains("full_wel_e"), "{e}");
     }
 
@@ -520,20 +393,14 @@ mod tests {
     fn bad_values_name_their_key() {
         for (t, key) in [
             ("[bracket]\nstops = [\"1/0\"]", "bracket.stops[0]"),
-            (
-                "[bracket]\nstops = [\"1/30\", \"fast\"]",
-                "bracket.stops[1]",
-            ),
+            ("[bracket]\nstops = [\"1/30\", \"fast\"]", "bracket.stops[1]"),
             ("[bracket]\ngain = 0.5", "bracket.gain"),
             (
                 "[[bracket.nd_stops]]\nexposure = \"1/200\"\nod = -1",
                 "bracket.nd_stops[0].od",
             ),
             ("[sim.sensor]\noutput_bits = 9", "sim.sensor.output_bits"),
-            (
-                "[sim.ball]\nreflectance = [0.6, 0.6, 1.5]",
-                "sim.ball.reflectance",
-            ),
+            ("[sim.ball]\nreflectance = [0.6, 0.6, 1.5]", "sim.ball.reflectance"),
             ("[sim.flicker]\nmains_hz = 55", "sim.flicker.mains_hz"),
             ("[shutter]\nwiring = \"usb\"", "shutter.wiring"),
         ] {

@@ -1,0 +1,4 @@
+//! `lightprobe bench [STAGE]`: speed-against-accuracy measurements, printed
+//! as tables. Benchmarks, not tests: nothing here asserts a time.
+
+pub mod bracket;
