@@ -152,8 +152,8 @@ impl Manifest {
     }
 }
 
-/// Formats a system time as ISO 8601 UTC (`2026-12-13T07:52:24Z`).
-pub fn iso8601(t: SystemTime) -> String {
+/// UTC calendar fields of a system time: (year, month, day, hour, minute, second).
+pub fn utc_fields(t: SystemTime) -> (i64, i64, i64, i64, i64, i64) {
     let secs = t.duration_since(UNIX_EPOCH).unwrap_or(Duration::ZERO).as_secs() as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Civil-from-days (H. Hinnant, "chrono-Compatible Low-Level Date Algorithms").
@@ -166,12 +166,13 @@ pub fn iso8601(t: SystemTime) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + (m <= 2) as i64;
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+/// Formats a system time as ISO 8601 UTC (`2026-12-13T07:52:24Z`).
+pub fn iso8601(t: SystemTime) -> String {
+    let (y, m, d, h, mi, s) = utc_fields(t);
+    format!("{y:04}-{m:02}-{d:02}T{h:02}:{mi:02}:{s:02}Z")
 }
 
 #[cfg(test)]

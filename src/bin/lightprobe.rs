@@ -89,7 +89,7 @@ fn progress_bar() -> ProgressBar {
         pb.set_draw_target(ProgressDrawTarget::hidden());
     }
     pb.set_style(
-        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} frames  {msg}")
+        ProgressStyle::with_template("{spinner} [{bar:30}] stop {pos}/{len}  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     pb
@@ -103,16 +103,12 @@ fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool) -> Result<
     let pb = progress_bar();
     let mut on_progress = |p: Progress| match p {
         Progress::Stop { index, total, label } => {
-            pb.set_message(format!("stop {}/{total}: {label}", index + 1));
+            pb.set_length(total as u64);
+            pb.set_position(index as u64);
+            pb.set_message(label);
         }
-        Progress::Frame => pb.inc(1),
+        Progress::Frame => pb.tick(),
     };
-    let total: u64 = if auto {
-        0
-    } else {
-        lightprobe::capture::requested_stops(&cfg)?.len() as u64
-    };
-    pb.set_length(total);
     let summary = run_capture(
         &cfg,
         opened,

@@ -95,23 +95,14 @@ fn gcd(mut a: u128, mut b: u128) -> u128 {
 
 /// `DateTimeOriginal` and `SubSecTimeOriginal` (milliseconds) for `t`, in UTC.
 pub fn exif_datetime(t: SystemTime) -> (String, String) {
-    let d = t.duration_since(SystemTime::UNIX_EPOCH).unwrap_or_default();
-    let (days, secs) = ((d.as_secs() / 86_400) as i64, d.as_secs() % 86_400);
-    // Civil date from days since 1970-01-01 (H. Hinnant, "chrono-Compatible
-    // Low-Level Date Algorithms").
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    let (h, m, s) = (secs / 3600, secs / 60 % 60, secs % 60);
+    let (year, month, day, h, m, s) = crate::manifest::utc_fields(t);
+    let millis = t
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap_or_default()
+        .subsec_millis();
     (
         format!("{year:04}:{month:02}:{day:02} {h:02}:{m:02}:{s:02}"),
-        format!("{:03}", d.subsec_millis()),
+        format!("{millis:03}"),
     )
 }
 

@@ -266,18 +266,24 @@ mod tests {
         }
     }
 
+    fn scene<'a>(cam: &'a CameraModel, ball: &'a BallParams, env: &'a Environment) -> Scene<'a> {
+        Scene {
+            camera: cam,
+            world_from_cam: rig_pose(0.25, 0.0, 0.0),
+            ball,
+            env,
+            flat: None,
+        }
+    }
+
     #[test]
     fn on_axis_ball_circle_is_analytic() {
-        let cam = lens();
-        let ball = BallParams::default();
-        let env = Environment::Procedural(ProceduralSky::default());
-        let s = Scene {
-            camera: &cam,
-            world_from_cam: rig_pose(0.25, 0.0, 0.0),
-            ball: &ball,
-            env: &env,
-            flat: None,
-        };
+        let (cam, ball, env) = (
+            lens(),
+            BallParams::default(),
+            Environment::Procedural(ProceduralSky::default()),
+        );
+        let s = scene(&cam, &ball, &env);
         let c = s.ball_circle();
         // Silhouette half-angle asin(R/d); image radius f·tan(asin(R/d)).
         let expect = 800.0 * (0.05f64 / 0.25).asin().tan();
@@ -288,16 +294,12 @@ mod tests {
 
     #[test]
     fn ball_centre_reflects_the_camera_and_rim_the_back() {
-        let cam = lens();
-        let ball = BallParams::default();
-        let env = Environment::Procedural(ProceduralSky::default());
-        let s = Scene {
-            camera: &cam,
-            world_from_cam: rig_pose(0.25, 0.0, 0.0),
-            ball: &ball,
-            env: &env,
-            flat: None,
-        };
+        let (cam, ball, env) = (
+            lens(),
+            BallParams::default(),
+            Environment::Procedural(ProceduralSky::default()),
+        );
+        let s = scene(&cam, &ball, &env);
         // Straight at the ball centre: the ray reflects back into the camera body.
         let (l, hit) = s.trace(DVec3::Z);
         assert!(hit);
