@@ -32,6 +32,8 @@
 #![warn(missing_docs)]
 // Validation writes `!(x > lo)` on purpose: NaN must fail it.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Index loops mirror the maths they implement (Σ over z, c, j).
+#![allow(clippy::needless_range_loop)]
 
 pub mod bench;
 pub mod bracket;
@@ -42,8 +44,10 @@ pub mod config;
 pub mod envmap;
 pub mod error;
 pub mod geom;
+pub mod hdr;
 pub mod io;
 pub mod manifest;
+pub mod plot;
 pub mod rng;
 pub mod shutter;
 pub mod units;

@@ -10,8 +10,8 @@
 //! 2. **Moved:** compared with the previous stop (exposure ratio r), the
 //!    window's mean moved in the expected direction by at least
 //!    max(1, 2%·min(|r − 1|, 1)) of full scale — unless the move is
-//!    unobservable (brighter from above 85% of full scale, darker from below
-//!    10%).
+//!    unobservable (brighter from below 5% or above 85% of full scale, darker
+//!    from below 10%).
 //! 3. **Ratio** (when the profile has a response curve): the median per-pixel
 //!    ratio of linearised values, over pixels well exposed (25–90% of full
 //!    scale) in both, is within
@@ -171,9 +171,10 @@ impl SettleCheck<'_> {
             let moved = mean_now - prev.stats.mean;
             let up = ratio > 1.0;
             // Near full scale a brighter exposure cannot raise the mean much,
-            // and near black a darker one cannot lower it: unobservable.
+            // near black a darker one cannot lower it, and from black a
+            // brighter one may still be black: unobservable.
             let observable = if up {
-                prev.stats.mean < 0.85 * full
+                (0.05 * full..0.85 * full).contains(&prev.stats.mean)
             } else {
                 prev.stats.mean > 0.10 * full
             };

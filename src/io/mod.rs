@@ -4,3 +4,4 @@ pub mod atomic;
 pub mod exif;
 pub mod exr;
 pub mod png;
+pub mod rgbe;

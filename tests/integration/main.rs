@@ -7,4 +7,5 @@ mod capture;
 mod cli;
 mod common;
 mod files;
+mod hdr;
 mod sim_physics;

@@ -12,7 +12,7 @@
 //!    saturation, so that a full pixel reads full scale despite read noise):
 //!    x = g · e / (0.98 W), clipped to [0, 1];
 //! 5. ADC: a = round(x · (2^b_adc − 1));
-//! 6. the camera's response curve f and output quantisation:
+//! 6. the camera's response curve f (default: sRGB) and output quantisation:
 //!    code = round(f(a / (2^b_adc − 1)) · (2^b_out − 1)).
 //!
 //! So the code-domain variance of a flat patch is, to first order,
@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use crate::rng::Rng;
 
 /// A camera response curve f: [0, 1] → [0, 1], monotone, f(0) = 0, f(1) = 1.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum ResponseCurve {
     /// f(x) = x (RAW).
@@ -33,6 +33,11 @@ pub enum ResponseCurve {
         /// γ.
         gamma: f64,
     },
+    /// The sRGB transfer function (IEC 61966-2-1): linear toe 12.92·x below
+    /// x = 0.0031308, else 1.055·x^(1/2.4) − 0.055 — what webcams emit.
+    /// The default.
+    #[default]
+    Srgb,
     /// A gamma with a soft shoulder, like a consumer camera's tone curve:
     /// f(x) = (1 + a) · s / (s + a), s = x^(1/γ).
     Film {
@@ -43,14 +48,6 @@ pub enum ResponseCurve {
     },
 }
 
-impl Default for ResponseCurve {
-    fn default() -> Self {
-        ResponseCurve::Film {
-            gamma: 2.2,
-            shoulder: 0.6,
-        }
-    }
-}
 
 impl ResponseCurve {
     /// f(x).
@@ -58,6 +55,8 @@ impl ResponseCurve {
         let x = x.clamp(0.0, 1.0);
         match *self {
             ResponseCurve::Linear => x,
+            ResponseCurve::Srgb if x <= 0.003_130_8 => 12.92 * x,
+            ResponseCurve::Srgb => 1.055 * x.powf(1.0 / 2.4) - 0.055,
             ResponseCurve::Gamma { gamma } => x.powf(1.0 / gamma),
             ResponseCurve::Film { gamma, shoulder: a } => {
                 let s = x.powf(1.0 / gamma);
@@ -71,6 +70,8 @@ impl ResponseCurve {
         let y = y.clamp(0.0, 1.0);
         match *self {
             ResponseCurve::Linear => y,
+            ResponseCurve::Srgb if y <= 0.040_449_936 => y / 12.92,
+            ResponseCurve::Srgb => ((y + 0.055) / 1.055).powf(2.4),
             ResponseCurve::Gamma { gamma } => y.powf(gamma),
             ResponseCurve::Film { gamma, shoulder: a } => (a * y / (1.0 + a - y)).powf(gamma),
         }
@@ -189,6 +190,34 @@ impl SensorParams {
     /// Largest output code.
     pub fn max_code(&self) -> u16 {
         ((1u32 << self.output_bits) - 1) as u16
+    }
+
+    /// The range of normalised exposures x (ADC fraction, gain 1) that the
+    /// noise-free chain maps to output code `z`: the ADC levels a with
+    /// round(f(a / a_max) · z_max) = z, widened by half an ADC step each
+    /// side. Its midpoint is the simulator's true inverse response *as an
+    /// 8-bit camera realises it*: with a 12-bit ADC behind an 8-bit curve the
+    /// levels per code are uneven, which moves a code's mean exposure by up
+    /// to half an ADC step from f⁻¹(z / z_max). `None` if no level maps to z.
+    pub fn code_exposure_interval(&self, z: u16) -> Option<(f64, f64)> {
+        let adc_max = ((1u32 << self.adc_bits) - 1) as f64;
+        let out_max = self.max_code() as f64;
+        let code = |a: u32| (self.response.forward(a as f64 / adc_max) * out_max).round() as u16;
+        // Codes are monotone in a: binary-search the first and last level.
+        let first = (0..=adc_max as u32)
+            .collect::<Vec<_>>()
+            .partition_point(|&a| code(a) < z) as u32;
+        if first as f64 > adc_max || code(first) != z {
+            return None;
+        }
+        let last = (0..=adc_max as u32)
+            .collect::<Vec<_>>()
+            .partition_point(|&a| code(a) <= z) as u32
+            - 1;
+        Some((
+            ((first as f64 - 0.5) / adc_max).max(0.0),
+            ((last as f64 + 0.5) / adc_max).min(1.0),
+        ))
     }
 
     /// Converts one sample: mean electrons λ → an output code, drawing noise from `rng`.

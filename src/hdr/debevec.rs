@@ -1,0 +1,328 @@
+//! Response recovery after Debevec & Malik (SIGGRAPH 1997), solved as a
+//! small reduced least-squares problem instead of their dense SVD.
+//!
+//! Objective, per channel, over samples i and frames j with codes z_ij and
+//! effective exposures Δt_j:
+//!
+//!   Σ_ij w(z_ij) [g(z_ij) − ln E_i − ln Δt_j]²  +  λ' Σ_z w_s(z) g''(z)²,
+//!   subject to g(z_mid) = 0.
+//!
+//! For fixed g the best ln E_i is the weighted mean of g(z_ij) − ln Δt_j, so
+//! E can be eliminated exactly (a Schur complement): each sample adds
+//! Aᵢᵀ (D − w wᵀ / Σw) Aᵢ to an n×n normal matrix (n = number of codes, or
+//! bins for deep images), where Aᵢ picks the codes the sample hit and D =
+//! diag(w). With the pentadiagonal smoothness term this is an n×n SPD system
+//! (256×256 for 8-bit), solved by Cholesky in well under a millisecond — the
+//! same minimiser as Debevec's (N·P + n)-unknown SVD.
+//!
+//! λ' = λ · (N·P / n) so that λ means the same whatever the sample count;
+//! `--lambda auto` picks λ by 5-fold cross-validation over samples. The result
+//! is made monotone (pool-adjacent-violators), and the residual and the
+//! normal matrix's condition number are reported.
+
+use super::linalg::{cholesky, cholesky_solve, condition_estimate};
+use super::response::{make_monotone, Response};
+use super::samples::Samples;
+
+/// How data terms are weighted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Weighting {
+    /// Debevec's hat: w(z) = min(z − z_min, z_max − z).
+    Hat,
+    /// Inverse variance of g(z) from the sensor's noise (a second pass after
+    /// a hat solve): var g = var x / x², var x = x/W + (σ_r/W)² + Δx²/12,
+    /// x = exp(g(z) − g(z_max)) the exposure relative to full scale.
+    Noise {
+        /// Electrons at full scale.
+        full_well_e: f64,
+        /// Read noise, electrons.
+        read_noise_e: f64,
+    },
+}
+
+/// λ: fixed, or chosen by cross-validation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Lambda {
+    /// This value.
+    Fixed(f64),
+    /// 5-fold cross-validation over a log grid.
+    Auto,
+}
+
+/// What recovery reports besides the curve.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecoveryReport {
+    /// Weighted RMS of the data residual, in ln units, per channel.
+    pub residual_rms: [f64; 3],
+    /// Condition-number estimate of the normal matrix, per channel.
+    pub condition: [f64; 3],
+    /// λ used.
+    pub lambda: f64,
+    /// Codes moved by the monotone projection, per channel.
+    pub monotone_fixes: [usize; 3],
+    /// Samples used.
+    pub samples: usize,
+}
+
+/// Debevec's hat weight for `z` of `n` codes (0 at both ends).
+pub fn hat(z: usize, n: usize) -> f64 {
+    let zmax = (n - 1) as f64;
+    let z = z as f64;
+    if z <= zmax / 2.0 {
+        z
+    } else {
+        zmax - z
+    }
+}
+
+struct Fit {
+    g: Vec<f64>,
+    residual: f64,
+    condition: f64,
+}
+
+fn weights_for(n: usize, weighting: Weighting, previous: Option<&[f64]>) -> Vec<f64> {
+    let h: Vec<f64> = (0..n).map(|z| hat(z, n)).collect();
+    let (
+        Weighting::Noise {
+            full_well_e,
+            read_noise_e,
+        },
+        Some(g),
+    ) = (weighting, previous)
+    else {
+        return h;
+    };
+    let top = g[n - 1];
+    let mut w: Vec<f64> = (0..n)
+        .map(|z| {
+            if z == 0 || z == n - 1 {
+                return 0.0;
+            }
+            let x = (g[z] - top).exp();
+            let dx = ((g[z + 1] - top).exp() - (g[z - 1] - top).exp()).abs() / 2.0;
+            let var_x = x / full_well_e + (read_noise_e / full_well_e).powi(2) + dx * dx / 12.0;
+            x * x / var_x
+        })
+        .collect();
+    // Same mean as the hat, so that λ keeps its meaning.
+    let (mh, mw) = (h.iter().sum::<f64>(), w.iter().sum::<f64>());
+    if mw > 0.0 {
+        w.iter_mut().for_each(|v| *v *= mh / mw);
+    }
+    w
+}
+
+fn solve(s: &Samples, c: usize, w: &[f64], lambda: f64, subset: &dyn Fn(usize) -> bool) -> Option<Fit> {
+    let n = w.len();
+    let mid = n / 2;
+    let mut a = vec![0.0f64; n * n];
+    let mut b = vec![0.0f64; n];
+    let mut used = 0usize;
+    let mut pix = Vec::with_capacity(s.frames());
+    for i in (0..s.len()).filter(|&i| subset(i)) {
+        pix.clear();
+        pix.extend((0..s.frames()).filter_map(|j| {
+            let z = s.bin(i, j, c);
+            (w[z] > 0.0).then_some((z, w[z], s.log_t[j]))
+        }));
+        if pix.len() < 2 {
+            continue;
+        }
+        used += pix.len();
+        let wsum: f64 = pix.iter().map(|p| p.1).sum();
+        for &(zj, wj, tj) in &pix {
+            // Row of Q = D − w wᵀ/W applied to the ln Δt vector.
+            let qb = wj * tj - wj * pix.iter().map(|p| p.1 * p.2).sum::<f64>() / wsum;
+            b[zj] += qb;
+            a[zj * n + zj] += wj;
+            for &(zk, wk, _) in &pix {
+                a[zj * n + zk] -= wj * wk / wsum;
+            }
+        }
+    }
+    if used == 0 {
+        return None;
+    }
+    let lam = lambda * used as f64 / n as f64;
+    for z in 1..n - 1 {
+        let ws = lam * (w[z] + 1.0);
+        let idx = [z - 1, z, z + 1];
+        let v = [1.0, -2.0, 1.0];
+        for (p, &ip) in idx.iter().enumerate() {
+            for (q, &iq) in idx.iter().enumerate() {
+                a[ip * n + iq] += ws * v[p] * v[q];
+            }
+        }
+    }
+    for k in 0..n {
+        a[mid * n + k] = 0.0;
+        a[k * n + mid] = 0.0;
+    }
+    a[mid * n + mid] = 1.0;
+    b[mid] = 0.0;
+    // Data-only codes with no data and no smoothness cannot happen: the
+    // smoothness term couples every code to its neighbours.
+    let l = cholesky(&a, n)?;
+    let g = cholesky_solve(&l, n, &b);
+    let condition = condition_estimate(&a, &l, n);
+    let residual = residual(s, c, &g, w, subset);
+    Some(Fit { g, residual, condition })
+}
+
+fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) -> bool) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for i in (0..s.len()).filter(|&i| subset(i)) {
+        let terms: Vec<(f64, f64)> = (0..s.frames())
+            .filter_map(|j| {
+                let z = s.bin(i, j, c);
+                (w[z] > 0.0).then(|| (w[z], g[z] - s.log_t[j]))
+            })
+            .collect();
+        if terms.len() < 2 {
+            continue;
+        }
+        let ws: f64 = terms.iter().map(|t| t.0).sum();
+        let ln_e = terms.iter().map(|t| t.0 * t.1).sum::<f64>() / ws;
+        for (wt, v) in terms {
+            num += wt * (v - ln_e).powi(2);
+            den += wt;
+        }
+    }
+    if den > 0.0 {
+        (num / den).sqrt()
+    } else {
+        f64::NAN
+    }
+}
+
+const LAMBDA_GRID: [f64; 9] = [0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0];
+
+/// Default λ.
+pub const DEFAULT_LAMBDA: f64 = 1.0;
+
+fn choose_lambda(s: &Samples, c: usize, w: &[f64]) -> f64 {
+    let mut best = (f64::INFINITY, DEFAULT_LAMBDA);
+    for &lam in &LAMBDA_GRID {
+        let mut err = 0.0;
+        for fold in 0..5 {
+            let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold) else {
+                continue;
+            };
+            err += residual(s, c, &fit.g, w, &|i| i % 5 == fold);
+        }
+        if err < best.0 {
+            best = (err, lam);
+        }
+    }
+    best.1
+}
+
+/// Recovers the response from samples (Debevec–Malik only). Returns `None`
+/// if the samples carry no usable pair (every pixel clipped or black in all
+/// but one frame).
+pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport)> {
+    recover_with(s, weighting, lambda, false)
+}
+
+/// [`recover`], optionally followed by the forward-regression refinement of
+/// [`super::refine`] (less biased near black, noisier elsewhere).
+pub fn recover_with(
+    s: &Samples,
+    weighting: Weighting,
+    lambda: Lambda,
+    refine: bool,
+) -> Option<(Response, RecoveryReport)> {
+    let n = s.bins;
+    let mut curves: [Vec<f64>; 3] = Default::default();
+    let mut report = RecoveryReport {
+        residual_rms: [0.0; 3],
+        condition: [0.0; 3],
+        lambda: 0.0,
+        monotone_fixes: [0; 3],
+        samples: s.len(),
+    };
+    for c in 0..3 {
+        let mut w = weights_for(n, Weighting::Hat, None);
+        let lam = match lambda {
+            Lambda::Fixed(l) => l,
+            Lambda::Auto => choose_lambda(s, c, &w),
+        };
+        let mut fit = solve(s, c, &w, lam, &|_| true)?;
+        if let Weighting::Noise { .. } = weighting {
+            w = weights_for(n, weighting, Some(&fit.g));
+            fit = solve(s, c, &w, lam, &|_| true)?;
+        }
+        if refine {
+            fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
+        }
+        let before = fit.g.clone();
+        let counts = s.code_counts(c);
+        make_monotone(&mut fit.g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
+        report.monotone_fixes[c] = before
+            .iter()
+            .zip(&fit.g)
+            .filter(|(a, b)| (*a - *b).abs() > 1e-12)
+            .count();
+        report.residual_rms[c] = fit.residual;
+        report.condition[c] = fit.condition;
+        report.lambda = lam;
+        curves[c] = fit.g;
+    }
+    let mut r = Response {
+        bits: s.bits,
+        log_exposure: s.expand(curves),
+    };
+    r.normalise();
+    Some((r, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::png::RgbImage;
+
+    /// Noise-free frames of a smooth radiance ramp through y = x^(1/2.2).
+    fn synthetic(times: &[f64], bits: u8) -> (Vec<RgbImage>, Vec<f64>) {
+        let (w, h) = (200u32, 100u32);
+        let max = ((1u32 << bits) - 1) as f64;
+        let images = times
+            .iter()
+            .map(|t| {
+                let pixels = (0..w * h)
+                    .flat_map(|p| {
+                        // Radiance spans 4 decades across the image.
+                        let l = 10f64.powf(-3.0 + 4.0 * (p % w) as f64 / w as f64 + 0.01 * (p / w) as f64 / h as f64);
+                        let x = (l * t).min(1.0);
+                        let z = (x.powf(1.0 / 2.2) * max).round() as u16;
+                        [z, z, z]
+                    })
+                    .collect();
+                RgbImage {
+                    width: w,
+                    height: h,
+                    bit_depth: bits,
+                    pixels,
+                }
+            })
+            .collect();
+        (images, times.to_vec())
+    }
+
+    #[test]
+    fn recovers_a_known_curve_from_noise_free_data() {
+        let (images, t) = synthetic(&[0.01, 0.04, 0.16, 0.64, 2.56], 8);
+        let s = Samples::select(&images, &t, 2000);
+        let (r, rep) = recover(&s, Weighting::Hat, Lambda::Fixed(DEFAULT_LAMBDA)).unwrap();
+        // One global scale (the curve's gauge is arbitrary), then within 2%.
+        let codes = 20..=250usize;
+        let logs: Vec<f64> = codes
+            .clone()
+            .map(|z| r.log_exposure[1][z] - 2.2 * (z as f64 / 255.0).ln())
+            .collect();
+        let offset = logs.iter().sum::<f64>() / logs.len() as f64;
+        for (z, d) in codes.zip(&logs) {
+            assert!((d - offset).abs() < 0.02, "z={z}: ln error {:.4} ({rep:?})", d - offset);
+        }
+    }
+}

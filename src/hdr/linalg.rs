@@ -1,0 +1,101 @@
+//! Dense symmetric positive-definite solves for the small normal systems of
+//! response recovery (n ≤ 1024): Cholesky factorisation A = L Lᵀ, triangular
+//! solves, and a condition-number estimate by power iteration on A and
+//! inverse iteration on L Lᵀ (Golub & Van Loan, *Matrix Computations*, §4.2,
+//! §8.2).
+
+/// Lower-triangular Cholesky factor of the n×n row-major `a`; `None` if `a`
+/// is not (numerically) positive definite.
+pub fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            if i == j {
+                if !(s > 0.0) || !s.is_finite() {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    Some(l)
+}
+
+/// Solves L Lᵀ x = b.
+pub fn cholesky_solve(l: &[f64], n: usize, b: &[f64]) -> Vec<f64> {
+    let mut y = b.to_vec();
+    for i in 0..n {
+        let mut s = y[i];
+        for k in 0..i {
+            s -= l[i * n + k] * y[k];
+        }
+        y[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = y[i];
+        for k in i + 1..n {
+            s -= l[k * n + i] * y[k];
+        }
+        y[i] = s / l[i * n + i];
+    }
+    y
+}
+
+fn normalise(v: &mut [f64]) -> f64 {
+    let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if norm > 0.0 {
+        v.iter_mut().for_each(|x| *x /= norm);
+    }
+    norm
+}
+
+/// Estimates cond₂(A) = λ_max / λ_min (30 iterations each).
+pub fn condition_estimate(a: &[f64], l: &[f64], n: usize) -> f64 {
+    let mut v: Vec<f64> = (0..n).map(|i| 1.0 + (i % 7) as f64 * 0.1).collect();
+    normalise(&mut v);
+    let mut lmax = 0.0;
+    for _ in 0..30 {
+        let mut w = vec![0.0; n];
+        for i in 0..n {
+            w[i] = (0..n).map(|k| a[i * n + k] * v[k]).sum();
+        }
+        lmax = normalise(&mut w);
+        v = w;
+    }
+    let mut u: Vec<f64> = (0..n).map(|i| 1.0 + (i % 5) as f64 * 0.1).collect();
+    normalise(&mut u);
+    let mut inv_lmin = 0.0;
+    for _ in 0..30 {
+        let mut w = cholesky_solve(l, n, &u);
+        inv_lmin = normalise(&mut w);
+        u = w;
+    }
+    lmax * inv_lmin
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solves_spd_and_estimates_condition() {
+        // A = diag(1, 4, 100) rotated a little: cond = 100.
+        let a = [4.0, 1.0, 0.0, 1.0, 3.0, 0.0, 0.0, 0.0, 1.0];
+        let l = cholesky(&a, 3).unwrap();
+        let x = cholesky_solve(&l, 3, &[1.0, 2.0, 3.0]);
+        let back: Vec<f64> = (0..3).map(|i| (0..3).map(|k| a[i * 3 + k] * x[k]).sum()).collect();
+        for (b, want) in back.iter().zip([1.0, 2.0, 3.0]) {
+            assert!((b - want).abs() < 1e-12);
+        }
+        let d = [1.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 100.0];
+        let ld = cholesky(&d, 3).unwrap();
+        assert!((condition_estimate(&d, &ld, 3) - 100.0).abs() < 1e-6);
+        assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_none(), "indefinite");
+    }
+}

@@ -1,0 +1,260 @@
+//! The radiance merge: frames folded in one at a time (memory O(pixels)),
+//! each pixel's estimate weighted by the inverse of its noise variance.
+//!
+//! For frame j (effective exposure Δt_j) and code z, the linear value is
+//! x = z_mid · exp(g(z)) (DN, so a linear camera's x is its code) and the
+//! radiance estimate is L_j = x / Δt_j, in DN per second at gain 1.
+//! Variance-optimal weighting (Granados et al. 2010; Hasinoff et al. 2010):
+//! with k = electrons per DN at gain 1 (full-well electrons / full-scale DN)
+//! and G the frame's gain,
+//!   var x = G·x/k + (G·σ_r/k)² + Δx²/12   (shot, read, quantisation),
+//!   var L_j = var x / Δt_j²,   w_j = 1 / var L_j,
+//!   L = Σ w_j L_j / Σ w_j,     var L = 1 / Σ w_j.
+//! The hat option is Debevec's log-domain merge, ln L = Σ w(z)(g − ln Δt)/Σ w.
+//!
+//! Codes at or above the clip level, or at or below the dark level, carry no
+//! estimate. A pixel clipped in every frame gets the *lower bound* x_clip /
+//! Δt_min (the saturation level at the shortest exposure) and
+//! [`FLAG_CLIPPED`]; one dark in every frame gets the *upper bound*
+//! x_dark / Δt_max and [`FLAG_DARK`]. Bounded values get variance L², so they
+//! are never 0, NaN or infinite.
+
+use rayon::prelude::*;
+
+use super::radiance::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK};
+use super::response::Response;
+use super::stack::{ExposureStack, StackFrame};
+use crate::error::Error;
+use crate::io::png::RgbImage;
+
+/// Per-frame weights.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MergeWeighting {
+    /// Inverse noise variance (default).
+    NoiseOptimal {
+        /// Electrons at full scale, gain 1.
+        full_well_e: f64,
+        /// Read noise, electrons RMS.
+        read_noise_e: f64,
+    },
+    /// Debevec's hat, averaged in the log domain.
+    Hat,
+}
+
+impl Default for MergeWeighting {
+    fn default() -> Self {
+        // The simulator's default sensor profile: 12 000 e⁻ well, ADC full
+        // scale at 98% of it, 4 e⁻ read noise.
+        MergeWeighting::NoiseOptimal {
+            full_well_e: 11_760.0,
+            read_noise_e: 4.0,
+        }
+    }
+}
+
+/// Merge settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MergeOptions {
+    /// Weights.
+    pub weighting: MergeWeighting,
+    /// Codes ≥ clip · max are clipped.
+    pub clip: f64,
+    /// Codes ≤ dark · max are dark.
+    pub dark: f64,
+}
+
+impl Default for MergeOptions {
+    fn default() -> Self {
+        MergeOptions {
+            weighting: MergeWeighting::default(),
+            clip: 0.98,
+            dark: 0.01,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Default)]
+struct Acc {
+    sum_wl: f32,
+    sum_w: f32,
+    count: u8,
+    lower: f32,
+    upper: f32,
+}
+
+/// Per-code tables for one frame: (L, w) per channel and code.
+struct Tables {
+    value: [Vec<f32>; 3],
+    weight: [Vec<f32>; 3],
+}
+
+/// A merge in progress.
+pub struct Merger {
+    width: u32,
+    height: u32,
+    response: Response,
+    opts: MergeOptions,
+    acc: Vec<[Acc; 3]>,
+    exposures: Vec<f64>,
+}
+
+impl Merger {
+    /// Starts a merge of `width`×`height` frames with `response`.
+    pub fn new(width: u32, height: u32, response: Response, opts: MergeOptions) -> Self {
+        let init = Acc {
+            lower: 0.0,
+            upper: f32::INFINITY,
+            ..Acc::default()
+        };
+        Merger {
+            width,
+            height,
+            response,
+            opts,
+            acc: vec![[init; 3]; (width * height) as usize],
+            exposures: Vec::new(),
+        }
+    }
+
+    fn tables(&self, frame: &StackFrame) -> Tables {
+        let r = &self.response;
+        let n = r.codes();
+        let mid = (n / 2) as f64;
+        let t = frame.effective_s();
+        let (clip, dark) = self.codes_limits();
+        let mut value: [Vec<f32>; 3] = Default::default();
+        let mut weight: [Vec<f32>; 3] = Default::default();
+        for c in 0..3 {
+            let x: Vec<f64> = (0..n).map(|z| mid * r.log_exposure[c][z].exp()).collect();
+            let full = x[n - 1];
+            value[c] = (0..n).map(|z| (x[z] / t) as f32).collect();
+            weight[c] = (0..n)
+                .map(|z| {
+                    if z as u32 >= clip || z as u32 <= dark {
+                        return 0.0;
+                    }
+                    match self.opts.weighting {
+                        MergeWeighting::NoiseOptimal {
+                            full_well_e,
+                            read_noise_e,
+                        } => {
+                            let k = full_well_e / full;
+                            let g = frame.gain;
+                            let dx = (x[(z + 1).min(n - 1)] - x[z.saturating_sub(1)]) / 2.0;
+                            let var_x = g * x[z] / k + (g * read_noise_e / k).powi(2) + dx * dx / 12.0;
+                            (t * t / var_x) as f32
+                        }
+                        MergeWeighting::Hat => super::debevec::hat(z, n) as f32,
+                    }
+                })
+                .collect();
+        }
+        Tables { value, weight }
+    }
+
+    fn codes_limits(&self) -> (u32, u32) {
+        let max = (self.response.codes() - 1) as f64;
+        (
+            (self.opts.clip * max).round() as u32,
+            (self.opts.dark * max).round() as u32,
+        )
+    }
+
+    /// Folds in one frame.
+    pub fn add(&mut self, img: &RgbImage, frame: &StackFrame) -> Result<(), Error> {
+        if (img.width, img.height) != (self.width, self.height) {
+            return Err(Error::bad_input(
+                &frame.path,
+                format!(
+                    "is {}×{}, the stack is {}×{}",
+                    img.width, img.height, self.width, self.height
+                ),
+            ));
+        }
+        let codes = self.response.codes();
+        if img.bit_depth == 16 && codes != 65536 || img.bit_depth == 8 && codes != 256 {
+            return Err(Error::bad_input(
+                &frame.path,
+                format!("is {}-bit but the response has {codes} codes", img.bit_depth),
+            ));
+        }
+        let t = self.tables(frame);
+        let (clip, dark) = self.codes_limits();
+        let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
+        self.acc
+            .par_iter_mut()
+            .zip(img.pixels.par_chunks_exact(3))
+            .for_each(|(acc, px)| {
+                for c in 0..3 {
+                    let z = px[c] as usize;
+                    let a = &mut acc[c];
+                    let w = t.weight[c][z];
+                    if w > 0.0 {
+                        let l = t.value[c][z];
+                        // Hat: accumulate ln L (Debevec); noise-optimal: L.
+                        a.sum_wl += w * if hat { l.ln() } else { l };
+                        a.sum_w += w;
+                        a.count = a.count.saturating_add(1);
+                    } else if z as u32 >= clip {
+                        a.lower = a.lower.max(t.value[c][clip as usize]);
+                    } else if z as u32 <= dark {
+                        a.upper = a.upper.min(t.value[c][dark as usize]);
+                    }
+                }
+            });
+        self.exposures.push(frame.effective_s());
+        Ok(())
+    }
+
+    /// Finishes the merge.
+    pub fn finish(self, camera_id: &str) -> RadianceMap {
+        let mut map = RadianceMap::zeros(self.width, self.height);
+        let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
+        for (i, acc) in self.acc.iter().enumerate() {
+            let mut valid = u8::MAX;
+            for (c, a) in acc.iter().enumerate() {
+                let (l, var, flag) = if a.count > 0 && a.sum_w > 0.0 {
+                    let m = a.sum_wl / a.sum_w;
+                    if hat {
+                        let l = m.exp();
+                        // Relative variance of a hat-weighted mean: ≈ 1/count of the per-frame (1%) noise.
+                        (l, (l * 0.01).powi(2) / a.count as f32, 0)
+                    } else {
+                        (m, 1.0 / a.sum_w, 0)
+                    }
+                } else if a.lower > 0.0 {
+                    (a.lower, a.lower * a.lower, FLAG_CLIPPED)
+                } else if a.upper.is_finite() && a.upper > 0.0 {
+                    (a.upper, a.upper * a.upper, FLAG_DARK)
+                } else {
+                    // No frame at all (cannot happen after ≥ 1 add): smallest positive bound.
+                    (f32::MIN_POSITIVE, 0.0, FLAG_DARK)
+                };
+                map.rgb[i][c] = l;
+                map.variance[i][c] = var;
+                map.flags[i] |= flag;
+                valid = valid.min(a.count);
+            }
+            map.valid[i] = valid;
+        }
+        map.meta = RadianceMeta {
+            units: "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)".into(),
+            exposures_s: self.exposures,
+            camera_id: camera_id.into(),
+        };
+        map
+    }
+}
+
+/// Merges a stack from disk, one frame in memory at a time.
+pub fn merge_stack(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
+    let mut merger: Option<Merger> = None;
+    for (i, f) in stack.frames.iter().enumerate() {
+        let size = merger.as_ref().map(|m| (m.width, m.height));
+        let img = stack.load(i, size)?;
+        let m = merger.get_or_insert_with(|| Merger::new(img.width, img.height, response.clone(), opts.clone()));
+        m.add(&img, f)?;
+    }
+    let m = merger.ok_or_else(|| Error::bad_input("<stack>", "no frames"))?;
+    Ok(m.finish(&stack.camera_id))
+}

@@ -1,0 +1,28 @@
+//! HDR: camera response recovery and the radiance merge.
+//!
+//! In: an exposure stack (frames with their effective exposures: time × gain
+//! × ND transmission) and optionally a known response. Out: a [`Response`]
+//! (g(z) = ln X per code) and a [`RadianceMap`] with per-pixel variance,
+//! frame counts and bound flags.
+//!
+//! Sources: Debevec & Malik, "Recovering High Dynamic Range Radiance Maps
+//! from Photographs", SIGGRAPH 1997 (response recovery); Robertson, Borman &
+//! Stevenson, "Estimation-theoretic approach to dynamic range enhancement
+//! using multiple exposures", JEI 2003 (iterative recovery); Granados et al.,
+//! "Optimal HDR reconstruction with linear digital cameras", CVPR 2010, and
+//! Hasinoff, Durand & Freeman, "Noise-optimal capture for high dynamic range
+//! photography", CVPR 2010 (variance-optimal merge weights).
+
+pub mod debevec;
+pub mod linalg;
+pub mod merge;
+pub mod pipeline;
+pub mod radiance;
+pub mod refine;
+pub mod response;
+pub mod robertson;
+pub mod samples;
+pub mod stack;
+
+pub use radiance::{RadianceMap, FLAG_CLIPPED, FLAG_DARK};
+pub use response::Response;

@@ -1,0 +1,73 @@
+//! The merged radiance map: RGB radiance (f32, linear), per-pixel variance,
+//! the number of frames used, and bound flags.
+//!
+//! Units: camera digital number per second at gain 1 (the relative exposure
+//! exp(g(z)) per second of effective exposure), unless an absolute
+//! calibration is applied. Colour is the camera's RGB.
+
+/// Flag bit: clipped in every frame; the value is a lower bound.
+pub const FLAG_CLIPPED: u8 = 1;
+/// Flag bit: dark in every frame; the value is an upper bound.
+pub const FLAG_DARK: u8 = 2;
+
+/// A radiance map with its uncertainty.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RadianceMap {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// RGB radiance, row-major.
+    pub rgb: Vec<[f32; 3]>,
+    /// Variance of each channel's estimate.
+    pub variance: Vec<[f32; 3]>,
+    /// Frames used (the smallest count over the channels).
+    pub valid: Vec<u8>,
+    /// [`FLAG_CLIPPED`] | [`FLAG_DARK`] (set when any channel is bounded).
+    pub flags: Vec<u8>,
+    /// Metadata recorded with the map (units, exposures, camera id).
+    pub meta: RadianceMeta,
+}
+
+/// What the EXR attributes record.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RadianceMeta {
+    /// Unit string, e.g. "camera DN per second at gain 1".
+    pub units: String,
+    /// Effective exposures (seconds × gain × ND transmission) of the frames.
+    pub exposures_s: Vec<f64>,
+    /// Camera id.
+    pub camera_id: String,
+}
+
+impl RadianceMap {
+    /// A map of the given size filled with zeros (for builders and tests).
+    pub fn zeros(width: u32, height: u32) -> Self {
+        let n = (width * height) as usize;
+        RadianceMap {
+            width,
+            height,
+            rgb: vec![[0.0; 3]; n],
+            variance: vec![[0.0; 3]; n],
+            valid: vec![0; n],
+            flags: vec![0; n],
+            meta: RadianceMeta::default(),
+        }
+    }
+
+    /// NaN/inf/negative audit: the first offending pixel and what is wrong
+    /// with it, or `None` if the map is clean.
+    pub fn audit(&self) -> Option<(usize, String)> {
+        for (i, (p, v)) in self.rgb.iter().zip(&self.variance).enumerate() {
+            for c in 0..3 {
+                if !p[c].is_finite() || p[c] < 0.0 {
+                    return Some((i, format!("radiance[{c}] = {}", p[c])));
+                }
+                if !v[c].is_finite() || v[c] < 0.0 {
+                    return Some((i, format!("variance[{c}] = {}", v[c])));
+                }
+            }
+        }
+        None
+    }
+}

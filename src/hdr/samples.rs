@@ -1,0 +1,154 @@
+//! Sample selection for response recovery: deterministic, stratified over
+//! intensity and across the stack, avoiding high-gradient pixels.
+//!
+//! Strata are (exposure, code bin): for each distinct effective exposure, the
+//! green code range is cut into 32 bins, and each bin contributes an equal
+//! share of samples, taken evenly through its pixels in raster order. So every
+//! code the scene produces in any frame is represented — dark pixels through
+//! the long frames, bright ones through the short — however unevenly the
+//! scene's pixels are distributed. A pixel whose 4-neighbour code difference
+//! in the middle frame exceeds 4% of full scale (an edge, where blur or a
+//! sub-pixel shift would corrupt the fit) is skipped while others remain.
+
+use crate::io::png::RgbImage;
+
+/// Codes of the selected pixels, binned, per frame and channel.
+#[derive(Clone, Debug)]
+pub struct Samples {
+    /// Bits of the input codes.
+    pub bits: u8,
+    /// Number of bins the solve uses (≤ 1024).
+    pub bins: usize,
+    /// ln Δt_j (effective exposure) per frame.
+    pub log_t: Vec<f64>,
+    /// `codes[(i * frames + j) * 3 + c]`: the bin of sample i in frame j.
+    codes: Vec<u16>,
+    frames: usize,
+}
+
+const BINS: usize = 32;
+
+impl Samples {
+    /// Samples from in-memory frames with effective exposures `effective_s`.
+    pub fn select(images: &[RgbImage], effective_s: &[f64], count: usize) -> Samples {
+        let first = &images[0];
+        let (w, h) = (first.width as usize, first.height as usize);
+        let bits = first.bit_depth;
+        let bins = (1usize << bits).min(1024);
+        let shift = bits as u32 - bins.trailing_zeros();
+        let full = ((1u32 << bits) - 1) as i64;
+        let mid = &images[images.len() / 2];
+        let edge = |p: usize| -> bool {
+            let (x, y) = (p % w, p / w);
+            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+                return true;
+            }
+            let at = |q: usize, c: usize| mid.pixels[q * 3 + c] as i64;
+            [p - 1, p + 1, p - w, p + w]
+                .iter()
+                .any(|&q| (0..3).any(|c| (at(q, c) - at(p, c)).abs() * 25 > full))
+        };
+        // One representative frame per distinct effective exposure.
+        let mut reps: Vec<usize> = Vec::new();
+        for (j, t) in effective_s.iter().enumerate() {
+            if !reps.iter().any(|&r| (effective_s[r] / t - 1.0).abs() < 1e-6) {
+                reps.push(j);
+            }
+        }
+        let strata: Vec<Vec<Vec<u32>>> = reps
+            .iter()
+            .map(|&j| {
+                let mut st: Vec<Vec<u32>> = vec![Vec::new(); BINS];
+                for p in 0..w * h {
+                    let z = images[j].pixels[p * 3 + 1] as usize;
+                    st[(z * BINS) >> bits].push(p as u32);
+                }
+                st
+            })
+            .collect();
+        let nonempty = strata.iter().flatten().filter(|s| !s.is_empty()).count().max(1);
+        let per = count.div_ceil(nonempty).max(1);
+        let mut taken = vec![false; w * h];
+        let mut chosen = Vec::with_capacity(count);
+        for s in strata.iter().flatten() {
+            let good: Vec<u32> = s
+                .iter()
+                .copied()
+                .filter(|&p| !taken[p as usize] && !edge(p as usize))
+                .collect();
+            let take = per.min(good.len());
+            for t in 0..take {
+                let p = good[t * good.len() / take] as usize;
+                taken[p] = true;
+                chosen.push(p);
+            }
+        }
+        let frames = images.len();
+        let mut codes = Vec::with_capacity(chosen.len() * frames * 3);
+        for &p in &chosen {
+            for im in images {
+                for c in 0..3 {
+                    codes.push(im.pixels[p * 3 + c] >> shift);
+                }
+            }
+        }
+        Samples {
+            bits,
+            bins,
+            log_t: effective_s.iter().map(|t| t.ln()).collect(),
+            codes,
+            frames,
+        }
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.codes.len() / (self.frames * 3).max(1)
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// Bin of sample `i` in frame `j`, channel `c`.
+    pub fn bin(&self, i: usize, j: usize, c: usize) -> usize {
+        self.codes[(i * self.frames + j) * 3 + c] as usize
+    }
+
+    /// How often each bin occurs in channel `c`.
+    pub fn code_counts(&self, c: usize) -> Vec<u32> {
+        let mut k = vec![0u32; self.bins];
+        for i in 0..self.len() {
+            for j in 0..self.frames {
+                k[self.bin(i, j, c)] += 1;
+            }
+        }
+        k
+    }
+
+    /// Expands per-bin curves to one value per code (linear interpolation
+    /// between bin centres).
+    pub fn expand(&self, curves: [Vec<f64>; 3]) -> [Vec<f64>; 3] {
+        let n = 1usize << self.bits;
+        if n == self.bins {
+            return curves;
+        }
+        let scale = (n / self.bins) as f64;
+        curves.map(|g| {
+            (0..n)
+                .map(|z| {
+                    let f = ((z as f64 + 0.5) / scale - 0.5).clamp(0.0, (self.bins - 1) as f64);
+                    let (i0, t) = (f.floor() as usize, f - f.floor());
+                    let i1 = (i0 + 1).min(self.bins - 1);
+                    g[i0] * (1.0 - t) + g[i1] * t
+                })
+                .collect()
+        })
+    }
+}
