@@ -48,7 +48,6 @@ pub enum ResponseCurve {
     },
 }
 
-
 impl ResponseCurve {
     /// f(x).
     pub fn forward(&self, x: f64) -> f64 {
