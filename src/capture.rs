@@ -235,6 +235,7 @@ pub fn run_capture(
         &mut manifest,
         roi.is_some(),
     );
+    let result = result.and_then(|()| write_hdr(&staging, &mut manifest, truth.as_ref()));
     manifest.timing.wall_s = started_at.elapsed().as_secs_f64();
     match result {
         Ok(()) => {
@@ -336,5 +337,55 @@ fn shoot(
     manifest.warnings.extend(report.warnings);
     manifest.timing.physical_min_s = report.physical_min.as_secs_f64();
     manifest.timing.frames_read = report.frames_read;
+    Ok(())
+}
+
+/// The HDR outputs of a capture: `response.csv` + `response.png` (recovered
+/// from the bracket), `radiance.exr` (f32, with variance, valid and flag
+/// channels), and for the simulator `truth.exr` (its per-pixel scene
+/// radiance, for benchmarks and tests).
+fn write_hdr(dir: &Path, manifest: &mut Manifest, truth: Option<&SimTruth>) -> Result<(), Error> {
+    use crate::hdr::merge::MergeOptions;
+    use crate::hdr::pipeline::{stack_to_radiance, RecoverOptions};
+    use crate::hdr::stack::ExposureStack;
+    let stack = ExposureStack::from_manifest(manifest, dir);
+    let distinct = {
+        let mut t: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
+        t.sort_by(f64::total_cmp);
+        t.dedup_by(|a, b| (*a / *b - 1.0).abs() < 1e-6);
+        t.len()
+    };
+    if distinct < 2 {
+        manifest
+            .warnings
+            .push("fewer than two distinct exposures: no radiance map (merge with a known --response)".into());
+        return Ok(());
+    }
+    let (map, response, report) =
+        stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default())?;
+    response.write_csv(&dir.join("response.csv"))?;
+    crate::hdr::response::plot(&response, &dir.join("response.png"))?;
+    crate::io::exr::write_radiance_exr(&dir.join("radiance.exr"), &map, crate::io::exr::Precision::F32)?;
+    if let Some(r) = report {
+        manifest.warnings.extend(
+            r.monotone_fixes
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| **n > 0)
+                .map(|(c, n)| format!("response channel {c}: {n} codes adjusted to keep the curve monotone")),
+        );
+    }
+    if let Some(t) = truth {
+        let mut tm = crate::hdr::RadianceMap::zeros(t.radiance.width, t.radiance.height);
+        tm.rgb = t.radiance.radiance.clone();
+        tm.meta.units = "simulator scene radiance (ground truth)".into();
+        tm.meta.camera_id = manifest
+            .camera
+            .get("id")
+            .and_then(|v| v.as_str())
+            .unwrap_or_default()
+            .into();
+        crate::io::exr::write_radiance_exr(&dir.join("truth.exr"), &tm, crate::io::exr::Precision::F32)?;
+    }
     Ok(())
 }

@@ -140,6 +140,32 @@ impl Response {
     }
 }
 
+/// Plots g(z) per channel (ln exposure against code) as a PNG.
+pub fn plot(r: &Response, path: &Path) -> Result<(), Error> {
+    use crate::plot::{Plot, Scale, Series};
+    let colours = [[200, 40, 40], [40, 150, 40], [40, 70, 200]];
+    let names = ["R", "G", "B"];
+    let series = (0..3)
+        .map(|c| {
+            Series::new(
+                names[c],
+                (0..r.codes()).map(|z| (z as f64, r.log_exposure[c][z])).collect(),
+                colours[c],
+            )
+        })
+        .collect();
+    Plot {
+        title: "Camera response g(z) = ln exposure".into(),
+        x_label: "code z".into(),
+        y_label: "g(z), ln relative exposure".into(),
+        x_scale: Scale::Linear,
+        y_scale: Scale::Linear,
+        series,
+        ..Plot::default()
+    }
+    .write_png(path)
+}
+
 /// Pool-adjacent-violators: the closest non-decreasing sequence (weighted
 /// least squares), so a recovered curve is monotone.
 pub fn make_monotone(g: &mut [f64], w: &[f64]) {

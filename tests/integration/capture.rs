@@ -76,6 +76,15 @@ fn capture_writes_six_stops_whose_exposures_match_the_truth() {
     assert_eq!(m.probe.source, "config");
     assert!(m.probe.ball_circle.is_some());
     assert!(m.timing.physical_min_s > 3.5, "{:?}", m.timing);
+    // The HDR outputs: the response (CSV + plot), the radiance map and, on
+    // the simulator, its truth.
+    for f in ["response.csv", "response.png", "radiance.exr", "truth.exr"] {
+        assert!(s.dir.join(f).is_file(), "{f} missing");
+    }
+    let map = lightprobe::io::exr::read_radiance_exr(&s.dir.join("radiance.exr")).unwrap();
+    assert_eq!((map.width, map.height), (320, 240));
+    assert!(map.audit().is_none());
+    assert_eq!(map.meta.exposures_s.len(), m.frames.len());
     // Nothing but the finished folder is left behind.
     assert_eq!(
         folders(dir.path()),

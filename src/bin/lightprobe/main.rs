@@ -13,8 +13,10 @@ use lightprobe::bracket::{Progress, Roi};
 use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
 use lightprobe::config::Config;
 
+mod hdr_cmd;
+
 /// The default config, built in so that `lightprobe capture` works anywhere.
-const DEFAULT_CONFIG: &str = include_str!("../../configs/sim.toml");
+const DEFAULT_CONFIG: &str = include_str!("../../../configs/sim.toml");
 
 #[derive(Parser)]
 #[command(
@@ -53,6 +55,10 @@ enum Command {
         #[arg(long)]
         write_profile: Option<PathBuf>,
     },
+    /// Recover the camera response curve from an exposure list or manifest.
+    Response(hdr_cmd::ResponseCmd),
+    /// Merge an exposure stack into an HDR radiance map (with variance and flag channels).
+    Merge(hdr_cmd::MergeCmd),
     /// Print speed-against-accuracy tables for a stage.
     Bench {
         #[command(subcommand)]
@@ -179,6 +185,8 @@ fn main() -> ExitCode {
             trials,
             write_profile,
         } => latency(config, trials, write_profile),
+        Command::Response(cmd) => hdr_cmd::response(cmd),
+        Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Bench {
             stage: BenchStage::Bracket { realtime, width },
         } => lightprobe::bench::bracket::run(realtime, width, width * 3 / 4)

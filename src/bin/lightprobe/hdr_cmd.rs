@@ -1,0 +1,218 @@
+//! `lightprobe response` and `lightprobe merge`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use lightprobe::hdr::debevec::{Lambda, Weighting};
+use lightprobe::hdr::merge::{MergeOptions, MergeWeighting};
+use lightprobe::hdr::pipeline::{recover_response, stack_to_radiance, Method, RecoverOptions};
+use lightprobe::hdr::stack::ExposureStack;
+use lightprobe::hdr::Response;
+use lightprobe::io::exr::{write_radiance_exr, Precision};
+
+/// Recovery methods on the command line.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum MethodArg {
+    /// Debevec & Malik 1997.
+    Debevec,
+    /// Robertson et al. 2003.
+    Robertson,
+    /// A linear response (RAW).
+    Linear,
+}
+
+/// Weights on the command line.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum WeightsArg {
+    /// Inverse noise variance.
+    Noise,
+    /// Debevec's hat.
+    Hat,
+}
+
+/// Options shared by `response` and `merge`.
+#[derive(Args, Debug)]
+pub struct RecoverArgs {
+    /// Response-recovery method.
+    #[arg(long, value_enum, default_value_t = MethodArg::Debevec)]
+    pub method: MethodArg,
+    /// Smoothness λ, or `auto` (5-fold cross-validation).
+    #[arg(long, default_value = "1")]
+    pub lambda: String,
+    /// Weights.
+    #[arg(long, value_enum, default_value_t = WeightsArg::Noise)]
+    pub weights: WeightsArg,
+    /// Pixels sampled for recovery.
+    #[arg(long, default_value_t = 4000)]
+    pub samples: usize,
+    /// Sensor electrons at full scale (noise model).
+    #[arg(long, default_value_t = 11_760.0)]
+    pub full_well_e: f64,
+    /// Sensor read noise, electrons (noise model).
+    #[arg(long, default_value_t = 4.0)]
+    pub read_noise_e: f64,
+}
+
+impl RecoverArgs {
+    fn options(&self) -> Result<RecoverOptions> {
+        if !(self.full_well_e > 0.0 && self.read_noise_e >= 0.0) {
+            bail!("--full-well-e must be positive and --read-noise-e non-negative");
+        }
+        let lambda = if self.lambda == "auto" {
+            Lambda::Auto
+        } else {
+            let l: f64 = self
+                .lambda
+                .parse()
+                .with_context(|| format!("--lambda {:?}: a number or `auto`", self.lambda))?;
+            if !(l.is_finite() && l >= 0.0) {
+                bail!("--lambda {l} must be a finite number ≥ 0");
+            }
+            Lambda::Fixed(l)
+        };
+        let weighting = match self.weights {
+            WeightsArg::Hat => Weighting::Hat,
+            WeightsArg::Noise => Weighting::Noise {
+                full_well_e: self.full_well_e,
+                read_noise_e: self.read_noise_e,
+            },
+        };
+        let method = match self.method {
+            MethodArg::Debevec => Method::Debevec { weighting, lambda },
+            MethodArg::Robertson => Method::Robertson(10),
+            MethodArg::Linear => Method::Linear,
+        };
+        Ok(RecoverOptions {
+            method,
+            samples: self.samples.max(50),
+        })
+    }
+}
+
+/// `lightprobe response`.
+#[derive(Args, Debug)]
+pub struct ResponseCmd {
+    /// Exposure list (`PATH SECONDS [gain=G] [nd=T]`) or a capture's manifest.json.
+    #[arg(long)]
+    pub list: PathBuf,
+    /// Output CSV (`code,r,g,b`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also plot the curve as PNG (default: the CSV's name with .png).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    #[command(flatten)]
+    pub recover: RecoverArgs,
+}
+
+/// `lightprobe merge`.
+#[derive(Args, Debug)]
+pub struct MergeCmd {
+    /// Exposure list (`PATH SECONDS [gain=G] [nd=T]`) or a capture's manifest.json.
+    #[arg(long)]
+    pub list: PathBuf,
+    /// Output radiance map: `.exr` (f32; `--half` for half floats) or `.hdr` (RGBE).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A known response CSV; recovered from the stack if absent.
+    #[arg(long)]
+    pub response: Option<PathBuf>,
+    /// Write half-float EXR (a scale is stored if the peak exceeds 65504).
+    #[arg(long)]
+    pub half: bool,
+    /// Codes at or above this fraction of full scale are clipped.
+    #[arg(long, default_value_t = 0.98)]
+    pub clip: f64,
+    /// Codes at or below this fraction of full scale are dark.
+    #[arg(long, default_value_t = 0.01)]
+    pub dark: f64,
+    #[command(flatten)]
+    pub recover: RecoverArgs,
+}
+
+/// Plots a response curve (ln exposure against code, per channel).
+pub fn plot_response(r: &Response, path: &Path) -> Result<()> {
+    lightprobe::hdr::response::plot(r, path)?;
+    Ok(())
+}
+
+/// Runs `response`.
+pub fn response(cmd: ResponseCmd) -> Result<()> {
+    let stack = ExposureStack::read(&cmd.list)?;
+    let (r, report) = recover_response(&stack, &cmd.recover.options()?)?;
+    r.write_csv(&cmd.out)?;
+    let plot = cmd.plot.unwrap_or_else(|| cmd.out.with_extension("png"));
+    plot_response(&r, &plot)?;
+    if let Some(rep) = report {
+        println!(
+            "{}: {} codes from {} samples × {} frames, λ = {}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",
+            cmd.out.display(),
+            r.codes(),
+            rep.samples,
+            stack.frames.len(),
+            rep.lambda,
+            rep.residual_rms[0],
+            rep.residual_rms[1],
+            rep.residual_rms[2],
+            rep.condition[0],
+            rep.condition[1],
+            rep.condition[2]
+        );
+    } else {
+        println!("{}: {} codes", cmd.out.display(), r.codes());
+    }
+    println!("plot: {}", plot.display());
+    Ok(())
+}
+
+/// Runs `merge`.
+pub fn merge(cmd: MergeCmd) -> Result<()> {
+    if !(cmd.clip > cmd.dark && cmd.clip <= 1.0 && cmd.dark >= 0.0) {
+        bail!("need 0 ≤ --dark < --clip ≤ 1");
+    }
+    let stack = ExposureStack::read(&cmd.list)?;
+    let response = cmd.response.as_deref().map(Response::read_csv).transpose()?;
+    let weighting = match cmd.recover.weights {
+        WeightsArg::Hat => MergeWeighting::Hat,
+        WeightsArg::Noise => MergeWeighting::NoiseOptimal {
+            full_well_e: cmd.recover.full_well_e,
+            read_noise_e: cmd.recover.read_noise_e,
+        },
+    };
+    let opts = MergeOptions {
+        weighting,
+        clip: cmd.clip,
+        dark: cmd.dark,
+    };
+    let (map, _, _) = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
+    match cmd
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("exr") => write_radiance_exr(&cmd.out, &map, if cmd.half { Precision::Half } else { Precision::F32 })?,
+        Some("hdr") | Some("pic") => lightprobe::io::rgbe::write_rgbe(&cmd.out, &map)?,
+        _ => bail!("--out {}: use a .exr or .hdr file name", cmd.out.display()),
+    }
+    let clipped = map
+        .flags
+        .iter()
+        .filter(|f| **f & lightprobe::hdr::FLAG_CLIPPED != 0)
+        .count();
+    let dark = map
+        .flags
+        .iter()
+        .filter(|f| **f & lightprobe::hdr::FLAG_DARK != 0)
+        .count();
+    println!(
+        "{}: {}×{} from {} frames; {clipped} pixels clipped in every frame (lower bounds), {dark} dark in every frame (upper bounds)",
+        cmd.out.display(),
+        map.width,
+        map.height,
+        stack.frames.len()
+    );
+    Ok(())
+}
