@@ -144,7 +144,9 @@ fn solve(s: &Samples, c: usize, w: &[f64], lambda: f64, subset: &dyn Fn(usize) -
     if used == 0 {
         return None;
     }
-    let lam = lambda * used as f64 / n as f64;
+    // λ = 0 leaves codes that no sample hit undetermined (a singular
+    // system): keep a vanishing coupling so that they are interpolated.
+    let lam = lambda.max(1e-6) * used as f64 / n as f64;
     for z in 1..n - 1 {
         let ws = lam * (w[z] + 1.0);
         let idx = [z - 1, z, z + 1];

@@ -8,4 +8,5 @@ mod cli;
 mod common;
 mod files;
 mod hdr;
+mod hdr_extremes;
 mod sim_physics;

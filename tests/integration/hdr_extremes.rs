@@ -1,0 +1,288 @@
+//! HDR at the extremes (issue 3 §6): exposure range, dynamic range, thin and
+//! degenerate stacks, bad input, regularisation, 16-bit input. Stacks are
+//! synthetic and noise-free, rendered through a known curve, so the truth is
+//! exact.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use lightprobe::camera::Frame;
+use lightprobe::hdr::debevec::{self, Lambda, Weighting};
+use lightprobe::hdr::merge::{merge_stack, MergeOptions};
+use lightprobe::hdr::pipeline::{recover_response, Method, RecoverOptions};
+use lightprobe::hdr::samples::Samples;
+use lightprobe::hdr::stack::ExposureStack;
+use lightprobe::hdr::{RadianceMap, Response, FLAG_CLIPPED, FLAG_DARK};
+use lightprobe::io::png::write_frame_png;
+
+const W: u32 = 160;
+const H: u32 = 80;
+
+/// Radiance spanning `decades` decades from `from`, every pixel a distinct
+/// value (raster order), so every code is exercised.
+fn ramp_from(from: f64, decades: f64) -> Vec<f64> {
+    (0..W * H)
+        .map(|p| 10f64.powf(from + decades * (p as f64 + 0.5) / (W * H) as f64))
+        .collect()
+}
+
+fn ramp(decades: f64) -> Vec<f64> {
+    ramp_from(-3.0, decades)
+}
+
+fn gamma(x: f64) -> f64 {
+    x.clamp(0.0, 1.0).powf(1.0 / 2.2)
+}
+
+/// Writes one PNG per time and an exposure list; returns the list's path.
+fn write_stack(dir: &Path, radiance: &[f64], times: &[f64], bits: u8, curve: fn(f64) -> f64) -> PathBuf {
+    let max = ((1u32 << bits) - 1) as f64;
+    let mut list = String::from("# synthetic stack\n");
+    for (j, t) in times.iter().enumerate() {
+        let pixels = radiance
+            .iter()
+            .flat_map(|l| [(curve(l * t) * max).round() as u16; 3])
+            .collect();
+        let f = Frame {
+            seq: j as u64,
+            timestamp: Duration::ZERO,
+            width: W,
+            height: H,
+            bit_depth: bits,
+            pixels,
+            reported: None,
+        };
+        let name = format!("f{j}.png");
+        write_frame_png(&dir.join(&name), &f).unwrap();
+        list += &format!("{name} {t:e}\n");
+    }
+    let p = dir.join("list.txt");
+    std::fs::write(&p, list).unwrap();
+    p
+}
+
+fn true_response(bits: u8, curve_inv: fn(f64) -> f64) -> Response {
+    Response::from_inverse(bits, curve_inv)
+}
+
+/// Median relative error of unflagged pixels against `truth` after one global scale.
+fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
+    let idx: Vec<usize> = (0..truth.len()).filter(|&i| map.flags[i] == 0).collect();
+    assert!(!idx.is_empty());
+    let mut r: Vec<f64> = idx.iter().map(|&i| map.rgb[i][1] as f64 / truth[i]).collect();
+    r.sort_by(f64::total_cmp);
+    let s = r[r.len() / 2];
+    let mut e: Vec<f64> = idx
+        .iter()
+        .map(|&i| (map.rgb[i][1] as f64 / s / truth[i] - 1.0).abs())
+        .collect();
+    e.sort_by(f64::total_cmp);
+    e[e.len() / 2]
+}
+
+fn clean(map: &RadianceMap) {
+    assert!(map.audit().is_none(), "{:?}", map.audit());
+    for (i, p) in map.rgb.iter().enumerate() {
+        assert!(p.iter().all(|v| *v > 0.0), "pixel {i} = {p:?}: never 0");
+    }
+}
+
+#[test]
+fn exposure_times_from_1_8000_s_to_30_s() {
+    let d = tempfile::tempdir().unwrap();
+    let times: Vec<f64> = (0..9)
+        .map(|k| (1.0 / 8000.0) * (240_000f64).powf(k as f64 / 8.0))
+        .collect();
+    assert!((times[8] - 30.0).abs() < 1e-9);
+    let l = ramp(8.0);
+    let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 8, gamma)).unwrap();
+    let (r, _) = recover_response(&stack, &RecoverOptions::default()).unwrap();
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    clean(&map);
+    let known = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
+    assert!(median_error(&known, &l) < 0.01, "{}", median_error(&known, &l));
+    assert!(median_error(&map, &l) < 0.05, "{}", median_error(&map, &l));
+}
+
+#[test]
+fn dynamic_range_of_1e7_with_a_clipped_sun() {
+    let d = tempfile::tempdir().unwrap();
+    let mut l = ramp_from(-5.0, 9.0); // 1e-5 … 1e4
+    for p in 0..20 {
+        l[(H / 2 * W + p) as usize] = 1e9; // the sun: clipped even at 1/8000 s
+    }
+    let times: Vec<f64> = (0..9)
+        .map(|k| (1.0 / 8000.0) * (240_000f64).powf(k as f64 / 8.0))
+        .collect();
+    let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 8, gamma)).unwrap();
+    let map = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
+    clean(&map);
+    let vals: Vec<f32> = (0..map.rgb.len())
+        .filter(|&i| map.flags[i] == 0)
+        .map(|i| map.rgb[i][1])
+        .collect();
+    let (lo, hi) = (
+        vals.iter().cloned().fold(f32::MAX, f32::min),
+        vals.iter().cloned().fold(0.0, f32::max),
+    );
+    assert!(hi / lo >= 1e7, "measured dynamic range {:.2e}", hi / lo);
+    let sun = (H / 2 * W) as usize;
+    assert_eq!(map.flags[sun] & FLAG_CLIPPED, FLAG_CLIPPED);
+    assert!(
+        map.rgb[sun][1] >= hi,
+        "the sun's lower bound {} must exceed every measured value {hi}",
+        map.rgb[sun][1]
+    );
+}
+
+#[test]
+fn a_single_frame_needs_a_known_response_and_then_merges() {
+    let d = tempfile::tempdir().unwrap();
+    let l = ramp(2.0);
+    let stack = ExposureStack::read(&write_stack(d.path(), &l, &[0.5], 8, gamma)).unwrap();
+    let e = recover_response(&stack, &RecoverOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("one frame") && e.contains("--response"), "{e}");
+    let map = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
+    clean(&map);
+    assert!(map.valid.iter().all(|&v| v <= 1));
+}
+
+#[test]
+fn two_frames_with_the_same_time_average_and_halve_the_variance() {
+    let d = tempfile::tempdir().unwrap();
+    let l = ramp(2.0);
+    let one = ExposureStack::read(&write_stack(d.path(), &l, &[0.5], 8, gamma)).unwrap();
+    let d2 = tempfile::tempdir().unwrap();
+    let two = ExposureStack::read(&write_stack(d2.path(), &l, &[0.5, 0.5], 8, gamma)).unwrap();
+    let e = recover_response(&two, &RecoverOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("same exposure"), "{e}");
+    let r = true_response(8, |y| y.powf(2.2));
+    let (m1, m2) = (
+        merge_stack(&one, &r, &MergeOptions::default()).unwrap(),
+        merge_stack(&two, &r, &MergeOptions::default()).unwrap(),
+    );
+    clean(&m2);
+    let i = (H / 2 * W + W / 2) as usize;
+    assert!((m1.rgb[i][1] - m2.rgb[i][1]).abs() <= 1e-6 * m1.rgb[i][1]);
+    assert!(
+        (m2.variance[i][1] / m1.variance[i][1] - 0.5).abs() < 1e-3,
+        "{} vs {}",
+        m2.variance[i][1],
+        m1.variance[i][1]
+    );
+}
+
+#[test]
+fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds() {
+    let r = true_response(8, |y| y.powf(2.2));
+    let d = tempfile::tempdir().unwrap();
+    let bright = vec![1e6; (W * H) as usize];
+    let stack = ExposureStack::read(&write_stack(d.path(), &bright, &[0.01, 0.1], 8, gamma)).unwrap();
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    clean(&map);
+    assert!(map.flags.iter().all(|f| f & FLAG_CLIPPED != 0));
+    // The bound is the saturation level at the shortest exposure: x_clip / 0.01.
+    let x_clip = 128.0 * r.exposure(1, 250);
+    assert!(
+        (map.rgb[0][1] as f64 / (x_clip / 0.01) - 1.0).abs() < 1e-5,
+        "{} vs {}",
+        map.rgb[0][1],
+        x_clip / 0.01
+    );
+    let d = tempfile::tempdir().unwrap();
+    let black = vec![0.0; (W * H) as usize];
+    let stack = ExposureStack::read(&write_stack(d.path(), &black, &[0.01, 0.1], 8, gamma)).unwrap();
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    clean(&map);
+    assert!(map.flags.iter().all(|f| f & FLAG_DARK != 0));
+    let e = recover_response(&stack, &RecoverOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("clipped or black"), "{e}");
+}
+
+#[test]
+fn mismatched_sizes_and_corrupt_pngs_are_clear_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let list = write_stack(d.path(), &ramp(2.0), &[0.1, 0.4], 8, gamma);
+    let small = Frame {
+        seq: 0,
+        timestamp: Duration::ZERO,
+        width: 10,
+        height: 10,
+        bit_depth: 8,
+        pixels: vec![9; 300],
+        reported: None,
+    };
+    write_frame_png(&d.path().join("f1.png"), &small).unwrap();
+    let stack = ExposureStack::read(&list).unwrap();
+    let e = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("f1.png") && e.contains("same size"), "{e}");
+    std::fs::write(d.path().join("f1.png"), b"\x89PNG\r\n\x1a\nbroken").unwrap();
+    let e = recover_response(&stack, &RecoverOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("f1.png") && e.contains("not a readable PNG"), "{e}");
+    // Through the CLI: bad times name the line, and the exit code is non-zero.
+    std::fs::write(d.path().join("bad.txt"), "f0.png 0.1\nf1.png -2\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["merge", "--list"])
+        .arg(d.path().join("bad.txt"))
+        .arg("--out")
+        .arg(d.path().join("o.exr"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("line 2") && err.contains("exposure time"), "{err}");
+    assert!(!d.path().join("o.exr").exists());
+}
+
+#[test]
+fn lambda_zero_and_a_million_give_finite_monotone_curves() {
+    let d = tempfile::tempdir().unwrap();
+    let times = [0.001, 0.004, 0.016, 0.064, 0.256];
+    let stack = ExposureStack::read(&write_stack(d.path(), &ramp(5.0), &times, 8, gamma)).unwrap();
+    let images: Vec<_> = (0..times.len()).map(|i| stack.load(i, None).unwrap()).collect();
+    let s = Samples::select(&images, &times, 2000);
+    for lam in [0.0, 1e6] {
+        let (r, rep) = debevec::recover(&s, Weighting::Hat, Lambda::Fixed(lam)).unwrap();
+        for g in &r.log_exposure {
+            assert!(g.iter().all(|v| v.is_finite()), "λ = {lam}");
+            assert!(g.windows(2).all(|w| w[0] <= w[1]), "λ = {lam}: not monotone");
+        }
+        assert!(rep.condition.iter().all(|c| c.is_finite()), "λ = {lam}: {rep:?}");
+    }
+}
+
+#[test]
+fn sixteen_bit_input_recovers_and_merges() {
+    let d = tempfile::tempdir().unwrap();
+    let l = ramp(4.0);
+    // The paper's stops: uneven ratios. (Exactly equal ratios — 10×, 10×,
+    // 10× — leave the curve undetermined up to a periodic function of ln z,
+    // Grossberg & Nayar's ambiguity; smoothness alone does not pin it.)
+    let times = [1.0 / 200.0, 1.0 / 100.0, 1.0 / 30.0, 0.5, 1.0, 2.0];
+    let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 16, |x| x.clamp(0.0, 1.0))).unwrap();
+    let opts = RecoverOptions {
+        method: Method::Debevec {
+            weighting: Weighting::Hat,
+            lambda: Lambda::Fixed(1.0),
+        },
+        samples: 4000,
+    };
+    let (r, _) = recover_response(&stack, &opts).unwrap();
+    assert_eq!(r.codes(), 65536);
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    clean(&map);
+    assert!(median_error(&map, &l) < 0.03, "{}", median_error(&map, &l));
+    let linear = merge_stack(&stack, &Response::linear(16), &MergeOptions::default()).unwrap();
+    assert!(median_error(&linear, &l) < 0.002, "{}", median_error(&linear, &l));
+}
