@@ -2,3 +2,4 @@
 //! as tables. Benchmarks, not tests: nothing here asserts a time.
 
 pub mod bracket;
+pub mod hdr;

@@ -77,6 +77,12 @@ enum BenchStage {
         #[arg(long, default_value_t = 1280)]
         width: u32,
     },
+    /// Response samples against curve error and time, stops against SNR, hat against noise-optimal weights.
+    Hdr {
+        /// Folder for the PNG plots.
+        #[arg(long, default_value = "target/bench")]
+        plots: PathBuf,
+    },
 }
 
 fn load_config(path: Option<&Path>) -> Result<Config> {
@@ -186,6 +192,11 @@ fn main() -> ExitCode {
             write_profile,
         } => latency(config, trials, write_profile),
         Command::Response(cmd) => hdr_cmd::response(cmd),
+        Command::Bench {
+            stage: BenchStage::Hdr { plots },
+        } => lightprobe::bench::hdr::run(&plots)
+            .map(|b| print!("{}", lightprobe::bench::hdr::table(&b)))
+            .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Bench {
             stage: BenchStage::Bracket { realtime, width },

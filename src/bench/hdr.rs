@@ -1,0 +1,249 @@
+//! `lightprobe bench hdr`: the HDR stage's speed-against-accuracy trade, on
+//! the simulator's paper bracket (640×480), measured against its truth:
+//! - response samples against curve error and recovery time;
+//! - stops used against the merged map's SNR and error;
+//! - hat against noise-optimal weights.
+//!
+//! Curve error: the largest and the mean |exp(g − g_true − c) − 1| over codes
+//! 20–245 that the samples hit at least 20 times, c the mean log offset (the
+//! curve's gauge is arbitrary). Radiance error: median relative error over
+//! unflagged, fully covered ball pixels after one scale per channel. SNR: the
+//! median of L/σ from the map's own variance channel over the same pixels.
+
+use std::path::Path;
+use std::time::Instant;
+
+use crate::camera::sim::SimTruth;
+use crate::capture::{open_camera, run_capture, CaptureOptions};
+use crate::config::Config;
+use crate::error::Error;
+use crate::hdr::debevec::{self, Lambda, Weighting};
+use crate::hdr::merge::{merge_stack, MergeOptions, MergeWeighting};
+use crate::hdr::samples::Samples;
+use crate::hdr::stack::ExposureStack;
+use crate::hdr::{RadianceMap, Response};
+use crate::plot::{palette, Plot, Scale, Series};
+
+/// The measured trade.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct HdrBench {
+    /// (samples, max curve error, mean curve error, recovery ms).
+    pub samples: Vec<(usize, f64, f64, f64)>,
+    /// (stops, frames, median SNR, median radiance error).
+    pub stops: Vec<(usize, usize, f64, f64)>,
+    /// (weights, median error, p95 error, merge ms).
+    pub weights: Vec<(String, f64, f64, f64)>,
+}
+
+fn curve_error(r: &Response, truth: &SimTruth, s: &Samples) -> (f64, f64) {
+    let (mut worst, mut sum, mut n) = (0.0f64, 0.0, 0usize);
+    for c in 0..3 {
+        let counts = s.code_counts(c);
+        let d: Vec<f64> = (20..=245usize)
+            .filter(|&z| counts[z] >= 20)
+            .map(|z| r.log_exposure[c][z] - truth.sensor.response.inverse(z as f64 / 255.0).ln())
+            .collect();
+        let off = d.iter().sum::<f64>() / d.len().max(1) as f64;
+        for v in &d {
+            let e = ((v - off).exp() - 1.0).abs();
+            worst = worst.max(e);
+            sum += e;
+            n += 1;
+        }
+    }
+    (worst, sum / n.max(1) as f64)
+}
+
+fn ball_pixels(map: &RadianceMap, truth: &SimTruth) -> Vec<usize> {
+    (0..map.rgb.len())
+        .filter(|&i| truth.radiance.ball_coverage[i] == 1.0 && map.flags[i] == 0)
+        .collect()
+}
+
+fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q) as usize]
+}
+
+/// (median error, p95 error, median SNR) of a map against the truth.
+fn map_quality(map: &RadianceMap, truth: &SimTruth) -> (f64, f64, f64) {
+    let idx = ball_pixels(map, truth);
+    let (mut errs, mut snr) = (Vec::new(), Vec::new());
+    for c in 0..3 {
+        let ratios: Vec<f64> = idx
+            .iter()
+            .map(|&i| map.rgb[i][c] as f64 / truth.radiance.radiance[i][c].max(1e-12) as f64)
+            .collect();
+        let scale = quantile(ratios, 0.5);
+        for &i in &idx {
+            let want = truth.radiance.radiance[i][c] as f64;
+            errs.push((map.rgb[i][c] as f64 / scale / want - 1.0).abs());
+            snr.push(map.rgb[i][c] as f64 / (map.variance[i][c] as f64).sqrt().max(1e-30));
+        }
+    }
+    (quantile(errs.clone(), 0.5), quantile(errs, 0.95), quantile(snr, 0.5))
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Runs the benchmark; writes `hdr_samples.png`, `hdr_stops.png` into `plots`.
+pub fn run(plots: &Path) -> Result<HdrBench, Error> {
+    let work = std::env::temp_dir().join(format!("lightprobe-bench-hdr-{}", std::process::id()));
+    let mut cfg = Config::default();
+    (cfg.sim.width, cfg.sim.height, cfg.sim.lens.fx, cfg.sim.lens.fy) = (640, 480, 550.0, 550.0);
+    let opened = open_camera(&cfg)?;
+    let truth = opened
+        .truth
+        .clone()
+        .ok_or_else(|| Error::bad_input("<bench>", "needs the simulator"))?;
+    let cap = run_capture(
+        &cfg,
+        opened,
+        &work,
+        CaptureOptions {
+            auto: false,
+            cancel: None,
+            progress: &mut |_| {},
+        },
+    )?;
+    let stack = ExposureStack::from_manifest(&cap.manifest, &cap.dir);
+    let images: Vec<_> = (0..stack.frames.len())
+        .map(|i| stack.load(i, None))
+        .collect::<Result<_, _>>()?;
+    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
+    let noise = Weighting::Noise {
+        full_well_e: 11_760.0,
+        read_noise_e: 4.0,
+    };
+    let mut out = HdrBench::default();
+    let mut best: Option<Response> = None;
+    for n in [250usize, 500, 1000, 2000, 4000, 8000, 16000] {
+        let mut times = Vec::new();
+        let mut result = None;
+        for _ in 0..3 {
+            let t = Instant::now();
+            let s = Samples::select(&images, &eff, n);
+            let r = debevec::recover(&s, noise, Lambda::Fixed(debevec::DEFAULT_LAMBDA));
+            times.push(ms(t));
+            result = r.map(|(r, _)| (r, s));
+        }
+        let (r, s) = result.ok_or_else(|| Error::bad_input("<bench>", "recovery failed"))?;
+        let (worst, mean) = curve_error(&r, &truth, &s);
+        out.samples.push((n, worst, mean, quantile(times, 0.5)));
+        if n == 4000 {
+            best = Some(r);
+        }
+    }
+    let r = best.ok_or_else(|| Error::bad_input("<bench>", "no curve"))?;
+    // Subsets of the paper's stops, by stop index.
+    for stops in [
+        vec![2usize],
+        vec![0, 2],
+        vec![0, 2, 3],
+        vec![0, 1, 2, 3],
+        vec![0, 1, 2, 3, 4],
+        vec![0, 1, 2, 3, 4, 5],
+    ] {
+        let frames: Vec<_> = cap
+            .manifest
+            .frames
+            .iter()
+            .zip(&stack.frames)
+            .filter(|(m, _)| stops.contains(&m.stop))
+            .map(|(_, f)| f.clone())
+            .collect();
+        let sub = ExposureStack {
+            frames,
+            camera_id: stack.camera_id.clone(),
+        };
+        let map = merge_stack(&sub, &r, &MergeOptions::default())?;
+        let (med, _, snr) = map_quality(&map, &truth);
+        out.stops.push((stops.len(), sub.frames.len(), snr, med));
+    }
+    for (name, w) in [
+        ("noise-optimal", MergeWeighting::default()),
+        ("hat (Debevec)", MergeWeighting::Hat),
+    ] {
+        let t = Instant::now();
+        let map = merge_stack(
+            &stack,
+            &r,
+            &MergeOptions {
+                weighting: w,
+                ..MergeOptions::default()
+            },
+        )?;
+        let elapsed = ms(t);
+        let (med, p95, _) = map_quality(&map, &truth);
+        out.weights.push((name.into(), med, p95, elapsed));
+    }
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(plots).map_err(|e| Error::io("cannot create", plots, e))?;
+    plot(&out, plots)?;
+    Ok(out)
+}
+
+fn plot(b: &HdrBench, dir: &Path) -> Result<(), Error> {
+    Plot {
+        title: "Response recovery: samples against curve error and time".into(),
+        x_label: "samples".into(),
+        y_label: "max / mean curve error (fraction); time (s)".into(),
+        x_scale: Scale::Log10,
+        y_scale: Scale::Log10,
+        series: vec![
+            Series::new(
+                "max error",
+                b.samples.iter().map(|s| (s.0 as f64, s.1)).collect(),
+                palette(0),
+            ),
+            Series::new(
+                "mean error",
+                b.samples.iter().map(|s| (s.0 as f64, s.2)).collect(),
+                palette(1),
+            ),
+            Series::new(
+                "time, s",
+                b.samples.iter().map(|s| (s.0 as f64, s.3 / 1e3)).collect(),
+                palette(2),
+            ),
+        ],
+        ..Plot::default()
+    }
+    .write_png(&dir.join("hdr_samples.png"))?;
+    Plot {
+        title: "Merge: stops against SNR".into(),
+        x_label: "stops".into(),
+        y_label: "median SNR (L/σ) over the ball".into(),
+        x_scale: Scale::Linear,
+        y_scale: Scale::Log10,
+        series: vec![Series::new(
+            "SNR",
+            b.stops.iter().map(|s| (s.0 as f64, s.2)).collect(),
+            palette(0),
+        )],
+        ..Plot::default()
+    }
+    .write_png(&dir.join("hdr_stops.png"))
+}
+
+/// Formats the three tables.
+pub fn table(b: &HdrBench) -> String {
+    let mut s = String::from("samples | max curve error | mean curve error | recovery ms\n---|---|---|---\n");
+    for r in &b.samples {
+        s += &format!("{} | {:.4} | {:.4} | {:.1}\n", r.0, r.1, r.2, r.3);
+    }
+    s += "\nstops | frames | median SNR | median radiance error\n---|---|---|---\n";
+    for r in &b.stops {
+        s += &format!("{} | {} | {:.0} | {:.4}\n", r.0, r.1, r.2, r.3);
+    }
+    s += "\nweights | median error | p95 error | merge ms (21 frames, 640×480)\n---|---|---|---\n";
+    for r in &b.weights {
+        s += &format!("{} | {:.4} | {:.4} | {:.0}\n", r.0, r.1, r.2, r.3);
+    }
+    s
+}
