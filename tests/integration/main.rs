@@ -9,4 +9,5 @@ mod common;
 mod files;
 mod hdr;
 mod hdr_extremes;
+mod hdr_memory;
 mod sim_physics;

@@ -1,0 +1,272 @@
+#!/usr/bin/env python3
+"""Side-by-side HDR benchmark: `lightprobe merge` against OpenCV's Debevec and
+Robertson and against `luminance-hdr-cli`, on one simulated six-stop capture.
+
+Every tool merges the same PNGs. Each output is compared with the simulator's
+`truth.exr` after one global scale per channel (the median truth/estimate ratio
+over the evaluated pixels), on one pixel set: inside the ball (0.95 r) and not
+flagged by lightprobe (clipped or dark in every frame). The sun (pixels that
+lightprobe flags as clipped in every frame) is reported separately. Times are
+wall clock, the median of --runs runs. A benchmark, not a test: nothing asserts.
+
+    hdr_peers.py --capture DIR --lightprobe BIN --out DIR [--runs 3]
+    hdr_peers.py opencv-merge {debevec,robertson} LIST OUT.exr   (the timed OpenCV command)
+"""
+import argparse
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+LP_FULL = "merge (CLI: load + recover + merge + EXR)"
+LP_REC = "recovery alone (merge − merge --response)"
+LP_HDR = "merge --response to .hdr (CLI: load + merge + RGBE)"
+
+
+def read_exr(path):
+    """RGB as float64 (H, W, 3), and the `flags` channel if there is one."""
+    ch = OpenEXR.File(str(path)).channels()
+    rgb = ch["RGB"].pixels if "RGB" in ch else np.stack([ch[c].pixels for c in "RGB"], -1)
+    flags = ch["flags"].pixels.astype(np.int64) if "flags" in ch else None
+    return rgb.astype(np.float64), flags
+
+
+def write_exr(path, rgb):
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    OpenEXR.File(header, {"RGB": np.ascontiguousarray(rgb, dtype=np.float32)}).write(str(path))
+
+
+def read_list(path):
+    """An exposure list, `PATH SECONDS` per line, paths relative to the list."""
+    frames = []
+    for line in Path(path).read_text().splitlines():
+        line = line.split("#")[0].split()
+        if line:
+            frames.append((str(Path(path).parent / line[0]), float(line[1])))
+    return frames
+
+
+def opencv_merge(method, list_path, out):
+    """The OpenCV peer as one command: load PNGs, recover the response, merge, write EXR."""
+    import cv2
+
+    t0 = time.perf_counter()
+    frames = read_list(list_path)
+    images = [cv2.imread(p, cv2.IMREAD_COLOR) for p in [f for f, _ in frames]]
+    times = np.array([t for _, t in frames], dtype=np.float32)
+    t1 = time.perf_counter()
+    if method == "debevec":
+        response = cv2.createCalibrateDebevec().process(images, times)
+        t2 = time.perf_counter()
+        hdr = cv2.createMergeDebevec().process(images, times, response)
+    else:
+        response = cv2.createCalibrateRobertson().process(images, times)
+        t2 = time.perf_counter()
+        hdr = cv2.createMergeRobertson().process(images, times, response)
+    t3 = time.perf_counter()
+    write_exr(out, hdr[..., ::-1])  # OpenCV is BGR
+    t4 = time.perf_counter()
+    print(json.dumps({"load": t1 - t0, "calibrate": t2 - t1, "merge": t3 - t2, "write": t4 - t3,
+                      "threads": cv2.getNumThreads(), "version": cv2.__version__}))
+
+
+def timed(cmd, runs, env=None):
+    """Median wall time of `runs` runs of cmd; the last run's stdout."""
+    walls, out = [], ""
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        walls.append(time.perf_counter() - t0)
+        if p.returncode != 0:
+            raise RuntimeError(f"{' '.join(map(str, cmd))}: exit {p.returncode}: "
+                               f"{(p.stderr or p.stdout).strip().splitlines()[-1:]}")
+        out = p.stdout
+    return float(np.median(walls)), walls, out
+
+
+def run_lightprobe(lp, stack, out, runs):
+    exr, csv = out / "lightprobe.exr", out / "lightprobe-response.csv"
+    rows = []
+    t, w, _ = timed([lp, "response", "--list", stack, "--out", csv], runs)
+    rows.append(("lightprobe", "response (CLI: load + recover + CSV/plot)", t, w))
+    t_given, w, _ = timed([lp, "merge", "--list", stack, "--out", exr, "--response", csv], runs)
+    rows.append(("lightprobe", "merge --response (CLI: load + merge + EXR)", t_given, w))
+    t_hdr, w, _ = timed([lp, "merge", "--list", stack, "--out", out / "lightprobe.hdr", "--response", csv], runs)
+    rows.append(("lightprobe", LP_HDR, t_hdr, w))
+    t_full, w, _ = timed([lp, "merge", "--list", stack, "--out", exr], runs)
+    rows.append(("lightprobe", LP_FULL, t_full, w))
+    rows.append(("lightprobe", LP_REC, t_full - t_given, []))
+    rows.append(("lightprobe", "EXR write (merge --response: EXR − .hdr; RGB + variance + valid + flags)",
+                 t_given - t_hdr, []))
+    return rows, {"lightprobe merge": exr}
+
+
+def run_opencv(stack, out, runs):
+    rows, outputs = [], {}
+    for method in ("debevec", "robertson"):
+        exr = out / f"opencv-{method}.exr"
+        cmd = [sys.executable, __file__, "opencv-merge", method, stack, exr]
+        n = runs if method == "debevec" else 1  # Robertson's calibration takes seconds
+        t, w, stdout = timed(cmd, n)
+        inner = json.loads(stdout.strip().splitlines()[-1])
+        name = f"OpenCV {inner['version']} {method.capitalize()}"
+        rows.append((name, f"full command (python + load + calibrate + merge + EXR), {inner['threads']} threads", t, w))
+        for step in ("load", "calibrate", "merge"):
+            rows.append((name, f"in-process {step}", inner[step], []))
+        outputs[name] = exr
+    return rows, outputs
+
+
+def run_luminance(frames, out, runs):
+    """luminance-hdr-cli reads no PNG here ("cannot find the correct handler"), so the
+    same pixels go in as 8-bit TIFF, converted once, untimed. -e takes EV = log2(t)."""
+    exe = shutil.which("luminance-hdr-cli")
+    if not exe:
+        return [], {}, "luminance-hdr-cli not found (apt-get install luminance-hdr)"
+    import cv2
+
+    tif_dir = out / "tiff"
+    tif_dir.mkdir(exist_ok=True)
+    tifs = []
+    for path, _ in frames:
+        tif = tif_dir / (Path(path).stem + ".tif")
+        cv2.imwrite(str(tif), cv2.imread(path, cv2.IMREAD_UNCHANGED))
+        tifs.append(tif)
+    ev = ",".join(f"{math.log2(t):.6f}" for _, t in frames)
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    rows, outputs = [], {}
+    variants = {"debevec, sRGB curve given": ["--hdrModel", "debevec", "--hdrResponseCurve", "srgb"],
+                "robertsonauto (recovers the curve)": ["--hdrModel", "robertsonauto"]}
+    try:
+        for label, opts in variants.items():
+            exr = out / f"luminance-{opts[1]}.exr"
+            cmd = [exe, "-e", ev, "--hdrWeight", "triangular", *opts, "-s", exr, *tifs]
+            t, w, _ = timed(cmd, runs, env)
+            name = f"Luminance HDR ({label})"
+            rows.append((name, "full command (load TIFF + merge + EXR)", t, w))
+            outputs[name] = exr
+    except RuntimeError as e:
+        return rows, outputs, str(e)
+    return rows, outputs, None
+
+
+def evaluate(est, truth, mask, sun):
+    """Errors after one global scale per channel, over `mask`; the sun over `sun`."""
+    bad = ~np.all(np.isfinite(est) & (est > 0), axis=-1)
+    res = {"bad_pixels_eval": int((bad & mask).sum()), "bad_pixels_image": int(bad.sum()),
+           "zero_pixels_image": int(np.any(est == 0, axis=-1).sum()),
+           "nonfinite_pixels_image": int(np.any(~np.isfinite(est), axis=-1).sum())}
+    good = mask & ~bad
+    scale = [float(np.median(truth[..., c][good] / est[..., c][good])) for c in range(3)]
+    rel, tv, sun_est, sun_truth = [], [], [], []
+    for c in range(3):
+        e, t = est[..., c][mask] * scale[c], truth[..., c][mask]
+        rel.append(np.where(np.isfinite(e) & (e > 0), np.abs(e - t) / t, np.inf))
+        tv.append(t)
+        sun_est.append(est[..., c][sun] * scale[c])
+        sun_truth.append(truth[..., c][sun])
+    rel, tv = np.concatenate(rel), np.concatenate(tv)
+    dec = np.floor(np.log10(tv)).astype(int)
+    res.update(scale=scale, median=float(np.median(rel)), p95=float(np.percentile(rel, 95)),
+               decades={f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(rel[dec == d]))}
+                        for d in np.unique(dec)})
+    se, st = np.concatenate(sun_est), np.concatenate(sun_truth)
+    ok = np.isfinite(se)
+    res["sun"] = {"pixels": int(sun.sum()), "nonfinite": int((~ok).sum()),
+                  "median_ratio": float(np.median(se[ok] / st[ok])) if ok.any() else None,
+                  "energy_ratio": float(se[ok].sum() / st[ok].sum()) if ok.any() else None,
+                  "peak_ratio": float(se[ok].max() / st.max()) if ok.any() else None}
+    return res
+
+
+def fmt_ms(s):
+    return f"{s * 1000:.0f}" if s >= 0.1 else f"{s * 1000:.1f}"
+
+
+def report(timings, errors, notes, meta):
+    ref = {r[1]: r[2] for r in timings if r[0] == "lightprobe"}
+    md = [f"# HDR peers: {meta['frames']} frames {meta['size']}, {meta['cores']} cores, median of {meta['runs']} runs",
+          "", "| tool | step | time (ms) | × lightprobe |", "|---|---|---:|---:|"]
+    for tool, step, t, _ in timings:
+        ratio = ""
+        if tool != "lightprobe" and "calibrate" in step and "full" not in step:
+            ratio = f"{t / ref[LP_REC]:.2f}× recovery"
+        elif tool != "lightprobe" and "full" in step:
+            ratio = f"{t / ref[LP_FULL]:.2f}× merge"
+        md.append(f"| {tool} | {step} | {fmt_ms(t)} | {ratio} |")
+    decades = sorted({d for e in errors.values() for d in e["decades"]}, key=lambda d: int(d[2:]))
+    md += ["", f"Error vs truth on {meta['eval_pixels']} ball pixels × 3 channels, after a per-channel scale. "
+           f"Sun: {meta['sun_pixels']} pixels that lightprobe flags clipped in every frame (truth peak {meta['sun_peak']:.0f}; "
+           "ratio = scaled estimate / truth; lightprobe's is a lower bound).", "",
+           "| tool | median rel. err | p95 | " + " | ".join(f"median @ {d}" for d in decades)
+           + " | sun median ratio | sun energy ratio | bad px (image) |",
+           "|---|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|"]
+    for name, e in errors.items():
+        dcol = " | ".join(f"{e['decades'][d]['median']:.4f}" if d in e["decades"] else "" for d in decades)
+        sun = e["sun"]
+        sr = lambda v: "n/a" if v is None else f"{v:.3g}"
+        md.append(f"| {name} | {e['median']:.4f} | {e['p95']:.4f} | {dcol} | {sr(sun['median_ratio'])} | "
+                  f"{sr(sun['energy_ratio'])} | {e['bad_pixels_image']} ({e['zero_pixels_image']} zero, "
+                  f"{e['nonfinite_pixels_image']} non-finite) |")
+    md += [""] + [f"- {n}" for n in notes]
+    return "\n".join(md) + "\n"
+
+
+def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "opencv-merge":
+        return opencv_merge(*sys.argv[2:5])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--capture", type=Path, required=True, help="a capture folder (manifest.json, truth.exr)")
+    ap.add_argument("--lightprobe", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    manifest = json.loads((args.capture / "manifest.json").read_text())
+    frames = [(str((args.capture / f["file"]).resolve()),
+               f["exposure_s"] * f["gain"] * f["nd_transmission"]) for f in manifest["frames"]]
+    stack = args.out / "stack.txt"
+    stack.write_text("".join(f"{p} {t!r}\n" for p, t in frames))
+
+    notes = []
+    timings, outputs = run_lightprobe(args.lightprobe, stack, args.out, args.runs)
+    rows, outs = run_opencv(stack, args.out, args.runs)
+    timings += rows
+    outputs.update(outs)
+    rows, outs, why = run_luminance(frames, args.out, args.runs)
+    timings += rows
+    outputs.update(outs)
+    if why:
+        notes.append(f"Luminance HDR not measured: {why}")
+
+    truth, _ = read_exr(args.capture / "truth.exr")
+    lp, flags = read_exr(outputs["lightprobe merge"])
+    cx, cy, r = manifest["probe"]["ball_circle"]
+    yy, xx = np.mgrid[: truth.shape[0], : truth.shape[1]]
+    d2 = (xx - cx) ** 2 + (yy - cy) ** 2
+    mask = (d2 < (0.95 * r) ** 2) & (flags & 3 == 0) & np.all(truth > 0, axis=-1)
+    sun = (d2 < r * r) & (flags & 1 != 0)
+    errors = {name: evaluate(read_exr(p)[0], truth, mask, sun) for name, p in outputs.items()}
+    notes.append(f"lightprobe flags over the whole image: {int((flags & 1 != 0).sum())} clipped, "
+                 f"{int((flags & 2 != 0).sum())} dark in every frame.")
+    meta = {"frames": len(frames), "size": f"{truth.shape[1]}×{truth.shape[0]}", "cores": os.cpu_count(),
+            "runs": args.runs, "eval_pixels": int(mask.sum()), "sun_pixels": int(sun.sum()),
+            "sun_peak": float(truth[sun].max()) if sun.any() else float("nan"),
+            "exposures_s": [t for _, t in frames], "capture": str(args.capture)}
+    md = report(timings, errors, notes, meta)
+    (args.out / "report.md").write_text(md)
+    (args.out / "report.json").write_text(json.dumps(
+        {"meta": meta, "notes": notes, "errors": errors,
+         "timings": [{"tool": a, "step": b, "median_s": t, "runs_s": w} for a, b, t, w in timings]}, indent=1))
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
