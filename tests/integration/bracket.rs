@@ -299,25 +299,13 @@ fn a_small_exposure_step_with_no_response_still_never_keeps_a_stale_frame() {
 
 #[test]
 fn dslr_bracket_records_the_exif_exposure_not_the_plan() {
-    use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
+    use lightprobe::capture::open_camera;
     let dir = tempfile::tempdir().unwrap();
     let cfg = crate::common::small_config(
         "[sim]\nprofile = \"dslr\"\n[dslr]\nmode = \"bulb\"\nbulb_jitter_ms = 3.0\n[bracket]\nstops = [\"1/2\", \"1\", \"2\"]\n",
     );
-    let opened = open_camera(&cfg).unwrap();
-    assert!(opened.camera.info().on_demand);
-    let truth = opened.truth.clone().unwrap();
-    let s = run_capture(
-        &cfg,
-        opened,
-        dir.path(),
-        CaptureOptions {
-            auto: false,
-            cancel: None,
-            progress: &mut |_| {},
-        },
-    )
-    .unwrap();
+    assert!(open_camera(&cfg).unwrap().camera.info().on_demand);
+    let (s, truth) = crate::common::capture(&cfg, dir.path()).unwrap();
     let shots = truth.frames.lock().unwrap().clone();
     assert_eq!(s.manifest.frames.len(), 3);
     assert_eq!(shots.len(), 3, "one shot per frame, no settle frames on a DSLR");

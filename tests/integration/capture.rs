@@ -4,29 +4,9 @@
 use std::path::Path;
 
 use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
-use lightprobe::config::Config;
 use lightprobe::manifest::{Manifest, Status};
 
-use crate::common::small_config;
-
-fn capture(
-    cfg: &Config,
-    out: &Path,
-) -> Result<(lightprobe::capture::CaptureSummary, lightprobe::camera::sim::SimTruth), lightprobe::Error> {
-    let opened = open_camera(cfg)?;
-    let truth = opened.truth.clone().expect("simulated");
-    let s = run_capture(
-        cfg,
-        opened,
-        out,
-        CaptureOptions {
-            auto: false,
-            cancel: None,
-            progress: &mut |_| {},
-        },
-    )?;
-    Ok((s, truth))
-}
+use crate::common::{capture, small_config};
 
 fn folders(out: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(out)

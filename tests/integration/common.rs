@@ -1,8 +1,10 @@
 //! Helpers shared by the integration tests.
 
 use lightprobe::camera::sim::{SimCamera, SimParams};
+use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
 use lightprobe::config::Config;
 use lightprobe::envmap::{Environment, ProceduralSky};
+use std::path::Path;
 
 /// A small, fast simulated webcam (320×240, same field of view as the default).
 pub fn small_params() -> SimParams {
@@ -63,4 +65,25 @@ pub fn shared_data(rel: &str) -> std::path::PathBuf {
         p.display()
     );
     p
+}
+
+/// Opens the configured (simulated) camera and runs one fixed-plan capture
+/// into `out`; returns the summary and the simulator's truth.
+pub fn capture(
+    cfg: &Config,
+    out: &Path,
+) -> Result<(lightprobe::capture::CaptureSummary, lightprobe::camera::sim::SimTruth), lightprobe::Error> {
+    let opened = open_camera(cfg)?;
+    let truth = opened.truth.clone().expect("simulated");
+    let s = run_capture(
+        cfg,
+        opened,
+        out,
+        CaptureOptions {
+            auto: false,
+            cancel: None,
+            progress: &mut |_| {},
+        },
+    )?;
+    Ok((s, truth))
 }

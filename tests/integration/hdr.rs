@@ -2,7 +2,6 @@
 //! paper's six stops with the default sensor profile.
 
 use lightprobe::camera::sim::SimTruth;
-use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
 use lightprobe::hdr::merge::{merge_stack, MergeOptions};
 use lightprobe::hdr::samples::Samples;
@@ -13,19 +12,7 @@ use lightprobe::hdr::{RadianceMap, Response, FLAG_CLIPPED};
 pub fn paper_capture() -> (ExposureStack, SimTruth, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let cfg = crate::common::small_config("[sim]\nwidth = 640\nheight = 480\n[sim.lens]\nfx = 550.0\nfy = 550.0\n");
-    let opened = open_camera(&cfg).unwrap();
-    let truth = opened.truth.clone().unwrap();
-    let s = run_capture(
-        &cfg,
-        opened,
-        dir.path(),
-        CaptureOptions {
-            auto: false,
-            cancel: None,
-            progress: &mut |_| {},
-        },
-    )
-    .unwrap();
+    let (s, truth) = crate::common::capture(&cfg, dir.path()).unwrap();
     let stack = ExposureStack::read(&s.dir.join("manifest.json")).unwrap();
     (stack, truth, dir)
 }

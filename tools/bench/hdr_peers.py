@@ -26,7 +26,7 @@ import numpy as np
 import OpenEXR
 
 LP_FULL = "merge (CLI: load + recover + merge + EXR)"
-LP_REC = "recovery alone (merge − merge --response)"
+LP_RESP = "response (CLI: load + recover + CSV/plot)"
 LP_HDR = "merge --response to .hdr (CLI: load + merge + RGBE)"
 
 
@@ -95,14 +95,13 @@ def run_lightprobe(lp, stack, out, runs):
     exr, csv = out / "lightprobe.exr", out / "lightprobe-response.csv"
     rows = []
     t, w, _ = timed([lp, "response", "--list", stack, "--out", csv], runs)
-    rows.append(("lightprobe", "response (CLI: load + recover + CSV/plot)", t, w))
+    rows.append(("lightprobe", LP_RESP, t, w))
     t_given, w, _ = timed([lp, "merge", "--list", stack, "--out", exr, "--response", csv], runs)
     rows.append(("lightprobe", "merge --response (CLI: load + merge + EXR)", t_given, w))
     t_hdr, w, _ = timed([lp, "merge", "--list", stack, "--out", out / "lightprobe.hdr", "--response", csv], runs)
     rows.append(("lightprobe", LP_HDR, t_hdr, w))
     t_full, w, _ = timed([lp, "merge", "--list", stack, "--out", exr], runs)
     rows.append(("lightprobe", LP_FULL, t_full, w))
-    rows.append(("lightprobe", LP_REC, t_full - t_given, []))
     rows.append(("lightprobe", "EXR write (merge --response: EXR − .hdr; RGB + variance + valid + flags)",
                  t_given - t_hdr, []))
     return rows, {"lightprobe merge": exr}
@@ -157,6 +156,32 @@ def run_luminance(frames, out, runs):
     return rows, outputs, None
 
 
+def channel_scales(est, truth, good, balanced):
+    """Per-channel truth/estimate scale: the median ratio over `good`, or (balanced)
+    the geometric mean of the per-decade median ratios, so that no one flat region
+    (the simulated ground is half of the ball) sets the scale alone."""
+    scales = []
+    for c in range(3):
+        t = truth[..., c][good]
+        ratio = t / est[..., c][good]
+        if balanced:
+            dec = np.floor(np.log10(t))
+            scales.append(float(np.exp(np.mean([np.log(np.median(ratio[dec == d])) for d in np.unique(dec)]))))
+        else:
+            scales.append(float(np.median(ratio)))
+    return scales
+
+
+def rel_errors(est, truth, mask, scale):
+    """|scaled estimate − truth| / truth over mask, all channels; inf where the estimate is unusable."""
+    rel, tv = [], []
+    for c in range(3):
+        e, t = est[..., c][mask] * scale[c], truth[..., c][mask]
+        rel.append(np.where(np.isfinite(e) & (e > 0), np.abs(e - t) / np.maximum(t, 1e-30), np.inf))
+        tv.append(t)
+    return np.concatenate(rel), np.concatenate(tv)
+
+
 def evaluate(est, truth, mask, sun):
     """Errors after one global scale per channel, over `mask`; the sun over `sun`."""
     bad = ~np.all(np.isfinite(est) & (est > 0), axis=-1)
@@ -164,26 +189,37 @@ def evaluate(est, truth, mask, sun):
            "zero_pixels_image": int(np.any(est == 0, axis=-1).sum()),
            "nonfinite_pixels_image": int(np.any(~np.isfinite(est), axis=-1).sum())}
     good = mask & ~bad
-    scale = [float(np.median(truth[..., c][good] / est[..., c][good])) for c in range(3)]
-    rel, tv, sun_est, sun_truth = [], [], [], []
-    for c in range(3):
-        e, t = est[..., c][mask] * scale[c], truth[..., c][mask]
-        rel.append(np.where(np.isfinite(e) & (e > 0), np.abs(e - t) / t, np.inf))
-        tv.append(t)
-        sun_est.append(est[..., c][sun] * scale[c])
-        sun_truth.append(truth[..., c][sun])
-    rel, tv = np.concatenate(rel), np.concatenate(tv)
+    scale = channel_scales(est, truth, good, balanced=False)
+    rel, tv = rel_errors(est, truth, mask, scale)
     dec = np.floor(np.log10(tv)).astype(int)
     res.update(scale=scale, median=float(np.median(rel)), p95=float(np.percentile(rel, 95)),
                decades={f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(rel[dec == d]))}
                         for d in np.unique(dec)})
-    se, st = np.concatenate(sun_est), np.concatenate(sun_truth)
+    scale_b = channel_scales(est, truth, good, balanced=True)
+    rel_b, _ = rel_errors(est, truth, mask, scale_b)
+    res["balanced"] = {"scale": scale_b, "median": float(np.median(rel_b)), "p95": float(np.percentile(rel_b, 95))}
+    se = np.concatenate([est[..., c][sun] * scale[c] for c in range(3)])
+    st = np.concatenate([truth[..., c][sun] for c in range(3)])
     ok = np.isfinite(se)
     res["sun"] = {"pixels": int(sun.sum()), "nonfinite": int((~ok).sum()),
                   "median_ratio": float(np.median(se[ok] / st[ok])) if ok.any() else None,
                   "energy_ratio": float(se[ok].sum() / st[ok].sum()) if ok.any() else None,
                   "peak_ratio": float(se[ok].max() / st.max()) if ok.any() else None}
     return res
+
+
+def derived_notes(timings):
+    """Figures the table cannot show directly: merge-only against OpenCV's in-process merge."""
+    t = {(a, b): s for a, b, s, _ in timings}
+    lp = {b: s for (a, b), s in t.items() if a == "lightprobe"}
+    notes = []
+    for (tool, step), s in t.items():
+        if tool.startswith("OpenCV") and step == "in-process merge":
+            load = t[(tool, "in-process load")]
+            notes.append(f"{tool}: in-process load + merge = {fmt_ms(load + s)} ms against lightprobe "
+                         f"`merge --response` to .hdr (process + load + merge + write) {fmt_ms(lp[LP_HDR])} ms: "
+                         f"OpenCV/lightprobe = {(load + s) / lp[LP_HDR]:.2f}×.")
+    return notes
 
 
 def fmt_ms(s):
@@ -197,22 +233,25 @@ def report(timings, errors, notes, meta):
     for tool, step, t, _ in timings:
         ratio = ""
         if tool != "lightprobe" and "calibrate" in step and "full" not in step:
-            ratio = f"{t / ref[LP_REC]:.2f}× recovery"
+            ratio = f"{t / ref[LP_RESP]:.2f}× response"
         elif tool != "lightprobe" and "full" in step:
             ratio = f"{t / ref[LP_FULL]:.2f}× merge"
         md.append(f"| {tool} | {step} | {fmt_ms(t)} | {ratio} |")
     decades = sorted({d for e in errors.values() for d in e["decades"]}, key=lambda d: int(d[2:]))
-    md += ["", f"Error vs truth on {meta['eval_pixels']} ball pixels × 3 channels, after a per-channel scale. "
+    md += ["", f"Relative error vs truth on {meta['eval_pixels']} ball pixels × 3 channels (inside 0.95 r, not flagged "
+           "by lightprobe), after one scale per channel: the median truth/estimate ratio (the decade columns and the "
+           "sun use it), or the decade-balanced one (geometric mean of per-decade median ratios). "
            f"Sun: {meta['sun_pixels']} pixels that lightprobe flags clipped in every frame (truth peak {meta['sun_peak']:.0f}; "
            "ratio = scaled estimate / truth; lightprobe's is a lower bound).", "",
-           "| tool | median rel. err | p95 | " + " | ".join(f"median @ {d}" for d in decades)
-           + " | sun median ratio | sun energy ratio | bad px (image) |",
-           "|---|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|"]
+           "| tool | median rel. err | p95 | median, balanced scale | p95, balanced | "
+           + " | ".join(f"median @ {d}" for d in decades) + " | sun median ratio | sun energy ratio | bad px (image) |",
+           "|---|---:|---:|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|"]
     for name, e in errors.items():
         dcol = " | ".join(f"{e['decades'][d]['median']:.4f}" if d in e["decades"] else "" for d in decades)
         sun = e["sun"]
         sr = lambda v: "n/a" if v is None else f"{v:.3g}"
-        md.append(f"| {name} | {e['median']:.4f} | {e['p95']:.4f} | {dcol} | {sr(sun['median_ratio'])} | "
+        md.append(f"| {name} | {e['median']:.4f} | {e['p95']:.4f} | {e['balanced']['median']:.4f} | "
+                  f"{e['balanced']['p95']:.4f} | {dcol} | {sr(sun['median_ratio'])} | "
                   f"{sr(sun['energy_ratio'])} | {e['bad_pixels_image']} ({e['zero_pixels_image']} zero, "
                   f"{e['nonfinite_pixels_image']} non-finite) |")
     md += [""] + [f"- {n}" for n in notes]
@@ -260,6 +299,7 @@ def main():
             "runs": args.runs, "eval_pixels": int(mask.sum()), "sun_pixels": int(sun.sum()),
             "sun_peak": float(truth[sun].max()) if sun.any() else float("nan"),
             "exposures_s": [t for _, t in frames], "capture": str(args.capture)}
+    notes += derived_notes(timings)
     md = report(timings, errors, notes, meta)
     (args.out / "report.md").write_text(md)
     (args.out / "report.json").write_text(json.dumps(
