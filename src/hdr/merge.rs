@@ -18,6 +18,9 @@
 //! [`FLAG_CLIPPED`]; one dark in every frame gets the *upper bound*
 //! x_dark / Δt_max and [`FLAG_DARK`]. Bounded values get variance L², so they
 //! are never 0, NaN or infinite.
+//!
+//! Memory: 39 bytes a pixel of accumulators (reused for the map) plus the
+//! frame being folded in.
 
 use rayon::prelude::*;
 
@@ -73,15 +76,6 @@ impl Default for MergeOptions {
     }
 }
 
-#[derive(Clone, Copy, Default)]
-struct Acc {
-    sum_wl: f32,
-    sum_w: f32,
-    count: u8,
-    lower: f32,
-    upper: f32,
-}
-
 /// Per-code tables for one frame: (L, w) per channel and code.
 struct Tables {
     value: [Vec<f32>; 3],
@@ -94,24 +88,30 @@ pub struct Merger {
     height: u32,
     response: Response,
     opts: MergeOptions,
-    acc: Vec<[Acc; 3]>,
+    // Structure of arrays, 39 bytes a pixel; `finish` turns the first two
+    // into the map's radiance and variance in place.
+    sum_wl: Vec<[f32; 3]>,
+    sum_w: Vec<[f32; 3]>,
+    /// > 0: lower bound (clipped in some frame); < 0: −upper bound (dark in
+    /// some frame and never clipped); 0: neither.
+    bound: Vec<[f32; 3]>,
+    count: Vec<[u8; 3]>,
     exposures: Vec<f64>,
 }
 
 impl Merger {
     /// Starts a merge of `width`×`height` frames with `response`.
     pub fn new(width: u32, height: u32, response: Response, opts: MergeOptions) -> Self {
-        let init = Acc {
-            lower: 0.0,
-            upper: f32::INFINITY,
-            ..Acc::default()
-        };
+        let n = (width * height) as usize;
         Merger {
             width,
             height,
             response,
             opts,
-            acc: vec![[init; 3]; (width * height) as usize],
+            sum_wl: vec![[0.0; 3]; n],
+            sum_w: vec![[0.0; 3]; n],
+            bound: vec![[0.0; 3]; n],
+            count: vec![[0; 3]; n],
             exposures: Vec::new(),
         }
     }
@@ -181,24 +181,33 @@ impl Merger {
         let t = self.tables(frame);
         let (clip, dark) = self.codes_limits();
         let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
-        self.acc
+        let lo_clip: [f32; 3] = std::array::from_fn(|c| t.value[c][clip as usize]);
+        let hi_dark: [f32; 3] = std::array::from_fn(|c| t.value[c][dark as usize]);
+        self.sum_wl
             .par_iter_mut()
+            .zip(self.sum_w.par_iter_mut())
+            .zip(self.bound.par_iter_mut())
+            .zip(self.count.par_iter_mut())
             .zip(img.pixels.par_chunks_exact(3))
-            .for_each(|(acc, px)| {
+            .for_each(|((((swl, sw), bound), count), px)| {
                 for c in 0..3 {
                     let z = px[c] as usize;
-                    let a = &mut acc[c];
                     let w = t.weight[c][z];
                     if w > 0.0 {
                         let l = t.value[c][z];
                         // Hat: accumulate ln L (Debevec); noise-optimal: L.
-                        a.sum_wl += w * if hat { l.ln() } else { l };
-                        a.sum_w += w;
-                        a.count = a.count.saturating_add(1);
+                        swl[c] += w * if hat { l.ln() } else { l };
+                        sw[c] += w;
+                        count[c] = count[c].saturating_add(1);
                     } else if z as u32 >= clip {
-                        a.lower = a.lower.max(t.value[c][clip as usize]);
-                    } else if z as u32 <= dark {
-                        a.upper = a.upper.min(t.value[c][dark as usize]);
+                        bound[c] = bound[c].max(lo_clip[c]);
+                    } else if z as u32 <= dark && bound[c] <= 0.0 {
+                        let upper = if bound[c] < 0.0 {
+                            (-bound[c]).min(hi_dark[c])
+                        } else {
+                            hi_dark[c]
+                        };
+                        bound[c] = -upper;
                     }
                 }
             });
@@ -206,43 +215,68 @@ impl Merger {
         Ok(())
     }
 
-    /// Finishes the merge.
+    /// Finishes the merge, reusing the accumulators' memory for the map.
     pub fn finish(self, camera_id: &str) -> RadianceMap {
-        let mut map = RadianceMap::zeros(self.width, self.height);
         let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
-        for (i, acc) in self.acc.iter().enumerate() {
-            let mut valid = u8::MAX;
-            for (c, a) in acc.iter().enumerate() {
-                let (l, var, flag) = if a.count > 0 && a.sum_w > 0.0 {
-                    let m = a.sum_wl / a.sum_w;
-                    if hat {
-                        let l = m.exp();
-                        // Relative variance of a hat-weighted mean: ≈ 1/count of the per-frame (1%) noise.
-                        (l, (l * 0.01).powi(2) / a.count as f32, 0)
+        let Merger {
+            width,
+            height,
+            mut sum_wl,
+            mut sum_w,
+            bound,
+            count,
+            exposures,
+            ..
+        } = self;
+        let n = sum_wl.len();
+        let mut valid = vec![0u8; n];
+        let mut flags = vec![0u8; n];
+        sum_wl
+            .par_iter_mut()
+            .zip(sum_w.par_iter_mut())
+            .zip(bound.par_iter().zip(count.par_iter()))
+            .zip(valid.par_iter_mut().zip(flags.par_iter_mut()))
+            .for_each(|(((l, w), (b, k)), (v, f))| {
+                *v = u8::MAX;
+                for c in 0..3 {
+                    let (val, var, flag) = if k[c] > 0 && w[c] > 0.0 {
+                        let m = l[c] / w[c];
+                        if hat {
+                            let e = m.exp();
+                            // A hat-weighted mean has no noise model: ≈ 1% per frame, averaged.
+                            (e, (e * 0.01).powi(2) / k[c] as f32, 0)
+                        } else {
+                            (m, 1.0 / w[c], 0)
+                        }
+                    } else if b[c] > 0.0 {
+                        (b[c], b[c] * b[c], FLAG_CLIPPED)
+                    } else if b[c] < 0.0 {
+                        (-b[c], b[c] * b[c], FLAG_DARK)
                     } else {
-                        (m, 1.0 / a.sum_w, 0)
-                    }
-                } else if a.lower > 0.0 {
-                    (a.lower, a.lower * a.lower, FLAG_CLIPPED)
-                } else if a.upper.is_finite() && a.upper > 0.0 {
-                    (a.upper, a.upper * a.upper, FLAG_DARK)
-                } else {
-                    // No frame at all (cannot happen after ≥ 1 add): smallest positive bound.
-                    (f32::MIN_POSITIVE, 0.0, FLAG_DARK)
-                };
-                map.rgb[i][c] = l;
-                map.variance[i][c] = var;
-                map.flags[i] |= flag;
-                valid = valid.min(a.count);
-            }
-            map.valid[i] = valid;
+                        // No frame at all (cannot happen after one add): the smallest positive bound.
+                        (f32::MIN_POSITIVE, 0.0, FLAG_DARK)
+                    };
+                    l[c] = val;
+                    w[c] = var;
+                    *f |= flag;
+                    *v = (*v).min(k[c]);
+                }
+            });
+        drop(bound);
+        drop(count);
+        RadianceMap {
+            width,
+            height,
+            rgb: sum_wl,
+            variance: sum_w,
+            valid,
+            flags,
+            meta: RadianceMeta {
+                units: "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)".into(),
+                exposures_s: exposures,
+                camera_id: camera_id.into(),
+            },
         }
-        map.meta = RadianceMeta {
-            units: "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)".into(),
-            exposures_s: self.exposures,
-            camera_id: camera_id.into(),
-        };
-        map
     }
 }
 

@@ -25,12 +25,12 @@
 //! cannot be decoded gets an error that names its compression and the fix
 //! (re-save as ZIP or PIZ, e.g. `oiiotool in.exr --compression zip -o out.exr`).
 
-use std::io::Cursor;
 use std::path::Path;
 
 use exr::prelude::{
     f16, read, read_first_rgba_layer_from_file, AnyChannel, AnyChannels, AttributeValue, Blocks, Compression, Encoding,
-    FlatSamples, Image, Layer, LayerAttributes, LineOrder, MetaData, ReadChannels, ReadLayers, Text, WritableImage,
+    FlatSamples, Image, Layer, LayerAttributes, LineOrder, MetaData, ReadChannels, ReadLayers, SpecificChannels, Text,
+    WritableImage,
 };
 
 use crate::envmap::LatLongMap;
@@ -100,7 +100,7 @@ pub fn read_latlong(path: &Path) -> Result<LatLongMap, Error> {
 /// module docs), ZIP-compressed, atomically. Refuses a map whose vectors do
 /// not match its size, or with NaN, infinite or negative radiance or variance.
 pub fn write_radiance_exr(path: &Path, map: &RadianceMap, precision: Precision) -> Result<(), Error> {
-    let n = checked_len(path, map)?;
+    checked_len(path, map)?;
     if let Some((i, what)) = map.audit() {
         return Err(Error::bad_input(
             path,
@@ -115,22 +115,6 @@ pub fn write_radiance_exr(path: &Path, map: &RadianceMap, precision: Precision) 
         Precision::F32 => 1.0,
         Precision::Half => half_scale(path, map),
     };
-    let plane = |value: &dyn Fn(usize) -> f64| match precision {
-        Precision::F32 => FlatSamples::F32((0..n).map(|i| value(i) as f32).collect()),
-        Precision::Half => FlatSamples::F16((0..n).map(|i| f16::from_f64(value(i))).collect()),
-    };
-    let mut channels = Vec::with_capacity(8);
-    for (c, name) in ["R", "G", "B"].into_iter().enumerate() {
-        channels.push(AnyChannel::new(name, plane(&|i| map.rgb[i][c] as f64 / scale)));
-        let var_name = format!("variance.{name}");
-        channels.push(AnyChannel::new(
-            var_name.as_str(),
-            plane(&|i| map.variance[i][c] as f64 / (scale * scale)),
-        ));
-    }
-    channels.push(AnyChannel::new("valid", plane(&|i| map.valid[i] as f64)));
-    channels.push(AnyChannel::new("flags", plane(&|i| map.flags[i] as f64)));
-
     let mut attributes = LayerAttributes::default();
     let exposures: Vec<String> = map.meta.exposures_s.iter().map(|e| e.to_string()).collect();
     for (name, value) in [
@@ -154,19 +138,67 @@ pub fn write_radiance_exr(path: &Path, map: &RadianceMap, precision: Precision) 
         blocks: Blocks::ScanLines,
         line_order: LineOrder::Increasing,
     };
+    // Streamed: the writer pulls each pixel through a closure, block by
+    // block, straight into the temp file — no copy of the planes and no
+    // in-memory file, so a 24-megapixel map costs nothing extra to write.
+    // Channels are listed in the file's (ASCII) order.
     let size = (map.width as usize, map.height as usize);
-    let image = Image::from_layer(Layer::new(
-        size,
-        attributes,
-        encoding,
-        AnyChannels::sort(channels.into()),
-    ));
-    let mut bytes = Vec::new();
-    image
-        .write()
-        .to_buffered(Cursor::new(&mut bytes))
-        .map_err(|e| Error::bad_input(path, format!("cannot encode OpenEXR: {e}")))?;
-    crate::io::atomic::write_atomic(path, &bytes)
+    let w = size.0;
+    let px = move |pos: exr::math::Vec2<usize>| pos.y() * w + pos.x();
+    let (s1, s2) = (scale as f32, (scale * scale) as f32);
+    macro_rules! channels {
+        () => {
+            SpecificChannels::build()
+                .with_channel("B")
+                .with_channel("G")
+                .with_channel("R")
+                .with_channel("flags")
+                .with_channel("valid")
+                .with_channel("variance.B")
+                .with_channel("variance.G")
+                .with_channel("variance.R")
+        };
+    }
+    let encode = |e: exr::error::Error| std::io::Error::other(format!("cannot encode OpenEXR: {e}"));
+    match precision {
+        Precision::F32 => {
+            let channels = channels!().with_pixel_fn(|pos| {
+                let i = px(pos);
+                let (c, v) = (map.rgb[i], map.variance[i]);
+                (
+                    c[2],
+                    c[1],
+                    c[0],
+                    map.flags[i] as f32,
+                    map.valid[i] as f32,
+                    v[2],
+                    v[1],
+                    v[0],
+                )
+            });
+            let image = Image::from_layer(Layer::new(size, attributes, encoding, channels));
+            crate::io::atomic::write_atomic_with(path, |out| image.write().to_buffered(out).map_err(encode))
+        }
+        Precision::Half => {
+            let h = |v: f32| f16::from_f32(v);
+            let channels = channels!().with_pixel_fn(|pos| {
+                let i = px(pos);
+                let (c, v) = (map.rgb[i], map.variance[i]);
+                (
+                    h(c[2] / s1),
+                    h(c[1] / s1),
+                    h(c[0] / s1),
+                    h(map.flags[i] as f32),
+                    h(map.valid[i] as f32),
+                    h(v[2] / s2),
+                    h(v[1] / s2),
+                    h(v[0] / s2),
+                )
+            });
+            let image = Image::from_layer(Layer::new(size, attributes, encoding, channels));
+            crate::io::atomic::write_atomic_with(path, |out| image.write().to_buffered(out).map_err(encode))
+        }
+    }
 }
 
 /// Reads an EXR written by [`write_radiance_exr`] (either precision; the

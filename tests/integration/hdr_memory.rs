@@ -1,6 +1,7 @@
 //! Merge memory: nine 6000×4000 frames must merge in under 1.5 GB RSS
 //! (issue 3 §7). Slow (it writes ~0.5 GB of PNGs), so ignored by default:
-//! `cargo test --test integration -- --ignored nine_24_megapixel`.
+//! `cargo test --test integration -- --ignored nine_24_megapixel`. Measured:
+//! 1129 MiB peak (accumulators reused for the map, EXR written streaming).
 
 use std::process::Command;
 use std::time::Duration;

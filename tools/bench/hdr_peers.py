@@ -117,7 +117,7 @@ def run_opencv(stack, out, runs):
         inner = json.loads(stdout.strip().splitlines()[-1])
         name = f"OpenCV {inner['version']} {method.capitalize()}"
         rows.append((name, f"full command (python + load + calibrate + merge + EXR), {inner['threads']} threads", t, w))
-        for step in ("load", "calibrate", "merge"):
+        for step in ("load", "calibrate", "merge", "write"):
             rows.append((name, f"in-process {step}", inner[step], []))
         outputs[name] = exr
     return rows, outputs
@@ -229,7 +229,7 @@ def fmt_ms(s):
 def report(timings, errors, notes, meta):
     ref = {r[1]: r[2] for r in timings if r[0] == "lightprobe"}
     md = [f"# HDR peers: {meta['frames']} frames {meta['size']}, {meta['cores']} cores, median of {meta['runs']} runs",
-          "", "| tool | step | time (ms) | × lightprobe |", "|---|---|---:|---:|"]
+          "", "| tool | step | time (ms) | peer / lightprobe |", "|---|---|---:|---:|"]
     for tool, step, t, _ in timings:
         ratio = ""
         if tool != "lightprobe" and "calibrate" in step and "full" not in step:
