@@ -92,8 +92,8 @@ pub struct Merger {
     // into the map's radiance and variance in place.
     sum_wl: Vec<[f32; 3]>,
     sum_w: Vec<[f32; 3]>,
-    /// > 0: lower bound (clipped in some frame); < 0: −upper bound (dark in
-    /// some frame and never clipped); 0: neither.
+    /// Positive: a lower bound (clipped in some frame); negative: minus an
+    /// upper bound (dark in some frame, never clipped); zero: neither.
     bound: Vec<[f32; 3]>,
     count: Vec<[u8; 3]>,
     exposures: Vec<f64>,
