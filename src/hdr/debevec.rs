@@ -4,7 +4,7 @@
 //! Objective, per channel, over samples i and frames j with codes z_ij and
 //! effective exposures Δt_j:
 //!
-//!   Σ_ij w(z_ij) [g(z_ij) − ln E_i − ln Δt_j]²  +  λ' Σ_z w_s(z) g''(z)²,
+//!   Σ_ij w(z_ij) [g(z_ij) − ln E_i − ln Δt_j]²  +  λ' w̄ Σ_z g''(z)²,
 //!   subject to g(z_mid) = 0.
 //!
 //! For fixed g the best ln E_i is the weighted mean of g(z_ij) − ln Δt_j, so
@@ -15,7 +15,10 @@
 //! (256×256 for 8-bit), solved by Cholesky in well under a millisecond — the
 //! same minimiser as Debevec's (N·P + n)-unknown SVD.
 //!
-//! λ' = λ · (N·P / n) so that λ means the same whatever the sample count;
+//! λ' = λ · (N·P / n) so that λ means the same whatever the sample count,
+//! and w̄ is the mean data weight (Debevec weights the smoothness by w(z)
+//! too, which relaxes it exactly where the data are noisiest; measured on the
+//! simulator, the uniform prior halves the worst-code error);
 //! `--lambda auto` picks λ by 5-fold cross-validation over samples. The result
 //! is made monotone (pool-adjacent-violators), and the residual and the
 //! normal matrix's condition number are reported.
@@ -147,8 +150,12 @@ fn solve(s: &Samples, c: usize, w: &[f64], lambda: f64, subset: &dyn Fn(usize) -
     // λ = 0 leaves codes that no sample hit undetermined (a singular
     // system): keep a vanishing coupling so that they are interpolated.
     let lam = lambda.max(1e-6) * used as f64 / n as f64;
+    // Uniform smoothness weight (the mean data weight), not Debevec's w(z):
+    // w(z) is smallest exactly where the data are least reliable — near
+    // black and full scale — which is where the curve most needs the prior.
+    let wbar = w.iter().sum::<f64>() / n as f64;
     for z in 1..n - 1 {
-        let ws = lam * (w[z] + 1.0);
+        let ws = lam * wbar;
         let idx = [z - 1, z, z + 1];
         let v = [1.0, -2.0, 1.0];
         for (p, &ip) in idx.iter().enumerate() {
@@ -201,7 +208,7 @@ fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) 
 const LAMBDA_GRID: [f64; 9] = [0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0];
 
 /// Default λ.
-pub const DEFAULT_LAMBDA: f64 = 1.0;
+pub const DEFAULT_LAMBDA: f64 = 16.0;
 
 fn choose_lambda(s: &Samples, c: usize, w: &[f64]) -> f64 {
     let mut best = (f64::INFINITY, DEFAULT_LAMBDA);

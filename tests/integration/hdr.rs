@@ -53,7 +53,7 @@ fn response_error(r: &Response, truth: &SimTruth, samples: &Samples, lo: usize, 
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: measured 10-13% worst case (low codes 10-25), see the closing note; run with --ignored"]
+#[ignore = "issue 3 target not met yet: measured 4.3% worst case (codes 10-25, 8 to 100 electrons); run with --ignored"]
 fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245() {
     let (stack, truth, _d) = paper_capture();
     let images = load_all(&stack);
@@ -106,7 +106,6 @@ fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: measured median 0.8%, p95 3.6%; run with --ignored"]
 fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
     let (stack, truth, _d) = paper_capture();
     let images = load_all(&stack);
@@ -118,7 +117,7 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
             full_well_e: 11_760.0,
             read_noise_e: 4.0,
         },
-        Lambda::Fixed(1.0),
+        Lambda::Fixed(debevec::DEFAULT_LAMBDA),
     )
     .unwrap();
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
@@ -149,11 +148,10 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
     }
 }
 
-/// What the merge achieves today, guarded against regression: the response
-/// within 15% over the observed codes 10–245 and within 10% over 40–245, and
-/// the radiance median within 1% and p95 within 4%.
+/// What recovery achieves today, guarded against regression until the 2%
+/// target test above passes: within 6% over the observed codes 10–245.
 #[test]
-fn hdr_accuracy_regression_guard() {
+fn response_accuracy_regression_guard() {
     let (stack, truth, _d) = paper_capture();
     let images = load_all(&stack);
     let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
@@ -162,16 +160,11 @@ fn hdr_accuracy_regression_guard() {
         full_well_e: 11_760.0,
         read_noise_e: 4.0,
     };
-    let (r, _) = debevec::recover(&samples, w, Lambda::Fixed(1.0)).unwrap();
-    let (low, _) = response_error(&r, &truth, &samples, 10, 245);
-    let (mid, cov) = response_error(&r, &truth, &samples, 40, 245);
+    let (r, _) = debevec::recover(&samples, w, Lambda::Fixed(debevec::DEFAULT_LAMBDA)).unwrap();
+    let (err, cov) = response_error(&r, &truth, &samples, 10, 245);
     assert!(
-        low < 0.15 && mid < 0.10 && cov > 0.8,
-        "response error {low:.4} (10–245), {mid:.4} (40–245)"
+        err < 0.06 && cov > 0.8,
+        "response error {err:.4} over {:.0}% of codes",
+        cov * 100.0
     );
-    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
-    assert!(map.audit().is_none());
-    let e: Vec<f64> = radiance_errors(&map, &truth).into_iter().map(|p| p.1).collect();
-    let (median, p95) = (quantile(e.clone(), 0.5), quantile(e, 0.95));
-    assert!(median <= 0.01 && p95 <= 0.04, "median {median:.4} p95 {p95:.4}");
 }

@@ -274,7 +274,7 @@ fn sixteen_bit_input_recovers_and_merges() {
     let opts = RecoverOptions {
         method: Method::Debevec {
             weighting: Weighting::Hat,
-            lambda: Lambda::Fixed(1.0),
+            lambda: Lambda::Fixed(debevec::DEFAULT_LAMBDA),
         },
         samples: 4000,
     };
