@@ -183,31 +183,32 @@ impl Merger {
         let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
         let lo_clip: [f32; 3] = std::array::from_fn(|c| t.value[c][clip as usize]);
         let hi_dark: [f32; 3] = std::array::from_fn(|c| t.value[c][dark as usize]);
+        // Chunks of 16 Ki pixels: enough work per task for rayon, and a
+        // plain inner loop the compiler can keep in registers.
+        const CH: usize = 1 << 14;
         self.sum_wl
-            .par_iter_mut()
-            .zip(self.sum_w.par_iter_mut())
-            .zip(self.bound.par_iter_mut())
-            .zip(self.count.par_iter_mut())
-            .zip(img.pixels.par_chunks_exact(3))
+            .par_chunks_mut(CH)
+            .zip(self.sum_w.par_chunks_mut(CH))
+            .zip(self.bound.par_chunks_mut(CH))
+            .zip(self.count.par_chunks_mut(CH))
+            .zip(img.pixels.par_chunks(CH * 3))
             .for_each(|((((swl, sw), bound), count), px)| {
-                for c in 0..3 {
-                    let z = px[c] as usize;
-                    let w = t.weight[c][z];
-                    if w > 0.0 {
-                        let l = t.value[c][z];
-                        // Hat: accumulate ln L (Debevec); noise-optimal: L.
-                        swl[c] += w * if hat { l.ln() } else { l };
-                        sw[c] += w;
-                        count[c] = count[c].saturating_add(1);
-                    } else if z as u32 >= clip {
-                        bound[c] = bound[c].max(lo_clip[c]);
-                    } else if z as u32 <= dark && bound[c] <= 0.0 {
-                        let upper = if bound[c] < 0.0 {
-                            (-bound[c]).min(hi_dark[c])
-                        } else {
-                            hi_dark[c]
-                        };
-                        bound[c] = -upper;
+                for (k, p) in px.chunks_exact(3).enumerate() {
+                    for c in 0..3 {
+                        let z = p[c] as usize;
+                        let w = t.weight[c][z];
+                        if w > 0.0 {
+                            let l = t.value[c][z];
+                            // Hat: accumulate ln L (Debevec); noise-optimal: L.
+                            swl[k][c] += w * if hat { l.ln() } else { l };
+                            sw[k][c] += w;
+                            count[k][c] = count[k][c].saturating_add(1);
+                        } else if z as u32 >= clip {
+                            bound[k][c] = bound[k][c].max(lo_clip[c]);
+                        } else if z as u32 <= dark && bound[k][c] <= 0.0 {
+                            let b = bound[k][c];
+                            bound[k][c] = -(if b < 0.0 { (-b).min(hi_dark[c]) } else { hi_dark[c] });
+                        }
                     }
                 }
             });
@@ -283,12 +284,18 @@ impl Merger {
 /// Merges a stack from disk, one frame in memory at a time.
 pub fn merge_stack(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
     let mut merger: Option<Merger> = None;
+    let (mut load, mut fold) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
     for (i, f) in stack.frames.iter().enumerate() {
         let size = merger.as_ref().map(|m| (m.width, m.height));
+        let t = std::time::Instant::now();
         let img = stack.load(i, size)?;
+        load += t.elapsed();
         let m = merger.get_or_insert_with(|| Merger::new(img.width, img.height, response.clone(), opts.clone()));
+        let t = std::time::Instant::now();
         m.add(&img, f)?;
+        fold += t.elapsed();
     }
+    tracing::debug!(?load, ?fold, frames = stack.frames.len(), "merge timing");
     let m = merger.ok_or_else(|| Error::bad_input("<stack>", "no frames"))?;
     Ok(m.finish(&stack.camera_id))
 }

@@ -8,7 +8,7 @@
 //!   ([`FLAG_CLIPPED`](crate::hdr::radiance::FLAG_CLIPPED) = 1: clipped in
 //!   every frame, the value is a lower bound;
 //!   [`FLAG_DARK`](crate::hdr::radiance::FLAG_DARK) = 2: dark in every frame,
-//!   an upper bound), ZIP-compressed, written atomically. Text attributes
+//!   an upper bound), PIZ-compressed, written atomically. Text attributes
 //!   [`ATTR_UNITS`], [`ATTR_EXPOSURES`] (comma-separated effective exposures in
 //!   seconds), [`ATTR_CAMERA`] and [`ATTR_COLOUR`] record the metadata.
 //!
@@ -97,7 +97,7 @@ pub fn read_latlong(path: &Path) -> Result<LatLongMap, Error> {
 }
 
 /// Writes `map` as an EXR with the HDR channel layout and attributes (see the
-/// module docs), ZIP-compressed, atomically. Refuses a map whose vectors do
+/// module docs), PIZ-compressed, atomically. Refuses a map whose vectors do
 /// not match its size, or with NaN, infinite or negative radiance or variance.
 pub fn write_radiance_exr(path: &Path, map: &RadianceMap, precision: Precision) -> Result<(), Error> {
     checked_len(path, map)?;
@@ -134,7 +134,9 @@ pub fn write_radiance_exr(path: &Path, map: &RadianceMap, precision: Precision) 
         .insert(Text::from(ATTR_SCALE), AttributeValue::F32(scale as f32));
 
     let encoding = Encoding {
-        compression: Compression::ZIP16,
+        // PIZ (wavelet + Huffman, lossless): on radiance maps here it is both
+        // smaller (22 vs 28 MB at 1280×960) and faster to write than ZIP.
+        compression: Compression::PIZ,
         blocks: Blocks::ScanLines,
         line_order: LineOrder::Increasing,
     };

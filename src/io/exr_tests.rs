@@ -71,7 +71,7 @@ fn f32_round_trip_is_exact() {
     assert_eq!(back, m);
     assert_eq!(scale_attribute(&p), Some(1.0));
     let meta = MetaData::read_from_file(&p, false).unwrap();
-    assert!(matches!(meta.headers[0].compression, Compression::ZIP16));
+    assert!(matches!(meta.headers[0].compression, Compression::PIZ));
     let names: Vec<String> = meta.headers[0]
         .channels
         .list
