@@ -23,6 +23,8 @@
 //! is made monotone (pool-adjacent-violators), and the residual and the
 //! normal matrix's condition number are reported.
 
+use rayon::prelude::*;
+
 use super::linalg::{cholesky, cholesky_solve, condition_estimate};
 use super::response::{make_monotone, Response};
 use super::samples::Samples;
@@ -65,6 +67,8 @@ pub struct RecoveryReport {
     pub monotone_fixes: [usize; 3],
     /// Samples used.
     pub samples: usize,
+    /// Time the solve took (samples already drawn).
+    pub elapsed: std::time::Duration,
 }
 
 /// Debevec's hat weight for `z` of `n` codes (0 at both ends).
@@ -116,7 +120,14 @@ fn weights_for(n: usize, weighting: Weighting, previous: Option<&[f64]>) -> Vec<
     w
 }
 
-fn solve(s: &Samples, c: usize, w: &[f64], lambda: f64, subset: &dyn Fn(usize) -> bool) -> Option<Fit> {
+fn solve(
+    s: &Samples,
+    c: usize,
+    w: &[f64],
+    lambda: f64,
+    subset: &(dyn Fn(usize) -> bool + Sync),
+    condition: bool,
+) -> Option<Fit> {
     let n = w.len();
     let mid = n / 2;
     let mut a = vec![0.0f64; n * n];
@@ -174,7 +185,11 @@ fn solve(s: &Samples, c: usize, w: &[f64], lambda: f64, subset: &dyn Fn(usize) -
     // smoothness term couples every code to its neighbours.
     let l = cholesky(&a, n)?;
     let g = cholesky_solve(&l, n, &b);
-    let condition = condition_estimate(&a, &l, n);
+    let condition = if condition {
+        condition_estimate(&a, &l, n)
+    } else {
+        f64::NAN
+    };
     let residual = residual(s, c, &g, w, subset);
     Some(Fit { g, residual, condition })
 }
@@ -215,7 +230,7 @@ fn choose_lambda(s: &Samples, c: usize, w: &[f64]) -> f64 {
     for &lam in &LAMBDA_GRID {
         let mut err = 0.0;
         for fold in 0..5 {
-            let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold) else {
+            let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold, false) else {
                 continue;
             };
             err += residual(s, c, &fit.g, w, &|i| i % 5 == fold);
@@ -242,6 +257,7 @@ pub fn recover_with(
     lambda: Lambda,
     refine: bool,
 ) -> Option<(Response, RecoveryReport)> {
+    let started = std::time::Instant::now();
     let n = s.bins;
     let mut curves: [Vec<f64>; 3] = Default::default();
     let mut report = RecoveryReport {
@@ -250,39 +266,51 @@ pub fn recover_with(
         lambda: 0.0,
         monotone_fixes: [0; 3],
         samples: s.len(),
+        elapsed: std::time::Duration::ZERO,
     };
-    for c in 0..3 {
-        let mut w = weights_for(n, Weighting::Hat, None);
-        let lam = match lambda {
-            Lambda::Fixed(l) => l,
-            Lambda::Auto => choose_lambda(s, c, &w),
-        };
-        let mut fit = solve(s, c, &w, lam, &|_| true)?;
-        if let Weighting::Noise { .. } = weighting {
-            w = weights_for(n, weighting, Some(&fit.g));
-            fit = solve(s, c, &w, lam, &|_| true)?;
-        }
-        if refine {
-            fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
-        }
-        let before = fit.g.clone();
-        let counts = s.code_counts(c);
-        make_monotone(&mut fit.g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
-        report.monotone_fixes[c] = before
-            .iter()
-            .zip(&fit.g)
-            .filter(|(a, b)| (*a - *b).abs() > 1e-12)
-            .count();
-        report.residual_rms[c] = fit.residual;
-        report.condition[c] = fit.condition;
+    // Channels are independent: solve them in parallel.
+    let per_channel: Vec<Option<(Vec<f64>, f64, f64, f64, usize)>> = (0..3usize)
+        .into_par_iter()
+        .map(|c| {
+            let mut w = weights_for(n, Weighting::Hat, None);
+            let lam = match lambda {
+                Lambda::Fixed(l) => l,
+                Lambda::Auto => choose_lambda(s, c, &w),
+            };
+            let noise = matches!(weighting, Weighting::Noise { .. });
+            let mut fit = solve(s, c, &w, lam, &|_| true, !noise)?;
+            if noise {
+                w = weights_for(n, weighting, Some(&fit.g));
+                fit = solve(s, c, &w, lam, &|_| true, true)?;
+            }
+            if refine {
+                fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
+            }
+            let before = fit.g.clone();
+            let counts = s.code_counts(c);
+            make_monotone(&mut fit.g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
+            let fixes = before
+                .iter()
+                .zip(&fit.g)
+                .filter(|(a, b)| (*a - *b).abs() > 1e-12)
+                .count();
+            Some((fit.g, fit.residual, fit.condition, lam, fixes))
+        })
+        .collect();
+    for (c, res) in per_channel.into_iter().enumerate() {
+        let (g, residual, condition, lam, fixes) = res?;
+        report.monotone_fixes[c] = fixes;
+        report.residual_rms[c] = residual;
+        report.condition[c] = condition;
         report.lambda = lam;
-        curves[c] = fit.g;
+        curves[c] = g;
     }
     let mut r = Response {
         bits: s.bits,
         log_exposure: s.expand(curves),
     };
     r.normalise();
+    report.elapsed = started.elapsed();
     Some((r, report))
 }
 

@@ -43,7 +43,7 @@ impl Default for RecoverOptions {
                 },
                 lambda: Lambda::Fixed(debevec::DEFAULT_LAMBDA),
             },
-            samples: 20_000,
+            samples: 2000,
         }
     }
 }
@@ -87,7 +87,9 @@ pub fn recover_response(
             "every frame has the same exposure: the response is unobservable (use --method linear or --response CSV)",
         ));
     }
+    let t = std::time::Instant::now();
     let samples = Samples::select(&images, &eff, opts.samples);
+    let selection = t.elapsed();
     let unusable = || {
         Error::bad_input(
             &stack.frames[0].path,
@@ -96,7 +98,8 @@ pub fn recover_response(
     };
     match opts.method {
         Method::Debevec { weighting, lambda } => {
-            let (r, rep) = debevec::recover(&samples, weighting, lambda).ok_or_else(unusable)?;
+            let (r, mut rep) = debevec::recover(&samples, weighting, lambda).ok_or_else(unusable)?;
+            rep.elapsed += selection;
             Ok((r, Some(rep)))
         }
         Method::Robertson(iters) => Ok((super::robertson::recover(&samples, iters).ok_or_else(unusable)?, None)),

@@ -59,7 +59,13 @@ impl Samples {
             .iter()
             .map(|&j| {
                 let mut st: Vec<Vec<u32>> = vec![Vec::new(); BINS];
-                for p in 0..w * h {
+                // Candidates on a grid of about 300 000 pixels: plenty for a few
+                // thousand samples, and it keeps selection fast on big frames.
+                let step = ((w * h) as f64 / 300_000.0).sqrt().floor().max(1.0) as usize;
+                for p in (0..h)
+                    .step_by(step)
+                    .flat_map(|y| (0..w).step_by(step).map(move |x| y * w + x))
+                {
                     let z = images[j].pixels[p * 3 + 1] as usize;
                     st[(z * BINS) >> bits].push(p as u32);
                 }
@@ -71,16 +77,26 @@ impl Samples {
         let mut taken = vec![false; w * h];
         let mut chosen = Vec::with_capacity(count);
         for s in strata.iter().flatten() {
-            let good: Vec<u32> = s
-                .iter()
-                .copied()
-                .filter(|&p| !taken[p as usize] && !edge(p as usize))
-                .collect();
-            let take = per.min(good.len());
+            // Evenly spaced picks; each slides forward within its slot to the
+            // first pixel that is neither taken nor on an edge (edges are only
+            // tested where a pick lands), or keeps an edge pixel if the slot
+            // has nothing better.
+            let take = per.min(s.len());
             for t in 0..take {
-                let p = good[t * good.len() / take] as usize;
-                taken[p] = true;
-                chosen.push(p);
+                let (a, b) = (
+                    t * s.len() / take,
+                    ((t + 1) * s.len() / take).max(t * s.len() / take + 1),
+                );
+                let slot = &s[a..b.min(s.len())];
+                let pick = slot
+                    .iter()
+                    .map(|&p| p as usize)
+                    .find(|&p| !taken[p] && !edge(p))
+                    .or_else(|| slot.iter().map(|&p| p as usize).find(|&p| !taken[p]));
+                if let Some(p) = pick {
+                    taken[p] = true;
+                    chosen.push(p);
+                }
             }
         }
         let frames = images.len();

@@ -53,7 +53,7 @@ fn response_error(r: &Response, truth: &SimTruth, samples: &Samples, lo: usize, 
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: measured 4.3% worst case (codes 10-25, 8 to 100 electrons); run with --ignored"]
+#[ignore = "issue 3 target not met yet: measured 3.8% worst case (codes 10-25, 8 to 100 electrons); run with --ignored"]
 fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245() {
     let (stack, truth, _d) = paper_capture();
     let images = load_all(&stack);

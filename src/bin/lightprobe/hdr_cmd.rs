@@ -44,7 +44,7 @@ pub struct RecoverArgs {
     #[arg(long, value_enum, default_value_t = WeightsArg::Noise)]
     pub weights: WeightsArg,
     /// Pixels sampled for recovery.
-    #[arg(long, default_value_t = 4000)]
+    #[arg(long, default_value_t = 2000)]
     pub samples: usize,
     /// Sensor electrons at full scale (noise model).
     #[arg(long, default_value_t = 11_760.0)]
@@ -146,11 +146,12 @@ pub fn response(cmd: ResponseCmd) -> Result<()> {
     plot_response(&r, &plot)?;
     if let Some(rep) = report {
         println!(
-            "{}: {} codes from {} samples × {} frames, λ = {}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",
+            "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",
             cmd.out.display(),
             r.codes(),
             rep.samples,
             stack.frames.len(),
+            rep.elapsed.as_secs_f64() * 1e3,
             rep.lambda,
             rep.residual_rms[0],
             rep.residual_rms[1],
