@@ -222,6 +222,9 @@ fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) 
 
 const LAMBDA_GRID: [f64; 9] = [0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0];
 
+/// One channel's result: curve, residual, condition, λ, monotone fixes.
+type ChannelFit = (Vec<f64>, f64, f64, f64, usize);
+
 /// Default λ.
 pub const DEFAULT_LAMBDA: f64 = 16.0;
 
@@ -269,7 +272,7 @@ pub fn recover_with(
         elapsed: std::time::Duration::ZERO,
     };
     // Channels are independent: solve them in parallel.
-    let per_channel: Vec<Option<(Vec<f64>, f64, f64, f64, usize)>> = (0..3usize)
+    let per_channel: Vec<Option<ChannelFit>> = (0..3usize)
         .into_par_iter()
         .map(|c| {
             let mut w = weights_for(n, Weighting::Hat, None);
