@@ -77,9 +77,9 @@ impl Default for MergeOptions {
 }
 
 /// Per-code tables for one frame: (L, w) per channel and code.
-struct Tables {
-    value: [Vec<f32>; 3],
-    weight: [Vec<f32>; 3],
+pub(super) struct Tables {
+    pub(super) value: [Vec<f32>; 3],
+    pub(super) weight: [Vec<f32>; 3],
 }
 
 /// A merge in progress.
@@ -116,7 +116,7 @@ impl Merger {
         }
     }
 
-    fn tables(&self, frame: &StackFrame) -> Tables {
+    pub(super) fn tables(&self, frame: &StackFrame) -> Tables {
         let r = &self.response;
         let n = r.codes();
         let mid = (n / 2) as f64;
@@ -152,7 +152,7 @@ impl Merger {
         Tables { value, weight }
     }
 
-    fn codes_limits(&self) -> (u32, u32) {
+    pub(super) fn codes_limits(&self) -> (u32, u32) {
         let max = (self.response.codes() - 1) as f64;
         (
             (self.opts.clip * max).round() as u32,
@@ -240,23 +240,7 @@ impl Merger {
             .for_each(|(((l, w), (b, k)), (v, f))| {
                 *v = u8::MAX;
                 for c in 0..3 {
-                    let (val, var, flag) = if k[c] > 0 && w[c] > 0.0 {
-                        let m = l[c] / w[c];
-                        if hat {
-                            let e = m.exp();
-                            // A hat-weighted mean has no noise model: ≈ 1% per frame, averaged.
-                            (e, (e * 0.01).powi(2) / k[c] as f32, 0)
-                        } else {
-                            (m, 1.0 / w[c], 0)
-                        }
-                    } else if b[c] > 0.0 {
-                        (b[c], b[c] * b[c], FLAG_CLIPPED)
-                    } else if b[c] < 0.0 {
-                        (-b[c], b[c] * b[c], FLAG_DARK)
-                    } else {
-                        // No frame at all (cannot happen after one add): the smallest positive bound.
-                        (f32::MIN_POSITIVE, 0.0, FLAG_DARK)
-                    };
+                    let (val, var, flag) = finalize(l[c], w[c], b[c], k[c], hat);
                     l[c] = val;
                     w[c] = var;
                     *f |= flag;
@@ -281,8 +265,57 @@ impl Merger {
     }
 }
 
-/// Merges a stack from disk, one frame in memory at a time.
+/// Turns one pixel channel's sums into (radiance, variance, flag).
+#[inline]
+pub(super) fn finalize(sum_wl: f32, sum_w: f32, bound: f32, count: u8, hat: bool) -> (f32, f32, u8) {
+    if count > 0 && sum_w > 0.0 {
+        let m = sum_wl / sum_w;
+        if hat {
+            let e = m.exp();
+            // A hat-weighted mean has no noise model: ≈ 1% per frame, averaged.
+            (e, (e * 0.01).powi(2) / count as f32, 0)
+        } else {
+            (m, 1.0 / sum_w, 0)
+        }
+    } else if bound > 0.0 {
+        (bound, bound * bound, FLAG_CLIPPED)
+    } else if bound < 0.0 {
+        (-bound, bound * bound, FLAG_DARK)
+    } else {
+        // No frame at all (cannot happen after one add): the smallest positive bound.
+        (f32::MIN_POSITIVE, 0.0, FLAG_DARK)
+    }
+}
+
+/// Frames (as decoded u16 samples) that may be held at once for the
+/// in-cache merge; larger stacks stream one frame at a time.
+const IN_MEMORY_BUDGET: usize = 768 << 20;
+
+/// Merges a stack from disk. Stacks whose decoded frames fit in 768 MB are
+/// decoded in parallel and merged pixel by pixel with the accumulators in
+/// registers ([`super::merge_tiled`]); larger ones stream, one frame in
+/// memory at a time. Both paths compute the same sums.
 pub fn merge_stack(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
+    let first = stack.load(0, None)?;
+    let frame_bytes = first.pixels.len() * 2;
+    if frame_bytes * stack.frames.len() <= IN_MEMORY_BUDGET {
+        let size = Some((first.width, first.height));
+        let mut images = vec![first];
+        let rest: Vec<_> = (1..stack.frames.len())
+            .into_par_iter()
+            .map(|i| stack.load(i, size))
+            .collect();
+        for im in rest {
+            images.push(im?);
+        }
+        return super::merge_tiled::merge_images(&images, &stack.frames, response, opts, &stack.camera_id);
+    }
+    drop(first);
+    merge_streaming(stack, response, opts)
+}
+
+/// The streaming merge: one frame in memory at a time.
+pub fn merge_streaming(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
     let mut merger: Option<Merger> = None;
     let (mut load, mut fold) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
     for (i, f) in stack.frames.iter().enumerate() {

@@ -16,6 +16,7 @@
 pub mod debevec;
 pub mod linalg;
 pub mod merge;
+pub mod merge_tiled;
 pub mod pipeline;
 pub mod radiance;
 pub mod refine;

@@ -286,3 +286,28 @@ fn sixteen_bit_input_recovers_and_merges() {
     let linear = merge_stack(&stack, &Response::linear(16), &MergeOptions::default()).unwrap();
     assert!(median_error(&linear, &l) < 0.002, "{}", median_error(&linear, &l));
 }
+
+#[test]
+fn the_in_cache_and_streaming_merges_agree_exactly() {
+    use lightprobe::hdr::merge::{merge_streaming, MergeWeighting};
+    let d = tempfile::tempdir().unwrap();
+    let mut l = ramp_from(-4.0, 7.0);
+    l[5] = 1e9; // clipped everywhere
+    l[6] = 0.0; // dark everywhere
+    let times = [1.0 / 200.0, 1.0 / 100.0, 1.0 / 30.0, 0.5, 1.0, 2.0];
+    let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 8, gamma)).unwrap();
+    let r = true_response(8, |y| y.powf(2.2));
+    for weighting in [MergeWeighting::default(), MergeWeighting::Hat] {
+        let opts = MergeOptions {
+            weighting,
+            ..MergeOptions::default()
+        };
+        let (a, b) = (
+            merge_stack(&stack, &r, &opts).unwrap(),
+            merge_streaming(&stack, &r, &opts).unwrap(),
+        );
+        assert_eq!(a, b, "{weighting:?}");
+        assert_eq!(a.flags[5], FLAG_CLIPPED);
+        assert_eq!(a.flags[6], FLAG_DARK);
+    }
+}
