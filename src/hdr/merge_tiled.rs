@@ -54,6 +54,20 @@ pub fn merge_images(
         .map(|t| std::array::from_fn(|c| t.value[c][dark as usize]))
         .collect();
     let hat = matches!(opts.weighting, MergeWeighting::Hat);
+    // One flat table: for frame j, channel c and code z, (w·L, w) — w·ln L
+    // for the hat — with w = 0 where the code is clipped or dark.
+    let stride = codes;
+    let mut lut = vec![[0f32; 2]; images.len() * 3 * stride];
+    for (j, t) in tables.iter().enumerate() {
+        for c in 0..3 {
+            let base = (j * 3 + c) * stride;
+            for z in 0..codes {
+                let (l, wt) = (t.value[c][z], t.weight[c][z]);
+                lut[base + z] = [wt * if hat { l.ln() } else { l }, wt];
+            }
+        }
+    }
+    let pixels: Vec<&[u16]> = images.iter().map(|im| im.pixels.as_slice()).collect();
     let started = std::time::Instant::now();
     let mut map = RadianceMap::zeros(w, h);
     const CH: usize = 1 << 12;
@@ -69,23 +83,30 @@ pub fn merge_images(
                 let p = (base + k) * 3;
                 let mut v = u8::MAX;
                 for c in 0..3 {
-                    let (mut swl, mut sw, mut bound, mut count) = (0f32, 0f32, 0f32, 0u8);
-                    for (j, (im, t)) in images.iter().zip(&tables).enumerate() {
-                        let z = im.pixels[p + c] as usize;
-                        let wt = t.weight[c][z];
-                        if wt > 0.0 {
-                            let l = t.value[c][z];
-                            swl += wt * if hat { l.ln() } else { l };
-                            sw += wt;
-                            count = count.saturating_add(1);
-                        } else if z as u32 >= clip {
-                            bound = bound.max(lo_clip[j][c]);
-                        } else if z as u32 <= dark && bound <= 0.0 {
-                            bound = -(if bound < 0.0 {
-                                (-bound).min(hi_dark[j][c])
-                            } else {
-                                hi_dark[j][c]
-                            });
+                    let (mut swl, mut sw, mut count) = (0f32, 0f32, 0u8);
+                    let mut missed = false;
+                    for (j, px) in pixels.iter().enumerate() {
+                        let z = px[p + c] as usize;
+                        let [a, wt] = lut[(j * 3 + c) * stride + z];
+                        swl += a;
+                        sw += wt;
+                        count = count.saturating_add((wt > 0.0) as u8);
+                        missed |= wt == 0.0;
+                    }
+                    // Bounds only matter for pixels no frame measured.
+                    let mut bound = 0f32;
+                    if count == 0 && missed {
+                        for (j, px) in pixels.iter().enumerate() {
+                            let z = px[p + c] as u32;
+                            if z >= clip {
+                                bound = bound.max(lo_clip[j][c]);
+                            } else if z <= dark && bound <= 0.0 {
+                                bound = -(if bound < 0.0 {
+                                    (-bound).min(hi_dark[j][c])
+                                } else {
+                                    hi_dark[j][c]
+                                });
+                            }
                         }
                     }
                     let (val, variance, flag) = finalize(swl, sw, bound, count, hat);
