@@ -37,15 +37,7 @@ pub fn open_camera(cfg: &Config) -> Result<OpenedCamera, Error> {
             crate::capture_rig::open_hardware(cfg)
         }
         Backend::Sim => {
-            let mut params = cfg.sim.clone();
-            if params.environment != "builtin" {
-                params.environment = cfg
-                    .resolve(Path::new(&params.environment))
-                    .to_string_lossy()
-                    .into_owned();
-            }
-            let env = load_environment(&params)?;
-            let cam = SimCamera::new(params, &env)?;
+            let cam = sim_camera(cfg)?;
             let truth = cam.truth();
             Ok(OpenedCamera {
                 camera: Box::new(cam),
@@ -54,6 +46,20 @@ pub fn open_camera(cfg: &Config) -> Result<OpenedCamera, Error> {
         }
         Backend::V4l2 | Backend::Dslr => crate::capture_rig::open_hardware(cfg),
     }
+}
+
+/// The simulated camera of `[sim]`, its environment path resolved against
+/// the config's folder (this traces the scene: the expensive part).
+pub fn sim_camera(cfg: &Config) -> Result<SimCamera, Error> {
+    let mut params = cfg.sim.clone();
+    if params.environment != "builtin" {
+        params.environment = cfg
+            .resolve(Path::new(&params.environment))
+            .to_string_lossy()
+            .into_owned();
+    }
+    let env = load_environment(&params)?;
+    Ok(SimCamera::new(params, &env)?)
 }
 
 /// The inverse response named by the profile, for the settle ratio check.
@@ -75,45 +81,19 @@ pub fn profile_linearizer(
     }
 }
 
-/// Reads DESIGN.md's response CSV (`code,r,g,b`, g = ln exposure).
+/// Reads DESIGN.md's response CSV (`code,r,g,b`, g = ln exposure) as the
+/// settle check's linearizer (exposure = exp g).
 pub fn read_response_csv(path: &Path, bits: u8) -> Result<Linearizer, Error> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io("cannot read response", path, e))?;
-    let n = 1usize << bits;
-    let mut table = [vec![f64::NAN; n], vec![f64::NAN; n], vec![f64::NAN; n]];
-    for (lineno, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') || line.starts_with("code") {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
-        let bad = || {
-            Error::bad_input(
-                path,
-                format!("line {}: expected `code,r,g,b`, got {line:?}", lineno + 1),
-            )
-        };
-        if f.len() != 4 {
-            return Err(bad());
-        }
-        let code: usize = f[0].trim().parse().map_err(|_| bad())?;
-        if code >= n {
-            return Err(Error::bad_input(
-                path,
-                format!("line {}: code {code} exceeds {bits}-bit range", lineno + 1),
-            ));
-        }
-        for c in 0..3 {
-            let g: f64 = f[c + 1].trim().parse().map_err(|_| bad())?;
-            table[c][code] = g.exp();
-        }
-    }
-    if table.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+    let r = crate::hdr::Response::read_csv(path)?;
+    if r.bits != bits {
         return Err(Error::bad_input(
             path,
-            format!("response must list every code 0..{}", n - 1),
+            format!("a {}-bit response, but the camera delivers {bits}-bit frames", r.bits),
         ));
     }
-    Ok(Linearizer { table })
+    Ok(Linearizer {
+        table: r.log_exposure.map(|g| g.iter().map(|v| v.exp()).collect()),
+    })
 }
 
 /// Requested stops from the config's fixed plan.

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use crate::camera::dslr::sim::{BodyFormat, SimBodyConfig, SimBodyMode, SimDslrBody};
 use crate::camera::dslr::{DslrCamera, DslrConfig, DslrMode, NdChanger};
-use crate::camera::sim::{load_environment, FrameTruth, SimCamera, SimProfile};
+use crate::camera::sim::{FrameTruth, SimProfile};
 use crate::camera::v4l2::{V4l2Camera, V4l2Options};
 use crate::capture::OpenedCamera;
 use crate::config::{Backend, Config};
@@ -141,15 +141,8 @@ fn open_dslr(cfg: &Config) -> Result<OpenedCamera, Error> {
 /// body that writes EXIF-tagged PNGs into a private watched folder, fired
 /// through the real `SerialShutter` over the simulated port.
 pub fn open_sim_dslr(cfg: &Config, timing: ShutterTiming) -> Result<OpenedCamera, Error> {
-    let mut params = cfg.sim.clone();
-    if params.environment != "builtin" {
-        params.environment = cfg
-            .resolve(std::path::Path::new(&params.environment))
-            .to_string_lossy()
-            .into_owned();
-    }
-    let env = load_environment(&params)?;
-    let sim = SimCamera::new(params.clone(), &env)?;
+    let params = &cfg.sim;
+    let sim = crate::capture::sim_camera(cfg)?;
     let truth = sim.truth();
     let imager = sim.imager();
     let watch = std::env::temp_dir().join(format!("lightprobe-sim-dslr-{}-{}", std::process::id(), params.seed));

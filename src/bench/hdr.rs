@@ -112,9 +112,7 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
         },
     )?;
     let stack = ExposureStack::from_manifest(&cap.manifest, &cap.dir);
-    let images: Vec<_> = (0..stack.frames.len())
-        .map(|i| stack.load(i, None))
-        .collect::<Result<_, _>>()?;
+    let images = stack.load_all()?;
     let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
     let noise = Weighting::Noise {
         full_well_e: 11_760.0,

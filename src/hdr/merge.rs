@@ -82,6 +82,49 @@ pub(super) struct Tables {
     pub(super) weight: [Vec<f32>; 3],
 }
 
+/// Per-code (L, w) tables of one frame: the estimate L = x/Δt and its
+/// weight, zero where the code is clipped or dark.
+pub(super) fn frame_tables(r: &Response, opts: &MergeOptions, frame: &StackFrame) -> Tables {
+    let n = r.codes();
+    let mid = (n / 2) as f64;
+    let t = frame.effective_s();
+    let (clip, dark) = code_limits(r, opts);
+    let mut value: [Vec<f32>; 3] = Default::default();
+    let mut weight: [Vec<f32>; 3] = Default::default();
+    for c in 0..3 {
+        let x: Vec<f64> = (0..n).map(|z| mid * r.log_exposure[c][z].exp()).collect();
+        let full = x[n - 1];
+        value[c] = (0..n).map(|z| (x[z] / t) as f32).collect();
+        weight[c] = (0..n)
+            .map(|z| {
+                if z as u32 >= clip || z as u32 <= dark {
+                    return 0.0;
+                }
+                match opts.weighting {
+                    MergeWeighting::NoiseOptimal {
+                        full_well_e,
+                        read_noise_e,
+                    } => {
+                        let k = full_well_e / full;
+                        let g = frame.gain;
+                        let dx = (x[(z + 1).min(n - 1)] - x[z.saturating_sub(1)]) / 2.0;
+                        let var_x = g * x[z] / k + (g * read_noise_e / k).powi(2) + dx * dx / 12.0;
+                        (t * t / var_x) as f32
+                    }
+                    MergeWeighting::Hat => super::debevec::hat(z, n) as f32,
+                }
+            })
+            .collect();
+    }
+    Tables { value, weight }
+}
+
+/// The clip and dark codes for `opts` on `r`'s code range.
+pub(super) fn code_limits(r: &Response, opts: &MergeOptions) -> (u32, u32) {
+    let max = (r.codes() - 1) as f64;
+    ((opts.clip * max).round() as u32, (opts.dark * max).round() as u32)
+}
+
 /// A merge in progress.
 pub struct Merger {
     width: u32,
@@ -116,50 +159,6 @@ impl Merger {
         }
     }
 
-    pub(super) fn tables(&self, frame: &StackFrame) -> Tables {
-        let r = &self.response;
-        let n = r.codes();
-        let mid = (n / 2) as f64;
-        let t = frame.effective_s();
-        let (clip, dark) = self.codes_limits();
-        let mut value: [Vec<f32>; 3] = Default::default();
-        let mut weight: [Vec<f32>; 3] = Default::default();
-        for c in 0..3 {
-            let x: Vec<f64> = (0..n).map(|z| mid * r.log_exposure[c][z].exp()).collect();
-            let full = x[n - 1];
-            value[c] = (0..n).map(|z| (x[z] / t) as f32).collect();
-            weight[c] = (0..n)
-                .map(|z| {
-                    if z as u32 >= clip || z as u32 <= dark {
-                        return 0.0;
-                    }
-                    match self.opts.weighting {
-                        MergeWeighting::NoiseOptimal {
-                            full_well_e,
-                            read_noise_e,
-                        } => {
-                            let k = full_well_e / full;
-                            let g = frame.gain;
-                            let dx = (x[(z + 1).min(n - 1)] - x[z.saturating_sub(1)]) / 2.0;
-                            let var_x = g * x[z] / k + (g * read_noise_e / k).powi(2) + dx * dx / 12.0;
-                            (t * t / var_x) as f32
-                        }
-                        MergeWeighting::Hat => super::debevec::hat(z, n) as f32,
-                    }
-                })
-                .collect();
-        }
-        Tables { value, weight }
-    }
-
-    pub(super) fn codes_limits(&self) -> (u32, u32) {
-        let max = (self.response.codes() - 1) as f64;
-        (
-            (self.opts.clip * max).round() as u32,
-            (self.opts.dark * max).round() as u32,
-        )
-    }
-
     /// Folds in one frame.
     pub fn add(&mut self, img: &RgbImage, frame: &StackFrame) -> Result<(), Error> {
         if (img.width, img.height) != (self.width, self.height) {
@@ -178,8 +177,8 @@ impl Merger {
                 format!("is {}-bit but the response has {codes} codes", img.bit_depth),
             ));
         }
-        let t = self.tables(frame);
-        let (clip, dark) = self.codes_limits();
+        let t = frame_tables(&self.response, &self.opts, frame);
+        let (clip, dark) = code_limits(&self.response, &self.opts);
         let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
         let lo_clip: [f32; 3] = std::array::from_fn(|c| t.value[c][clip as usize]);
         let hi_dark: [f32; 3] = std::array::from_fn(|c| t.value[c][dark as usize]);
@@ -297,31 +296,40 @@ const IN_MEMORY_BUDGET: usize = 768 << 20;
 /// memory at a time. Both paths compute the same sums.
 pub fn merge_stack(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
     let first = stack.load(0, None)?;
-    let frame_bytes = first.pixels.len() * 2;
-    if frame_bytes * stack.frames.len() <= IN_MEMORY_BUDGET {
-        let size = Some((first.width, first.height));
-        let mut images = vec![first];
-        let rest: Vec<_> = (1..stack.frames.len())
-            .into_par_iter()
-            .map(|i| stack.load(i, size))
-            .collect();
-        for im in rest {
-            images.push(im?);
-        }
+    if fits_in_memory(&first, stack.frames.len()) {
+        let images = stack.load_rest(first)?;
         return super::merge_tiled::merge_images(&images, &stack.frames, response, opts, &stack.camera_id);
     }
-    drop(first);
-    merge_streaming(stack, response, opts)
+    stream(stack, Some(first), response, opts)
+}
+
+/// Whether `frames` frames like `first` fit the in-cache merge's budget.
+pub fn fits_in_memory(first: &RgbImage, frames: usize) -> bool {
+    first.pixels.len() * 2 * frames <= IN_MEMORY_BUDGET
 }
 
 /// The streaming merge: one frame in memory at a time.
 pub fn merge_streaming(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
+    stream(stack, None, response, opts)
+}
+
+/// Streams the stack, starting from an already decoded frame 0 if given.
+fn stream(
+    stack: &ExposureStack,
+    first: Option<RgbImage>,
+    response: &Response,
+    opts: &MergeOptions,
+) -> Result<RadianceMap, Error> {
     let mut merger: Option<Merger> = None;
+    let mut first = first;
     let (mut load, mut fold) = (std::time::Duration::ZERO, std::time::Duration::ZERO);
     for (i, f) in stack.frames.iter().enumerate() {
         let size = merger.as_ref().map(|m| (m.width, m.height));
         let t = std::time::Instant::now();
-        let img = stack.load(i, size)?;
+        let img = match first.take() {
+            Some(img) if i == 0 => img,
+            _ => stack.load(i, size)?,
+        };
         load += t.elapsed();
         let m = merger.get_or_insert_with(|| Merger::new(img.width, img.height, response.clone(), opts.clone()));
         let t = std::time::Instant::now();

@@ -9,7 +9,7 @@
 
 use rayon::prelude::*;
 
-use super::merge::{finalize, MergeOptions, MergeWeighting, Merger, Tables};
+use super::merge::{code_limits, finalize, frame_tables, MergeOptions, MergeWeighting, Tables};
 use super::radiance::{RadianceMap, RadianceMeta};
 use super::response::Response;
 use super::stack::StackFrame;
@@ -41,10 +41,8 @@ pub fn merge_images(
             ));
         }
     }
-    // A table provider with no accumulators (0×0).
-    let provider = Merger::new(0, 0, response.clone(), opts.clone());
-    let tables: Vec<Tables> = frames.iter().map(|f| provider.tables(f)).collect();
-    let (clip, dark) = provider.codes_limits();
+    let tables: Vec<Tables> = frames.iter().map(|f| frame_tables(response, opts, f)).collect();
+    let (clip, dark) = code_limits(response, opts);
     let lo_clip: Vec<[f32; 3]> = tables
         .iter()
         .map(|t| std::array::from_fn(|c| t.value[c][clip as usize]))

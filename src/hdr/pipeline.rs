@@ -1,12 +1,14 @@
 //! Stack → response → radiance map, as the CLI and `capture` run it.
 
 use super::debevec::{self, Lambda, RecoveryReport, Weighting};
-use super::merge::{merge_stack, MergeOptions};
+use super::merge::{fits_in_memory, merge_stack, MergeOptions};
+use super::merge_tiled::merge_images;
 use super::radiance::RadianceMap;
 use super::response::Response;
 use super::samples::Samples;
 use super::stack::ExposureStack;
 use crate::error::Error;
+use crate::io::png::RgbImage;
 
 /// Response-recovery methods.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -54,22 +56,15 @@ pub fn recover_response(
     stack: &ExposureStack,
     opts: &RecoverOptions,
 ) -> Result<(Response, Option<RecoveryReport>), Error> {
-    let mut images = Vec::with_capacity(stack.frames.len());
-    for i in 0..stack.frames.len() {
-        let size = images
-            .first()
-            .map(|im: &crate::io::png::RgbImage| (im.width, im.height));
-        let im = stack.load(i, size)?;
-        if let Some(first) = images.first() {
-            if im.bit_depth != first.bit_depth {
-                return Err(Error::bad_input(
-                    &stack.frames[i].path,
-                    "bit depth differs from the first frame",
-                ));
-            }
-        }
-        images.push(im);
-    }
+    recover_from_images(&stack.load_all()?, stack, opts)
+}
+
+/// Recovers the response from the stack's already decoded frames.
+pub fn recover_from_images(
+    images: &[RgbImage],
+    stack: &ExposureStack,
+    opts: &RecoverOptions,
+) -> Result<(Response, Option<RecoveryReport>), Error> {
     let bits = images.first().map_or(8, |im| im.bit_depth);
     if let Method::Linear = opts.method {
         return Ok((Response::linear(bits), None));
@@ -88,7 +83,7 @@ pub fn recover_response(
         ));
     }
     let t = std::time::Instant::now();
-    let samples = Samples::select(&images, &eff, opts.samples);
+    let samples = Samples::select(images, &eff, opts.samples);
     let selection = t.elapsed();
     let unusable = || {
         Error::bad_input(
@@ -107,18 +102,29 @@ pub fn recover_response(
     }
 }
 
-/// Recovers (unless given) the response and merges the stack.
+/// Recovers (unless given) the response and merges the stack. When the
+/// response is recovered the frames are already decoded, so a stack that
+/// fits in memory is merged from them rather than decoded a second time.
 pub fn stack_to_radiance(
     stack: &ExposureStack,
     response: Option<Response>,
     recover: &RecoverOptions,
     merge: &MergeOptions,
 ) -> Result<(RadianceMap, Response, Option<RecoveryReport>), Error> {
-    let (response, report) = match response {
-        Some(r) => (r, None),
-        None => recover_response(stack, recover)?,
+    let (map, response, report) = match response {
+        Some(r) => (merge_stack(stack, &r, merge)?, r, None),
+        None => {
+            let images = stack.load_all()?;
+            let (r, report) = recover_from_images(&images, stack, recover)?;
+            let map = if fits_in_memory(&images[0], images.len()) {
+                merge_images(&images, &stack.frames, &r, merge, &stack.camera_id)?
+            } else {
+                drop(images);
+                merge_stack(stack, &r, merge)?
+            };
+            (map, r, report)
+        }
     };
-    let map = merge_stack(stack, &response, merge)?;
     if let Some((i, what)) = map.audit() {
         return Err(Error::bad_input(
             "<merge>",

@@ -174,6 +174,36 @@ impl ExposureStack {
         }
         Ok(img)
     }
+
+    /// Loads every frame, checking sizes and bit depths against the first.
+    pub fn load_all(&self) -> Result<Vec<RgbImage>, Error> {
+        let first = self.load(0, None)?;
+        self.load_rest(first)
+    }
+
+    /// Loads frames 1.. in parallel after an already decoded frame 0. Errors
+    /// come in frame order, as a sequential load would give them.
+    pub fn load_rest(&self, first: RgbImage) -> Result<Vec<RgbImage>, Error> {
+        use rayon::prelude::*;
+        let (size, bits) = ((first.width, first.height), first.bit_depth);
+        let rest: Vec<Result<RgbImage, Error>> = (1..self.frames.len())
+            .into_par_iter()
+            .map(|i| self.load(i, Some(size)))
+            .collect();
+        let mut images = Vec::with_capacity(self.frames.len());
+        images.push(first);
+        for (i, im) in rest.into_iter().enumerate() {
+            let im = im?;
+            if im.bit_depth != bits {
+                return Err(Error::bad_input(
+                    &self.frames[i + 1].path,
+                    "bit depth differs from the first frame",
+                ));
+            }
+            images.push(im);
+        }
+        Ok(images)
+    }
 }
 
 #[cfg(test)]

@@ -17,12 +17,20 @@ pub fn paper_capture() -> (ExposureStack, SimTruth, tempfile::TempDir) {
     (stack, truth, dir)
 }
 
-fn load_all(stack: &ExposureStack) -> Vec<lightprobe::io::png::RgbImage> {
-    (0..stack.frames.len()).map(|i| stack.load(i, None).unwrap()).collect()
+/// 4000 samples, noise-aware weights for the default sensor, default λ.
+fn recover_default(stack: &ExposureStack) -> (Samples, Response, debevec::RecoveryReport) {
+    let images = stack.load_all().unwrap();
+    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
+    let samples = Samples::select(&images, &eff, 4000);
+    let w = Weighting::Noise {
+        full_well_e: 11_760.0,
+        read_noise_e: 4.0,
+    };
+    let (r, report) = debevec::recover(&samples, w, Lambda::Fixed(debevec::DEFAULT_LAMBDA)).unwrap();
+    (samples, r, report)
 }
 
-/// ln of the simulator's true exposure for code z: the midpoint of the
-/// exposure interval its ADC levels cover (see `code_exposure_interval`).
+/// ln of the simulator's true exposure for code z: ln f⁻¹(z / 255).
 pub fn true_log_exposure(truth: &SimTruth, z: usize) -> Option<f64> {
     Some(truth.sensor.response.inverse(z as f64 / 255.0).ln())
 }
@@ -56,14 +64,7 @@ fn response_error(r: &Response, truth: &SimTruth, samples: &Samples, lo: usize, 
 #[ignore = "issue 3 target not met yet: measured 3.8% worst case (codes 10-25, 8 to 100 electrons); run with --ignored"]
 fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245() {
     let (stack, truth, _d) = paper_capture();
-    let images = load_all(&stack);
-    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
-    let samples = Samples::select(&images, &eff, 4000);
-    let weighting = Weighting::Noise {
-        full_well_e: 11_760.0,
-        read_noise_e: 4.0,
-    };
-    let (r, report) = debevec::recover(&samples, weighting, Lambda::Fixed(debevec::DEFAULT_LAMBDA)).unwrap();
+    let (samples, r, report) = recover_default(&stack);
     let (err, coverage) = response_error(&r, &truth, &samples, 10, 245);
     assert!(coverage > 0.8, "the scene must exercise most codes: {coverage:.2}");
     assert!(
@@ -108,18 +109,7 @@ fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
 #[test]
 fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
     let (stack, truth, _d) = paper_capture();
-    let images = load_all(&stack);
-    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
-    let samples = Samples::select(&images, &eff, 4000);
-    let (r, _) = debevec::recover(
-        &samples,
-        Weighting::Noise {
-            full_well_e: 11_760.0,
-            read_noise_e: 4.0,
-        },
-        Lambda::Fixed(debevec::DEFAULT_LAMBDA),
-    )
-    .unwrap();
+    let (_, r, _) = recover_default(&stack);
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
     assert!(map.audit().is_none(), "{:?}", map.audit());
     let errs = radiance_errors(&map, &truth);
@@ -153,14 +143,7 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
 #[test]
 fn response_accuracy_regression_guard() {
     let (stack, truth, _d) = paper_capture();
-    let images = load_all(&stack);
-    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
-    let samples = Samples::select(&images, &eff, 4000);
-    let w = Weighting::Noise {
-        full_well_e: 11_760.0,
-        read_noise_e: 4.0,
-    };
-    let (r, _) = debevec::recover(&samples, w, Lambda::Fixed(debevec::DEFAULT_LAMBDA)).unwrap();
+    let (samples, r, _) = recover_default(&stack);
     let (err, cov) = response_error(&r, &truth, &samples, 10, 245);
     assert!(
         err < 0.06 && cov > 0.8,

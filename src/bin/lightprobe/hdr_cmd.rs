@@ -1,6 +1,6 @@
 //! `lightprobe response` and `lightprobe merge`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
@@ -131,19 +131,13 @@ pub struct MergeCmd {
     pub recover: RecoverArgs,
 }
 
-/// Plots a response curve (ln exposure against code, per channel).
-pub fn plot_response(r: &Response, path: &Path) -> Result<()> {
-    lightprobe::hdr::response::plot(r, path)?;
-    Ok(())
-}
-
 /// Runs `response`.
 pub fn response(cmd: ResponseCmd) -> Result<()> {
     let stack = ExposureStack::read(&cmd.list)?;
     let (r, report) = recover_response(&stack, &cmd.recover.options()?)?;
     r.write_csv(&cmd.out)?;
     let plot = cmd.plot.unwrap_or_else(|| cmd.out.with_extension("png"));
-    plot_response(&r, &plot)?;
+    lightprobe::hdr::response::plot(&r, &plot)?;
     if let Some(rep) = report {
         println!(
             "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",

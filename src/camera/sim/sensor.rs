@@ -179,44 +179,9 @@ impl SensorParams {
         0.98 * self.full_well_e
     }
 
-    /// Noise-free code for `electrons` at gain `gain` (the sensor's mean
-    /// transfer, ignoring ADC rounding): f(g·e/(0.98 W)) · (2^b_out − 1).
-    pub fn ideal_code(&self, electrons: f64, gain: f64) -> f64 {
-        let x = (electrons.min(self.full_well_e) * gain / self.adc_full_scale_e()).clamp(0.0, 1.0);
-        self.response.forward(x) * self.max_code() as f64
-    }
-
     /// Largest output code.
     pub fn max_code(&self) -> u16 {
         ((1u32 << self.output_bits) - 1) as u16
-    }
-
-    /// The range of normalised exposures x (ADC fraction, gain 1) that the
-    /// noise-free chain maps to output code `z`: the ADC levels a with
-    /// round(f(a / a_max) · z_max) = z, widened by half an ADC step each
-    /// side. Its midpoint is the simulator's true inverse response *as an
-    /// 8-bit camera realises it*: with a 12-bit ADC behind an 8-bit curve the
-    /// levels per code are uneven, which moves a code's mean exposure by up
-    /// to half an ADC step from f⁻¹(z / z_max). `None` if no level maps to z.
-    pub fn code_exposure_interval(&self, z: u16) -> Option<(f64, f64)> {
-        let adc_max = ((1u32 << self.adc_bits) - 1) as f64;
-        let out_max = self.max_code() as f64;
-        let code = |a: u32| (self.response.forward(a as f64 / adc_max) * out_max).round() as u16;
-        // Codes are monotone in a: binary-search the first and last level.
-        let first = (0..=adc_max as u32)
-            .collect::<Vec<_>>()
-            .partition_point(|&a| code(a) < z) as u32;
-        if first as f64 > adc_max || code(first) != z {
-            return None;
-        }
-        let last = (0..=adc_max as u32)
-            .collect::<Vec<_>>()
-            .partition_point(|&a| code(a) <= z) as u32
-            - 1;
-        Some((
-            ((first as f64 - 0.5) / adc_max).max(0.0),
-            ((last as f64 + 0.5) / adc_max).min(1.0),
-        ))
     }
 
     /// Converts one sample: mean electrons λ → an output code, drawing noise from `rng`.
