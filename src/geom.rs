@@ -159,6 +159,25 @@ impl Rigid {
     pub fn rotate(&self, v: DVec3) -> DVec3 {
         self.rotation * v
     }
+    /// From an OpenCV rotation vector (Rodrigues: axis × angle) and a
+    /// translation, as `solvePnP` and `calibrateCamera` return them.
+    pub fn from_rvec_tvec(rvec: DVec3, tvec: DVec3) -> Rigid {
+        Rigid {
+            rotation: rotation_from_rvec(rvec),
+            translation: tvec,
+        }
+    }
+    /// The rotation as an OpenCV rotation vector.
+    pub fn rvec(&self) -> DVec3 {
+        rvec_from_rotation(&self.rotation)
+    }
+    /// Composition: `self ∘ other` maps through `other` first.
+    pub fn compose(&self, other: &Rigid) -> Rigid {
+        Rigid {
+            rotation: self.rotation * other.rotation,
+            translation: self.rotation * other.translation + self.translation,
+        }
+    }
     /// The inverse transform.
     pub fn inverse(&self) -> Rigid {
         let rt = self.rotation.transpose();
@@ -167,6 +186,33 @@ impl Rigid {
             translation: -(rt * self.translation),
         }
     }
+}
+
+/// Rodrigues' formula: the rotation of |r| radians about r/|r|
+/// (`cv::Rodrigues`).
+pub fn rotation_from_rvec(r: DVec3) -> DMat3 {
+    let angle = r.length();
+    if angle < 1e-300 {
+        return DMat3::IDENTITY;
+    }
+    DMat3::from_axis_angle(r / angle, angle)
+}
+
+/// The rotation vector of a rotation matrix, angle in [0, π], through a
+/// quaternion (stable near 0 and π, unlike the trace formula alone).
+pub fn rvec_from_rotation(m: &DMat3) -> DVec3 {
+    let (axis, angle) = glam::DQuat::from_mat3(m).normalize().to_axis_angle();
+    let (axis, angle) = if angle > std::f64::consts::PI {
+        (-axis, 2.0 * std::f64::consts::PI - angle)
+    } else {
+        (axis, angle)
+    };
+    axis * angle
+}
+
+/// The angle of the rotation between two rotation matrices, in radians.
+pub fn rotation_angle_between(a: &DMat3, b: &DMat3) -> f64 {
+    rvec_from_rotation(&(a.transpose() * *b)).length()
 }
 
 #[cfg(test)]
@@ -216,6 +262,22 @@ mod tests {
         let q = m.project(DVec3::new(0.0, 0.0, 2.0)).unwrap();
         assert_eq!(q, DVec2::new(639.5, 479.5));
         assert!(m.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
+    }
+
+    #[test]
+    fn rodrigues_round_trips_at_small_and_large_angles() {
+        for r in [
+            DVec3::new(1e-9, 0.0, 0.0),
+            DVec3::new(0.3, -0.2, 0.1),
+            DVec3::new(0.0, 3.1, 0.0),
+            DVec3::new(-1.0, 1.0, 2.0).normalize() * (std::f64::consts::PI - 1e-5),
+        ] {
+            let back = rvec_from_rotation(&rotation_from_rvec(r));
+            assert!((back - r).length() < 1e-9, "{r} -> {back}");
+        }
+        // A quarter turn about z maps x to y.
+        let m = rotation_from_rvec(DVec3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2));
+        assert!((m * DVec3::X - DVec3::Y).length() < 1e-12);
     }
 
     #[test]

@@ -37,6 +37,7 @@
 
 pub mod bench;
 pub mod bracket;
+pub mod calib;
 pub mod camera;
 pub mod capture;
 pub mod capture_rig;
@@ -46,10 +47,13 @@ pub mod error;
 pub mod geom;
 pub mod hdr;
 pub mod io;
+pub mod linalg;
 pub mod manifest;
 pub mod plot;
 pub mod rng;
 pub mod shutter;
+#[cfg(feature = "opencv")]
+pub mod track;
 pub mod units;
 
 pub use error::{CameraError, ConfigError, Error};

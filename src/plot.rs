@@ -296,18 +296,29 @@ fn measure(font: &FontRef, px: f32, s: &str) -> (f32, f32) {
     (w, h)
 }
 
-/// Black text drawn with `ab_glyph` straight into an RGB buffer.
-struct Pen<'a> {
+/// Black text drawn with `ab_glyph` straight into an RGB buffer (also used by
+/// the raster plots in `calib::plots`).
+pub(crate) struct Pen<'a> {
     font: FontRef<'static>,
     buf: &'a mut [u8],
     w: i32,
     h: i32,
 }
 
-impl Pen<'_> {
+impl<'a> Pen<'a> {
+    /// A pen over the `w × h` RGB buffer `buf`.
+    pub(crate) fn new(buf: &'a mut [u8], w: u32, h: u32) -> Result<Pen<'a>, Error> {
+        Ok(Pen {
+            font: load_font()?,
+            buf,
+            w: w as i32,
+            h: h as i32,
+        })
+    }
+
     /// Draws `s` so that the point `anchor` (fractions of its width and
     /// height) of its box lands on `at`; `up`: rotated to read upwards.
-    fn text(&mut self, px: f32, s: &str, at: (f32, f32), anchor: (f32, f32), up: bool) {
+    pub(crate) fn text(&mut self, px: f32, s: &str, at: (f32, f32), anchor: (f32, f32), up: bool) {
         let (glyphs, tw, th) = shape(&self.font, px, s);
         let (x0, y0) = match up {
             false => (at.0 - anchor.0 * tw, at.1 - anchor.1 * th),

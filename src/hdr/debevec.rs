@@ -25,9 +25,9 @@
 
 use rayon::prelude::*;
 
-use super::linalg::{cholesky, cholesky_solve, condition_estimate};
 use super::response::{make_monotone, Response};
 use super::samples::Samples;
+use crate::linalg::{cholesky, cholesky_solve, condition_estimate};
 
 /// How data terms are weighted.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -14,7 +14,6 @@
 //! photography", CVPR 2010 (variance-optimal merge weights).
 
 pub mod debevec;
-pub mod linalg;
 pub mod merge;
 pub mod merge_tiled;
 pub mod pipeline;

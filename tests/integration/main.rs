@@ -3,6 +3,7 @@
 //! `../shared/data` (see its README).
 
 mod bracket;
+mod calib;
 mod capture;
 mod cli;
 mod common;

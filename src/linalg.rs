@@ -1,5 +1,6 @@
-//! Dense symmetric positive-definite solves for the small normal systems of
-//! response recovery (n ≤ 1024): Cholesky factorisation A = L Lᵀ, triangular
+//! Dense symmetric positive-definite solves for small normal systems (response
+//! recovery, n ≤ 1024; calibration covariances): Cholesky factorisation
+//! A = L Lᵀ, triangular
 //! solves, and a condition-number estimate by power iteration on A and
 //! inverse iteration on L Lᵀ (Golub & Van Loan, *Matrix Computations*, §4.2,
 //! §8.2).
@@ -77,6 +78,22 @@ pub fn condition_estimate(a: &[f64], l: &[f64], n: usize) -> f64 {
         u = w;
     }
     lmax * inv_lmin
+}
+
+/// The inverse of the SPD n×n row-major `a`, through its Cholesky factor;
+/// `None` if `a` is not positive definite.
+pub fn spd_inverse(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let l = cholesky(a, n)?;
+    let mut inv = vec![0.0; n * n];
+    for j in 0..n {
+        let mut e = vec![0.0; n];
+        e[j] = 1.0;
+        let x = cholesky_solve(&l, n, &e);
+        for i in 0..n {
+            inv[i * n + j] = x[i];
+        }
+    }
+    Some(inv)
 }
 
 #[cfg(test)]
