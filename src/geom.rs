@@ -201,6 +201,17 @@ pub fn rotation_from_rvec(r: DVec3) -> DMat3 {
 /// The rotation vector of a rotation matrix, angle in [0, π], through a
 /// quaternion (stable near 0 and π, unlike the trace formula alone).
 pub fn rvec_from_rotation(m: &DMat3) -> DVec3 {
+    // Near 0 the quaternion's angle loses digits; R ≈ I + [r]ₓ gives r from
+    // the skew part directly (error O(|r|³)).
+    let skew = 0.5
+        * DVec3::new(
+            m.y_axis.z - m.z_axis.y,
+            m.z_axis.x - m.x_axis.z,
+            m.x_axis.y - m.y_axis.x,
+        );
+    if skew.length() < 1e-5 && m.x_axis.x + m.y_axis.y + m.z_axis.z > 0.0 {
+        return skew;
+    }
     let (axis, angle) = glam::DQuat::from_mat3(m).normalize().to_axis_angle();
     let (axis, angle) = if angle > std::f64::consts::PI {
         (-axis, 2.0 * std::f64::consts::PI - angle)

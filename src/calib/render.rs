@@ -421,12 +421,12 @@ mod tests {
         };
         assert_eq!(
             at(DVec3::new(0.0125, 0.0125, 0.0)),
-            (super::super::board::BLACK * 250.0).round() as u8
+            (super::super::board::BLACK as f64 * 250.0).round() as u8
         );
         assert_eq!(
             at(DVec3::new(0.0375, 0.0125, 0.0)),
-            (super::super::board::WHITE * 250.0).round() as u8
+            (super::super::board::WHITE as f64 * 250.0).round() as u8
         );
-        assert_eq!(img.pixels[0], (0.35f32 * 250.0).round() as u8);
+        assert_eq!(img.pixels[0], (0.35f32 as f64 * 250.0).round() as u8);
     }
 }
