@@ -2,4 +2,6 @@
 //! as tables. Benchmarks, not tests: nothing here asserts a time.
 
 pub mod bracket;
+#[cfg(feature = "opencv")]
+pub mod calib;
 pub mod hdr;

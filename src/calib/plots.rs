@@ -154,10 +154,21 @@ pub fn coverage_png(views: &[ViewObs], width: u32, height: u32) -> Result<Vec<u8
     c.png()
 }
 
-/// A heat map of `grid` (values in px) over the image frame, with a colour bar.
+/// A heat map of `grid` (values in px) over the image frame, with a
+/// logarithmic colour bar (uncertainty spans decades from the centre to the
+/// unobserved corners).
 pub fn heatmap_png(grid: &PixelGrid, width: u32, height: u32, title: &str) -> Result<Vec<u8>, Error> {
     let mut c = Canvas::new(width, height, true);
     let vmax = grid.max().max(1e-12);
+    let vmin = grid
+        .values
+        .iter()
+        .copied()
+        .filter(|v| *v > 0.0)
+        .fold(vmax, f64::min)
+        .max(vmax * 1e-3);
+    let (lmin, lmax) = (vmin.log10(), vmax.log10().max(vmin.log10() + 1e-9));
+    let t_of = |v: f64| (v.max(vmin).log10() - lmin) / (lmax - lmin);
     let (iw, ih) = ((width as f64 * c.scale) as i64, (height as f64 * c.scale) as i64);
     for y in 0..ih {
         for x in 0..iw {
@@ -173,7 +184,7 @@ pub fn heatmap_png(grid: &PixelGrid, width: u32, height: u32, title: &str) -> Re
             let v = |i: usize, j: usize| grid.values[j * grid.nx + i];
             let val =
                 (v(i0, j0) * (1.0 - fx) + v(i1, j0) * fx) * (1.0 - fy) + (v(i0, j1) * (1.0 - fx) + v(i1, j1) * fx) * fy;
-            c.put(10 + x, TOP as i64 + y, colormap(val / vmax));
+            c.put(10 + x, TOP as i64 + y, colormap(t_of(val)));
         }
     }
     c.image_frame(width, height);
@@ -185,12 +196,8 @@ pub fn heatmap_png(grid: &PixelGrid, width: u32, height: u32, title: &str) -> Re
     c.frame(bx, TOP as i64, bx + 18, TOP as i64 + ih);
     for k in 0..=4 {
         let y = TOP as f32 + ih as f32 * (1.0 - k as f32 / 4.0);
-        c.text(
-            12.0,
-            &format!("{:.3}", vmax * k as f64 / 4.0),
-            (bx as f32 + 22.0, y),
-            (0.0, 0.5),
-        )?;
+        let v = 10f64.powf(lmin + (lmax - lmin) * k as f64 / 4.0);
+        c.text(12.0, &format!("{v:.3}"), (bx as f32 + 22.0, y), (0.0, 0.5))?;
     }
     c.text(16.0, title, (10.0, 8.0), (0.0, 0.0))?;
     c.png()

@@ -4,6 +4,7 @@
 
 mod bracket;
 mod calib;
+mod calib_more;
 mod capture;
 mod cli;
 mod common;

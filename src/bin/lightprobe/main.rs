@@ -13,6 +13,8 @@ use lightprobe::bracket::{Progress, Roi};
 use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
 use lightprobe::config::Config;
 
+#[cfg(feature = "opencv")]
+mod calib_cmd;
 mod hdr_cmd;
 
 /// The default config, built in so that `lightprobe capture` works anywhere.
@@ -59,6 +61,12 @@ enum Command {
     Response(hdr_cmd::ResponseCmd),
     /// Merge an exposure stack into an HDR radiance map (with variance and flag channels).
     Merge(hdr_cmd::MergeCmd),
+    /// Calibrate camera intrinsics from board images (or live), with uncertainty.
+    #[cfg(feature = "opencv")]
+    Calibrate(calib_cmd::CalibrateCmd),
+    /// Calibrate the extrinsics between an HMD's two cameras.
+    #[cfg(feature = "opencv")]
+    Stereo(calib_cmd::StereoCmd),
     /// Print speed-against-accuracy tables for a stage.
     Bench {
         #[command(subcommand)]
@@ -77,6 +85,13 @@ enum BenchStage {
         #[arg(long, default_value_t = 1280)]
         width: u32,
     },
+    /// Calibration: detectors against corner error and time, views against parameter error.
+    #[cfg(feature = "opencv")]
+    Calib {
+        /// Folder for the plot, 20 simulated views and truth.json (for tools/bench-calib).
+        #[arg(long, default_value = "target/bench-calib/sim")]
+        out: PathBuf,
+    },
     /// Response samples against curve error and time, stops against SNR, hat against noise-optimal weights.
     Hdr {
         /// Folder for the PNG plots.
@@ -85,7 +100,7 @@ enum BenchStage {
     },
 }
 
-fn load_config(path: Option<&Path>) -> Result<Config> {
+pub(crate) fn load_config(path: Option<&Path>) -> Result<Config> {
     Ok(match path {
         Some(p) => Config::load(p)?,
         None => Config::parse(DEFAULT_CONFIG, Path::new("configs/sim.toml (built in)")).map(|mut c| {
@@ -95,7 +110,7 @@ fn load_config(path: Option<&Path>) -> Result<Config> {
     })
 }
 
-fn progress_bar() -> ProgressBar {
+pub(crate) fn progress_bar() -> ProgressBar {
     let pb = ProgressBar::new(0);
     if !std::io::stderr().is_terminal() {
         pb.set_draw_target(ProgressDrawTarget::hidden());
@@ -198,6 +213,16 @@ fn main() -> ExitCode {
             .map(|b| print!("{}", lightprobe::bench::hdr::table(&b)))
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
+        #[cfg(feature = "opencv")]
+        Command::Bench {
+            stage: BenchStage::Calib { out },
+        } => lightprobe::bench::calib::run(&out)
+            .map(|b| print!("{}", lightprobe::bench::calib::table(&b)))
+            .map_err(Into::into),
+        #[cfg(feature = "opencv")]
+        Command::Calibrate(cmd) => calib_cmd::calibrate(cmd),
+        #[cfg(feature = "opencv")]
+        Command::Stereo(cmd) => calib_cmd::stereo(cmd),
         Command::Bench {
             stage: BenchStage::Bracket { realtime, width },
         } => lightprobe::bench::bracket::run(realtime, width, width * 3 / 4)
