@@ -227,18 +227,17 @@ fn cli_calibrates_opencv_samples_and_writes_files_opencv_reads() {
 fn cli_live_mode_calibrates_the_simulated_camera() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("camera.yml");
+    // The default simulated camera at 640 × 480, to keep the test quick.
+    let cfg = include_str!("../../configs/sim.toml")
+        .replace("width = 1280", "width = 640")
+        .replace("height = 960", "height = 480");
+    let cfg_path = dir.path().join("sim640.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
     let o = lightprobe()
-        .args([
-            "calibrate",
-            "--live",
-            "--views",
-            "12",
-            "--model",
-            "pinhole5",
-            "--board",
-            "chessboard:9x6:0.025",
-            "--out",
-        ])
+        .args(["calibrate", "--live", "--views", "12", "--model", "pinhole5"])
+        .args(["--board", "chessboard:9x6:0.025", "--config"])
+        .arg(&cfg_path)
+        .arg("--out")
         .arg(&out)
         .output()
         .unwrap();
