@@ -154,6 +154,25 @@ fn twenty_views_at_0_2_px_noise_meet_the_accuracy_targets() {
     // noise (the rendered test); here the error must stay within what the
     // uncertainty map predicts (checked inside) and under 0.4 px.
     check_projection(&c, &truth, 0.4);
+    // The model's projection of the board points it was fitted to, against
+    // their noise-free positions: how well the estimate predicts the image
+    // where the data was.
+    let exact = set.truth_views();
+    let mut e: Vec<f64> = Vec::new();
+    for (v, pose) in c.views.iter().zip(&c.poses) {
+        let i: usize = v.name["sim-view-".len()..].parse().unwrap();
+        for (x, t) in v.object.iter().zip(&exact[i].image) {
+            e.push((c.model.project(pose.apply(*x)).unwrap() - *t).length());
+        }
+    }
+    e.sort_by(f64::total_cmp);
+    let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+    let p95 = e[e.len() * 95 / 100];
+    println!(
+        "fitted projection of the board points against their truth: rms {rms:.4}, p95 {p95:.4}, max {:.4} px",
+        e[e.len() - 1]
+    );
+    assert!(rms < 0.1 && p95 < 0.1, "projection error rms {rms} p95 {p95} px");
     // σ̂ with the right degrees of freedom recovers the injected noise: the
     // corner RMS length of 2D noise σ per axis is √2·σ.
     assert!(rel(c.covariance.sigma_px, 0.2) < 0.05, "σ̂ = {}", c.covariance.sigma_px);
