@@ -46,6 +46,7 @@ pub mod envmap;
 pub mod error;
 pub mod geom;
 pub mod hdr;
+pub mod illum;
 pub mod io;
 pub mod linalg;
 pub mod manifest;

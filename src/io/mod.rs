@@ -3,5 +3,6 @@
 pub mod atomic;
 pub mod exif;
 pub mod exr;
+pub mod exr_map;
 pub mod png;
 pub mod rgbe;

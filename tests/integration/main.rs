@@ -12,4 +12,5 @@ mod files;
 mod hdr;
 mod hdr_extremes;
 mod hdr_memory;
+mod illum;
 mod sim_physics;

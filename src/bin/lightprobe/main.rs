@@ -16,6 +16,7 @@ use lightprobe::config::Config;
 #[cfg(feature = "opencv")]
 mod calib_cmd;
 mod hdr_cmd;
+mod illum_cmd;
 
 /// The default config, built in so that `lightprobe capture` works anywhere.
 const DEFAULT_CONFIG: &str = include_str!("../../../configs/sim.toml");
@@ -61,6 +62,10 @@ enum Command {
     Response(hdr_cmd::ResponseCmd),
     /// Merge an exposure stack into an HDR radiance map (with variance and flag channels).
     Merge(hdr_cmd::MergeCmd),
+    /// SH irradiance (order chosen by an error budget), the diffuse map and the dominant lights.
+    Prefilter(illum_cmd::PrefilterCmd),
+    /// Extract the dominant lights of an environment map into lights.json.
+    Lights(illum_cmd::LightsCmd),
     /// Calibrate camera intrinsics from board images (or live), with uncertainty.
     #[cfg(feature = "opencv")]
     Calibrate(calib_cmd::CalibrateCmd),
@@ -213,6 +218,8 @@ fn main() -> ExitCode {
             .map(|b| print!("{}", lightprobe::bench::hdr::table(&b)))
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
+        Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
+        Command::Lights(cmd) => illum_cmd::lights(cmd),
         #[cfg(feature = "opencv")]
         Command::Bench {
             stage: BenchStage::Calib { out },

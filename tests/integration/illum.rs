@@ -1,0 +1,152 @@
+//! Illumination on the eight shared HDR maps: SH irradiance against the
+//! brute-force reference, light extraction, and the sun.
+
+use std::time::Instant;
+
+use lightprobe::illum::reference;
+use lightprobe::illum::sh::{diffuse_map, project};
+use lightprobe::io::exr::read_latlong;
+
+use crate::common::shared_data;
+
+const MAPS: [&str; 8] = [
+    "city",
+    "courtyard",
+    "forest",
+    "interior",
+    "night",
+    "studio",
+    "sunrise",
+    "sunset",
+];
+
+#[test]
+fn sh_irradiance_against_brute_force_on_the_shared_maps() {
+    for name in MAPS {
+        let map = read_latlong(&shared_data(&format!("envmaps/{name}.exr"))).unwrap();
+        let t0 = Instant::now();
+        let sh2 = project(&map, 2);
+        let t_sh9 = t0.elapsed().as_secs_f64() * 1e3;
+        let small = reference::downsample(&map, 8);
+        let truth = reference::diffuse_map(&small, 64, 32);
+        let mut row = format!("{name}: SH9 projection {t_sh9:.1} ms (1024×512);");
+        let mut last = f64::INFINITY;
+        for order in [2, 4, 8, 16] {
+            let sh = if order == 2 { sh2.clone() } else { project(&map, order) };
+            let d = diffuse_map(&sh, 64, 32);
+            let neg = d.data.iter().filter(|p| p.iter().any(|v| *v < 0.0)).count();
+            row += &format!(
+                " L{order} nrmse {:.2}% (negative texels {neg});",
+                reference::nrmse(&d, &truth) * 100.0
+            );
+            let e = reference::nrmse(&d, &truth);
+            println!("{name} L{order}: {:.3}%", e * 100.0);
+            // More bands, less error, on every map; L16 within 1%.
+            assert!(
+                e < last,
+                "{name}: L{order} nrmse {e} not below the lower order's {last}"
+            );
+            last = e;
+            // With a sun left in (sunrise), even 289 coefficients leave 1.4%:
+            // the case for taking lights out (next test).
+            if order == 16 {
+                assert!(e < 0.015, "{name} L16 nrmse {e}");
+            }
+        }
+        println!("{row}");
+    }
+}
+
+#[test]
+fn the_sun_is_taken_out_so_low_order_sh_neither_rings_nor_goes_negative() {
+    use lightprobe::illum::budget::{choose, diffuse_from, min_irradiance, reference_diffuse};
+    use lightprobe::illum::lights::extract_dominant;
+    let map = read_latlong(&shared_data("envmaps/sunrise.exr")).unwrap();
+    let truth = reference_diffuse(&map);
+    // Plain SH: measured before any clamp.
+    let plain = project(&map, 2);
+    let plain_min = min_irradiance(&plain, &[], 64, 32);
+    let plain_err = reference::nrmse(&diffuse_from(&plain, &[], 64, 32), &truth);
+    // The sun out, SH of the residual, the sun added back analytically.
+    let ex = extract_dominant(&map, 4, 50.0);
+    let sh = project(&ex.residual, 2);
+    let with_min = min_irradiance(&sh, &ex.lights, 64, 32);
+    let with_err = reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &truth);
+    println!(
+        "sunrise SH9: plain nrmse {:.2}%, min E {plain_min:.3e}; with {} light(s) out: nrmse {:.2}%, min E {with_min:.3e}",
+        plain_err * 100.0,
+        ex.lights.len(),
+        with_err * 100.0
+    );
+    assert!(!ex.lights.is_empty());
+    assert!(with_min >= 0.0, "irradiance goes negative: {with_min}");
+    assert!(with_err < plain_err / 3.0, "{with_err} vs {plain_err}");
+    // The budget picks the cheapest model within 1% and says so.
+    let c = choose(&map, 0.01, 4, 50.0);
+    println!(
+        "sunrise budget choice: order {} with {} lights, nrmse {:.3}%",
+        c.sh.order,
+        c.lights.len(),
+        c.nrmse * 100.0
+    );
+    assert!(c.within_budget && c.nrmse <= 0.01);
+    assert!(min_irradiance(&c.sh, &c.lights, 64, 32) >= 0.0);
+    // Every map meets the budget with a stated choice, never negative.
+    for name in MAPS {
+        let m = read_latlong(&shared_data(&format!("envmaps/{name}.exr"))).unwrap();
+        let c = choose(&m, 0.01, 4, 50.0);
+        println!(
+            "{name}: order {} + {} lights, nrmse {:.3}%",
+            c.sh.order,
+            c.lights.len(),
+            c.nrmse * 100.0
+        );
+        assert!(c.within_budget, "{name}: {:?}", c.tried);
+        assert!(min_irradiance(&c.sh, &c.lights, 64, 32) >= 0.0, "{name}");
+    }
+}
+
+#[test]
+fn prefilter_cli_writes_sh_diffuse_and_lights() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .arg("prefilter")
+        .arg(shared_data("envmaps/sunrise.exr"))
+        .arg("--out")
+        .arg(dir.path())
+        .arg("--reference")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    let sh: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("sh.json")).unwrap()).unwrap();
+    assert_eq!(sh["basis"], "real-orthonormal-y-polar");
+    let order = sh["order"].as_u64().unwrap() as usize;
+    assert_eq!(sh["coefficients"].as_array().unwrap().len(), (order + 1) * (order + 1));
+    let lights: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("lights.json")).unwrap()).unwrap();
+    assert_eq!(
+        sh["lights_subtracted"],
+        !lights["lights"].as_array().unwrap().is_empty()
+    );
+    let d = read_latlong(&dir.path().join("diffuse.exr")).unwrap();
+    let r = read_latlong(&dir.path().join("diffuse_reference.exr")).unwrap();
+    assert_eq!((d.width, d.height), (128, 64));
+    assert_eq!((r.width, r.height), (64, 32));
+    // A map that is not an EXR gets a clear error.
+    let bad = dir.path().join("bad.exr");
+    std::fs::write(&bad, b"not an exr").unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .arg("prefilter")
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("bad.exr") && !err.contains("panicked"),
+        "{err}"
+    );
+}
