@@ -51,6 +51,7 @@ pub mod io;
 pub mod linalg;
 pub mod manifest;
 pub mod plot;
+pub mod probe;
 pub mod rng;
 pub mod shutter;
 #[cfg(feature = "opencv")]

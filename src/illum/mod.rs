@@ -11,6 +11,8 @@
 //! - [`lights`]: dominant-light extraction and subtraction.
 
 pub mod budget;
+pub mod formats;
+pub mod glossy;
 pub mod lights;
 pub mod reference;
 pub mod sh;
