@@ -12,7 +12,9 @@
 
 pub mod budget;
 pub mod formats;
+pub mod formats_disc;
 pub mod glossy;
 pub mod lights;
+pub mod outputs;
 pub mod reference;
 pub mod sh;

@@ -130,6 +130,15 @@ fn prefilter_cli_writes_sh_diffuse_and_lights() {
         sh["lights_subtracted"],
         !lights["lights"].as_array().unwrap().is_empty()
     );
+    for f in ["diffuse", "glossy_s10", "glossy_s100"] {
+        for suffix in ["", "_cube", "_paraboloid", "_sphere"] {
+            let m = read_latlong(&dir.path().join(format!("{f}{suffix}.exr"))).unwrap();
+            assert!(
+                m.data.iter().all(|p| p.iter().all(|v| v.is_finite() && *v >= 0.0)),
+                "{f}{suffix}"
+            );
+        }
+    }
     let d = read_latlong(&dir.path().join("diffuse.exr")).unwrap();
     let r = read_latlong(&dir.path().join("diffuse_reference.exr")).unwrap();
     assert_eq!((d.width, d.height), (128, 64));
@@ -149,4 +158,70 @@ fn prefilter_cli_writes_sh_diffuse_and_lights() {
         !o.status.success() && err.contains("bad.exr") && !err.contains("panicked"),
         "{err}"
     );
+}
+
+#[test]
+fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
+    use lightprobe::camera::sim::scene::{rig_pose, BallParams, Scene};
+    use lightprobe::envmap::{Environment, ProceduralSky};
+    use lightprobe::geom::{CameraModel, Distortion};
+    use lightprobe::hdr::radiance::RadianceMap;
+    let cam = CameraModel {
+        fx: 900.0,
+        fy: 900.0,
+        cx: 199.5,
+        cy: 199.5,
+        distortion: Distortion::none(),
+        width: 400,
+        height: 400,
+    };
+    let ball = BallParams {
+        camera_body_radius_m: 0.0,
+        ..BallParams::default()
+    };
+    let env = Environment::Procedural(ProceduralSky::default());
+    let scene = Scene {
+        camera: &cam,
+        world_from_cam: rig_pose(0.25, 0.0, 0.0),
+        ball: &ball,
+        env: &env,
+        flat: None,
+    };
+    let img = scene.render(2);
+    let truth = scene.ball_circle();
+    let mut r = RadianceMap::zeros(400, 400);
+    r.rgb = img.radiance.clone();
+    let dir = tempfile::tempdir().unwrap();
+    let ball_exr = dir.path().join("ball.exr");
+    lightprobe::io::exr::write_radiance_exr(&ball_exr, &r, lightprobe::io::exr::Precision::F32).unwrap();
+    for format in ["latlong", "cube", "paraboloid", "angular"] {
+        let out = dir.path().join(format!("env_{format}.exr"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+            .arg("unwrap")
+            .arg(&ball_exr)
+            .args(["--out", out.to_str().unwrap(), "--format", format, "--width", "256"])
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{format}: {stdout}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let m = read_latlong(&out).unwrap();
+        assert!(m.peak() > 0.0, "{format}");
+        if format == "latlong" {
+            assert_eq!((m.width, m.height), (256, 128));
+            // The detected circle is the simulator's, to a tenth of a pixel.
+            let nums: Vec<f64> = stdout
+                .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+                .filter_map(|t| t.parse().ok())
+                .take(3)
+                .collect();
+            assert!(
+                (nums[0] - truth.cx).abs() < 0.1 && (nums[2] - truth.radius).abs() < 0.1,
+                "{stdout} vs {truth:?}"
+            );
+        }
+    }
 }

@@ -5,7 +5,10 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use lightprobe::illum::budget::{choose, diffuse_from, min_irradiance, reference_diffuse, DEFAULT_BUDGET};
+use lightprobe::illum::formats::CubeMap;
+use lightprobe::illum::glossy::glossy_cube;
 use lightprobe::illum::lights::extract_dominant;
+use lightprobe::illum::outputs::write_all_formats;
 use lightprobe::illum::sh::{clamp_negative, project};
 use lightprobe::io::atomic::write_atomic;
 use lightprobe::io::exr::read_latlong;
@@ -16,7 +19,8 @@ use lightprobe::io::exr_map::write_map_exr;
 pub struct PrefilterCmd {
     /// Lat-long environment map (OpenEXR).
     env: PathBuf,
-    /// Output folder: sh.json, diffuse.exr, lights.json.
+    /// Output folder: sh.json, lights.json, diffuse*.exr, glossy_s<EXP>*.exr
+    /// (lat-long, cube cross, dual paraboloid, sphere map).
     #[arg(long)]
     out: PathBuf,
     /// Irradiance error budget (nrmse against brute force) for choosing the
@@ -38,6 +42,12 @@ pub struct PrefilterCmd {
     /// Also write the brute-force diffuse map, diffuse_reference.exr (64 × 32).
     #[arg(long)]
     reference: bool,
+    /// Phong exponents of the glossy maps (comma-separated; empty for none).
+    #[arg(long, default_value = "10,100", value_delimiter = ',')]
+    glossy: Vec<f64>,
+    /// Texels per cube face / paraboloid half for the renderer's maps.
+    #[arg(long, default_value_t = 64)]
+    face: u32,
 }
 
 /// Runs `lightprobe prefilter`.
@@ -72,11 +82,24 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
     let mut diffuse = diffuse_from(&choice.sh, &choice.lights, cmd.size, cmd.size / 2);
     let min_e = min_irradiance(&choice.sh, &choice.lights, 64, 32);
     let clamped = clamp_negative(&mut diffuse);
-    write_map_exr(
-        &cmd.out.join("diffuse.exr"),
+    write_all_formats(
+        &cmd.out,
+        "diffuse",
         &diffuse,
-        "diffuse: E(n)/pi, lat-long indexed by the normal",
+        cmd.face,
+        "diffuse: E(n)/pi, indexed by the normal",
     )?;
+    if !cmd.glossy.is_empty() {
+        let cube = CubeMap::from_latlong(&map, (4 * cmd.face).min(512))?;
+        for s in &cmd.glossy {
+            let g = glossy_cube(&cube, *s, cmd.face)?;
+            let ll = g.to_latlong(cmd.size.max(2 * cmd.face))?;
+            let what = format!(
+                "glossy: radiance convolved with the normalised Phong lobe s = {s}, indexed by the reflection direction"
+            );
+            write_all_formats(&cmd.out, &format!("glossy_s{s}"), &ll, cmd.face, &what)?;
+        }
+    }
     if cmd.reference {
         write_map_exr(
             &cmd.out.join("diffuse_reference.exr"),
@@ -141,4 +164,95 @@ pub fn lights(cmd: LightsCmd) -> Result<()> {
     }
     println!("wrote {} light(s) to {}", ex.lights.len(), cmd.out.display());
     Ok(())
+}
+
+/// Arguments of `lightprobe unwrap`.
+#[derive(Args)]
+pub struct UnwrapCmd {
+    /// The merged radiance map of the mirror ball (OpenEXR).
+    ball: PathBuf,
+    /// Output environment map (.exr).
+    #[arg(long)]
+    out: PathBuf,
+    /// Output format: latlong, cube, paraboloid, angular.
+    #[arg(long, default_value = "latlong")]
+    format: String,
+    /// Ball circle in pixels, `CX,CY,R` (default: detected).
+    #[arg(long, value_delimiter = ',')]
+    circle: Vec<f64>,
+    /// Camera model (camera.yml) for the perspective-correct projection
+    /// (default: the paper's orthographic assumption).
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Ball reflectance (chrome ≈ 0.65).
+    #[arg(long, default_value_t = 0.65)]
+    reflectance: f64,
+    /// Lat-long width (height is half); cube/paraboloid/angular size is a quarter of it.
+    #[arg(long, default_value_t = 512)]
+    width: u32,
+}
+
+/// Runs `lightprobe unwrap`.
+pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
+    use lightprobe::geom::Rigid;
+    use lightprobe::illum::formats::{DiscMap, DiscProjection, DualParaboloid};
+    use lightprobe::probe::ball::detect_ball;
+    use lightprobe::probe::unwrap::{unwrap, Projection, UnwrapOptions};
+    let r = lightprobe::io::exr::read_radiance_exr(&cmd.ball)?;
+    let circle = match cmd.circle.as_slice() {
+        [] => detect_ball(&r.rgb, r.width, r.height, None)?,
+        [cx, cy, radius] => lightprobe::camera::sim::scene::BallCircle {
+            cx: *cx,
+            cy: *cy,
+            radius: *radius,
+            max_deviation: 0.0,
+        },
+        _ => anyhow::bail!("--circle takes CX,CY,R in pixels"),
+    };
+    let projection = match &cmd.camera {
+        None => Projection::Orthographic,
+        Some(p) => Projection::Perspective {
+            camera: read_camera(p)?,
+            ball_radius_m: 0.05,
+        },
+    };
+    // The camera frame is the world frame unless a pose is given: x right, y down, z forward.
+    let mut opts = UnwrapOptions::new(
+        cmd.width,
+        projection,
+        Rigid::from_rvec_tvec(Default::default(), Default::default()),
+    );
+    opts.reflectance = [cmd.reflectance; 3];
+    let u = unwrap(&r.rgb, r.width, r.height, &circle, &opts)?;
+    let size = cmd.width / 4;
+    let img = match cmd.format.as_str() {
+        "latlong" => u.map.clone(),
+        "cube" => CubeMap::from_latlong(&u.map, size)?.cross(),
+        "paraboloid" => DualParaboloid::from_latlong(&u.map, size)?.to_image(),
+        "angular" => DiscMap::from_latlong(&u.map, DiscProjection::Angular, size)?.to_image(),
+        f => anyhow::bail!("unknown --format {f:?}; use latlong, cube, paraboloid or angular"),
+    };
+    write_map_exr(
+        &cmd.out,
+        &img,
+        &format!(
+            "environment radiance unwrapped from {}, {}",
+            cmd.ball.display(),
+            cmd.format
+        ),
+    )?;
+    let masked = u.masked.iter().filter(|m| **m).count();
+    println!(
+        "ball at ({:.2}, {:.2}) r {:.2} px; {masked} of {} texels masked and filled; wrote {}",
+        circle.cx,
+        circle.cy,
+        circle.radius,
+        u.masked.len(),
+        cmd.out.display()
+    );
+    Ok(())
+}
+
+fn read_camera(p: &std::path::Path) -> Result<lightprobe::geom::CameraModel> {
+    Ok(lightprobe::calib::output::read_camera_yml(p)?)
 }

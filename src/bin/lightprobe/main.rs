@@ -62,6 +62,8 @@ enum Command {
     Response(hdr_cmd::ResponseCmd),
     /// Merge an exposure stack into an HDR radiance map (with variance and flag channels).
     Merge(hdr_cmd::MergeCmd),
+    /// Unwrap a mirror-ball radiance map into an environment map.
+    Unwrap(illum_cmd::UnwrapCmd),
     /// SH irradiance (order chosen by an error budget), the diffuse map and the dominant lights.
     Prefilter(illum_cmd::PrefilterCmd),
     /// Extract the dominant lights of an environment map into lights.json.
@@ -219,6 +221,7 @@ fn main() -> ExitCode {
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
+        Command::Unwrap(cmd) => illum_cmd::unwrap(cmd),
         Command::Lights(cmd) => illum_cmd::lights(cmd),
         #[cfg(feature = "opencv")]
         Command::Bench {
