@@ -215,7 +215,12 @@ pub fn run_capture(
         &mut manifest,
         roi.is_some(),
     );
-    let result = result.and_then(|()| write_hdr(&staging, &mut manifest, truth.as_ref()));
+    let result = result
+        .and_then(|()| write_hdr(&staging, &mut manifest, truth.as_ref()))
+        .and_then(|map| match map {
+            Some(m) => crate::capture_probe::write_probe(&staging, &m, &mut manifest, truth.as_ref(), cfg),
+            None => Ok(()),
+        });
     manifest.timing.wall_s = started_at.elapsed().as_secs_f64();
     match result {
         Ok(()) => {
@@ -324,7 +329,11 @@ fn shoot(
 /// from the bracket), `radiance.exr` (f32, with variance, valid and flag
 /// channels), and for the simulator `truth.exr` (its per-pixel scene
 /// radiance, for benchmarks and tests).
-fn write_hdr(dir: &Path, manifest: &mut Manifest, truth: Option<&SimTruth>) -> Result<(), Error> {
+fn write_hdr(
+    dir: &Path,
+    manifest: &mut Manifest,
+    truth: Option<&SimTruth>,
+) -> Result<Option<crate::hdr::RadianceMap>, Error> {
     use crate::hdr::merge::MergeOptions;
     use crate::hdr::pipeline::{stack_to_radiance, RecoverOptions};
     use crate::hdr::stack::ExposureStack;
@@ -339,7 +348,7 @@ fn write_hdr(dir: &Path, manifest: &mut Manifest, truth: Option<&SimTruth>) -> R
         manifest
             .warnings
             .push("fewer than two distinct exposures: no radiance map (merge with a known --response)".into());
-        return Ok(());
+        return Ok(None);
     }
     let (map, response, report) =
         stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default())?;
@@ -367,5 +376,5 @@ fn write_hdr(dir: &Path, manifest: &mut Manifest, truth: Option<&SimTruth>) -> R
             .into();
         crate::io::exr::write_radiance_exr(&dir.join("truth.exr"), &tm, crate::io::exr::Precision::F32)?;
     }
-    Ok(())
+    Ok(Some(map))
 }

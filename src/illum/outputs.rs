@@ -5,7 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
+use super::budget::{choose, diffuse_from, min_irradiance, reference_diffuse, Choice};
 use super::formats::{CubeMap, DiscMap, DiscProjection, DualParaboloid};
+use super::glossy::glossy_cube;
+use super::sh::{clamp_negative, project};
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::io::exr_map::write_map_exr;
@@ -43,4 +46,114 @@ pub fn write_all_formats(
         "sphere map (OpenGL convention)",
     )?;
     Ok(out)
+}
+
+/// What [`write_illumination`] makes.
+#[derive(Clone, Debug)]
+pub struct IllumOptions {
+    /// Irradiance error budget (nrmse against brute force).
+    pub budget: f64,
+    /// Force this SH order instead of choosing by the budget.
+    pub order: Option<usize>,
+    /// At most this many dominant lights (0: none).
+    pub max_lights: usize,
+    /// Light threshold, a multiple of the mean luminance.
+    pub threshold: f64,
+    /// Phong exponents of the glossy maps.
+    pub glossy: Vec<f64>,
+    /// Texels per cube face / paraboloid half.
+    pub face: u32,
+    /// Lat-long width of the diffuse map.
+    pub size: u32,
+    /// Also write the brute-force `diffuse_reference.exr`.
+    pub reference: bool,
+}
+
+impl Default for IllumOptions {
+    fn default() -> Self {
+        IllumOptions {
+            budget: super::budget::DEFAULT_BUDGET,
+            order: None,
+            max_lights: 4,
+            threshold: 50.0,
+            glossy: vec![10.0, 100.0],
+            face: 64,
+            size: 128,
+            reference: false,
+        }
+    }
+}
+
+/// The outcome of [`write_illumination`].
+#[derive(Clone, Debug)]
+pub struct IllumReport {
+    /// The model chosen.
+    pub choice: Choice,
+    /// Lowest irradiance over the normals before any clamp.
+    pub min_irradiance: f64,
+    /// Diffuse texels clamped at 0.
+    pub clamped: usize,
+}
+
+/// Writes `sh.json`, `lights.json`, the diffuse and glossy maps (every
+/// format) for the environment `map` into `dir`.
+pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Result<IllumReport, Error> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create output folder", dir, e))?;
+    let choice = match o.order {
+        None => choose(map, o.budget, o.max_lights, o.threshold),
+        Some(order) => {
+            let ex = super::lights::extract_dominant(map, o.max_lights, o.threshold);
+            let sh = project(&ex.residual, order);
+            let e = super::reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &reference_diffuse(map));
+            Choice {
+                sh,
+                lights: ex.lights,
+                nrmse: e,
+                within_budget: e <= o.budget,
+                tried: vec![],
+            }
+        }
+    };
+    let json = |v: serde_json::Value| serde_json::to_string_pretty(&v).unwrap_or_default();
+    crate::io::atomic::write_atomic(
+        &dir.join("sh.json"),
+        json(choice.sh.to_json(!choice.lights.is_empty())).as_bytes(),
+    )?;
+    crate::io::atomic::write_atomic(
+        &dir.join("lights.json"),
+        json(serde_json::json!({ "lights": choice.lights })).as_bytes(),
+    )?;
+    let mut diffuse = diffuse_from(&choice.sh, &choice.lights, o.size, o.size / 2);
+    let min_e = min_irradiance(&choice.sh, &choice.lights, 64, 32);
+    let clamped = clamp_negative(&mut diffuse);
+    write_all_formats(
+        dir,
+        "diffuse",
+        &diffuse,
+        o.face,
+        "diffuse: E(n)/pi, indexed by the normal",
+    )?;
+    if !o.glossy.is_empty() {
+        let cube = CubeMap::from_latlong(map, (4 * o.face).min(512))?;
+        for s in &o.glossy {
+            let g = glossy_cube(&cube, *s, o.face)?;
+            let ll = g.to_latlong(o.size.max(2 * o.face))?;
+            let what = format!(
+                "glossy: radiance convolved with the normalised Phong lobe s = {s}, indexed by the reflection direction"
+            );
+            write_all_formats(dir, &format!("glossy_s{s}"), &ll, o.face, &what)?;
+        }
+    }
+    if o.reference {
+        write_map_exr(
+            &dir.join("diffuse_reference.exr"),
+            &reference_diffuse(map),
+            "diffuse, brute force: E(n)/pi, lat-long indexed by the normal",
+        )?;
+    }
+    Ok(IllumReport {
+        choice,
+        min_irradiance: min_e,
+        clamped,
+    })
 }

@@ -65,6 +65,46 @@ fn capture_writes_six_stops_whose_exposures_match_the_truth() {
     assert_eq!((map.width, map.height), (320, 240));
     assert!(map.audit().is_none());
     assert_eq!(map.meta.exposures_s.len(), m.frames.len());
+    // The probe and illumination outputs.
+    for f in [
+        "env.exr",
+        "env_cube.exr",
+        "env_reliability.exr",
+        "sh.json",
+        "lights.json",
+        "diffuse.exr",
+        "glossy_s10.exr",
+    ] {
+        assert!(s.dir.join(f).is_file(), "{f} missing");
+    }
+    // The unwrapped environment matches the simulator's sky (one scale per
+    // channel: radiance is in camera units) where it is reliable and not a
+    // clipped lower bound.
+    let env = lightprobe::io::exr::read_latlong(&s.dir.join("env.exr")).unwrap();
+    let rel = lightprobe::io::exr::read_latlong(&s.dir.join("env_reliability.exr")).unwrap();
+    let sky = lightprobe::envmap::Environment::Procedural(lightprobe::envmap::ProceduralSky::default())
+        .to_latlong(env.width, env.height, 2);
+    let ds = |m: &lightprobe::envmap::LatLongMap| lightprobe::illum::reference::downsample(m, 16);
+    let (e, t, r) = (ds(&env), ds(&sky), ds(&rel));
+    let peak = t.peak();
+    let mut ratios: Vec<(usize, f64)> = (0..e.data.len())
+        .filter(|&k| r.data[k][0] > 0.6 && t.data[k][1] < 0.01 * peak && t.data[k][1] > 0.0)
+        .map(|k| (k, e.data[k][1] as f64 / t.data[k][1] as f64))
+        .collect();
+    ratios.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let scale = ratios[ratios.len() / 2].1;
+    let mut err: Vec<f64> = ratios.iter().map(|(_, q)| (q / scale - 1.0).abs()).collect();
+    err.sort_by(f64::total_cmp);
+    println!(
+        "capture env.exr vs the sky (32×16, {} texels): median relative error {:.2}%",
+        err.len(),
+        err[err.len() / 2] * 100.0
+    );
+    assert!(
+        err.len() > 100 && err[err.len() / 2] < 0.05,
+        "median {}",
+        err[err.len() / 2]
+    );
     // Nothing but the finished folder is left behind.
     assert_eq!(
         folders(dir.path()),

@@ -1,15 +1,13 @@
-//! `lightprobe prefilter` and `lightprobe lights`.
+//! `lightprobe unwrap`, `lightprobe prefilter` and `lightprobe lights`.
 
 use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use lightprobe::illum::budget::{choose, diffuse_from, min_irradiance, reference_diffuse, DEFAULT_BUDGET};
+use lightprobe::illum::budget::DEFAULT_BUDGET;
 use lightprobe::illum::formats::CubeMap;
-use lightprobe::illum::glossy::glossy_cube;
 use lightprobe::illum::lights::extract_dominant;
-use lightprobe::illum::outputs::write_all_formats;
-use lightprobe::illum::sh::{clamp_negative, project};
+use lightprobe::illum::outputs::{write_illumination, IllumOptions};
 use lightprobe::io::atomic::write_atomic;
 use lightprobe::io::exr::read_latlong;
 use lightprobe::io::exr_map::write_map_exr;
@@ -53,63 +51,21 @@ pub struct PrefilterCmd {
 /// Runs `lightprobe prefilter`.
 pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
     let map = read_latlong(&cmd.env)?;
-    std::fs::create_dir_all(&cmd.out)?;
-    let choice = match cmd.order {
-        None => choose(&map, cmd.budget, cmd.max_lights, cmd.threshold),
-        Some(order) => {
-            let ex = extract_dominant(&map, cmd.max_lights, cmd.threshold);
-            let sh = project(&ex.residual, order);
-            let e =
-                lightprobe::illum::reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &reference_diffuse(&map));
-            lightprobe::illum::budget::Choice {
-                sh,
-                lights: ex.lights,
-                nrmse: e,
-                within_budget: e <= cmd.budget,
-                tried: vec![],
-            }
-        }
+    let o = IllumOptions {
+        budget: cmd.budget,
+        order: cmd.order,
+        max_lights: cmd.max_lights,
+        threshold: cmd.threshold,
+        glossy: cmd.glossy.clone(),
+        face: cmd.face,
+        size: cmd.size,
+        reference: cmd.reference,
     };
-    let lights_subtracted = !choice.lights.is_empty();
-    write_atomic(
-        &cmd.out.join("sh.json"),
-        serde_json::to_string_pretty(&choice.sh.to_json(lights_subtracted))?.as_bytes(),
-    )?;
-    write_atomic(
-        &cmd.out.join("lights.json"),
-        serde_json::to_string_pretty(&serde_json::json!({ "lights": choice.lights }))?.as_bytes(),
-    )?;
-    let mut diffuse = diffuse_from(&choice.sh, &choice.lights, cmd.size, cmd.size / 2);
-    let min_e = min_irradiance(&choice.sh, &choice.lights, 64, 32);
-    let clamped = clamp_negative(&mut diffuse);
-    write_all_formats(
-        &cmd.out,
-        "diffuse",
-        &diffuse,
-        cmd.face,
-        "diffuse: E(n)/pi, indexed by the normal",
-    )?;
-    if !cmd.glossy.is_empty() {
-        let cube = CubeMap::from_latlong(&map, (4 * cmd.face).min(512))?;
-        for s in &cmd.glossy {
-            let g = glossy_cube(&cube, *s, cmd.face)?;
-            let ll = g.to_latlong(cmd.size.max(2 * cmd.face))?;
-            let what = format!(
-                "glossy: radiance convolved with the normalised Phong lobe s = {s}, indexed by the reflection direction"
-            );
-            write_all_formats(&cmd.out, &format!("glossy_s{s}"), &ll, cmd.face, &what)?;
-        }
-    }
-    if cmd.reference {
-        write_map_exr(
-            &cmd.out.join("diffuse_reference.exr"),
-            &reference_diffuse(&map),
-            "diffuse, brute force: E(n)/pi, lat-long indexed by the normal",
-        )?;
-    }
+    let r = write_illumination(&cmd.out, &map, &o)?;
+    let choice = &r.choice;
     println!(
         "SH order {} with {} light(s) subtracted: irradiance nrmse {:.2}% against brute force (budget {:.2}%{}); \
-         lowest irradiance {min_e:.4e}{}",
+         lowest irradiance {:.4e}{}",
         choice.sh.order,
         choice.lights.len(),
         choice.nrmse * 100.0,
@@ -119,8 +75,9 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
         } else {
             ", NOT met: the best candidate is used"
         },
-        if clamped > 0 {
-            format!(" ({clamped} negative texels clamped)")
+        r.min_irradiance,
+        if r.clamped > 0 {
+            format!(" ({} negative texels clamped)", r.clamped)
         } else {
             String::new()
         }

@@ -67,6 +67,8 @@ pub struct SimTruth {
     pub ball: BallCircle,
     /// The lens.
     pub camera: CameraModel,
+    /// The camera's pose in the world (the rig's yaw and pitch).
+    pub world_from_cam: crate::geom::Rigid,
     /// Every frame the sensor produced, delivered or not.
     pub frames: Arc<Mutex<Vec<FrameTruth>>>,
 }
@@ -176,6 +178,7 @@ impl SimCamera {
         };
         let radiance = Arc::new(scene.render(params.antialias));
         let circle = scene.ball_circle();
+        let world_from_cam = scene.world_from_cam;
         let vignette =
             (params.sensor.vignetting > 0.0).then(|| Arc::new(vignette_map(&camera, params.sensor.vignetting)));
         let imager = SimImager {
@@ -189,6 +192,7 @@ impl SimCamera {
             sensor: params.sensor.clone(),
             ball: circle,
             camera,
+            world_from_cam,
             frames: Arc::new(Mutex::new(Vec::new())),
         };
         let interval = Duration::from_secs_f64(params.frame_interval_s);

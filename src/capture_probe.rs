@@ -1,0 +1,98 @@
+//! The probe and illumination outputs of a capture, after `radiance.exr`:
+//! `env.exr` (the unwrapped world-frame environment, lat-long, plus
+//! `env_cube.exr`, `env_paraboloid.exr`, `env_sphere.exr`),
+//! `env_reliability.exr` (per-texel reliability, 0 where masked and filled),
+//! and [`crate::illum::outputs::write_illumination`]'s `sh.json`,
+//! `lights.json`, diffuse and glossy maps.
+//!
+//! The ball's circle is the config's `probe.ball_circle`, the simulator's,
+//! or detected. The simulator's camera gets the perspective-correct unwrap
+//! through its lens and pose; a real camera, until a calibrated model is
+//! configured, the paper's orthographic one, with the rig orientation of
+//! `probe.orientation_deg` (yaw, pitch).
+
+use std::path::Path;
+
+use crate::camera::sim::scene::{rig_pose, BallCircle};
+use crate::camera::sim::SimTruth;
+use crate::config::Config;
+use crate::envmap::LatLongMap;
+use crate::error::Error;
+use crate::hdr::RadianceMap;
+use crate::illum::outputs::{write_all_formats, write_illumination, IllumOptions};
+use crate::manifest::Manifest;
+use crate::probe::ball::detect_ball;
+use crate::probe::unwrap::{unwrap, Projection, UnwrapOptions};
+
+/// Lat-long width of `env.exr`.
+pub const ENV_WIDTH: u32 = 512;
+
+/// Writes the probe and illumination outputs into the capture folder `dir`.
+pub fn write_probe(
+    dir: &Path,
+    map: &RadianceMap,
+    manifest: &mut Manifest,
+    truth: Option<&SimTruth>,
+    cfg: &Config,
+) -> Result<(), Error> {
+    let circle = match manifest.probe.ball_circle {
+        Some([cx, cy, radius]) => BallCircle {
+            cx,
+            cy,
+            radius,
+            max_deviation: 0.0,
+        },
+        None => {
+            let c = detect_ball(&map.rgb, map.width, map.height, None)?;
+            manifest.probe.ball_circle = Some([c.cx, c.cy, c.radius]);
+            manifest.probe.source = "detected".into();
+            c
+        }
+    };
+    let [yaw, pitch, _roll] = cfg.probe.orientation_deg;
+    let (projection, world_from_cam, reflectance) = match truth {
+        Some(t) => (
+            Projection::Perspective {
+                camera: t.camera.clone(),
+                ball_radius_m: cfg.probe.ball_diameter_m / 2.0,
+            },
+            t.world_from_cam,
+            cfg.sim.ball.reflectance,
+        ),
+        None => (
+            Projection::Orthographic,
+            rig_pose(0.0, yaw.to_radians(), pitch.to_radians()),
+            [0.65; 3],
+        ),
+    };
+    let mut opts = UnwrapOptions::new(ENV_WIDTH, projection, world_from_cam);
+    opts.reflectance = reflectance;
+    let u = unwrap(&map.rgb, map.width, map.height, &circle, &opts)?;
+    write_all_formats(dir, "env", &u.map, ENV_WIDTH / 4, "environment radiance, world frame")?;
+    let rel = LatLongMap {
+        width: u.map.width,
+        height: u.map.height,
+        data: u.reliability.iter().map(|r| [*r; 3]).collect(),
+    };
+    crate::io::exr_map::write_map_exr(
+        &dir.join("env_reliability.exr"),
+        &rel,
+        "per-texel reliability in [0, 1]; 0 = masked and filled",
+    )?;
+    let r = write_illumination(dir, &u.map, &IllumOptions::default())?;
+    if !r.choice.within_budget {
+        manifest.warnings.push(format!(
+            "irradiance budget not met: SH order {} with {} lights gives {:.2}% nrmse",
+            r.choice.sh.order,
+            r.choice.lights.len(),
+            r.choice.nrmse * 100.0
+        ));
+    }
+    tracing::info!(
+        order = r.choice.sh.order,
+        lights = r.choice.lights.len(),
+        nrmse = r.choice.nrmse,
+        "illumination written"
+    );
+    Ok(())
+}
