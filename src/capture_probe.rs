@@ -6,7 +6,8 @@
 //! `lights.json`, diffuse and glossy maps.
 //!
 //! The ball's circle is the config's `probe.ball_circle`, the simulator's,
-//! or detected. The simulator's camera gets the perspective-correct unwrap
+//! or detected. The camera's own reflection is masked (on the simulator,
+//! from its camera body's size). The simulator's camera gets the perspective-correct unwrap
 //! through its lens and pose; a real camera, until a calibrated model is
 //! configured, the paper's orthographic one, with the rig orientation of
 //! `probe.orientation_deg` (yaw, pitch).
@@ -67,6 +68,11 @@ pub fn write_probe(
     };
     let mut opts = UnwrapOptions::new(ENV_WIDTH, projection, world_from_cam);
     opts.reflectance = reflectance;
+    if truth.is_some() && cfg.sim.ball.camera_body_radius_m > 0.0 {
+        // The simulated camera body, seen from the ball, plus a degree.
+        let b = &cfg.sim.ball;
+        opts.camera_mask_deg = (b.camera_body_radius_m / b.distance_m).atan().to_degrees() + 1.0;
+    }
     let u = unwrap(&map.rgb, map.width, map.height, &circle, &opts)?;
     write_all_formats(dir, "env", &u.map, ENV_WIDTH / 4, "environment radiance, world frame")?;
     let rel = LatLongMap {

@@ -50,7 +50,9 @@
 //! tangentially the rate stays R/2 — the ball samples solid angle uniformly
 //! (R²/4 px per sr) but ever more anisotropically towards the rim.
 //!
-//! **Mask.** Texels within `blind_spot_deg` of straight behind the ball, and
+//! **Mask.** Texels within `blind_spot_deg` of straight behind the ball,
+//! texels within `camera_mask_deg` of straight back towards the camera (the
+//! camera and photographer reflected), and
 //! texels whose footprint lies wholly on unusable pixels (invisible
 //! directions, or within 1.5 px of the rim, where pixels mix ball and
 //! background), are masked, given reliability 0, and filled by push–pull
@@ -109,6 +111,10 @@ pub struct UnwrapOptions {
     /// Directions within this angle (degrees) of straight behind the ball, as
     /// seen from the camera, are masked.
     pub blind_spot_deg: f64,
+    /// Directions within this angle (degrees) of straight back towards the
+    /// camera see the camera and the photographer reflected in the ball; they
+    /// are masked and filled like the blind spot (0 = keep them).
+    pub camera_mask_deg: f64,
 }
 
 impl UnwrapOptions {
@@ -120,6 +126,7 @@ impl UnwrapOptions {
             world_from_cam,
             reflectance: [0.65; 3],
             blind_spot_deg: 10.0,
+            camera_mask_deg: 0.0,
         }
     }
 }
@@ -313,6 +320,9 @@ fn check_options(opts: &UnwrapOptions, circle: &BallCircle) -> Result<(), Error>
     if opts.reflectance.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
         return bad(format!("reflectance {:?} must be positive", opts.reflectance));
     }
+    if !(opts.camera_mask_deg >= 0.0 && opts.camera_mask_deg < 90.0) {
+        return bad(format!("camera_mask_deg {} must be in [0, 90)", opts.camera_mask_deg));
+    }
     if !(opts.blind_spot_deg >= 0.0 && opts.blind_spot_deg < 180.0) {
         return bad(format!("blind_spot_deg {} must be in [0, 180)", opts.blind_spot_deg));
     }
@@ -394,6 +404,11 @@ pub fn unwrap(
     let cam_from_world = opts.world_from_cam.rotation.transpose();
     let back = geom.back();
     let cos_blind = opts.blind_spot_deg.to_radians().cos();
+    let cos_camera = if opts.camera_mask_deg > 0.0 {
+        opts.camera_mask_deg.to_radians().cos()
+    } else {
+        f64::INFINITY
+    };
     let s_ref = geom.rate(-back).filter(|s| *s > 0.0).ok_or_else(|| {
         Error::bad_input(
             WHAT,
@@ -410,7 +425,7 @@ pub fn unwrap(
             let (i, j) = ((t % mw) as u32, (t / mw) as u32);
             let (u, v) = texel_center_uv(i, j, mw as u32, mh as u32);
             let dir = cam_from_world * latlong_uv_to_dir(u, v);
-            if dir.dot(back) >= cos_blind {
+            if dir.dot(back) >= cos_blind || -dir.dot(back) >= cos_camera {
                 return ([0.0; 3], 0.0, true);
             }
             // Jacobian ∂q/∂(u, v) by central (or one-sided) differences.

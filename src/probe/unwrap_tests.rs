@@ -389,3 +389,29 @@ fn bad_inputs_are_errors() {
     let off = BallCircle { cx: -1000.0, ..circle };
     assert!(unwrap(&img, 64, 64, &off, &opts(64, Projection::Orthographic, pose)).is_err());
 }
+
+#[test]
+fn the_cameras_own_reflection_is_masked_and_filled() {
+    let cam = lens(400, 900.0);
+    let with_body = BallParams::default(); // a 3 cm camera body at 25 cm
+    let env = Environment::Procedural(ProceduralSky::default());
+    let pose = rig_pose(0.25, 0.0, 0.0);
+    let shot = shoot(&cam, &with_body, &env, pose, 2);
+    let toward_camera = pose.rotate(-glam::DVec3::Z);
+    let (u, v) = dir_to_latlong_uv(toward_camera);
+    let mut o = opts(128, perspective(&cam), pose);
+    let k = |w: u32| ((v * w as f64 / 2.0) as usize) * w as usize + (u * w as f64) as usize;
+    let plain = unwrap(&shot.img, 400, 400, &shot.circle, &o).unwrap();
+    o.camera_mask_deg = (0.03f64 / 0.25).atan().to_degrees() + 1.0;
+    let masked = unwrap(&shot.img, 400, 400, &shot.circle, &o).unwrap();
+    assert!(
+        !plain.masked[k(128)],
+        "without the mask the camera's reflection is kept"
+    );
+    assert!(masked.masked[k(128)], "the camera's reflection must be masked");
+    // Filled from the sky around it, not left as the dark body (0.02).
+    let filled = masked.map.data[k(128)][1];
+    let body = plain.map.data[k(128)][1];
+    println!("towards the camera: unmasked {body:.4}, filled {filled:.4}");
+    assert!(filled > 3.0 * body, "filled {filled} vs body {body}");
+}
