@@ -5,3 +5,4 @@ pub mod bracket;
 #[cfg(feature = "opencv")]
 pub mod calib;
 pub mod hdr;
+pub mod illum;

@@ -12,6 +12,19 @@ use lightprobe::io::atomic::write_atomic;
 use lightprobe::io::exr::read_latlong;
 use lightprobe::io::exr_map::write_map_exr;
 
+/// Comma-separated Phong exponents; the empty string is none.
+#[derive(Clone, Debug)]
+pub struct Exponents(pub Vec<f64>);
+
+fn parse_exponents(s: &str) -> Result<Exponents, String> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|t| !t.is_empty())
+        .map(|t| t.parse::<f64>().map_err(|e| format!("{t:?}: {e}")))
+        .collect::<Result<Vec<_>, _>>()
+        .map(Exponents)
+}
+
 /// Arguments of `lightprobe prefilter`.
 #[derive(Args)]
 pub struct PrefilterCmd {
@@ -41,8 +54,8 @@ pub struct PrefilterCmd {
     #[arg(long)]
     reference: bool,
     /// Phong exponents of the glossy maps (comma-separated; empty for none).
-    #[arg(long, default_value = "10,100", value_delimiter = ',')]
-    glossy: Vec<f64>,
+    #[arg(long, default_value = "10,100", value_parser = parse_exponents)]
+    glossy: Exponents,
     /// Texels per cube face / paraboloid half for the renderer's maps.
     #[arg(long, default_value_t = 64)]
     face: u32,
@@ -56,7 +69,7 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
         order: cmd.order,
         max_lights: cmd.max_lights,
         threshold: cmd.threshold,
-        glossy: cmd.glossy.clone(),
+        glossy: cmd.glossy.0.clone(),
         face: cmd.face,
         size: cmd.size,
         reference: cmd.reference,

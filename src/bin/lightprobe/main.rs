@@ -105,6 +105,12 @@ enum BenchStage {
         #[arg(long, default_value = "target/bench")]
         plots: PathBuf,
     },
+    /// Illumination on the shared maps: SH order against irradiance error and projection time, glossy cube size.
+    Illum {
+        /// Folder for the PNG plot.
+        #[arg(long, default_value = "target/bench-illum")]
+        out: PathBuf,
+    },
 }
 
 pub(crate) fn load_config(path: Option<&Path>) -> Result<Config> {
@@ -218,6 +224,11 @@ fn main() -> ExitCode {
             stage: BenchStage::Hdr { plots },
         } => lightprobe::bench::hdr::run(&plots)
             .map(|b| print!("{}", lightprobe::bench::hdr::table(&b)))
+            .map_err(Into::into),
+        Command::Bench {
+            stage: BenchStage::Illum { out },
+        } => lightprobe::bench::illum::run(&out)
+            .map(|b| print!("{}", lightprobe::bench::illum::table(&b)))
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
