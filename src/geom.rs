@@ -122,6 +122,20 @@ pub struct CameraModel {
 }
 
 impl CameraModel {
+    /// An ideal pinhole: focal length `f` px, principal point at the image
+    /// centre, no distortion.
+    pub fn ideal(width: u32, height: u32, f: f64) -> CameraModel {
+        CameraModel {
+            fx: f,
+            fy: f,
+            cx: (width as f64 - 1.0) / 2.0,
+            cy: (height as f64 - 1.0) / 2.0,
+            distortion: Distortion::none(),
+            width,
+            height,
+        }
+    }
+
     /// Projects a point in the camera frame to a pixel. `None` behind the camera.
     pub fn project(&self, p_cam: DVec3) -> Option<DVec2> {
         if p_cam.z <= 1e-12 {

@@ -1,18 +1,9 @@
 use super::*;
 use crate::camera::sim::scene::{rig_pose, BallParams, Scene};
 use crate::envmap::{Environment, ProceduralSky};
-use crate::geom::Distortion;
 
 fn lens(w: u32, h: u32, f: f64) -> CameraModel {
-    CameraModel {
-        fx: f,
-        fy: f,
-        cx: (w as f64 - 1.0) / 2.0,
-        cy: (h as f64 - 1.0) / 2.0,
-        distortion: Distortion::none(),
-        width: w,
-        height: h,
-    }
+    CameraModel::ideal(w, h, f)
 }
 
 /// Renders the ball with `aa`×`aa` samples; returns the image and the truth.

@@ -1,20 +1,11 @@
 use super::*;
 use crate::camera::sim::scene::{rig_pose, BallParams, Scene};
 use crate::envmap::{dir_to_latlong_uv, Environment, ProceduralSky};
-use crate::geom::Distortion;
 use crate::illum::reference::downsample;
 use crate::probe::ball::detect_ball;
 
 fn lens(size: u32, f: f64) -> CameraModel {
-    CameraModel {
-        fx: f,
-        fy: f,
-        cx: (size as f64 - 1.0) / 2.0,
-        cy: (size as f64 - 1.0) / 2.0,
-        distortion: Distortion::none(),
-        width: size,
-        height: size,
-    }
+    CameraModel::ideal(size, size, f)
 }
 
 fn ball() -> BallParams {
