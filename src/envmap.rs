@@ -9,6 +9,15 @@ use std::f64::consts::{PI, TAU};
 
 use glam::DVec3;
 
+/// Rec. 709 luminance weights, Y = 0.2126 R + 0.7152 G + 0.0722 B (ITU-R
+/// BT.709): the one definition of "brightness" of camera-RGB radiance.
+pub const LUMA_709: [f64; 3] = [0.2126, 0.7152, 0.0722];
+
+/// Luminance of an RGB radiance ([`LUMA_709`]).
+pub fn luminance(p: [f32; 3]) -> f64 {
+    LUMA_709[0] * p[0] as f64 + LUMA_709[1] * p[1] as f64 + LUMA_709[2] * p[2] as f64
+}
+
 /// Lat-long (u, v) ∈ \[0, 1\]² of a unit direction.
 pub fn dir_to_latlong_uv(d: DVec3) -> (f64, f64) {
     let u = d.x.atan2(-d.z) / TAU + 0.5;

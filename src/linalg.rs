@@ -96,6 +96,24 @@ pub fn spd_inverse(a: &[f64], n: usize) -> Option<Vec<f64>> {
     Some(inv)
 }
 
+/// One Gauss–Newton step for residuals `r` with Jacobian columns `cols`
+/// (∂r/∂θ_k, each as long as `r`): solves (JᵀJ) δ = −Jᵀr by Cholesky.
+/// `None` if JᵀJ is singular.
+pub fn gauss_newton_step(cols: &[Vec<f64>], r: &[f64]) -> Option<Vec<f64>> {
+    let n = cols.len();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut a = vec![0.0; n * n];
+    let mut g = vec![0.0; n];
+    for i in 0..n {
+        g[i] = -dot(&cols[i], r);
+        for j in 0..n {
+            a[i * n + j] = dot(&cols[i], &cols[j]);
+        }
+    }
+    let l = cholesky(&a, n)?;
+    Some(cholesky_solve(&l, n, &g))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

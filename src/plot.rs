@@ -409,15 +409,7 @@ impl Plot {
             h: h as i32,
         };
         self.draw_text(&mut pen, &lay, &xa, &ya);
-        let mut out = Vec::new();
-        let png_err = |e: png::EncodingError| bad(format!("PNG encoder: {e}"));
-        let mut enc = png::Encoder::new(&mut out, w, h);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header().map_err(png_err)?;
-        writer.write_image_data(&buf).map_err(png_err)?;
-        writer.finish().map_err(png_err)?;
-        Ok(out)
+        crate::io::png::encode_8bit(w, h, 3, &buf)
     }
 
     /// Each series split at skipped points into runs of drawable points, in

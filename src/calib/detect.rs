@@ -81,10 +81,6 @@ pub fn load_gray(path: &Path) -> Result<Gray8, Error> {
     gray_from_mat(&m)
 }
 
-fn gray_mat(img: &Gray8) -> Result<Mat, Error> {
-    super::cv::mat_from_gray(img)
-}
-
 /// Median distance between neighbouring corners along rows: the square size in pixels.
 pub fn square_px(corners: &[DVec2], cols: usize) -> f64 {
     let mut d: Vec<f64> = corners
@@ -147,7 +143,7 @@ pub fn detect_with_window(
     half_window: Option<u32>,
 ) -> Result<Option<Detection>, Error> {
     let t0 = Instant::now();
-    let m = gray_mat(img)?;
+    let m = super::cv::mat_from_gray(img)?;
     let done = |corners: Vec<DVec2>, ids: Vec<usize>, method| Detection {
         corners,
         ids,

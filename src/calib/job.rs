@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use super::board::Board;
-use super::detect::{detect, load_gray, Detection, Detector};
+use super::detect::{detect, detect_with_window, load_gray, Detection, Detector};
 use super::output::{corners_vnl, write_camera_yml, Profile};
 use super::plots::{coverage_png, heatmap_png, residuals_png};
 use super::render::Gray8;
@@ -40,9 +40,15 @@ pub fn view_of(board: &Board, name: &str, d: &Detection) -> ViewObs {
     }
 }
 
-/// Detects the board in every image, in parallel. Unreadable images are errors;
-/// images without a board are kept as `detection: None`.
-pub fn detect_images(paths: &[PathBuf], board: &Board, detector: Detector) -> Result<(Vec<Input>, (u32, u32)), Error> {
+/// Detects the board in every image, in parallel (`half_window`: see
+/// [`detect_with_window`]). Unreadable images are errors; images without a
+/// board are kept as `detection: None`.
+pub fn detect_images(
+    paths: &[PathBuf],
+    board: &Board,
+    detector: Detector,
+    half_window: Option<u32>,
+) -> Result<(Vec<Input>, (u32, u32)), Error> {
     if paths.is_empty() {
         return Err(Error::bad_input(
             "--images",
@@ -54,7 +60,7 @@ pub fn detect_images(paths: &[PathBuf], board: &Board, detector: Detector) -> Re
         .par_iter()
         .map(|p| {
             let img = load_gray(p)?;
-            let detection = detect(&img, board, detector)?;
+            let detection = detect_with_window(&img, board, detector, half_window)?;
             Ok((
                 Input {
                     name: p.to_string_lossy().into_owned(),
@@ -156,10 +162,13 @@ pub fn run(
     out_yml: &Path,
     source: &str,
 ) -> Result<Report, Error> {
-    let views: Vec<ViewObs> = inputs
+    // Every detected board, outliers included: calibration screens them, and
+    // mrcal (corners.vnl) rejects its own.
+    let all_views: Vec<Option<ViewObs>> = inputs
         .iter()
-        .filter_map(|i| i.detection.as_ref().map(|d| view_of(board, &i.name, d)))
+        .map(|i| i.detection.as_ref().map(|d| view_of(board, &i.name, d)))
         .collect();
+    let views: Vec<ViewObs> = all_views.iter().flatten().cloned().collect();
     let found = views.len();
     let c = calibrate(views, size.0, size.1, opts)?;
     let grid = uncertainty_map(&c.model, &c.covariance, 33, 25);
@@ -179,11 +188,6 @@ pub fn run(
     let ids: Vec<Option<Vec<usize>>> = inputs
         .iter()
         .map(|i| i.detection.as_ref().map(|d| d.ids.clone()))
-        .collect();
-    // mrcal gets every detected board, outliers included: it rejects its own.
-    let all_views: Vec<Option<ViewObs>> = inputs
-        .iter()
-        .map(|i| i.detection.as_ref().map(|d| view_of(board, &i.name, d)))
         .collect();
     let by_view_all: Vec<(String, Option<&ViewObs>)> = inputs
         .iter()

@@ -18,7 +18,8 @@ use crate::error::Error;
 use crate::geom::{CameraModel, Distortion};
 use crate::io::atomic::write_atomic;
 
-fn matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
+/// Appends `key` as a `cv::FileStorage` `!!opencv-matrix` of doubles (row-major `data`).
+pub fn matrix(out: &mut String, key: &str, rows: usize, cols: usize, data: &[f64]) {
     let _ = writeln!(
         out,
         "{key}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d"

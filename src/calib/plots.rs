@@ -81,15 +81,7 @@ impl Canvas {
         Ok(())
     }
     fn png(&self) -> Result<Vec<u8>, Error> {
-        let mut out = Vec::new();
-        let mut enc = png::Encoder::new(&mut out, self.w, self.h);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let err = |e: png::EncodingError| Error::bad_input("<plot>", e.to_string());
-        let mut wr = enc.write_header().map_err(err)?;
-        wr.write_image_data(&self.buf).map_err(err)?;
-        wr.finish().map_err(err)?;
-        Ok(out)
+        crate::io::png::encode_8bit(self.w, self.h, 3, &self.buf)
     }
     fn image_frame(&mut self, img_w: u32, img_h: u32) {
         let (x0, y0) = self.to_canvas(DVec2::splat(-0.5));

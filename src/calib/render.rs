@@ -71,18 +71,7 @@ pub struct Gray8 {
 impl Gray8 {
     /// Encodes as PNG.
     pub fn to_png(&self) -> Result<Vec<u8>, crate::Error> {
-        let mut out = Vec::new();
-        let mut enc = png::Encoder::new(&mut out, self.width, self.height);
-        enc.set_color(png::ColorType::Grayscale);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc
-            .write_header()
-            .map_err(|e| crate::Error::bad_input("<png>", e.to_string()))?;
-        w.write_image_data(&self.pixels)
-            .map_err(|e| crate::Error::bad_input("<png>", e.to_string()))?;
-        w.finish()
-            .map_err(|e| crate::Error::bad_input("<png>", e.to_string()))?;
-        Ok(out)
+        crate::io::png::encode_8bit(self.width, self.height, 1, &self.pixels)
     }
 }
 

@@ -17,7 +17,7 @@ use super::model::LensModel;
 use super::uncertainty::{jac_pose, rms, view_residuals, ViewObs};
 use crate::error::Error;
 use crate::geom::{CameraModel, Distortion, Rigid};
-use crate::linalg::spd_inverse;
+use crate::linalg::gauss_newton_step;
 
 /// One solve's result.
 #[derive(Clone, Debug)]
@@ -181,18 +181,7 @@ pub fn refine_pose(model: &CameraModel, object: &[DVec3], image: &[DVec2], init:
             .iter()
             .flat_map(|d| [d.x, d.y])
             .collect();
-        let mut a = [0.0; 36];
-        let mut g = [0.0; 6];
-        for p in 0..6 {
-            g[p] = j[p].iter().zip(&r).map(|(x, y)| x * y).sum();
-            for q in 0..6 {
-                a[p * 6 + q] = j[p].iter().zip(&j[q]).map(|(x, y)| x * y).sum();
-            }
-        }
-        let Some(inv) = spd_inverse(&a, 6) else { break };
-        let step: Vec<f64> = (0..6)
-            .map(|p| -(0..6).map(|q| inv[p * 6 + q] * g[q]).sum::<f64>())
-            .collect();
+        let Some(step) = gauss_newton_step(&j, &r) else { break };
         let rv = pose.rvec() + DVec3::new(step[0], step[1], step[2]);
         let tv = pose.translation + DVec3::new(step[3], step[4], step[5]);
         let next = Rigid::from_rvec_tvec(rv, tv);

@@ -354,20 +354,10 @@ pub fn projection_difference_aligned(fit: &CameraModel, truth: &CameraModel, nx:
                 resid(r + d).iter().zip(&r0).map(|(a, b)| (a - b) / h).collect()
             })
             .collect();
-        let mut a = [0.0; 9];
-        let mut g = [0.0; 3];
-        for i in 0..3 {
-            g[i] = dot(&cols[i], &r0);
-            for j in 0..3 {
-                a[i * 3 + j] = dot(&cols[i], &cols[j]);
-            }
-        }
-        let Some(inv) = spd_inverse(&a, 3) else { break };
-        let step = DVec3::new(
-            -(0..3).map(|j| inv[j] * g[j]).sum::<f64>(),
-            -(0..3).map(|j| inv[3 + j] * g[j]).sum::<f64>(),
-            -(0..3).map(|j| inv[6 + j] * g[j]).sum::<f64>(),
-        );
+        let Some(step) = crate::linalg::gauss_newton_step(&cols, &r0) else {
+            break;
+        };
+        let step = DVec3::new(step[0], step[1], step[2]);
         r += step;
         if step.length() < 1e-12 {
             break;

@@ -66,7 +66,11 @@ pub fn reference_diffuse(map: &LatLongMap) -> LatLongMap {
 /// Chooses lights and SH order for `map` within `budget` (see module docs).
 /// `max_lights` = 0 never extracts lights.
 pub fn choose(map: &LatLongMap, budget: f64, max_lights: usize, threshold: f64) -> Choice {
-    let truth = reference_diffuse(map);
+    choose_against(map, &reference_diffuse(map), budget, max_lights, threshold)
+}
+
+/// [`choose`] against an already computed [`reference_diffuse`] of `map`.
+pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: f64, max_lights: usize, threshold: f64) -> Choice {
     let extraction = (max_lights > 0).then(|| extract_dominant(map, max_lights, threshold));
     let mut tried = Vec::new();
     let mut best: Option<Choice> = None;
@@ -81,7 +85,7 @@ pub fn choose(map: &LatLongMap, budget: f64, max_lights: usize, threshold: f64) 
     for order in ORDERS {
         for (m, lights) in &variants {
             let sh = project(m, order);
-            let e = reference::nrmse(&diffuse_from(&sh, lights, 64, 32), &truth);
+            let e = reference::nrmse(&diffuse_from(&sh, lights, 64, 32), truth);
             tried.push((lights.len(), order, e));
             let better = best.as_ref().is_none_or(|b| e < b.nrmse);
             if e <= budget || better {

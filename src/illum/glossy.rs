@@ -202,7 +202,7 @@ pub fn mip_pyramid(env: &CubeMap) -> Vec<CubeMap> {
 }
 
 /// BT.709 luminance weights, for the texels' energy centroids.
-const LUMA: [f64; 3] = [0.2126, 0.7152, 0.0722];
+use crate::envmap::LUMA_709 as LUMA;
 
 /// One pyramid level: its texels' solid angles and representative
 /// directions, the luminance-energy centroid of the finest texels under

@@ -23,7 +23,7 @@ use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
 use crate::error::{Error, Result};
 
 /// BT.709 luminance weights.
-const LUMA: [f64; 3] = [0.2126, 0.7152, 0.0722];
+use crate::envmap::LUMA_709 as LUMA;
 
 /// One light of `lights.json`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

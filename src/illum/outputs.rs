@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::budget::{choose, diffuse_from, min_irradiance, reference_diffuse, Choice};
+use super::budget::{choose_against, diffuse_from, min_irradiance, reference_diffuse, Choice};
 use super::formats::{CubeMap, DiscMap, DiscProjection, DualParaboloid};
 use super::glossy::glossy_cube;
 use super::sh::{clamp_negative, project};
@@ -99,12 +99,15 @@ pub struct IllumReport {
 /// format) for the environment `map` into `dir`.
 pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Result<IllumReport, Error> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create output folder", dir, e))?;
+    // The brute-force reference, computed once: for the choice or the error
+    // report, and for `diffuse_reference.exr`.
+    let truth = reference_diffuse(map);
     let choice = match o.order {
-        None => choose(map, o.budget, o.max_lights, o.threshold),
+        None => choose_against(map, &truth, o.budget, o.max_lights, o.threshold),
         Some(order) => {
             let ex = super::lights::extract_dominant(map, o.max_lights, o.threshold);
             let sh = project(&ex.residual, order);
-            let e = super::reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &reference_diffuse(map));
+            let e = super::reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &truth);
             Choice {
                 sh,
                 lights: ex.lights,
@@ -147,7 +150,7 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     if o.reference {
         write_map_exr(
             &dir.join("diffuse_reference.exr"),
-            &reference_diffuse(map),
+            &truth,
             "diffuse, brute force: E(n)/pi, lat-long indexed by the normal",
         )?;
     }

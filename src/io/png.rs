@@ -32,6 +32,31 @@ pub fn encode_frame(frame: &Frame) -> Result<Vec<u8>, Error> {
     Ok(out)
 }
 
+/// Encodes 8-bit samples (`channels` = 1 grey, 3 RGB, row-major) as PNG
+/// bytes: the one encoder behind plots, calibration rasters and simulated
+/// board views.
+pub fn encode_8bit(width: u32, height: u32, channels: u8, data: &[u8]) -> Result<Vec<u8>, Error> {
+    let color = match channels {
+        1 => png::ColorType::Grayscale,
+        3 => png::ColorType::Rgb,
+        n => {
+            return Err(Error::bad_input(
+                "<png>",
+                format!("{n} channels: only 1 (grey) or 3 (RGB)"),
+            ))
+        }
+    };
+    let err = |e: png::EncodingError| Error::bad_input("<png>", format!("PNG encoder: {e}"));
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, width, height);
+    enc.set_color(color);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(err)?;
+    w.write_image_data(data).map_err(err)?;
+    w.finish().map_err(err)?;
+    Ok(out)
+}
+
 /// Writes a frame as PNG, atomically.
 pub fn write_frame_png(path: &Path, frame: &Frame) -> Result<(), Error> {
     let bytes = encode_frame(frame)?;

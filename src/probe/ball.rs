@@ -74,7 +74,7 @@ const EDGE_THRESHOLD: f32 = 0.04;
 const MIN_RADIUS: f64 = 6.0;
 
 fn luminance(p: [f32; 3]) -> f32 {
-    0.2126 * p[0] + 0.7152 * p[1] + 0.0722 * p[2]
+    crate::envmap::luminance(p) as f32
 }
 
 /// Checks that `img` is a `width × height` image of finite, non-negative values.

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use lightprobe::calib::detect::Detector;
 use lightprobe::calib::job::{collect_live, detect_images, run, view_of, Input};
+use lightprobe::calib::output::matrix;
 use lightprobe::calib::render::{render_view, sample_poses, RayMap, RenderSettings};
 use lightprobe::calib::stereo::stereo_calibrate;
 use lightprobe::calib::{Board, CalibOptions, LensModel};
@@ -170,23 +171,8 @@ pub fn calibrate(cmd: CalibrateCmd) -> Result<()> {
     } else {
         let pattern = cmd.images.clone().unwrap_or_default();
         let paths = expand_glob(&pattern)?;
-        if let Some(w) = cmd.subpix_window {
-            let inputs: Vec<Input> = paths
-                .iter()
-                .map(|p| -> Result<Input> {
-                    let img = lightprobe::calib::detect::load_gray(p)?;
-                    Ok(Input {
-                        name: p.to_string_lossy().into_owned(),
-                        detection: lightprobe::calib::detect::detect_with_window(&img, &board, detector, Some(w))?,
-                    })
-                })
-                .collect::<Result<_>>()?;
-            let img = lightprobe::calib::detect::load_gray(paths.first().context("--images matched no files")?)?;
-            (inputs, (img.width, img.height), pattern)
-        } else {
-            let (inputs, size) = detect_images(&paths, &board, detector)?;
-            (inputs, size, pattern)
-        }
+        let (inputs, size) = detect_images(&paths, &board, detector, cmd.subpix_window)?;
+        (inputs, size, pattern)
     };
     let r = run(&inputs, size, &board, &opts, &cmd.out, &source)?;
     let c = &r.calibration;
@@ -274,8 +260,8 @@ pub fn stereo(cmd: StereoCmd) -> Result<()> {
         );
     }
     let opts = options(&cmd.model, false, false)?;
-    let (li, ls) = detect_images(&l, &board, Detector::Auto)?;
-    let (ri, rs) = detect_images(&r, &board, Detector::Auto)?;
+    let (li, ls) = detect_images(&l, &board, Detector::Auto, None)?;
+    let (ri, rs) = detect_images(&r, &board, Detector::Auto, None)?;
     let left = run(&li, ls, &board, &opts, &cmd.out.join("left/camera.yml"), &cmd.left)?;
     let right = run(&ri, rs, &board, &opts, &cmd.out.join("right/camera.yml"), &cmd.right)?;
     let mut pairs = Vec::new();
@@ -294,14 +280,9 @@ pub fn stereo(cmd: StereoCmd) -> Result<()> {
     let r = s.right_from_left.rotation;
     let t = s.right_from_left.translation;
     let mut y = String::from("%YAML:1.0\n---\n");
-    y += &format!(
-        "R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {:e}, {:e}, {:e}, {:e}, {:e}, {:e}, {:e}, {:e}, {:e} ]\n",
-        r.x_axis.x, r.y_axis.x, r.z_axis.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, r.x_axis.z, r.y_axis.z, r.z_axis.z
-    );
-    y += &format!(
-        "T: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ {:e}, {:e}, {:e} ]\n",
-        t.x, t.y, t.z
-    );
+    // Row-major R: glam stores columns.
+    matrix(&mut y, "R", 3, 3, &r.transpose().to_cols_array());
+    matrix(&mut y, "T", 3, 1, &t.to_array());
     y += &format!(
         "rms: {:e}\nbaseline_m: {:e}\npairs: {}\n",
         s.rms,
