@@ -268,13 +268,14 @@ impl Merger {
 #[inline]
 pub(super) fn finalize(sum_wl: f32, sum_w: f32, bound: f32, count: u8, hat: bool) -> (f32, f32, u8) {
     if count > 0 && sum_w > 0.0 {
-        let m = sum_wl / sum_w;
+        let r = 1.0 / sum_w;
+        let m = sum_wl * r;
         if hat {
             let e = m.exp();
             // A hat-weighted mean has no noise model: ≈ 1% per frame, averaged.
             (e, (e * 0.01).powi(2) / count as f32, 0)
         } else {
-            (m, 1.0 / sum_w, 0)
+            (m, r, 0)
         }
     } else if bound > 0.0 {
         (bound, bound * bound, FLAG_CLIPPED)

@@ -52,23 +52,24 @@ pub fn merge_images(
         .map(|t| std::array::from_fn(|c| t.value[c][dark as usize]))
         .collect();
     let hat = matches!(opts.weighting, MergeWeighting::Hat);
-    // One flat table: for frame j, channel c and code z, (w·L, w) — w·ln L
-    // for the hat — with w = 0 where the code is clipped or dark.
-    let stride = codes;
-    let mut lut = vec![[0f32; 2]; images.len() * 3 * stride];
-    for (j, t) in tables.iter().enumerate() {
-        for c in 0..3 {
-            let base = (j * 3 + c) * stride;
-            for z in 0..codes {
-                let (l, wt) = (t.value[c][z], t.weight[c][z]);
-                lut[base + z] = [wt * if hat { l.ln() } else { l }, wt];
-            }
-        }
-    }
+    // One table per frame, code-major: for code z, per channel (w·L, w) —
+    // w·ln L for the hat — with w = 0 where z is clipped or dark.
+    let lut: Vec<Vec<Entry>> = tables
+        .iter()
+        .map(|t| {
+            (0..codes)
+                .map(|z| {
+                    std::array::from_fn(|c| {
+                        let (l, wt) = (t.value[c][z], t.weight[c][z]);
+                        [wt * if hat { l.ln() } else { l }, wt, (wt > 0.0) as u8 as f32, 0.0]
+                    })
+                })
+                .collect()
+        })
+        .collect();
     let pixels: Vec<&[u16]> = images.iter().map(|im| im.pixels.as_slice()).collect();
     let started = std::time::Instant::now();
     let mut map = RadianceMap::zeros(w, h);
-    const CH: usize = 1 << 12;
     map.rgb
         .par_chunks_mut(CH)
         .zip(map.variance.par_chunks_mut(CH))
@@ -76,26 +77,25 @@ pub fn merge_images(
         .zip(map.flags.par_chunks_mut(CH))
         .enumerate()
         .for_each(|(chunk, (((rgb, var), valid), flags))| {
-            let base = chunk * CH;
+            let (start, n) = (chunk * CH * 3, rgb.len() * 3);
+            let mut sums = [[0f32; 4]; CH * 3];
+            let sums = &mut sums[..n];
+            for (px, table) in pixels.chunks(BLOCK).zip(lut.chunks(BLOCK)) {
+                let px: Vec<&[u16]> = px.iter().map(|p| &p[start..start + n]).collect();
+                let table: Vec<&[Entry]> = table.iter().map(|t| t.as_slice()).collect();
+                fold_block(&px, &table, sums);
+            }
             for k in 0..rgb.len() {
-                let p = (base + k) * 3;
-                let mut v = u8::MAX;
+                let (mut v, mut f) = (u8::MAX, 0u8);
                 for c in 0..3 {
-                    let (mut swl, mut sw, mut count) = (0f32, 0f32, 0u8);
-                    let mut missed = false;
-                    for (j, px) in pixels.iter().enumerate() {
-                        let z = px[p + c] as usize;
-                        let [a, wt] = lut[(j * 3 + c) * stride + z];
-                        swl += a;
-                        sw += wt;
-                        count = count.saturating_add((wt > 0.0) as u8);
-                        missed |= wt == 0.0;
-                    }
+                    let i = k * 3 + c;
                     // Bounds only matter for pixels no frame measured.
                     let mut bound = 0f32;
-                    if count == 0 && missed {
+                    let [swl, sw, used, _] = sums[i];
+                    let count = used as u8; // an exact small integer; `as` saturates at 255
+                    if count == 0 {
                         for (j, px) in pixels.iter().enumerate() {
-                            let z = px[p + c] as u32;
+                            let z = px[start + i] as u32;
                             if z >= clip {
                                 bound = bound.max(lo_clip[j][c]);
                             } else if z <= dark && bound <= 0.0 {
@@ -110,10 +110,11 @@ pub fn merge_images(
                     let (val, variance, flag) = finalize(swl, sw, bound, count, hat);
                     rgb[k][c] = val;
                     var[k][c] = variance;
-                    flags[k] |= flag;
+                    f |= flag;
                     v = v.min(count);
                 }
                 valid[k] = v;
+                flags[k] = f;
             }
         });
     tracing::debug!(fold = ?started.elapsed(), frames = images.len(), "in-cache merge");
@@ -123,4 +124,72 @@ pub fn merge_images(
         camera_id: camera_id.into(),
     };
     Ok(map)
+}
+
+/// Pixels a task merges: its sums (27 KB) stay in L1.
+const CH: usize = 1024;
+/// Frames folded together with the sums in registers.
+const BLOCK: usize = 8;
+
+/// One code's (w·L, w, 1 if w > 0, 0) per channel: the four lanes add
+/// as one SIMD vector, so a lookup is one load and one add.
+type Entry = [[f32; 4]; 3];
+
+/// One pixel channel's running sums: Σw·L, Σw, frames used, 0.
+type Sums = [f32; 4];
+
+/// A per-frame code table.
+trait Lut: Sync {
+    fn entry(&self, z: u16) -> &Entry;
+}
+
+/// 8-bit codes: indexing by `u8` needs no bounds check.
+impl Lut for [Entry; 256] {
+    #[inline(always)]
+    fn entry(&self, z: u16) -> &Entry {
+        &self[z as u8 as usize]
+    }
+}
+
+/// Deeper codes: clamped to the table (the stack check keeps them inside).
+impl Lut for [Entry] {
+    #[inline(always)]
+    fn entry(&self, z: u16) -> &Entry {
+        &self[(z as usize).min(self.len() - 1)]
+    }
+}
+
+/// Adds up to [`BLOCK`] frames into `sums` (one per interleaved sample),
+/// through a kernel specialised to the block's frame count so that the
+/// frame loop unrolls and the sums stay in registers.
+fn fold_block(px: &[&[u16]], lut: &[&[Entry]], sums: &mut [Sums]) {
+    let small: Option<Vec<&[Entry; 256]>> = lut.iter().map(|t| (*t).try_into().ok()).collect();
+    macro_rules! dispatch {
+        ($($n:literal)*) => {
+            match (px.len(), small) {
+                $(($n, Some(small)) => kernel::<$n, _>(px.try_into().unwrap(), small.try_into().unwrap(), sums),)*
+                $(($n, None) => kernel::<$n, _>(px.try_into().unwrap(), lut.try_into().unwrap(), sums),)*
+                _ => unreachable!("blocks hold 1 to {BLOCK} frames"),
+            }
+        };
+    }
+    dispatch!(1 2 3 4 5 6 7 8)
+}
+
+fn kernel<const N: usize, L: Lut + ?Sized>(px: [&[u16]; N], lut: [&L; N], sums: &mut [Sums]) {
+    let n = sums.len();
+    let px = px.map(|p| &p[..n]);
+    for (pixel, out) in sums.chunks_exact_mut(3).enumerate() {
+        for (c, s) in out.iter_mut().enumerate() {
+            let i = pixel * 3 + c;
+            let mut acc = *s;
+            for j in 0..N {
+                let e = lut[j].entry(px[j][i])[c];
+                for (a, e) in acc.iter_mut().zip(e) {
+                    *a += e;
+                }
+            }
+            *s = acc;
+        }
+    }
 }

@@ -294,10 +294,18 @@ fn the_in_cache_and_streaming_merges_agree_exactly() {
     let mut l = ramp_from(-4.0, 7.0);
     l[5] = 1e9; // clipped everywhere
     l[6] = 0.0; // dark everywhere
-    let times = [1.0 / 200.0, 1.0 / 100.0, 1.0 / 30.0, 0.5, 1.0, 2.0];
-    let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 8, gamma)).unwrap();
+                // Six frames (one kernel block) and eleven (a block of 8 and one of 3).
+    let six = vec![1.0 / 200.0, 1.0 / 100.0, 1.0 / 30.0, 0.5, 1.0, 2.0];
+    let eleven: Vec<f64> = (0..11).map(|k| 2f64.powi(k - 8)).collect();
     let r = true_response(8, |y| y.powf(2.2));
-    for weighting in [MergeWeighting::default(), MergeWeighting::Hat] {
+    for (times, weighting) in [
+        (&six, MergeWeighting::default()),
+        (&six, MergeWeighting::Hat),
+        (&eleven, MergeWeighting::default()),
+    ] {
+        let dir = d.path().join(times.len().to_string());
+        std::fs::create_dir_all(&dir).unwrap();
+        let stack = ExposureStack::read(&write_stack(&dir, &l, times, 8, gamma)).unwrap();
         let opts = MergeOptions {
             weighting,
             ..MergeOptions::default()
