@@ -15,6 +15,14 @@
 //! (256×256 for 8-bit), solved by Cholesky in well under a millisecond — the
 //! same minimiser as Debevec's (N·P + n)-unknown SVD.
 //!
+//! g''(z) is the second difference against u = ln(z + ½), not z (see
+//! [`curvature_stencil`]): a gamma curve is a straight line in u, so the prior
+//! no longer flattens the curve near black, where ln X turns fastest in z.
+//! Measured on the simulator: worst code error 13% with the plain stencil,
+//! 2.5% with this one. An observation may sit between codes (the average of
+//! repeated frames, see [`super::samples`]); its row then interpolates g
+//! linearly between the two.
+//!
 //! λ' = λ · (N·P / n) so that λ means the same whatever the sample count,
 //! and w̄ is the mean data weight (Debevec weights the smoothness by w(z)
 //! too, which relaxes it exactly where the data are noisiest; measured on the
@@ -134,24 +142,37 @@ fn solve(
     let mut b = vec![0.0f64; n];
     let mut used = 0usize;
     let mut pix = Vec::with_capacity(s.frames());
+    let mut sum_wa: Vec<(usize, f64)> = Vec::with_capacity(2 * s.frames());
     for i in (0..s.len()).filter(|&i| subset(i)) {
         pix.clear();
-        pix.extend((0..s.frames()).filter_map(|j| {
-            let z = s.bin(i, j, c);
-            (w[z] > 0.0).then_some((z, w[z], s.log_t[j]))
-        }));
+        pix.extend((0..s.frames()).filter_map(|j| observation(s, i, j, c, w)));
         if pix.len() < 2 {
             continue;
         }
         used += pix.len();
-        let wsum: f64 = pix.iter().map(|p| p.1).sum();
-        for &(zj, wj, tj) in &pix {
-            // Row of Q = D − w wᵀ/W applied to the ln Δt vector.
-            let qb = wj * tj - wj * pix.iter().map(|p| p.1 * p.2).sum::<f64>() / wsum;
-            b[zj] += qb;
-            a[zj * n + zj] += wj;
-            for &(zk, wk, _) in &pix {
-                a[zj * n + zk] -= wj * wk / wsum;
+        // Each observation's row a picks g at its (fractional) code by linear
+        // interpolation, so the sample adds Aᵀ(D − w wᵀ/W)A and
+        // Aᵀ(D − w wᵀ/W)·ln Δt, with Aᵀw = Σ_o w_o a_o accumulated sparsely.
+        let wsum: f64 = pix.iter().map(|o| o.w).sum();
+        let sum_wy: f64 = pix.iter().map(|o| o.w * s.log_t[o.frame]).sum();
+        sum_wa.clear();
+        for o in &pix {
+            let y = s.log_t[o.frame];
+            for (zi, ai) in o.row() {
+                b[zi] += o.w * ai * y;
+                for (zk, ak) in o.row() {
+                    a[zi * n + zk] += o.w * ai * ak;
+                }
+                match sum_wa.iter_mut().find(|e| e.0 == zi) {
+                    Some(e) => e.1 += o.w * ai,
+                    None => sum_wa.push((zi, o.w * ai)),
+                }
+            }
+        }
+        for &(zi, si) in &sum_wa {
+            b[zi] -= si * sum_wy / wsum;
+            for &(zk, sk) in &sum_wa {
+                a[zi * n + zk] -= si * sk / wsum;
             }
         }
     }
@@ -168,7 +189,7 @@ fn solve(
     for z in 1..n - 1 {
         let ws = lam * wbar;
         let idx = [z - 1, z, z + 1];
-        let v = [1.0, -2.0, 1.0];
+        let v = curvature_stencil(z);
         for (p, &ip) in idx.iter().enumerate() {
             for (q, &iq) in idx.iter().enumerate() {
                 a[ip * n + iq] += ws * v[p] * v[q];
@@ -194,14 +215,63 @@ fn solve(
     Some(Fit { g, residual, condition })
 }
 
+/// One usable observation: frame, bins z0 and z1 = z0 + 1 with the
+/// interpolation fraction t, and the weight (interpolated likewise).
+struct Observation {
+    frame: usize,
+    z0: usize,
+    z1: usize,
+    t: f64,
+    w: f64,
+}
+
+impl Observation {
+    /// The nonzero entries of its row: g(position) = (1 − t)·g(z0) + t·g(z1).
+    fn row(&self) -> impl Iterator<Item = (usize, f64)> {
+        [(self.z0, 1.0 - self.t), (self.z1, self.t)]
+            .into_iter()
+            .filter(|e| e.1 != 0.0)
+    }
+}
+
+/// Sample `i`'s observation in frame `j`, or `None` where its weight is 0.
+fn observation(s: &Samples, i: usize, j: usize, c: usize, w: &[f64]) -> Option<Observation> {
+    let p = s.position(i, j, c);
+    let z0 = p.floor() as usize;
+    let z1 = (z0 + 1).min(w.len() - 1);
+    let t = if z1 > z0 { p - z0 as f64 } else { 0.0 };
+    let wt = (1.0 - t) * w[z0] + t * w[z1];
+    // Both ends must carry weight: an average touching a clipped or black
+    // code is itself biased by the clip.
+    (w[z0] > 0.0 && (t == 0.0 || w[z1] > 0.0) && wt > 0.0).then_some(Observation {
+        frame: j,
+        z0,
+        z1,
+        t,
+        w: wt,
+    })
+}
+
+/// The second difference at bin `z` taken against u = ln(z + ½) instead of
+/// z, scaled to the uniform stencil's size: [h̄/h₁, −(h̄/h₁ + h̄/h₂), h̄/h₂]
+/// with h₁ = u_z − u_{z−1}, h₂ = u_{z+1} − u_z, h̄ = (h₁ + h₂)/2 (a divided
+/// difference on the u grid). Its null space is {a + b·ln z}, so a gamma
+/// curve — ln X = γ ln z + c — costs nothing, where the plain [1, −2, 1]
+/// charges it γ/z² and flattens the curve near black, where g = ln X turns
+/// fastest. Far from black it tends to [1, −2, 1].
+fn curvature_stencil(z: usize) -> [f64; 3] {
+    let u = |k: usize| (k as f64 + 0.5).ln();
+    let (h1, h2) = (u(z) - u(z - 1), u(z + 1) - u(z));
+    let hbar = 0.5 * (h1 + h2);
+    [hbar / h1, -(hbar / h1 + hbar / h2), hbar / h2]
+}
+
 fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) -> bool) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
     for i in (0..s.len()).filter(|&i| subset(i)) {
         let terms: Vec<(f64, f64)> = (0..s.frames())
-            .filter_map(|j| {
-                let z = s.bin(i, j, c);
-                (w[z] > 0.0).then(|| (w[z], g[z] - s.log_t[j]))
-            })
+            .filter_map(|j| observation(s, i, j, c, w))
+            .map(|o| (o.w, o.row().map(|(z, a)| a * g[z]).sum::<f64>() - s.log_t[o.frame]))
             .collect();
         if terms.len() < 2 {
             continue;

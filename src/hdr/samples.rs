@@ -1,12 +1,18 @@
 //! Sample selection for response recovery: deterministic, stratified over
 //! intensity and across the stack, avoiding high-gradient pixels.
 //!
-//! Strata are (exposure, code bin): for each distinct effective exposure, the
-//! green code range is cut into 32 bins, and each bin contributes an equal
-//! share of samples, taken evenly through its pixels in raster order. So every
-//! code the scene produces in any frame is represented — dark pixels through
-//! the long frames, bright ones through the short — however unevenly the
-//! scene's pixels are distributed. A pixel whose 4-neighbour code difference
+//! Strata are (exposure, channel, code bin): for each distinct effective
+//! exposure and each channel, the code range is cut into 32 bins, and each
+//! bin contributes an equal share of samples, taken evenly through its pixels
+//! in raster order. So every code the scene produces in any frame and channel
+//! is represented — dark pixels through the long frames, bright ones through
+//! the short — however unevenly the scene's pixels are distributed.
+//!
+//! Frames with the same effective exposure (a bracket that repeats a stop)
+//! give one observation per sample: their mean code, kept to 1/16 of a code.
+//! Kept apart they would tie g across the codes their noise spreads over (a
+//! pull towards a flat curve), and the conditional-mean bias near black,
+//! ∝ σ², falls k-fold with an average of k frames. A pixel whose 4-neighbour code difference
 //! in the middle frame exceeds 4% of full scale (an edge, where blur or a
 //! sub-pixel shift would corrupt the fit) is skipped while others remain.
 
@@ -21,12 +27,15 @@ pub struct Samples {
     pub bins: usize,
     /// ln Δt_j (effective exposure) per frame.
     pub log_t: Vec<f64>,
-    /// `codes[(i * frames + j) * 3 + c]`: the bin of sample i in frame j.
+    /// `codes[(i * frames + j) * 3 + c]`: the bin of sample i in exposure j,
+    /// in fixed point (× [`SUB`]).
     codes: Vec<u16>,
     frames: usize,
 }
 
 const BINS: usize = 32;
+/// Fixed-point steps per bin in the stored codes (1024 bins × 16 fit u16).
+const SUB: usize = 16;
 
 impl Samples {
     /// Samples from in-memory frames with effective exposures `effective_s`.
@@ -48,17 +57,22 @@ impl Samples {
                 .iter()
                 .any(|&q| (0..3).any(|c| (at(q, c) - at(p, c)).abs() * 25 > full))
         };
-        // One representative frame per distinct effective exposure.
-        let mut reps: Vec<usize> = Vec::new();
+        // Frames grouped by distinct effective exposure; the first of each
+        // group stands for it when strata are drawn.
+        let mut groups: Vec<Vec<usize>> = Vec::new();
         for (j, t) in effective_s.iter().enumerate() {
-            if !reps.iter().any(|&r| (effective_s[r] / t - 1.0).abs() < 1e-6) {
-                reps.push(j);
+            match groups.iter_mut().find(|g| (effective_s[g[0]] / t - 1.0).abs() < 1e-6) {
+                Some(g) => g.push(j),
+                None => groups.push(vec![j]),
             }
         }
+        let reps: Vec<usize> = groups.iter().map(|g| g[0]).collect();
         let strata: Vec<Vec<Vec<u32>>> = reps
             .iter()
             .map(|&j| {
-                let mut st: Vec<Vec<u32>> = vec![Vec::new(); BINS];
+                // Strata per channel: a scene's blue (say) may reach codes
+                // its green never does.
+                let mut st: Vec<Vec<u32>> = vec![Vec::new(); 3 * BINS];
                 // Candidates on a grid of about 300 000 pixels: plenty for a few
                 // thousand samples, and it keeps selection fast on big frames.
                 let step = ((w * h) as f64 / 300_000.0).sqrt().floor().max(1.0) as usize;
@@ -66,8 +80,10 @@ impl Samples {
                     .step_by(step)
                     .flat_map(|y| (0..w).step_by(step).map(move |x| y * w + x))
                 {
-                    let z = images[j].pixels[p * 3 + 1] as usize;
-                    st[(z * BINS) >> bits].push(p as u32);
+                    for c in 0..3 {
+                        let z = images[j].pixels[p * 3 + c] as usize;
+                        st[c * BINS + ((z * BINS) >> bits)].push(p as u32);
+                    }
                 }
                 st
             })
@@ -99,19 +115,28 @@ impl Samples {
                 }
             }
         }
-        let frames = images.len();
+        // One observation per sample and distinct exposure: repeated frames
+        // are averaged (the rounded mean code). Kept apart, k frames at one
+        // exposure would tie g at the codes their noise spreads over — a pull
+        // towards a flat curve — and the noise bias of the conditional mean
+        // near black (∝ σ²) falls k-fold with the average.
+        let frames = groups.len();
         let mut codes = Vec::with_capacity(chosen.len() * frames * 3);
         for &p in &chosen {
-            for im in images {
+            for g in &groups {
                 for c in 0..3 {
-                    codes.push(im.pixels[p * 3 + c] >> shift);
+                    let sum: u32 = g.iter().map(|&j| images[j].pixels[p * 3 + c] as u32).sum();
+                    let k = g.len() as u32;
+                    // Fixed point with SUB steps a bin: mean code / 2^shift.
+                    let fixed = ((sum as u64 * SUB as u64) << 1) / ((k as u64) << shift);
+                    codes.push(fixed.div_ceil(2) as u16);
                 }
             }
         }
         Samples {
             bits,
             bins,
-            log_t: effective_s.iter().map(|t| t.ln()).collect(),
+            log_t: groups.iter().map(|g| effective_s[g[0]].ln()).collect(),
             codes,
             frames,
         }
@@ -132,9 +157,16 @@ impl Samples {
         self.frames
     }
 
-    /// Bin of sample `i` in frame `j`, channel `c`.
+    /// Bin of sample `i` in frame `j`, channel `c` (the nearest, for an
+    /// average of repeated frames).
     pub fn bin(&self, i: usize, j: usize, c: usize) -> usize {
-        self.codes[(i * self.frames + j) * 3 + c] as usize
+        ((self.codes[(i * self.frames + j) * 3 + c] as usize + SUB / 2) / SUB).min(self.bins - 1)
+    }
+
+    /// Fractional bin of sample `i` in frame `j`, channel `c`: repeated
+    /// frames average to a code between bins.
+    pub fn position(&self, i: usize, j: usize, c: usize) -> f64 {
+        (self.codes[(i * self.frames + j) * 3 + c] as f64 / SUB as f64).min((self.bins - 1) as f64)
     }
 
     /// How often each bin occurs in channel `c`.

@@ -17,11 +17,11 @@ pub fn paper_capture() -> (ExposureStack, SimTruth, tempfile::TempDir) {
     (stack, truth, dir)
 }
 
-/// 4000 samples, noise-aware weights for the default sensor, default λ.
+/// 6000 samples, noise-aware weights for the default sensor, default λ.
 fn recover_default(stack: &ExposureStack) -> (Samples, Response, debevec::RecoveryReport) {
     let images = stack.load_all().unwrap();
     let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
-    let samples = Samples::select(&images, &eff, 4000);
+    let samples = Samples::select(&images, &eff, 6000);
     let w = Weighting::Noise {
         full_well_e: 11_760.0,
         read_noise_e: 4.0,
@@ -61,7 +61,7 @@ fn response_error(r: &Response, truth: &SimTruth, samples: &Samples, lo: usize, 
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: measured 3.8% worst case (codes 10-25, 8 to 100 electrons); run with --ignored"]
+#[ignore = "issue 3 target not met yet: measured 2.5% worst case (blue, codes 15-20); run with --ignored"]
 fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245() {
     let (stack, truth, _d) = paper_capture();
     let (samples, r, report) = recover_default(&stack);
@@ -145,8 +145,12 @@ fn response_accuracy_regression_guard() {
     let (stack, truth, _d) = paper_capture();
     let (samples, r, _) = recover_default(&stack);
     let (err, cov) = response_error(&r, &truth, &samples, 10, 245);
+    // Measured 2.5% (3.8% before repeated frames were averaged and the
+    // smoothness measured against ln z); above code 30, under 2%.
+    let (above, _) = response_error(&r, &truth, &samples, 30, 245);
+    assert!(above < 0.02, "response error above code 30: {above:.4}");
     assert!(
-        err < 0.06 && cov > 0.8,
+        err < 0.03 && cov > 0.8,
         "response error {err:.4} over {:.0}% of codes",
         cov * 100.0
     );
