@@ -19,7 +19,7 @@
 //! [`curvature_stencil`]): a gamma curve is a straight line in u, so the prior
 //! no longer flattens the curve near black, where ln X turns fastest in z.
 //! Measured on the simulator: worst code error 13% with the plain stencil,
-//! 2.5% with this one. An observation may sit between codes (the average of
+//! 2.4% with this one. An observation may sit between codes (the average of
 //! repeated frames, see [`super::samples`]); its row then interpolates g
 //! linearly between the two.
 //!
@@ -240,7 +240,9 @@ fn observation(s: &Samples, i: usize, j: usize, c: usize, w: &[f64]) -> Option<O
     let z0 = p.floor() as usize;
     let z1 = (z0 + 1).min(w.len() - 1);
     let t = if z1 > z0 { p - z0 as f64 } else { 0.0 };
-    let wt = (1.0 - t) * w[z0] + t * w[z1];
+    // An average of k frames has 1/k of one frame's variance.
+    let k = s.repeats[j] as f64;
+    let wt = ((1.0 - t) * w[z0] + t * w[z1]) * k;
     // Both ends must carry weight: an average touching a clipped or black
     // code is itself biased by the clip.
     (w[z0] > 0.0 && (t == 0.0 || w[z1] > 0.0) && wt > 0.0).then_some(Observation {

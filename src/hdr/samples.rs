@@ -25,8 +25,10 @@ pub struct Samples {
     pub bits: u8,
     /// Number of bins the solve uses (≤ 1024).
     pub bins: usize,
-    /// ln Δt_j (effective exposure) per frame.
+    /// ln Δt_j (effective exposure) per distinct exposure.
     pub log_t: Vec<f64>,
+    /// Frames averaged into each distinct exposure's observations.
+    pub repeats: Vec<usize>,
     /// `codes[(i * frames + j) * 3 + c]`: the bin of sample i in exposure j,
     /// in fixed point (× [`SUB`]).
     codes: Vec<u16>,
@@ -137,6 +139,7 @@ impl Samples {
             bits,
             bins,
             log_t: groups.iter().map(|g| effective_s[g[0]].ln()).collect(),
+            repeats: groups.iter().map(Vec::len).collect(),
             codes,
             frames,
         }

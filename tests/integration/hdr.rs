@@ -61,7 +61,7 @@ fn response_error(r: &Response, truth: &SimTruth, samples: &Samples, lo: usize, 
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: measured 2.5% worst case (blue, codes 15-20); run with --ignored"]
+#[ignore = "issue 3 target not met yet: measured 2.4% worst case (blue, codes 15-20); run with --ignored"]
 fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245() {
     let (stack, truth, _d) = paper_capture();
     let (samples, r, report) = recover_default(&stack);
@@ -145,7 +145,7 @@ fn response_accuracy_regression_guard() {
     let (stack, truth, _d) = paper_capture();
     let (samples, r, _) = recover_default(&stack);
     let (err, cov) = response_error(&r, &truth, &samples, 10, 245);
-    // Measured 2.5% (3.8% before repeated frames were averaged and the
+    // Measured 2.4% (3.8% before repeated frames were averaged and the
     // smoothness measured against ln z); above code 30, under 2%.
     let (above, _) = response_error(&r, &truth, &samples, 30, 245);
     assert!(above < 0.02, "response error above code 30: {above:.4}");
