@@ -76,47 +76,51 @@ pub fn merge_images(
         .zip(map.valid.par_chunks_mut(CH))
         .zip(map.flags.par_chunks_mut(CH))
         .enumerate()
-        .for_each(|(chunk, (((rgb, var), valid), flags))| {
-            let (start, n) = (chunk * CH * 3, rgb.len() * 3);
-            let mut sums = [[0f32; 4]; CH * 3];
-            let sums = &mut sums[..n];
-            for (px, table) in pixels.chunks(BLOCK).zip(lut.chunks(BLOCK)) {
-                let px: Vec<&[u16]> = px.iter().map(|p| &p[start..start + n]).collect();
-                let table: Vec<&[Entry]> = table.iter().map(|t| t.as_slice()).collect();
-                fold_block(&px, &table, sums);
-            }
-            for k in 0..rgb.len() {
-                let (mut v, mut f) = (u8::MAX, 0u8);
-                for c in 0..3 {
-                    let i = k * 3 + c;
-                    // Bounds only matter for pixels no frame measured.
-                    let mut bound = 0f32;
-                    let [swl, sw, used, _] = sums[i];
-                    let count = used as u8; // an exact small integer; `as` saturates at 255
-                    if count == 0 {
-                        for (j, px) in pixels.iter().enumerate() {
-                            let z = px[start + i] as u32;
-                            if z >= clip {
-                                bound = bound.max(lo_clip[j][c]);
-                            } else if z <= dark && bound <= 0.0 {
-                                bound = -(if bound < 0.0 {
-                                    (-bound).min(hi_dark[j][c])
-                                } else {
-                                    hi_dark[j][c]
-                                });
+        // The sums buffer is made once per worker task, not per chunk: the
+        // first block of frames overwrites it, so it is never cleared.
+        .for_each_init(
+            || vec![[0f32; 4]; CH * 3],
+            |sums, (chunk, (((rgb, var), valid), flags))| {
+                let (start, n) = (chunk * CH * 3, rgb.len() * 3);
+                let sums = &mut sums[..n];
+                for (b, (px, table)) in pixels.chunks(BLOCK).zip(lut.chunks(BLOCK)).enumerate() {
+                    let px: Vec<&[u16]> = px.iter().map(|p| &p[start..start + n]).collect();
+                    let table: Vec<&[Entry]> = table.iter().map(|t| t.as_slice()).collect();
+                    fold_block(&px, &table, sums, b == 0);
+                }
+                for k in 0..rgb.len() {
+                    let (mut v, mut f) = (u8::MAX, 0u8);
+                    for c in 0..3 {
+                        let i = k * 3 + c;
+                        // Bounds only matter for pixels no frame measured.
+                        let mut bound = 0f32;
+                        let [swl, sw, used, _] = sums[i];
+                        let count = used as u8; // an exact small integer; `as` saturates at 255
+                        if count == 0 {
+                            for (j, px) in pixels.iter().enumerate() {
+                                let z = px[start + i] as u32;
+                                if z >= clip {
+                                    bound = bound.max(lo_clip[j][c]);
+                                } else if z <= dark && bound <= 0.0 {
+                                    bound = -(if bound < 0.0 {
+                                        (-bound).min(hi_dark[j][c])
+                                    } else {
+                                        hi_dark[j][c]
+                                    });
+                                }
                             }
                         }
+                        let (val, variance, flag) = finalize(swl, sw, bound, count, hat);
+                        rgb[k][c] = val;
+                        var[k][c] = variance;
+                        f |= flag;
+                        v = v.min(count);
                     }
-                    let (val, variance, flag) = finalize(swl, sw, bound, count, hat);
-                    rgb[k][c] = val;
-                    var[k][c] = variance;
-                    f |= flag;
-                    v = v.min(count);
+                    valid[k] = v;
+                    flags[k] = f;
                 }
-                valid[k] = v;
-                flags[k] = f;
-            }
-        });
+            },
+        );
     tracing::debug!(fold = ?started.elapsed(), frames = images.len(), "in-cache merge");
     map.meta = RadianceMeta {
         units: "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)".into(),
@@ -159,16 +163,17 @@ impl Lut for [Entry] {
     }
 }
 
-/// Adds up to [`BLOCK`] frames into `sums` (one per interleaved sample),
+/// Adds up to [`BLOCK`] frames into `sums` (one per interleaved sample; the
+/// `first` block overwrites them),
 /// through a kernel specialised to the block's frame count so that the
 /// frame loop unrolls and the sums stay in registers.
-fn fold_block(px: &[&[u16]], lut: &[&[Entry]], sums: &mut [Sums]) {
+fn fold_block(px: &[&[u16]], lut: &[&[Entry]], sums: &mut [Sums], first: bool) {
     let small: Option<Vec<&[Entry; 256]>> = lut.iter().map(|t| (*t).try_into().ok()).collect();
     macro_rules! dispatch {
         ($($n:literal)*) => {
             match (px.len(), small) {
-                $(($n, Some(small)) => kernel::<$n, _>(px.try_into().unwrap(), small.try_into().unwrap(), sums),)*
-                $(($n, None) => kernel::<$n, _>(px.try_into().unwrap(), lut.try_into().unwrap(), sums),)*
+                $(($n, Some(small)) => kernel::<$n, _>(px.try_into().unwrap(), small.try_into().unwrap(), sums, first),)*
+                $(($n, None) => kernel::<$n, _>(px.try_into().unwrap(), lut.try_into().unwrap(), sums, first),)*
                 _ => unreachable!("blocks hold 1 to {BLOCK} frames"),
             }
         };
@@ -176,13 +181,13 @@ fn fold_block(px: &[&[u16]], lut: &[&[Entry]], sums: &mut [Sums]) {
     dispatch!(1 2 3 4 5 6 7 8)
 }
 
-fn kernel<const N: usize, L: Lut + ?Sized>(px: [&[u16]; N], lut: [&L; N], sums: &mut [Sums]) {
+fn kernel<const N: usize, L: Lut + ?Sized>(px: [&[u16]; N], lut: [&L; N], sums: &mut [Sums], first: bool) {
     let n = sums.len();
     let px = px.map(|p| &p[..n]);
     for (pixel, out) in sums.chunks_exact_mut(3).enumerate() {
         for (c, s) in out.iter_mut().enumerate() {
             let i = pixel * 3 + c;
-            let mut acc = *s;
+            let mut acc = if first { [0.0; 4] } else { *s };
             for j in 0..N {
                 let e = lut[j].entry(px[j][i])[c];
                 for (a, e) in acc.iter_mut().zip(e) {

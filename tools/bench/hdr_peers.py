@@ -15,6 +15,7 @@ wall clock, the median of --runs runs. A benchmark, not a test: nothing asserts.
 import argparse
 import json
 import math
+import re
 import os
 import shutil
 import subprocess
@@ -28,6 +29,7 @@ import OpenEXR
 LP_FULL = "merge (CLI: load + recover + merge + EXR)"
 LP_RESP = "response (CLI: load + recover + CSV/plot)"
 LP_HDR = "merge --response to .hdr (CLI: load + merge + RGBE)"
+LP_FOLD = "in-process merge (frames decoded; fold + output allocation)"
 
 
 def read_exr(path):
@@ -100,11 +102,31 @@ def run_lightprobe(lp, stack, out, runs):
     rows.append(("lightprobe", "merge --response (CLI: load + merge + EXR)", t_given, w))
     t_hdr, w, _ = timed([lp, "merge", "--list", stack, "--out", out / "lightprobe.hdr", "--response", csv], runs)
     rows.append(("lightprobe", LP_HDR, t_hdr, w))
+    rows.append(("lightprobe", LP_FOLD, *in_process_merge(lp, stack, out, csv, runs)))
     t_full, w, _ = timed([lp, "merge", "--list", stack, "--out", exr], runs)
     rows.append(("lightprobe", LP_FULL, t_full, w))
     rows.append(("lightprobe", "EXR write (merge --response: EXR − .hdr; RGB + variance + valid + flags)",
                  t_given - t_hdr, []))
     return rows, {"lightprobe merge": exr}
+
+
+def in_process_merge(lp, stack, out, csv, runs):
+    """Median of the merge step alone (frames decoded, tables built: the fold
+    over frames plus the output allocation), from lightprobe's debug log —
+    the step OpenCV's `MergeDebevec.process` does."""
+    env = dict(os.environ, RUST_LOG="lightprobe=debug", NO_COLOR="1")
+    folds = []
+    for _ in range(max(runs, 5)):
+        p = subprocess.run([lp, "merge", "--list", stack, "--out", out / "lightprobe.hdr", "--response", csv],
+                           capture_output=True, text=True, env=env)
+        m = re.search(r"fold=([0-9.]+)(ms|µs|s)\b.*in-cache merge|in-cache merge.*fold=([0-9.]+)(ms|µs|s)",
+                      re.sub(r"\x1b\[[0-9;]*m", "", p.stderr + p.stdout))
+        if m:
+            v, unit = (m.group(1), m.group(2)) if m.group(1) else (m.group(3), m.group(4))
+            folds.append(float(v) * {"ms": 1e-3, "µs": 1e-6, "s": 1.0}[unit])
+    if not folds:
+        raise RuntimeError("lightprobe printed no in-cache merge timing (RUST_LOG=lightprobe=debug)")
+    return float(np.median(folds)), folds
 
 
 def run_opencv(stack, out, runs):
@@ -113,8 +135,15 @@ def run_opencv(stack, out, runs):
         exr = out / f"opencv-{method}.exr"
         cmd = [sys.executable, __file__, "opencv-merge", method, stack, exr]
         n = runs if method == "debevec" else 1  # Robertson's calibration takes seconds
-        t, w, stdout = timed(cmd, n)
-        inner = json.loads(stdout.strip().splitlines()[-1])
+        inners, walls = [], []
+        for _ in range(n):  # per-step medians over the runs, like the wall time
+            t, w, stdout = timed(cmd, 1)
+            walls += w
+            inners.append(json.loads(stdout.strip().splitlines()[-1]))
+        t, w = float(np.median(walls)), walls
+        inner = dict(inners[-1])
+        for step in ("load", "calibrate", "merge", "write"):
+            inner[step] = float(np.median([i[step] for i in inners]))
         name = f"OpenCV {inner['version']} {method.capitalize()}"
         rows.append((name, f"full command (python + load + calibrate + merge + EXR), {inner['threads']} threads", t, w))
         for step in ("load", "calibrate", "merge", "write"):
@@ -214,6 +243,9 @@ def derived_notes(timings):
     lp = {b: s for (a, b), s in t.items() if a == "lightprobe"}
     notes = []
     for (tool, step), s in t.items():
+        if tool.startswith("OpenCV") and step == "in-process merge" and LP_FOLD in lp:
+            notes.append(f"{tool}: in-process merge {fmt_ms(s)} ms against lightprobe's {fmt_ms(lp[LP_FOLD])} ms: "
+                         f"merge throughput {s / lp[LP_FOLD]:.1f}× OpenCV's (median of runs).")
         if tool.startswith("OpenCV") and step == "in-process merge":
             load = t[(tool, "in-process load")]
             notes.append(f"{tool}: in-process load + merge = {fmt_ms(load + s)} ms against lightprobe "
