@@ -196,6 +196,8 @@ pub fn run_capture(
             ball_diameter_m: cfg.probe.ball_diameter_m,
             ball_circle: circle,
             source: "config".into(),
+            reflectance: None,
+            reflectance_source: None,
         },
         timing: Timing::default(),
     };

@@ -23,6 +23,7 @@ use crate::hdr::RadianceMap;
 use crate::illum::outputs::{write_all_formats, write_illumination, IllumOptions};
 use crate::manifest::Manifest;
 use crate::probe::ball::detect_ball;
+use crate::probe::reflectance::measure as measure_reflectance;
 use crate::probe::unwrap::{unwrap, Projection, UnwrapOptions};
 
 /// Lat-long width of `env.exr`.
@@ -51,21 +52,28 @@ pub fn write_probe(
         }
     };
     let [yaw, pitch, _roll] = cfg.probe.orientation_deg;
-    let (projection, world_from_cam, reflectance) = match truth {
+    let (projection, world_from_cam) = match truth {
         Some(t) => (
             Projection::Perspective {
                 camera: t.camera.clone(),
                 ball_radius_m: cfg.probe.ball_diameter_m / 2.0,
             },
             t.world_from_cam,
-            cfg.sim.ball.reflectance,
         ),
         None => (
             Projection::Orthographic,
             rig_pose(0.0, yaw.to_radians(), pitch.to_radians()),
-            [0.65; 3],
         ),
     };
+    let (reflectance, source) = if cfg.probe.measure_reflectance {
+        let r = measure_reflectance(&map.rgb, map.width, map.height, &circle, &projection, Some(&map.flags))?;
+        tracing::info!(rho = ?r.rho, median = ?r.median, pairs = r.pairs, "ball reflectance measured");
+        (r.rho, "measured")
+    } else {
+        (cfg.probe.reflectance, "config")
+    };
+    manifest.probe.reflectance = Some(reflectance);
+    manifest.probe.reflectance_source = Some(source.into());
     let mut opts = UnwrapOptions::new(ENV_WIDTH, projection, world_from_cam);
     opts.reflectance = reflectance;
     if truth.is_some() && cfg.sim.ball.camera_body_radius_m > 0.0 {

@@ -93,6 +93,12 @@ pub struct ProbePose {
     pub ball_circle: Option<[f64; 3]>,
     /// Where the pose came from (`config`, later `marker`).
     pub source: String,
+    /// Mirror reflectance the unwrap divided by, per channel.
+    #[serde(default)]
+    pub reflectance: Option<[f64; 3]>,
+    /// `config` or `measured`.
+    #[serde(default)]
+    pub reflectance_source: Option<String>,
 }
 
 /// Timing of the bracket.

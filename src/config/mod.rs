@@ -197,6 +197,11 @@ pub struct ProbeSection {
     pub ball_diameter_m: f64,
     /// Ball circle in the image (cx, cy, r pixels); the simulator supplies it if absent.
     pub ball_circle: Option<[f64; 3]>,
+    /// Mirror reflectance per channel (chrome ≈ 0.6–0.7); the map is divided by it.
+    pub reflectance: [f64; 3],
+    /// Measure the reflectance from the background seen both directly and
+    /// in the ball (needs the perspective unwrap) instead of `reflectance`.
+    pub measure_reflectance: bool,
 }
 
 impl Default for ProbeSection {
@@ -207,6 +212,8 @@ impl Default for ProbeSection {
             orientation_deg: [0.0; 3],
             ball_diameter_m: 0.1,
             ball_circle: None,
+            reflectance: [0.65; 3],
+            measure_reflectance: false,
         }
     }
 }
@@ -315,6 +322,12 @@ impl Config {
             return Err(ConfigError::invalid(
                 "profile.settle_frames",
                 "more than 60 frames is not a latency",
+            ));
+        }
+        if self.probe.reflectance.iter().any(|r| !(*r > 0.0 && *r <= 1.0)) {
+            return Err(ConfigError::invalid(
+                "probe.reflectance",
+                "each channel must be in (0, 1] (chrome ≈ 0.6–0.7)",
             ));
         }
         if !["world", "marker"].contains(&self.probe.frame.as_str()) {

@@ -5,7 +5,15 @@
 //!   fit on the rim);
 //! - [`unwrap`]: unwrapping the ball into a lat-long map (orthographic or
 //!   perspective-correct), with Jacobian-sized filtering, a reliability map
-//!   and the blind spot masked and filled.
+//!   and the blind spot masked and filled;
+//! - [`mapper`]: the ball's inverse mapping (direction → ball pixel);
+//! - [`reflectance`]: measuring the ball's reflectance from a source (or the
+//!   background) seen both directly and in the ball;
+//! - [`views`]: merging views taken from different directions (two shots
+//!   90° apart fill the blind spot and remove the camera).
 
 pub mod ball;
+pub mod mapper;
+pub mod reflectance;
 pub mod unwrap;
+pub mod views;

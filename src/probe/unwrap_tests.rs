@@ -3,6 +3,7 @@ use crate::camera::sim::scene::{rig_pose, BallParams, Scene};
 use crate::envmap::{dir_to_latlong_uv, Environment, ProceduralSky};
 use crate::illum::reference::downsample;
 use crate::probe::ball::detect_ball;
+use glam::DVec3;
 
 fn lens(size: u32, f: f64) -> CameraModel {
     CameraModel::ideal(size, size, f)

@@ -184,3 +184,19 @@ fn cancel_fails_the_capture_cleanly() {
     assert!(matches!(err, lightprobe::Error::Cancelled));
     assert!(folders(dir.path()).iter().all(|n| n.ends_with(".failed")));
 }
+
+#[test]
+fn capture_measures_the_balls_reflectance_from_the_background() {
+    let dir = tempfile::tempdir().unwrap();
+    // A wide lens (90° across): background directions far enough off the
+    // ball are reflected inside the rim band.
+    let cfg = small_config("[sim.ball]\nreflectance = [0.6, 0.65, 0.7]\n[sim]\nwidth = 640\nheight = 480\n[sim.lens]\nfx = 320.0\nfy = 320.0\n[probe]\nmeasure_reflectance = true\n");
+    let (s, _) = capture(&cfg, dir.path()).unwrap();
+    let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
+    assert_eq!(m.probe.reflectance_source.as_deref(), Some("measured"));
+    let rho = m.probe.reflectance.unwrap();
+    println!("measured reflectance from the merged capture: {rho:?} (truth [0.6, 0.65, 0.7])");
+    for (got, want) in rho.iter().zip([0.6, 0.65, 0.7]) {
+        assert!((got / want - 1.0).abs() < 0.03, "{rho:?}");
+    }
+}

@@ -13,4 +13,5 @@ mod hdr;
 mod hdr_extremes;
 mod hdr_memory;
 mod illum;
+mod probe;
 mod sim_physics;

@@ -160,25 +160,52 @@ pub struct UnwrapCmd {
     /// Lat-long width (height is half); cube/paraboloid/angular size is a quarter of it.
     #[arg(long, default_value_t = 512)]
     width: u32,
+    /// Measure the reflectance instead: a radiance map (same camera, needs
+    /// --camera) of a compact source that the ball also reflects.
+    #[arg(long)]
+    reflectance_source: Option<PathBuf>,
+    /// Angular radius (degrees) of the cap integrated around the source.
+    #[arg(long, default_value_t = 8.0)]
+    source_cap_deg: f64,
+    /// Measure the reflectance from the background around the ball, seen
+    /// directly and reflected at the rim (needs --camera and a wide lens).
+    #[arg(long)]
+    measure_reflectance: bool,
+    /// A second view of the ball (radiance EXR, same camera), taken after
+    /// walking around it: fills the blind spot and removes the camera.
+    #[arg(long)]
+    second: Option<PathBuf>,
+    /// The second view's turn about the vertical, degrees, counter-clockwise
+    /// seen from above (the simulator's rig yaw).
+    #[arg(long, default_value_t = 90.0, allow_negative_numbers = true)]
+    second_yaw_deg: f64,
+    /// Ball circle in the second view, `CX,CY,R` (default: detected).
+    #[arg(long, value_delimiter = ',')]
+    second_circle: Vec<f64>,
 }
 
-/// Runs `lightprobe unwrap`.
-pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
-    use lightprobe::geom::Rigid;
-    use lightprobe::illum::formats::{DiscMap, DiscProjection, DualParaboloid};
-    use lightprobe::probe::ball::detect_ball;
-    use lightprobe::probe::unwrap::{unwrap, Projection, UnwrapOptions};
-    let r = lightprobe::io::exr::read_radiance_exr(&cmd.ball)?;
-    let circle = match cmd.circle.as_slice() {
-        [] => detect_ball(&r.rgb, r.width, r.height, None)?,
+/// The `--circle`-style argument, or the detected ball.
+fn ball_circle(arg: &[f64], r: &lightprobe::hdr::RadianceMap) -> Result<lightprobe::camera::sim::scene::BallCircle> {
+    Ok(match arg {
+        [] => lightprobe::probe::ball::detect_ball(&r.rgb, r.width, r.height, None)?,
         [cx, cy, radius] => lightprobe::camera::sim::scene::BallCircle {
             cx: *cx,
             cy: *cy,
             radius: *radius,
             max_deviation: 0.0,
         },
-        _ => anyhow::bail!("--circle takes CX,CY,R in pixels"),
-    };
+        _ => anyhow::bail!("a circle is CX,CY,R in pixels"),
+    })
+}
+
+/// Runs `lightprobe unwrap`.
+pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
+    use lightprobe::geom::Rigid;
+    use lightprobe::illum::formats::{DiscMap, DiscProjection, DualParaboloid};
+    use lightprobe::probe::reflectance;
+    use lightprobe::probe::unwrap::{unwrap, Projection, UnwrapOptions};
+    let r = lightprobe::io::exr::read_radiance_exr(&cmd.ball)?;
+    let circle = ball_circle(&cmd.circle, &r)?;
     let projection = match &cmd.camera {
         None => Projection::Orthographic,
         Some(p) => Projection::Perspective {
@@ -193,7 +220,51 @@ pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
         Rigid::from_rvec_tvec(Default::default(), Default::default()),
     );
     opts.reflectance = [cmd.reflectance; 3];
-    let u = unwrap(&r.rgb, r.width, r.height, &circle, &opts)?;
+    if cmd.measure_reflectance || cmd.reflectance_source.is_some() {
+        let measured = match &cmd.reflectance_source {
+            Some(src) => {
+                let Projection::Perspective { camera, .. } = &opts.projection else {
+                    anyhow::bail!("--reflectance-source needs --camera (the direct view's solid angles)");
+                };
+                let direct = lightprobe::io::exr::read_radiance_exr(src)?;
+                let at_one = UnwrapOptions {
+                    reflectance: [1.0; 3],
+                    ..opts.clone()
+                };
+                let ball = unwrap(&r.rgb, r.width, r.height, &circle, &at_one)?.map;
+                reflectance::from_source(&direct.rgb, camera, Some(&direct.flags), &ball, cmd.source_cap_deg)?
+            }
+            None => reflectance::measure(&r.rgb, r.width, r.height, &circle, &opts.projection, Some(&r.flags))?,
+        };
+        println!(
+            "reflectance {:.4} {:.4} {:.4} (check {:.4} {:.4} {:.4}; {} samples)",
+            measured.rho[0],
+            measured.rho[1],
+            measured.rho[2],
+            measured.median[0],
+            measured.median[1],
+            measured.median[2],
+            measured.pairs
+        );
+        opts.reflectance = measured.rho;
+    }
+    let mut u = unwrap(&r.rgb, r.width, r.height, &circle, &opts)?;
+    if let Some(second) = &cmd.second {
+        let r2 = lightprobe::io::exr::read_radiance_exr(second)?;
+        let circle2 = ball_circle(&cmd.second_circle, &r2)?;
+        // World = the first camera's frame (y down): the second camera is
+        // turned about the up axis, −y, by the yaw.
+        let turn = glam::DMat3::from_rotation_y(-cmd.second_yaw_deg.to_radians());
+        let opts2 = UnwrapOptions {
+            world_from_cam: Rigid {
+                rotation: turn,
+                translation: Default::default(),
+            },
+            ..opts.clone()
+        };
+        let u2 = unwrap(&r2.rgb, r2.width, r2.height, &circle2, &opts2)?;
+        u = lightprobe::probe::views::merge_views(&[&u, &u2])?;
+    }
     let size = cmd.width / 4;
     let img = match cmd.format.as_str() {
         "latlong" => u.map.clone(),

@@ -1,0 +1,118 @@
+//! `lightprobe unwrap` with two views and a measured reflectance, on
+//! simulated shots written as radiance EXRs.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use lightprobe::camera::sim::scene::{rig_pose, BallParams, Scene};
+use lightprobe::envmap::{Environment, ProceduralSky};
+use lightprobe::geom::{CameraModel, Rigid};
+use lightprobe::hdr::radiance::RadianceMap;
+use lightprobe::io::exr::{write_radiance_exr, Precision};
+
+fn write(dir: &Path, name: &str, cam: &CameraModel, ball: &BallParams, env: &Environment, pose: Rigid) -> PathBuf {
+    let scene = Scene {
+        camera: cam,
+        world_from_cam: pose,
+        ball,
+        env,
+        flat: None,
+    };
+    let mut r = RadianceMap::zeros(cam.width, cam.height);
+    r.rgb = scene.render(2).radiance;
+    let p = dir.join(name);
+    write_radiance_exr(&p, &r, Precision::F32).unwrap();
+    p
+}
+
+fn run(args: &[&str]) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "{args:?}: {text}");
+    text
+}
+
+#[test]
+fn unwrap_merges_a_second_view_and_measures_the_reflectance_from_a_source() {
+    let d = tempfile::tempdir().unwrap();
+    let cam = CameraModel::ideal(400, 400, 836.0);
+    let yml = d.path().join("camera.yml");
+    std::fs::write(&yml, lightprobe::calib::output::camera_yml(&cam, 0.0, &[])).unwrap();
+    let sun = glam::DVec3::new(0.3, 0.5, 0.8).normalize();
+    let env = Environment::Procedural(ProceduralSky {
+        sun_direction: sun.to_array(),
+        ..ProceduralSky::default()
+    });
+    let ball = BallParams {
+        reflectance: [0.62; 3],
+        ..BallParams::default() // with the camera body reflected
+    };
+    let a = write(d.path(), "a.exr", &cam, &ball, &env, rig_pose(0.25, 0.0, 0.0));
+    let b = write(
+        d.path(),
+        "b.exr",
+        &cam,
+        &ball,
+        &env,
+        rig_pose(0.25, 90f64.to_radians(), 0.0),
+    );
+    let out = d.path().join("env.exr");
+    let (a, b, out, yml) = (
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        out.to_str().unwrap(),
+        yml.to_str().unwrap(),
+    );
+    let masked = |text: &str| -> usize {
+        let t = text.split("texels masked").next().unwrap();
+        let nums: Vec<usize> = t
+            .split(|c: char| !c.is_ascii_digit())
+            .filter_map(|s| s.parse().ok())
+            .collect();
+        nums[nums.len() - 2]
+    };
+    let one = run(&["unwrap", a, "--out", out, "--camera", yml, "--width", "256"]);
+    let two = run(&[
+        "unwrap", a, "--out", out, "--camera", yml, "--width", "256", "--second", b,
+    ]);
+    assert!(
+        masked(&one) > 200 && masked(&two) == 0,
+        "one view: {one}\ntwo views: {two}"
+    );
+    // The sun photographed directly (the camera turned to it, the ball out of view).
+    let z = sun;
+    let x = glam::DVec3::Y.cross(z).normalize();
+    let look = Rigid {
+        rotation: glam::DMat3::from_cols(x, z.cross(x), z),
+        translation: glam::DVec3::ZERO,
+    };
+    let away = BallParams {
+        offset_m: [10.0, 0.0],
+        ..ball.clone()
+    };
+    let direct = write(d.path(), "direct.exr", &cam, &away, &env, look);
+    let text = run(&[
+        "unwrap",
+        a,
+        "--out",
+        out,
+        "--camera",
+        yml,
+        "--reflectance-source",
+        direct.to_str().unwrap(),
+    ]);
+    let rho: f64 = text
+        .split("reflectance ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!((rho / 0.62 - 1.0).abs() < 0.02, "{text}");
+}
