@@ -198,6 +198,7 @@ pub fn run_capture(
             source: "config".into(),
             reflectance: None,
             reflectance_source: None,
+            pose_source: None,
         },
         timing: Timing::default(),
     };

@@ -14,7 +14,7 @@
 
 use std::path::Path;
 
-use crate::camera::sim::scene::{rig_pose, BallCircle};
+use crate::camera::sim::scene::BallCircle;
 use crate::camera::sim::SimTruth;
 use crate::config::Config;
 use crate::envmap::LatLongMap;
@@ -51,19 +51,17 @@ pub fn write_probe(
             c
         }
     };
-    let [yaw, pitch, _roll] = cfg.probe.orientation_deg;
-    let (projection, world_from_cam) = match truth {
-        Some(t) => (
-            Projection::Perspective {
-                camera: t.camera.clone(),
-                ball_radius_m: cfg.probe.ball_diameter_m / 2.0,
-            },
-            t.world_from_cam,
-        ),
-        None => (
-            Projection::Orthographic,
-            rig_pose(0.0, yaw.to_radians(), pitch.to_radians()),
-        ),
+    let place = crate::capture_placement::resolve(dir, manifest, cfg, truth, &circle)?;
+    manifest.probe.position_m = place.position_m;
+    manifest.probe.frame = cfg.probe.frame.clone();
+    manifest.probe.pose_source = Some(place.source.clone());
+    let world_from_cam = place.world_from_cam;
+    let projection = match place.camera {
+        Some(camera) => Projection::Perspective {
+            camera,
+            ball_radius_m: cfg.probe.ball_diameter_m / 2.0,
+        },
+        None => Projection::Orthographic,
     };
     let (reflectance, source) = if cfg.probe.measure_reflectance {
         let r = measure_reflectance(&map.rgb, map.width, map.height, &circle, &projection, Some(&map.flags))?;
@@ -96,15 +94,13 @@ pub fn write_probe(
     let r = write_illumination(dir, &u.map, &IllumOptions::default())?;
     if !r.choice.within_budget {
         manifest.warnings.push(format!(
-            "irradiance budget not met: SH order {} with {} lights gives {:.2}% nrmse",
-            r.choice.sh.order,
-            r.choice.lights.len(),
+            "irradiance budget not met: {} gives {:.2}% nrmse",
+            r.choice.describe(),
             r.choice.nrmse * 100.0
         ));
     }
     tracing::info!(
-        order = r.choice.sh.order,
-        lights = r.choice.lights.len(),
+        model = %r.choice.describe(),
         nrmse = r.choice.nrmse,
         "illumination written"
     );

@@ -40,6 +40,7 @@ pub mod bracket;
 pub mod calib;
 pub mod camera;
 pub mod capture;
+pub mod capture_placement;
 pub mod capture_probe;
 pub mod capture_rig;
 pub mod config;

@@ -99,6 +99,10 @@ pub struct ProbePose {
     /// `config` or `measured`.
     #[serde(default)]
     pub reflectance_source: Option<String>,
+    /// Where the position and orientation came from: `sim`, `config` or
+    /// `marker <id>`.
+    #[serde(default)]
+    pub pose_source: Option<String>,
 }
 
 /// Timing of the bracket.

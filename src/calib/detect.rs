@@ -17,7 +17,7 @@ use std::time::Instant;
 use glam::DVec2;
 use opencv::core::{Mat, Point2f, Ptr, Size, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
-use opencv::{aruco, calib3d, imgcodecs, imgproc};
+use opencv::{aruco, calib3d, imgproc};
 
 use super::board::Board;
 use super::cv::{cv_err, from_points2f, gray_from_mat};
@@ -68,17 +68,30 @@ pub struct Detection {
 }
 
 /// Loads an image as 8-bit grey, with a clear error for unreadable files.
+///
+/// Decoded by the `image` crate, not `cv::imdecode`: Debian's
+/// libopencv-imgcodecs pulls in GDAL, Poppler, HDF5 and a hundred more
+/// libraries, whose loading and static initialisation cost every
+/// `lightprobe` command ~70 ms. Colour is reduced to grey exactly as
+/// `IMREAD_GRAYSCALE` does (BT.601 in 14-bit fixed point, rounded).
 pub fn load_gray(path: &Path) -> Result<Gray8, Error> {
     let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read image", path, e))?;
-    let buf = Vector::<u8>::from_slice(&bytes);
-    let m = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE).map_err(cv_err("imdecode"))?;
-    if m.empty() {
-        return Err(Error::bad_input(
+    let img = image::load_from_memory(&bytes).map_err(|e| {
+        Error::bad_input(
             path,
-            "not a decodable image (corrupt or unsupported format); re-export it as PNG or JPEG",
-        ));
-    }
-    gray_from_mat(&m)
+            format!("not a decodable image ({e}); re-export it as PNG or JPEG"),
+        )
+    })?;
+    let (width, height) = (img.width(), img.height());
+    let pixels = match img {
+        image::DynamicImage::ImageLuma8(g) => g.into_raw(),
+        other => other
+            .to_rgb8()
+            .pixels()
+            .map(|p| ((p[0] as u32 * 4899 + p[1] as u32 * 9617 + p[2] as u32 * 1868 + 8192) >> 14) as u8)
+            .collect(),
+    };
+    Ok(Gray8 { width, height, pixels })
 }
 
 /// Median distance between neighbouring corners along rows: the square size in pixels.

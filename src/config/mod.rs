@@ -202,6 +202,33 @@ pub struct ProbeSection {
     /// Measure the reflectance from the background seen both directly and
     /// in the ball (needs the perspective unwrap) instead of `reflectance`.
     pub measure_reflectance: bool,
+    /// The probe camera's calibration (camera.yml from `lightprobe
+    /// calibrate`): perspective-correct unwrap, the ball's position, markers.
+    pub camera: Option<PathBuf>,
+    /// The marker that defines the frame when `frame = "marker"`.
+    pub marker: MarkerSection,
+}
+
+/// An ArUco marker.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MarkerSection {
+    /// Dictionary, e.g. `DICT_4X4_50`.
+    pub dictionary: String,
+    /// Marker id.
+    pub id: i32,
+    /// Printed side of the black square, metres.
+    pub side_m: f64,
+}
+
+impl Default for MarkerSection {
+    fn default() -> Self {
+        MarkerSection {
+            dictionary: "DICT_4X4_50".into(),
+            id: 0,
+            side_m: 0.1,
+        }
+    }
 }
 
 impl Default for ProbeSection {
@@ -214,6 +241,8 @@ impl Default for ProbeSection {
             ball_circle: None,
             reflectance: [0.65; 3],
             measure_reflectance: false,
+            camera: None,
+            marker: MarkerSection::default(),
         }
     }
 }
@@ -329,6 +358,9 @@ impl Config {
                 "probe.reflectance",
                 "each channel must be in (0, 1] (chrome ≈ 0.6–0.7)",
             ));
+        }
+        if !(self.probe.marker.side_m > 0.0 && self.probe.marker.side_m < 10.0) {
+            return Err(ConfigError::invalid("probe.marker.side_m", "must be in (0, 10) metres"));
         }
         if !["world", "marker"].contains(&self.probe.frame.as_str()) {
             return Err(ConfigError::invalid(

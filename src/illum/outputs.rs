@@ -111,6 +111,7 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
             Choice {
                 sh,
                 lights: ex.lights,
+                direct: None,
                 nrmse: e,
                 within_budget: e <= o.budget,
                 tried: vec![],
@@ -120,14 +121,27 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     let json = |v: serde_json::Value| serde_json::to_string_pretty(&v).unwrap_or_default();
     crate::io::atomic::write_atomic(
         &dir.join("sh.json"),
-        json(choice.sh.to_json(!choice.lights.is_empty())).as_bytes(),
+        json({
+            let mut v = choice.sh.to_json(!choice.lights.is_empty());
+            // Which model the scene uses: these SH (with lights.json), or the
+            // directly filtered diffuse maps (the SH are then the best tried).
+            v["model"] = serde_json::json!(if choice.direct.is_some() { "direct" } else { "sh" });
+            v["model_description"] = serde_json::json!(choice.describe());
+            v["estimated_nrmse"] = serde_json::json!(choice.nrmse);
+            v
+        })
+        .as_bytes(),
     )?;
     crate::io::atomic::write_atomic(
         &dir.join("lights.json"),
         json(serde_json::json!({ "lights": choice.lights })).as_bytes(),
     )?;
-    let mut diffuse = diffuse_from(&choice.sh, &choice.lights, o.size, o.size / 2);
-    let min_e = min_irradiance(&choice.sh, &choice.lights, 64, 32);
+    let mut diffuse = choice.diffuse(o.size, o.size / 2);
+    let min_e = match &choice.direct {
+        // A cosine-weighted sum of non-negative radiance.
+        Some(d) => d.data.iter().flatten().fold(f64::INFINITY, |m, v| m.min(*v as f64)) * std::f64::consts::PI,
+        None => min_irradiance(&choice.sh, &choice.lights, 64, 32),
+    };
     let clamped = clamp_negative(&mut diffuse);
     write_all_formats(
         dir,

@@ -9,33 +9,72 @@ use rayon::prelude::*;
 
 use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
 
-/// Directions and solid angles of every texel (row-major).
-fn texels(map: &LatLongMap) -> Vec<(DVec3, f64)> {
-    (0..map.height)
-        .flat_map(|j| {
-            let dw = map.texel_solid_angle(j);
-            (0..map.width).map(move |i| {
-                let (u, v) = texel_center_uv(i, j, map.width, map.height);
-                (latlong_uv_to_dir(u, v), dw)
-            })
-        })
-        .collect()
+/// Every texel as structure-of-arrays: centre direction (x, y, z) and
+/// L_c·Δω per channel (row-major), so that the sum over texels vectorises.
+struct Texels {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    l: [Vec<f64>; 3],
+}
+
+fn texels(map: &LatLongMap) -> Texels {
+    let n = map.data.len();
+    let mut t = Texels {
+        x: Vec::with_capacity(n),
+        y: Vec::with_capacity(n),
+        z: Vec::with_capacity(n),
+        l: Default::default(),
+    };
+    for j in 0..map.height {
+        let dw = map.texel_solid_angle(j);
+        for i in 0..map.width {
+            let (u, v) = texel_center_uv(i, j, map.width, map.height);
+            let d = latlong_uv_to_dir(u, v);
+            t.x.push(d.x);
+            t.y.push(d.y);
+            t.z.push(d.z);
+            let px = map.data[(j * map.width + i) as usize];
+            for c in 0..3 {
+                t.l[c].push(px[c] as f64 * dw);
+            }
+        }
+    }
+    t
 }
 
 /// Irradiance at normal `n`, exactly over the texels.
 pub fn irradiance(map: &LatLongMap, n: DVec3) -> [f64; 3] {
-    irradiance_with(&texels(map), map, n)
+    irradiance_with(&texels(map), n)
 }
 
-fn irradiance_with(t: &[(DVec3, f64)], map: &LatLongMap, n: DVec3) -> [f64; 3] {
-    let mut e = [0.0f64; 3];
-    for ((d, dw), px) in t.iter().zip(&map.data) {
-        let c = n.dot(*d);
-        if c > 0.0 {
-            let k = c * dw;
+/// Σ max(0, n·ω) L Δω, in four interleaved partial sums (a fixed order, so
+/// results are deterministic, and one the compiler can vectorise).
+fn irradiance_with(t: &Texels, n: DVec3) -> [f64; 3] {
+    const W: usize = 4;
+    let mut acc = [[0.0f64; W]; 3];
+    let lanes = |v: &[f64]| -> [f64; W] { v.try_into().expect("chunks_exact(W)") };
+    let rows =
+        t.x.chunks_exact(W)
+            .zip(t.y.chunks_exact(W))
+            .zip(t.z.chunks_exact(W))
+            .zip(t.l[0].chunks_exact(W))
+            .zip(t.l[1].chunks_exact(W))
+            .zip(t.l[2].chunks_exact(W));
+    for (((((x, y), z), l0), l1), l2) in rows {
+        let (x, y, z, l) = (lanes(x), lanes(y), lanes(z), [lanes(l0), lanes(l1), lanes(l2)]);
+        for q in 0..W {
+            let c = (n.x * x[q] + n.y * y[q] + n.z * z[q]).max(0.0);
             for ch in 0..3 {
-                e[ch] += px[ch] as f64 * k;
+                acc[ch][q] += c * l[ch][q];
             }
+        }
+    }
+    let mut e = acc.map(|a| a.iter().sum::<f64>());
+    for k in t.x.len() / W * W..t.x.len() {
+        let c = (n.x * t.x[k] + n.y * t.y[k] + n.z * t.z[k]).max(0.0);
+        for (ch, v) in e.iter_mut().enumerate() {
+            *v += c * t.l[ch][k];
         }
     }
     e
@@ -84,7 +123,7 @@ pub fn diffuse_map(map: &LatLongMap, width: u32, height: u32) -> LatLongMap {
         .into_par_iter()
         .map(|k| {
             let (u, v) = texel_center_uv(k % width, k / width, width, height);
-            let e = irradiance_with(&t, map, latlong_uv_to_dir(u, v));
+            let e = irradiance_with(&t, latlong_uv_to_dir(u, v));
             let pi = std::f64::consts::PI;
             [(e[0] / pi) as f32, (e[1] / pi) as f32, (e[2] / pi) as f32]
         })

@@ -79,6 +79,14 @@ impl Mapper<'_> {
         }
     }
 
+    /// The ball's centre in the camera frame (perspective only).
+    pub(crate) fn ball_centre(&self) -> Option<DVec3> {
+        match &self.geom {
+            Geometry::Ortho { .. } => None,
+            Geometry::Persp { ball_centre, .. } => Some(*ball_centre),
+        }
+    }
+
     /// The image position whose ball pixel reflects camera-frame direction
     /// `r` (unit), or `None` if no usable pixel does.
     pub(crate) fn image_pos(&self, r: DVec3) -> Option<DVec2> {

@@ -7,6 +7,8 @@
 //!   perspective-correct), with Jacobian-sized filtering, a reliability map
 //!   and the blind spot masked and filled;
 //! - [`mapper`]: the ball's inverse mapping (direction → ball pixel);
+//! - [`placement`]: the ball's centre from its circle, and the probe in a
+//!   marker's frame;
 //! - [`reflectance`]: measuring the ball's reflectance from a source (or the
 //!   background) seen both directly and in the ball;
 //! - [`views`]: merging views taken from different directions (two shots
@@ -14,6 +16,7 @@
 
 pub mod ball;
 pub mod mapper;
+pub mod placement;
 pub mod reflectance;
 pub mod unwrap;
 pub mod views;

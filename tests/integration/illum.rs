@@ -225,3 +225,35 @@ fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
         }
     }
 }
+
+#[test]
+fn direct_filtering_is_chosen_where_sh_alone_cannot_meet_the_budget() {
+    use lightprobe::illum::budget::choose;
+    let map = read_latlong(&shared_data("envmaps/sunrise.exr")).unwrap();
+    // No lights allowed, and a tight budget: SH alone rings around the sun
+    // up to order 16.
+    let c = choose(&map, 0.004, 0, 50.0);
+    for t in &c.tried {
+        println!(
+            "sunrise, no lights: {} ({} values): {:.3}%",
+            t.what,
+            t.values,
+            t.nrmse * 100.0
+        );
+    }
+    assert!(c.direct.is_some() && c.within_budget, "{}: {:?}", c.describe(), c.tried);
+    assert!(c
+        .tried
+        .iter()
+        .filter(|t| t.what.starts_with("SH"))
+        .all(|t| t.nrmse > 0.004));
+    // The estimate, checked against brute force on a finer grid of normals.
+    let fine = reference::diffuse_map(&reference::downsample(&map, 2), 128, 64);
+    let e = reference::nrmse(&c.diffuse(128, 64), &fine);
+    println!(
+        "direct: estimated {:.3}%, against 128×64 brute force {:.3}%",
+        c.nrmse * 100.0,
+        e * 100.0
+    );
+    assert!(e <= 0.006 && e <= 2.0 * c.nrmse + 0.001, "estimate {} vs {e}", c.nrmse);
+}

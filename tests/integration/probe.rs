@@ -116,3 +116,33 @@ fn unwrap_merges_a_second_view_and_measures_the_reflectance_from_a_source() {
         .unwrap_or_else(|| panic!("{text}"));
     assert!((rho / 0.62 - 1.0).abs() < 0.02, "{text}");
 }
+
+#[test]
+fn capture_records_the_probe_position_and_refuses_a_marker_frame_without_a_marker() {
+    use lightprobe::manifest::Manifest;
+    // World frame on the simulator: the ball's centre from its circle.
+    let d = tempfile::tempdir().unwrap();
+    let cfg = crate::common::small_config("");
+    let (s, truth) = crate::common::capture(&cfg, d.path()).unwrap();
+    let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
+    assert_eq!(m.probe.pose_source.as_deref(), Some("sim"));
+    let p = glam::DVec3::from_array(m.probe.position_m);
+    // The simulator's ball sits at the world origin.
+    assert!(
+        p.length() < 0.002,
+        "ball centre {p} m, truth at the origin (camera {:?})",
+        truth.world_from_cam
+    );
+    // A marker frame with no marker in view: a clear error, no complete capture.
+    let d = tempfile::tempdir().unwrap();
+    let cfg = crate::common::small_config("[probe]\nframe = \"marker\"\n[probe.marker]\nid = 3\n");
+    let e = match crate::common::capture(&cfg, d.path()) {
+        Ok(_) => panic!("a marker frame with no marker in view must fail"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("marker 3") && e.contains("not in view"), "{e}");
+    for entry in std::fs::read_dir(d.path()).unwrap() {
+        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(!name.starts_with("capture-") || name.ends_with(".failed"), "{name}");
+    }
+}

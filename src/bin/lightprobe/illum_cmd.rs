@@ -77,10 +77,8 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
     let r = write_illumination(&cmd.out, &map, &o)?;
     let choice = &r.choice;
     println!(
-        "SH order {} with {} light(s) subtracted: irradiance nrmse {:.2}% against brute force (budget {:.2}%{}); \
-         lowest irradiance {:.4e}{}",
-        choice.sh.order,
-        choice.lights.len(),
+        "{}: irradiance nrmse {:.2}% against brute force (budget {:.2}%{}); lowest irradiance {:.4e}{}",
+        choice.describe(),
         choice.nrmse * 100.0,
         cmd.budget * 100.0,
         if choice.within_budget {
@@ -95,8 +93,8 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
             String::new()
         }
     );
-    for (n, order, e) in &choice.tried {
-        println!("  tried: {n} light(s), order {order}: {:.3}%", e * 100.0);
+    for t in &choice.tried {
+        println!("  tried: {} ({} values): {:.3}%", t.what, t.values, t.nrmse * 100.0);
     }
     println!("wrote {}", cmd.out.display());
     Ok(())
