@@ -102,7 +102,7 @@ mod tests {
         let lum = crate::envmap::luminance;
         let mut e: Vec<f64> = (0..map.data.len())
             .filter(|&k| keep(k))
-            .map(|k| (lum(map.data[k]) as f64 / lum(truth.data[k]) as f64 - 1.0).abs())
+            .map(|k| (lum(map.data[k]) / lum(truth.data[k]) - 1.0).abs())
             .collect();
         e.sort_by(f64::total_cmp);
         (e.get(e.len() / 2).copied().unwrap_or(f64::NAN), e.len())
