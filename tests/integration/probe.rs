@@ -146,3 +146,39 @@ fn capture_records_the_probe_position_and_refuses_a_marker_frame_without_a_marke
         assert!(!name.starts_with("capture-") || name.ends_with(".failed"), "{name}");
     }
 }
+
+#[test]
+fn a_detected_marker_places_the_probe_within_2_mm_and_a_third_of_a_degree() {
+    use lightprobe::calib::render::{render_view, RayMap, RenderSettings};
+    use lightprobe::geom::rotation_angle_between;
+    use lightprobe::probe::placement::in_marker_frame;
+    use lightprobe::track::{marker_texture, MarkerTracker};
+    // The probe camera sees the marker 0.6 m away, tilted, beside the ball
+    // (whose centre is 25 cm in front of the camera).
+    let cam = CameraModel::ideal(1280, 960, 1000.0);
+    let side = 0.12;
+    let tex = marker_texture("DICT_4X4_50", 5, side, 240).unwrap();
+    let truth = Rigid {
+        rotation: glam::DMat3::from_rotation_x(140f64.to_radians()) * glam::DMat3::from_rotation_y(0.3),
+        translation: glam::DVec3::new(-0.1, 0.08, 0.6),
+    };
+    let img = render_view(&RayMap::new(&cam, 3), &tex, &truth, &RenderSettings::default(), 3, 0);
+    let found = MarkerTracker::new(cam.clone(), "DICT_4X4_50", side)
+        .unwrap()
+        .detect(&img)
+        .unwrap();
+    let pose = found
+        .iter()
+        .find(|m| m.id == 5)
+        .expect("marker 5 detected")
+        .cam_from_marker;
+    let centre = glam::DVec3::new(0.0, 0.0, 0.25);
+    let (got, want) = (in_marker_frame(&pose, centre), in_marker_frame(&truth, centre));
+    let dp = (got.position_m - want.position_m).length();
+    let da = rotation_angle_between(&got.world_from_cam.rotation, &want.world_from_cam.rotation).to_degrees();
+    println!(
+        "probe placed by a detected marker: position error {:.2} mm, rotation {da:.3}°",
+        dp * 1e3
+    );
+    assert!(dp < 0.002 && da < 0.33, "{dp} m, {da}°");
+}
