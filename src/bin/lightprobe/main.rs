@@ -205,7 +205,32 @@ fn latency(config: Option<PathBuf>, trials: u32, write_profile: Option<PathBuf>)
     Ok(())
 }
 
+/// OpenBLAS, linked through OpenCV's core, starts one busy-waiting worker
+/// per core when it loads, before `main`. On the 2-core machines this runs on
+/// they took ~40% of the CPU from lightprobe's own thread pool for the first
+/// ~0.1 s of every command (measured: `prefilter` 0.14–0.15 s, 0.10–0.11 s
+/// with one BLAS thread). lightprobe never needs parallel BLAS, so unless the
+/// user chose a count, it re-executes itself once with
+/// `OPENBLAS_NUM_THREADS=1`, which the library reads as it loads. If the
+/// re-exec fails, it carries on as it is.
+#[cfg(feature = "opencv")]
+fn single_threaded_blas() {
+    use std::os::unix::process::CommandExt;
+    if std::env::var_os("OPENBLAS_NUM_THREADS").is_some() {
+        return;
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        let err = std::process::Command::new(exe)
+            .args(std::env::args_os().skip(1))
+            .env("OPENBLAS_NUM_THREADS", "1")
+            .exec();
+        tracing::debug!("could not re-execute with OPENBLAS_NUM_THREADS=1: {err}");
+    }
+}
+
 fn main() -> ExitCode {
+    #[cfg(feature = "opencv")]
+    single_threaded_blas();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
