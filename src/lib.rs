@@ -54,6 +54,7 @@ pub mod linalg;
 pub mod manifest;
 pub mod plot;
 pub mod probe;
+pub mod render;
 pub mod rng;
 pub mod shutter;
 #[cfg(feature = "opencv")]

@@ -13,5 +13,6 @@ mod hdr;
 mod hdr_extremes;
 mod hdr_memory;
 mod illum;
+mod mesh;
 mod probe;
 mod sim_physics;
