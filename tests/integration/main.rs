@@ -15,4 +15,6 @@ mod hdr_memory;
 mod illum;
 mod mesh;
 mod probe;
+#[cfg(feature = "gpu")]
+mod render;
 mod sim_physics;

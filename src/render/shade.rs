@@ -1,0 +1,380 @@
+//! The first of the paper's passes on wgpu: environment illumination,
+//! diffuse, through the irradiance map (`diffuse.exr`, E(n)/π by normal —
+//! whichever model the budget chose: SH, lights, or direct filtering),
+//! composited over the camera frame in linear radiance, f32 throughout so a
+//! sun cannot overflow. The shader is `shade.wgsl`.
+//!
+//! Projection: the calibrated pinhole (fx, fy, cx, cy; OpenCV's pixel
+//! centres) in the vertex shader, so the silhouette lands where
+//! `CameraModel::project` puts it; lens distortion is not applied to the
+//! render yet (undistort the frame, or use a distortion-free model).
+
+use glam::{DMat3, Mat4};
+use wgpu::util::DeviceExt;
+
+use super::gpu::Gpu;
+use super::mesh::Mesh;
+use crate::envmap::LatLongMap;
+use crate::error::Error;
+use crate::geom::{CameraModel, Rigid};
+
+/// One object to draw.
+pub struct Object<'a> {
+    /// Its mesh (object frame).
+    pub mesh: &'a Mesh,
+    /// Object → camera.
+    pub cam_from_object: Rigid,
+    /// Object → probe (world) frame, rotation only: the diffuse map is
+    /// indexed by world-frame normals.
+    pub world_from_object: DMat3,
+    /// Diffuse albedo.
+    pub albedo: [f32; 3],
+}
+
+/// Depth range, metres.
+const NEAR: f32 = 0.01;
+const FAR: f32 = 100.0;
+
+/// Renders `objects` over `background` (linear radiance, `camera`'s size) lit
+/// by `diffuse`; returns RGBA per pixel, row-major: radiance, and alpha 1
+/// where an object covers the pixel centre.
+pub fn render_diffuse(
+    gpu: &Gpu,
+    camera: &CameraModel,
+    background: &[[f32; 3]],
+    objects: &[Object],
+    diffuse: &LatLongMap,
+) -> Result<Vec<[f32; 4]>, Error> {
+    let (w, h) = (camera.width, camera.height);
+    if background.len() != (w * h) as usize {
+        return Err(Error::bad_input(
+            "<render>",
+            format!("the background has {} pixels, the camera {w}×{h}", background.len()),
+        ));
+    }
+    if w == 0 || h == 0 || w > 8192 || h > 8192 {
+        return Err(Error::bad_input(
+            "<render>",
+            format!("{w}×{h} is not a renderable size"),
+        ));
+    }
+    let d = &gpu.device;
+    let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("shade"),
+        source: wgpu::ShaderSource::Wgsl(include_str!("shade.wgsl").into()),
+    });
+    let rgba = |data: &[[f32; 3]]| -> Vec<u8> {
+        data.iter()
+            .flat_map(|p| [p[0], p[1], p[2], 1.0])
+            .flat_map(f32::to_le_bytes)
+            .collect()
+    };
+    let texture = |label: &str, tw: u32, th: u32, data: &[[f32; 3]]| {
+        let t = d.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d {
+                width: tw,
+                height: th,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        gpu.queue.write_texture(
+            t.as_image_copy(),
+            &rgba(data),
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(tw * 16),
+                rows_per_image: Some(th),
+            },
+            t.size(),
+        );
+        t.create_view(&Default::default())
+    };
+    let diffuse_view = texture("diffuse", diffuse.width, diffuse.height, &diffuse.data);
+    let bg_view = texture("background", w, h, background);
+    let target = d.create_texture(&wgpu::TextureDescriptor {
+        label: Some("radiance"),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    });
+    let depth = d.create_texture(&wgpu::TextureDescriptor {
+        label: Some("depth"),
+        size: target.size(),
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Depth32Float,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+        view_formats: &[],
+    });
+    let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("shade"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            },
+            tex_entry(1),
+            tex_entry(2),
+        ],
+    });
+    let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("shade"),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
+    let pipeline = |vs: &str, fs: &str, buffers: &[Option<wgpu::VertexBufferLayout>], depth_test: bool| {
+        d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(vs),
+            layout: Some(&pl),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some(vs),
+                compilation_options: Default::default(),
+                buffers,
+            },
+            primitive: wgpu::PrimitiveState {
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(depth_test),
+                depth_compare: Some(if depth_test {
+                    wgpu::CompareFunction::Less
+                } else {
+                    wgpu::CompareFunction::Always
+                }),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some(fs),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::TextureFormat::Rgba32Float.into())],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    };
+    let vertex_layout = wgpu::VertexBufferLayout {
+        array_stride: 24,
+        step_mode: wgpu::VertexStepMode::Vertex,
+        attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
+    };
+    let bg_pipe = pipeline("vs_bg", "fs_bg", &[], false);
+    let mesh_pipe = pipeline("vs_mesh", "fs_mesh", &[Some(vertex_layout)], true);
+    let bind = |uniform: &wgpu::Buffer| {
+        d.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: uniform.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&diffuse_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::TextureView(&bg_view),
+                },
+            ],
+        })
+    };
+    let uniform_for = |o: Option<&Object>| {
+        let mut u: Vec<f32> = Vec::with_capacity(48);
+        let (cam, world) = match o {
+            Some(o) => (rigid_mat4(&o.cam_from_object), rot_mat4(&o.world_from_object)),
+            None => (Mat4::IDENTITY, Mat4::IDENTITY),
+        };
+        u.extend(cam.to_cols_array());
+        u.extend(world.to_cols_array());
+        u.extend([camera.fx as f32, camera.fy as f32, camera.cx as f32, camera.cy as f32]);
+        u.extend([w as f32, h as f32, NEAR, FAR]);
+        let a = o.map_or([1.0; 3], |o| o.albedo);
+        u.extend([a[0], a[1], a[2], 1.0]);
+        d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("uniforms"),
+            contents: &u.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+            usage: wgpu::BufferUsages::UNIFORM,
+        })
+    };
+    let bg_bind = bind(&uniform_for(None));
+    let drawn: Vec<(wgpu::BindGroup, wgpu::Buffer, wgpu::Buffer, u32)> = objects
+        .iter()
+        .map(|o| {
+            let verts: Vec<u8> = o
+                .mesh
+                .positions
+                .iter()
+                .zip(&o.mesh.normals)
+                .flat_map(|(p, n)| [p[0], p[1], p[2], n[0], n[1], n[2]])
+                .flat_map(f32::to_le_bytes)
+                .collect();
+            let vb = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vertices"),
+                contents: &verts,
+                usage: wgpu::BufferUsages::VERTEX,
+            });
+            let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("indices"),
+                contents: &o.mesh.indices.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(),
+                usage: wgpu::BufferUsages::INDEX,
+            });
+            (bind(&uniform_for(Some(o))), vb, ib, o.mesh.indices.len() as u32)
+        })
+        .collect();
+    let view = target.create_view(&Default::default());
+    let depth_view = depth.create_view(&Default::default());
+    let mut enc = d.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("environment illumination"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &depth_view,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Store,
+                }),
+                stencil_ops: None,
+            }),
+            ..Default::default()
+        });
+        pass.set_pipeline(&bg_pipe);
+        pass.set_bind_group(0, &bg_bind, &[]);
+        pass.draw(0..3, 0..1);
+        pass.set_pipeline(&mesh_pipe);
+        for (bg, vb, ib, n) in &drawn {
+            pass.set_bind_group(0, bg, &[]);
+            pass.set_vertex_buffer(0, vb.slice(..));
+            pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..*n, 0, 0..1);
+        }
+    }
+    read_back(gpu, enc, &target)
+}
+
+fn tex_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: false },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    }
+}
+
+fn rigid_mat4(r: &Rigid) -> Mat4 {
+    let m = r.rotation;
+    let t = r.translation;
+    Mat4::from_cols_array(&[
+        m.x_axis.x as f32,
+        m.x_axis.y as f32,
+        m.x_axis.z as f32,
+        0.0,
+        m.y_axis.x as f32,
+        m.y_axis.y as f32,
+        m.y_axis.z as f32,
+        0.0,
+        m.z_axis.x as f32,
+        m.z_axis.y as f32,
+        m.z_axis.z as f32,
+        0.0,
+        t.x as f32,
+        t.y as f32,
+        t.z as f32,
+        1.0,
+    ])
+}
+
+fn rot_mat4(m: &DMat3) -> Mat4 {
+    rigid_mat4(&Rigid {
+        rotation: *m,
+        translation: Default::default(),
+    })
+}
+
+/// Copies an Rgba32Float texture back to the CPU.
+fn read_back(gpu: &Gpu, mut enc: wgpu::CommandEncoder, target: &wgpu::Texture) -> Result<Vec<[f32; 4]>, Error> {
+    let (w, h) = (target.width(), target.height());
+    let row = (w * 16).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+    let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size: (row * h) as u64,
+        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        mapped_at_creation: false,
+    });
+    enc.copy_texture_to_buffer(
+        target.as_image_copy(),
+        wgpu::TexelCopyBufferInfo {
+            buffer: &buf,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(row),
+                rows_per_image: Some(h),
+            },
+        },
+        target.size(),
+    );
+    gpu.queue.submit([enc.finish()]);
+    let slice = buf.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| Error::bad_input("<gpu>", format!("the GPU did not finish: {e}")))?;
+    rx.recv()
+        .map_err(|_| Error::bad_input("<gpu>", "the read-back was dropped"))?
+        .map_err(|e| Error::bad_input("<gpu>", format!("cannot read the frame back: {e}")))?;
+    let bytes = slice
+        .get_mapped_range()
+        .map_err(|e| Error::bad_input("<gpu>", format!("cannot map the frame: {e}")))?;
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h as usize {
+        let r = &bytes[y * row as usize..][..w as usize * 16];
+        out.extend(r.chunks_exact(16).map(|p| {
+            std::array::from_fn(|c| f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]]))
+        }));
+    }
+    Ok(out)
+}

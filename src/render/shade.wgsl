@@ -1,0 +1,83 @@
+// The environment-illumination pass, diffuse: a mesh posed in the camera
+// frame, projected through the calibrated pinhole intrinsics (OpenCV pixel
+// centres), shaded as albedo × E(n)/π read from the diffuse lat-long map by
+// the world-frame normal; over the linear camera frame as background.
+// Output: linear radiance, alpha = 1 where the object covers the pixel.
+
+struct U {
+    cam_from_obj: mat4x4<f32>,
+    world_from_obj: mat4x4<f32>,
+    // fx, fy, cx, cy (pixels)
+    intr: vec4<f32>,
+    // width, height, near, far
+    size: vec4<f32>,
+    albedo: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> u: U;
+@group(0) @binding(1) var diffuse: texture_2d<f32>;
+@group(0) @binding(2) var background: texture_2d<f32>;
+
+struct VOut {
+    @builtin(position) pos: vec4<f32>,
+    @location(0) n: vec3<f32>,
+};
+
+@vertex
+fn vs_mesh(@location(0) p: vec3<f32>, @location(1) n: vec3<f32>) -> VOut {
+    let c = u.cam_from_obj * vec4<f32>(p, 1.0);
+    let z = c.z;
+    // Pixel u = fx·x/z + cx has its centre at framebuffer x = u + 0.5, so
+    // x_ndc = 2(u + 0.5)/W − 1; multiplied through by w = z.
+    let px = u.intr.x * c.x + (u.intr.z + 0.5) * z;
+    let py = u.intr.y * c.y + (u.intr.w + 0.5) * z;
+    let x = 2.0 * px / u.size.x - z;
+    let y = z - 2.0 * py / u.size.y;
+    let near = u.size.z;
+    let far = u.size.w;
+    var o: VOut;
+    o.pos = vec4<f32>(x, y, (z - near) * far / (far - near), z);
+    o.n = (u.world_from_obj * vec4<f32>(n, 0.0)).xyz;
+    return o;
+}
+
+// Bilinear read of the lat-long map (DESIGN.md: u = atan2(x, −z)/2π + ½,
+// v = acos(y)/π), u wrapping, v clamped — as `LatLongMap::sample`.
+fn latlong(d: vec3<f32>) -> vec3<f32> {
+    let dims = vec2<f32>(textureDimensions(diffuse));
+    let uu = atan2(d.x, -d.z) / 6.2831853 + 0.5;
+    let vv = acos(clamp(d.y, -1.0, 1.0)) / 3.1415927;
+    let x = uu * dims.x - 0.5;
+    let y = clamp(vv * dims.y - 0.5, 0.0, dims.y - 1.0);
+    let x0 = floor(x);
+    let y0 = floor(y);
+    let fx = x - x0;
+    let fy = y - y0;
+    let w = i32(dims.x);
+    let h = i32(dims.y);
+    let xa = ((i32(x0) % w) + w) % w;
+    let xb = (xa + 1) % w;
+    let ya = i32(y0);
+    let yb = min(ya + 1, h - 1);
+    let a = textureLoad(diffuse, vec2<i32>(xa, ya), 0).rgb;
+    let b = textureLoad(diffuse, vec2<i32>(xb, ya), 0).rgb;
+    let c = textureLoad(diffuse, vec2<i32>(xa, yb), 0).rgb;
+    let e = textureLoad(diffuse, vec2<i32>(xb, yb), 0).rgb;
+    return mix(mix(a, b, fx), mix(c, e, fx), fy);
+}
+
+@fragment
+fn fs_mesh(v: VOut) -> @location(0) vec4<f32> {
+    return vec4<f32>(u.albedo.rgb * latlong(normalize(v.n)), 1.0);
+}
+
+@vertex
+fn vs_bg(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    var p = array<vec2<f32>, 3>(vec2<f32>(-1.0, -1.0), vec2<f32>(3.0, -1.0), vec2<f32>(-1.0, 3.0));
+    return vec4<f32>(p[i], 1.0, 1.0);
+}
+
+@fragment
+fn fs_bg(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
+    return vec4<f32>(textureLoad(background, vec2<i32>(p.xy), 0).rgb, 0.0);
+}

@@ -1,0 +1,168 @@
+//! The renderer's diffuse pass on wgpu (lavapipe in CI): white furnace,
+//! silhouette against the projected mesh, a single light's side.
+
+use glam::{DMat3, DVec2, DVec3};
+use lightprobe::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
+use lightprobe::geom::{CameraModel, Rigid};
+use lightprobe::render::gpu::Gpu;
+use lightprobe::render::mesh::Mesh;
+use lightprobe::render::shade::{render_diffuse, Object};
+
+fn setup() -> (Gpu, CameraModel, Mesh, Rigid) {
+    let gpu = Gpu::headless().expect("a Vulkan adapter (lavapipe: mesa-vulkan-drivers)");
+    println!("renderer on {}", gpu.name);
+    let cam = CameraModel::ideal(320, 240, 300.0);
+    let sphere = Mesh::sphere(0.2, 32, 64);
+    // 1 m ahead, a little right and up of the axis.
+    let pose = Rigid {
+        rotation: DMat3::IDENTITY,
+        translation: DVec3::new(0.07, -0.04, 1.0),
+    };
+    (gpu, cam, sphere, pose)
+}
+
+fn map_of(f: impl Fn(DVec3) -> f32) -> LatLongMap {
+    let (w, h) = (64, 32);
+    LatLongMap {
+        width: w,
+        height: h,
+        data: (0..w * h)
+            .map(|k| {
+                let (u, v) = texel_center_uv(k % w, k / w, w, h);
+                [f(latlong_uv_to_dir(u, v)); 3]
+            })
+            .collect(),
+    }
+}
+
+#[test]
+fn white_furnace_gives_albedo_times_l_over_the_background() {
+    let (gpu, cam, sphere, pose) = setup();
+    let l = 2.0;
+    let albedo = [1.0, 0.5, 0.25];
+    let bg = vec![[0.3f32; 3]; 320 * 240];
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo,
+    };
+    let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| l)).unwrap();
+    let covered: Vec<&[f32; 4]> = img.iter().filter(|p| p[3] == 1.0).collect();
+    assert!(covered.len() > 5000, "{} covered pixels", covered.len());
+    for p in &covered {
+        for c in 0..3 {
+            assert!((p[c] / (albedo[c] * l) - 1.0).abs() < 0.02, "{p:?}");
+        }
+    }
+    assert!(img.iter().filter(|p| p[3] == 0.0).all(|p| p[..3] == [0.3, 0.3, 0.3]));
+}
+
+/// Pixel-centre coverage of the projected triangles (OpenCV pixel centres).
+fn cpu_mask(cam: &CameraModel, mesh: &Mesh, pose: &Rigid) -> Vec<bool> {
+    let (w, h) = (cam.width as i64, cam.height as i64);
+    let mut mask = vec![false; (w * h) as usize];
+    let q: Vec<Option<DVec2>> = mesh
+        .positions
+        .iter()
+        .map(|p| cam.project(pose.apply(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))))
+        .collect();
+    for t in mesh.indices.chunks_exact(3) {
+        let (Some(a), Some(b), Some(c)) = (q[t[0] as usize], q[t[1] as usize], q[t[2] as usize]) else {
+            continue;
+        };
+        let edge = |p: DVec2, q: DVec2, r: DVec2| (q.x - p.x) * (r.y - p.y) - (q.y - p.y) * (r.x - p.x);
+        let area = edge(a, b, c);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let (x0, x1) = (
+            a.x.min(b.x).min(c.x).floor() as i64,
+            a.x.max(b.x).max(c.x).ceil() as i64,
+        );
+        let (y0, y1) = (
+            a.y.min(b.y).min(c.y).floor() as i64,
+            a.y.max(b.y).max(c.y).ceil() as i64,
+        );
+        for y in y0.max(0)..=y1.min(h - 1) {
+            for x in x0.max(0)..=x1.min(w - 1) {
+                let p = DVec2::new(x as f64, y as f64);
+                let (e0, e1, e2) = (edge(b, c, p) / area, edge(c, a, p) / area, edge(a, b, p) / area);
+                if e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 {
+                    mask[(y * w + x) as usize] = true;
+                }
+            }
+        }
+    }
+    mask
+}
+
+#[test]
+fn the_silhouette_matches_the_projected_mesh_within_a_pixel() {
+    let (gpu, cam, sphere, pose) = setup();
+    let bg = vec![[0.0f32; 3]; 320 * 240];
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo: [1.0; 3],
+    };
+    let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 1.0)).unwrap();
+    let cpu = cpu_mask(&cam, &sphere, &pose);
+    let (w, h) = (320i64, 240i64);
+    let mut mismatched = 0;
+    for y in 0..h {
+        for x in 0..w {
+            let k = (y * w + x) as usize;
+            if (img[k][3] == 1.0) != cpu[k] {
+                mismatched += 1;
+                // Only on the outline: some 8-neighbour is on the other side.
+                let boundary = (-1..=1).any(|dy| {
+                    (-1..=1).any(|dx| {
+                        let (xx, yy) = (x + dx, y + dy);
+                        xx >= 0 && yy >= 0 && xx < w && yy < h && cpu[(yy * w + xx) as usize] != cpu[k]
+                    })
+                });
+                assert!(boundary, "pixel ({x}, {y}) differs more than a pixel from the outline");
+            }
+        }
+    }
+    let covered = cpu.iter().filter(|v| **v).count();
+    println!("silhouette: {mismatched} outline pixels differ of {covered} covered");
+    assert!(mismatched * 50 < covered, "{mismatched} of {covered}");
+}
+
+#[test]
+fn a_single_light_lights_the_side_facing_it() {
+    let (gpu, cam, sphere, pose) = setup();
+    let bg = vec![[0.0f32; 3]; 320 * 240];
+    // A light towards camera-frame +x (the world frame here): E(n)/π ∝ max(0, n·l).
+    let l = DVec3::X;
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo: [0.8; 3],
+    };
+    let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|n| n.dot(l).max(0.0) as f32)).unwrap();
+    let centre_x = cam.project(pose.translation).unwrap().x;
+    let (mut right, mut left) = (Vec::new(), Vec::new());
+    for (k, p) in img.iter().enumerate() {
+        if p[3] == 1.0 {
+            let x = (k % 320) as f64;
+            if x > centre_x + 5.0 {
+                right.push(p[0]);
+            } else if x < centre_x - 5.0 {
+                left.push(p[0]);
+            }
+        }
+    }
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    println!("lit side {:.3}, far side {:.3}", mean(&right), mean(&left));
+    assert!(
+        mean(&right) > 0.2 && mean(&left) < 0.01 * mean(&right),
+        "{} {}",
+        mean(&right),
+        mean(&left)
+    );
+}
