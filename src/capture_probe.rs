@@ -92,6 +92,9 @@ pub fn write_probe(
         "per-texel reliability in [0, 1]; 0 = masked and filled",
     )?;
     let r = write_illumination(dir, &u.map, &IllumOptions::default())?;
+    if let Err(e) = preview(dir, map, manifest, &opts, &circle, cfg) {
+        manifest.warnings.push(format!("preview.png not written: {e}"));
+    }
     if !r.choice.within_budget {
         manifest.warnings.push(format!(
             "irradiance budget not met: {} gives {:.2}% nrmse",
@@ -105,4 +108,41 @@ pub fn write_probe(
         "illumination written"
     );
     Ok(())
+}
+
+/// `preview.png` (feature `gpu`; needs a calibrated or simulated camera).
+#[cfg(feature = "gpu")]
+fn preview(
+    dir: &Path,
+    map: &RadianceMap,
+    manifest: &Manifest,
+    opts: &UnwrapOptions,
+    circle: &BallCircle,
+    cfg: &Config,
+) -> Result<(), Error> {
+    let Projection::Perspective { camera, .. } = &opts.projection else {
+        return Err(Error::bad_input(
+            "probe.camera",
+            "the preview needs a calibrated camera: set probe.camera to a camera.yml",
+        ));
+    };
+    let radius = cfg.probe.ball_diameter_m / 2.0;
+    let ball = crate::probe::placement::ball_centre_cam(circle, camera, radius)?;
+    let diffuse = crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?;
+    crate::capture_preview::write_preview(dir, map, manifest, camera, &opts.world_from_cam, ball, radius, &diffuse)
+}
+
+#[cfg(not(feature = "gpu"))]
+fn preview(
+    _: &Path,
+    _: &RadianceMap,
+    _: &Manifest,
+    _: &UnwrapOptions,
+    _: &BallCircle,
+    _: &Config,
+) -> Result<(), Error> {
+    Err(Error::bad_input(
+        "<preview>",
+        "lightprobe was built without the gpu feature",
+    ))
 }

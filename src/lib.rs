@@ -41,6 +41,8 @@ pub mod calib;
 pub mod camera;
 pub mod capture;
 pub mod capture_placement;
+#[cfg(feature = "gpu")]
+pub mod capture_preview;
 pub mod capture_probe;
 pub mod capture_rig;
 pub mod config;

@@ -200,3 +200,53 @@ fn capture_measures_the_balls_reflectance_from_the_background() {
         assert!((got / want - 1.0).abs() < 0.03, "{rho:?}");
     }
 }
+
+#[cfg(feature = "gpu")]
+#[test]
+fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = capture(&small_config(""), dir.path()).unwrap();
+    let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
+    assert!(!m.warnings.iter().any(|w| w.contains("preview")), "{:?}", m.warnings);
+    let preview = lightprobe::io::png::read_png(&s.dir.join("preview.png")).unwrap();
+    let best = m
+        .frames
+        .iter()
+        .min_by(|a, b| (a.clipped_fraction + a.dark_fraction).total_cmp(&(b.clipped_fraction + b.dark_fraction)))
+        .unwrap();
+    let frame = lightprobe::io::png::read_png(&s.dir.join(&best.file)).unwrap();
+    assert_eq!((preview.width, preview.height), (frame.width, frame.height));
+    // The video re-encoded through the recovered response and the frame's
+    // exposure gives the frame back (no double gamma) away from the object.
+    let w = frame.width as usize;
+    let diff: Vec<(usize, i32, bool)> = preview
+        .pixels
+        .chunks_exact(3)
+        .zip(frame.pixels.chunks_exact(3))
+        .enumerate()
+        .map(|(k, (p, f))| {
+            let d = p
+                .iter()
+                .zip(f)
+                .map(|(a, b)| (*a as i32 - *b as i32).abs())
+                .max()
+                .unwrap();
+            // Clipped or black in the frame: the merge holds a bound there.
+            (k % w, d, f.iter().all(|v| *v < 250 && *v > 3))
+        })
+        .collect();
+    let changed: Vec<usize> = diff.iter().filter(|d| d.1 > 20).map(|d| d.0).collect();
+    let object_x = changed.iter().sum::<usize>() as f64 / changed.len().max(1) as f64;
+    let away: Vec<i32> = diff
+        .iter()
+        .filter(|d| d.2 && (d.0 as f64 - object_x).abs() > 90.0)
+        .map(|d| d.1)
+        .collect();
+    let (same, total, changed) = (away.iter().filter(|d| **d <= 3).count(), away.len(), changed.len());
+    println!(
+        "preview: {same} of {total} unclipped pixels away from the object within 3 codes of the frame; \
+         {changed} changed by the object (centred at x = {object_x:.0})"
+    );
+    assert!(total > 10_000 && same as f64 > 0.97 * total as f64, "{same} of {total}");
+    assert!(changed > 500, "the object must show: {changed} pixels changed");
+}
