@@ -199,6 +199,7 @@ pub fn run_capture(
             reflectance: None,
             reflectance_source: None,
             pose_source: None,
+            world_from_cam_rvec: None,
         },
         timing: Timing::default(),
     };

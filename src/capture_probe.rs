@@ -56,6 +56,14 @@ pub fn write_probe(
     manifest.probe.frame = cfg.probe.frame.clone();
     manifest.probe.pose_source = Some(place.source.clone());
     let world_from_cam = place.world_from_cam;
+    manifest.probe.world_from_cam_rvec = Some(crate::geom::rvec_from_rotation(&world_from_cam.rotation).to_array());
+    if let Some(cam) = &place.camera {
+        // For `lightprobe render --capture` and the renderer.
+        crate::io::atomic::write_atomic(
+            &dir.join("camera.yml"),
+            crate::calib::output::camera_yml(cam, 0.0, &[]).as_bytes(),
+        )?;
+    }
     let projection = match place.camera {
         Some(camera) => Projection::Perspective {
             camera,
@@ -129,7 +137,16 @@ fn preview(
     let radius = cfg.probe.ball_diameter_m / 2.0;
     let ball = crate::probe::placement::ball_centre_cam(circle, camera, radius)?;
     let diffuse = crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?;
-    crate::capture_preview::write_preview(dir, map, manifest, camera, &opts.world_from_cam, ball, radius, &diffuse)
+    crate::capture_preview::write_preview(
+        dir,
+        map,
+        manifest,
+        camera,
+        opts.world_from_cam.rotation,
+        ball,
+        radius,
+        diffuse,
+    )
 }
 
 #[cfg(not(feature = "gpu"))]

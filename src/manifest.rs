@@ -103,6 +103,9 @@ pub struct ProbePose {
     /// `marker <id>`.
     #[serde(default)]
     pub pose_source: Option<String>,
+    /// Camera → probe frame rotation (Rodrigues vector, radians).
+    #[serde(default)]
+    pub world_from_cam_rvec: Option<[f64; 3]>,
 }
 
 /// Timing of the bracket.

@@ -7,6 +7,8 @@
 //!   through the irradiance map, over the linear camera frame.
 
 #[cfg(feature = "gpu")]
+pub mod capture_scene;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod mesh;
 #[cfg(feature = "gpu")]

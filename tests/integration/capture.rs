@@ -249,4 +249,34 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     );
     assert!(total > 10_000 && same as f64 > 0.97 * total as f64, "{same} of {total}");
     assert!(changed > 500, "the object must show: {changed} pixels changed");
+    // `lightprobe render` on the same folder: the bunny, three frames, a report.
+    let out = dir.path().join("bunny.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["render", "--capture"])
+        .arg(&s.dir)
+        .arg("--mesh")
+        .arg(crate::common::shared_data("meshes/bunny.obj"))
+        .args(["--frames", "3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("3 frames") && text.contains("69666 triangles"), "{text}");
+    let bunny = lightprobe::io::png::read_png(&out).unwrap();
+    let differs = bunny.pixels.iter().zip(&preview.pixels).filter(|(a, b)| a != b).count();
+    assert!(differs > 1000, "{differs}");
+    println!("{text}");
+    // A broken mesh is a clear error.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["render", "--capture"])
+        .arg(&s.dir)
+        .arg("--mesh")
+        .arg(crate::common::shared_data(
+            "meshes/invalid/IndexOutOfRange/IndexOutOfRange.gltf",
+        ))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("IndexOutOfRange.gltf"), "{err}");
 }

@@ -17,6 +17,8 @@ use lightprobe::config::Config;
 mod calib_cmd;
 mod hdr_cmd;
 mod illum_cmd;
+#[cfg(feature = "gpu")]
+mod render_cmd;
 
 /// The default config, built in so that `lightprobe capture` works anywhere.
 const DEFAULT_CONFIG: &str = include_str!("../../../configs/sim.toml");
@@ -68,6 +70,9 @@ enum Command {
     Prefilter(illum_cmd::PrefilterCmd),
     /// Extract the dominant lights of an environment map into lights.json.
     Lights(illum_cmd::LightsCmd),
+    /// Render a mesh lit by a capture's probe into its frame, headless, to PNG.
+    #[cfg(feature = "gpu")]
+    Render(render_cmd::RenderCmd),
     /// Calibrate camera intrinsics from board images (or live), with uncertainty.
     #[cfg(feature = "opencv")]
     Calibrate(calib_cmd::CalibrateCmd),
@@ -259,6 +264,8 @@ fn main() -> ExitCode {
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
         Command::Unwrap(cmd) => illum_cmd::unwrap(cmd),
         Command::Lights(cmd) => illum_cmd::lights(cmd),
+        #[cfg(feature = "gpu")]
+        Command::Render(cmd) => render_cmd::render(cmd),
         #[cfg(feature = "opencv")]
         Command::Bench {
             stage: BenchStage::Calib { out },

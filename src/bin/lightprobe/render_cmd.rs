@@ -1,0 +1,84 @@
+//! `lightprobe render`: a mesh lit by a capture's probe, headless, to PNG,
+//! with a frame-time report.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+
+use lightprobe::render::capture_scene::CaptureScene;
+use lightprobe::render::gpu::Gpu;
+use lightprobe::render::mesh::Mesh;
+use lightprobe::render::shade::render_diffuse;
+
+/// Arguments of `lightprobe render`.
+#[derive(Args)]
+pub struct RenderCmd {
+    /// A capture folder (with camera.yml: a simulated or calibrated camera).
+    #[arg(long)]
+    capture: PathBuf,
+    /// Mesh (.obj, .gltf, .glb); default: a sphere.
+    #[arg(long)]
+    mesh: Option<PathBuf>,
+    /// Bounding-box diagonal of the object, metres (default: the ball's).
+    #[arg(long)]
+    size: Option<f64>,
+    /// Diffuse albedo.
+    #[arg(long, default_value_t = 0.8)]
+    albedo: f32,
+    /// Frames to render (the PNG is the last; times are per frame).
+    #[arg(long, default_value_t = 1)]
+    frames: u32,
+    /// Output PNG.
+    #[arg(long, default_value = "render.png")]
+    out: PathBuf,
+}
+
+/// Runs `lightprobe render`.
+pub fn render(cmd: RenderCmd) -> Result<()> {
+    anyhow::ensure!((1..=10_000).contains(&cmd.frames), "--frames must be 1 to 10000");
+    anyhow::ensure!(
+        cmd.albedo.is_finite() && (0.0..=1.0).contains(&cmd.albedo),
+        "--albedo must be in [0, 1]"
+    );
+    let scene = CaptureScene::load(&cmd.capture)?;
+    let mesh = match &cmd.mesh {
+        Some(p) => Mesh::load(p)?,
+        None => Mesh::sphere(1.0, 48, 96),
+    };
+    let size = cmd.size.unwrap_or(2.0 * 3f64.sqrt() * scene.ball_radius_m);
+    anyhow::ensure!(size.is_finite() && size > 0.0, "--size must be positive");
+    let gpu = Gpu::headless()?;
+    let (obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
+    let mut times = Vec::with_capacity(cmd.frames as usize);
+    let mut img = Vec::new();
+    for _ in 0..cmd.frames {
+        let t = std::time::Instant::now();
+        img = render_diffuse(
+            &gpu,
+            &scene.camera,
+            &scene.background,
+            std::slice::from_ref(&obj),
+            &scene.diffuse,
+        )?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let png = lightprobe::io::png::encode_8bit(scene.camera.width, scene.camera.height, 3, &scene.encode(&img))?;
+    lightprobe::io::atomic::write_atomic(&cmd.out, &png)?;
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    let p95 = times[((times.len() - 1) as f64 * 0.95) as usize];
+    println!(
+        "{} frames of {}×{} on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
+         (each frame: upload, diffuse pass, read back; pipelines are rebuilt per frame for now); \
+         {} triangles; wrote {}",
+        cmd.frames,
+        scene.camera.width,
+        scene.camera.height,
+        gpu.name,
+        1e3 / median,
+        mesh.indices.len() / 3,
+        cmd.out.display()
+    );
+    Ok(())
+}
