@@ -87,9 +87,7 @@ pub fn resolve(
 fn find_marker(dir: &Path, manifest: &Manifest, cfg: &Config, cam: &CameraModel) -> Result<Rigid, Error> {
     let m = &cfg.probe.marker;
     let frame = manifest
-        .frames
-        .iter()
-        .min_by(|a, b| (a.clipped_fraction + a.dark_fraction).total_cmp(&(b.clipped_fraction + b.dark_fraction)))
+        .best_exposed_frame()
         .ok_or_else(|| Error::bad_input(dir, "the capture has no frames to find the marker in"))?;
     let path = dir.join(&frame.file);
     let rgb = crate::io::png::read_png(&path)?;

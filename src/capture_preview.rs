@@ -36,9 +36,7 @@ pub fn write_preview(
     diffuse: LatLongMap,
 ) -> Result<(), Error> {
     let best = manifest
-        .frames
-        .iter()
-        .min_by(|a, b| (a.clipped_fraction + a.dark_fraction).total_cmp(&(b.clipped_fraction + b.dark_fraction)))
+        .best_exposed_frame()
         .ok_or_else(|| Error::bad_input(dir, "no frames for the preview's exposure"))?;
     let scene = CaptureScene {
         camera: camera.clone(),

@@ -165,6 +165,17 @@ pub struct Rigid {
 }
 
 impl Rigid {
+    /// A camera at the origin whose optical axis (+z) is `z` (unit), with x
+    /// level (perpendicular to world +Y) and y completing the right-handed
+    /// frame, so y points down the world when z is not vertical.
+    pub fn looking_along(z: DVec3) -> Rigid {
+        let x = DVec3::Y.cross(z).try_normalize().unwrap_or(DVec3::X);
+        Rigid {
+            rotation: DMat3::from_cols(x, z.cross(x), z),
+            translation: DVec3::ZERO,
+        }
+    }
+
     /// Applies the transform to a point.
     pub fn apply(&self, p: DVec3) -> DVec3 {
         self.rotation * p + self.translation

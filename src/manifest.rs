@@ -152,6 +152,14 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// The best-exposed frame: the fewest ball samples clipped plus dark
+    /// (the preview's exposure, where a marker is looked for).
+    pub fn best_exposed_frame(&self) -> Option<&FrameRecord> {
+        self.frames
+            .iter()
+            .min_by(|a, b| (a.clipped_fraction + a.dark_fraction).total_cmp(&(b.clipped_fraction + b.dark_fraction)))
+    }
+
     /// Writes `manifest.json` atomically.
     pub fn write(&self, dir: &Path) -> Result<(), Error> {
         let json = serde_json::to_vec_pretty(self).map_err(|e| Error::bad_input(dir, format!("manifest: {e}")))?;

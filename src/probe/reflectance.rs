@@ -326,12 +326,7 @@ mod tests {
         // The same sun photographed directly: the camera looks at it (its +z
         // along the sun), and the ball is moved out of view.
         let direct_cam = CameraModel::ideal(320, 240, 300.0);
-        let z = sun;
-        let x = glam::DVec3::Y.cross(z).normalize();
-        let look = Rigid {
-            rotation: glam::DMat3::from_cols(x, z.cross(x), z),
-            translation: glam::DVec3::ZERO,
-        };
+        let look = Rigid::looking_along(sun);
         let away = BallParams {
             offset_m: [10.0, 0.0],
             ..ball.clone()

@@ -22,13 +22,7 @@ struct Shot {
 }
 
 fn shoot(cam: &CameraModel, ball: &BallParams, env: &Environment, pose: Rigid, aa: u32) -> Shot {
-    let scene = Scene {
-        camera: cam,
-        world_from_cam: pose,
-        ball,
-        env,
-        flat: None,
-    };
+    let scene = Scene::of(cam, pose, ball, env);
     Shot {
         img: scene.render(aa).radiance,
         circle: scene.ball_circle(),

@@ -79,9 +79,7 @@ impl CaptureScene {
             ));
         }
         let best = m
-            .frames
-            .iter()
-            .min_by(|a, b| (a.clipped_fraction + a.dark_fraction).total_cmp(&(b.clipped_fraction + b.dark_fraction)))
+            .best_exposed_frame()
             .ok_or_else(|| Error::bad_input(dir, "the manifest lists no frames"))?;
         Ok(CaptureScene {
             exposure_s: best.exposure_s * best.gain * best.nd_transmission,

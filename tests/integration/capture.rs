@@ -209,11 +209,7 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
     assert!(!m.warnings.iter().any(|w| w.contains("preview")), "{:?}", m.warnings);
     let preview = lightprobe::io::png::read_png(&s.dir.join("preview.png")).unwrap();
-    let best = m
-        .frames
-        .iter()
-        .min_by(|a, b| (a.clipped_fraction + a.dark_fraction).total_cmp(&(b.clipped_fraction + b.dark_fraction)))
-        .unwrap();
+    let best = m.best_exposed_frame().unwrap();
     let frame = lightprobe::io::png::read_png(&s.dir.join(&best.file)).unwrap();
     assert_eq!((preview.width, preview.height), (frame.width, frame.height));
     // The video re-encoded through the recovered response and the frame's

@@ -11,13 +11,7 @@ use lightprobe::hdr::radiance::RadianceMap;
 use lightprobe::io::exr::{write_radiance_exr, Precision};
 
 fn write(dir: &Path, name: &str, cam: &CameraModel, ball: &BallParams, env: &Environment, pose: Rigid) -> PathBuf {
-    let scene = Scene {
-        camera: cam,
-        world_from_cam: pose,
-        ball,
-        env,
-        flat: None,
-    };
+    let scene = Scene::of(cam, pose, ball, env);
     let mut r = RadianceMap::zeros(cam.width, cam.height);
     r.rgb = scene.render(2).radiance;
     let p = dir.join(name);
@@ -87,12 +81,7 @@ fn unwrap_merges_a_second_view_and_measures_the_reflectance_from_a_source() {
         "one view: {one}\ntwo views: {two}"
     );
     // The sun photographed directly (the camera turned to it, the ball out of view).
-    let z = sun;
-    let x = glam::DVec3::Y.cross(z).normalize();
-    let look = Rigid {
-        rotation: glam::DMat3::from_cols(x, z.cross(x), z),
-        translation: glam::DVec3::ZERO,
-    };
+    let look = Rigid::looking_along(sun);
     let away = BallParams {
         offset_m: [10.0, 0.0],
         ..ball.clone()

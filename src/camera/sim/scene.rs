@@ -101,6 +101,19 @@ pub fn rig_pose(distance_m: f64, yaw: f64, pitch: f64) -> Rigid {
     }
 }
 
+impl<'a> Scene<'a> {
+    /// The ball scene (no flat card) seen by `camera` at `world_from_cam`.
+    pub fn of(camera: &'a CameraModel, world_from_cam: Rigid, ball: &'a BallParams, env: &'a Environment) -> Self {
+        Scene {
+            camera,
+            world_from_cam,
+            ball,
+            env,
+            flat: None,
+        }
+    }
+}
+
 impl Scene<'_> {
     /// Ball centre in the camera frame.
     pub fn ball_center_cam(&self) -> DVec3 {
