@@ -37,7 +37,8 @@ const FAR: f32 = 100.0;
 
 /// Renders `objects` over `background` (linear radiance, `camera`'s size) lit
 /// by `diffuse`; returns RGBA per pixel, row-major: radiance, and alpha 1
-/// where an object covers the pixel centre.
+/// where an object covers the pixel centre. One-shot: see [`Renderer`] for
+/// a frame loop.
 pub fn render_diffuse(
     gpu: &Gpu,
     camera: &CameraModel,
@@ -45,61 +46,311 @@ pub fn render_diffuse(
     objects: &[Object],
     diffuse: &LatLongMap,
 ) -> Result<Vec<[f32; 4]>, Error> {
-    let (w, h) = (camera.width, camera.height);
-    if background.len() != (w * h) as usize {
-        return Err(Error::bad_input(
-            "<render>",
-            format!("the background has {} pixels, the camera {w}×{h}", background.len()),
-        ));
-    }
-    if w == 0 || h == 0 || w > 8192 || h > 8192 {
-        return Err(Error::bad_input(
-            "<render>",
-            format!("{w}×{h} is not a renderable size"),
-        ));
-    }
-    let d = &gpu.device;
-    let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("shade"),
-        source: wgpu::ShaderSource::Wgsl(include_str!("shade.wgsl").into()),
-    });
-    let rgba = |data: &[[f32; 3]]| -> Vec<u8> {
-        data.iter()
-            .flat_map(|p| [p[0], p[1], p[2], 1.0])
-            .flat_map(f32::to_le_bytes)
-            .collect()
-    };
-    let texture = |label: &str, tw: u32, th: u32, data: &[[f32; 3]]| {
-        let t = d.create_texture(&wgpu::TextureDescriptor {
-            label: Some(label),
-            size: wgpu::Extent3d {
-                width: tw,
-                height: th,
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::Rgba32Float,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
+    let mut r = Renderer::new(gpu, camera, diffuse)?;
+    r.set_background(background)?;
+    r.render(objects)
+}
+
+/// The diffuse pass, built once: pipelines, targets and textures persist
+/// across frames; the background and the illumination can be replaced
+/// between frames (the hot swap of a new capture), and meshes are uploaded
+/// once per distinct mesh.
+pub struct Renderer<'g> {
+    gpu: &'g Gpu,
+    camera: CameraModel,
+    layout: wgpu::BindGroupLayout,
+    bg_pipe: wgpu::RenderPipeline,
+    mesh_pipe: wgpu::RenderPipeline,
+    target: wgpu::Texture,
+    depth: wgpu::TextureView,
+    diffuse: wgpu::Texture,
+    background: wgpu::Texture,
+    meshes: Vec<(usize, usize, wgpu::Buffer, wgpu::Buffer)>,
+}
+
+impl<'g> Renderer<'g> {
+    /// The pass for `camera`'s image size, lit by `diffuse`.
+    pub fn new(gpu: &'g Gpu, camera: &CameraModel, diffuse: &LatLongMap) -> Result<Self, Error> {
+        let (w, h) = (camera.width, camera.height);
+        if w == 0 || h == 0 || w > 8192 || h > 8192 {
+            return Err(Error::bad_input(
+                "<render>",
+                format!("{w}×{h} is not a renderable size"),
+            ));
+        }
+        let d = &gpu.device;
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("shade"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shade.wgsl").into()),
         });
-        gpu.queue.write_texture(
-            t.as_image_copy(),
-            &rgba(data),
-            wgpu::TexelCopyBufferLayout {
-                offset: 0,
-                bytes_per_row: Some(tw * 16),
-                rows_per_image: Some(th),
-            },
-            t.size(),
-        );
-        t.create_view(&Default::default())
-    };
-    let diffuse_view = texture("diffuse", diffuse.width, diffuse.height, &diffuse.data);
-    let bg_view = texture("background", w, h, background);
-    let target = d.create_texture(&wgpu::TextureDescriptor {
-        label: Some("radiance"),
+        let target = d.create_texture(&texture_desc(
+            "radiance",
+            w,
+            h,
+            wgpu::TextureFormat::Rgba32Float,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        ));
+        let depth = d
+            .create_texture(&texture_desc(
+                "depth",
+                w,
+                h,
+                wgpu::TextureFormat::Depth32Float,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            ))
+            .create_view(&Default::default());
+        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("shade"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                tex_entry(1),
+                tex_entry(2),
+            ],
+        });
+        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("shade"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = |vs: &str, fs: &str, buffers: &[Option<wgpu::VertexBufferLayout>], depth_test: bool| {
+            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(vs),
+                layout: Some(&pl),
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some(vs),
+                    compilation_options: Default::default(),
+                    buffers,
+                },
+                primitive: wgpu::PrimitiveState {
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: wgpu::TextureFormat::Depth32Float,
+                    depth_write_enabled: Some(depth_test),
+                    depth_compare: Some(if depth_test {
+                        wgpu::CompareFunction::Less
+                    } else {
+                        wgpu::CompareFunction::Always
+                    }),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::TextureFormat::Rgba32Float.into())],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let vertex_layout = wgpu::VertexBufferLayout {
+            array_stride: 24,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
+        };
+        let sampled = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
+        let mut r = Renderer {
+            gpu,
+            camera: camera.clone(),
+            bg_pipe: pipeline("vs_bg", "fs_bg", &[], false),
+            mesh_pipe: pipeline("vs_mesh", "fs_mesh", &[Some(vertex_layout)], true),
+            layout,
+            target,
+            depth,
+            diffuse: d.create_texture(&texture_desc(
+                "diffuse",
+                diffuse.width,
+                diffuse.height,
+                wgpu::TextureFormat::Rgba32Float,
+                sampled,
+            )),
+            background: d.create_texture(&texture_desc(
+                "background",
+                w,
+                h,
+                wgpu::TextureFormat::Rgba32Float,
+                sampled,
+            )),
+            meshes: Vec::new(),
+        };
+        r.set_diffuse(diffuse)?;
+        Ok(r)
+    }
+
+    /// Replaces the illumination (a new capture): the next frame uses it.
+    pub fn set_diffuse(&mut self, diffuse: &LatLongMap) -> Result<(), Error> {
+        if diffuse.data.len() != (diffuse.width * diffuse.height) as usize || diffuse.width == 0 {
+            return Err(Error::bad_input("<render>", "the diffuse map's size and data disagree"));
+        }
+        if (self.diffuse.width(), self.diffuse.height()) != (diffuse.width, diffuse.height) {
+            self.diffuse = self.gpu.device.create_texture(&texture_desc(
+                "diffuse",
+                diffuse.width,
+                diffuse.height,
+                wgpu::TextureFormat::Rgba32Float,
+                wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            ));
+        }
+        upload(self.gpu, &self.diffuse, &diffuse.data);
+        Ok(())
+    }
+
+    /// Replaces the video frame (linear radiance, the camera's size).
+    pub fn set_background(&mut self, background: &[[f32; 3]]) -> Result<(), Error> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        if background.len() != (w * h) as usize {
+            return Err(Error::bad_input(
+                "<render>",
+                format!("the background has {} pixels, the camera {w}×{h}", background.len()),
+            ));
+        }
+        upload(self.gpu, &self.background, background);
+        Ok(())
+    }
+
+    /// Draws one frame and reads it back (see [`render_diffuse`]).
+    pub fn render(&mut self, objects: &[Object]) -> Result<Vec<[f32; 4]>, Error> {
+        let d = &self.gpu.device;
+        for o in objects {
+            // Meshes are keyed by address and size: the same mesh, drawn
+            // frame after frame, is uploaded once.
+            let key = (o.mesh as *const Mesh as usize, o.mesh.indices.len());
+            if !self.meshes.iter().any(|m| (m.0, m.1) == key) {
+                let verts: Vec<u8> = o
+                    .mesh
+                    .positions
+                    .iter()
+                    .zip(&o.mesh.normals)
+                    .flat_map(|(p, n)| [p[0], p[1], p[2], n[0], n[1], n[2]])
+                    .flat_map(f32::to_le_bytes)
+                    .collect();
+                let vb = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("vertices"),
+                    contents: &verts,
+                    usage: wgpu::BufferUsages::VERTEX,
+                });
+                let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("indices"),
+                    contents: &o.mesh.indices.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(),
+                    usage: wgpu::BufferUsages::INDEX,
+                });
+                self.meshes.push((key.0, key.1, vb, ib));
+            }
+        }
+        let diffuse_view = self.diffuse.create_view(&Default::default());
+        let bg_view = self.background.create_view(&Default::default());
+        let bind = |uniform: &wgpu::Buffer| {
+            d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &self.layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: uniform.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: wgpu::BindingResource::TextureView(&diffuse_view),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: wgpu::BindingResource::TextureView(&bg_view),
+                    },
+                ],
+            })
+        };
+        let bg_bind = bind(&self.uniforms(None));
+        let drawn: Vec<(wgpu::BindGroup, usize, u32)> = objects
+            .iter()
+            .map(|o| {
+                let key = (o.mesh as *const Mesh as usize, o.mesh.indices.len());
+                let slot = self.meshes.iter().position(|m| (m.0, m.1) == key).unwrap_or(0);
+                (bind(&self.uniforms(Some(o))), slot, o.mesh.indices.len() as u32)
+            })
+            .collect();
+        let view = self.target.create_view(&Default::default());
+        let mut enc = d.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("environment illumination"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.depth,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                ..Default::default()
+            });
+            pass.set_pipeline(&self.bg_pipe);
+            pass.set_bind_group(0, &bg_bind, &[]);
+            pass.draw(0..3, 0..1);
+            pass.set_pipeline(&self.mesh_pipe);
+            for (bg, slot, n) in &drawn {
+                let (_, _, vb, ib) = &self.meshes[*slot];
+                pass.set_bind_group(0, bg, &[]);
+                pass.set_vertex_buffer(0, vb.slice(..));
+                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..*n, 0, 0..1);
+            }
+        }
+        read_back(self.gpu, enc, &self.target)
+    }
+
+    fn uniforms(&self, o: Option<&Object>) -> wgpu::Buffer {
+        let c = &self.camera;
+        let mut u: Vec<f32> = Vec::with_capacity(48);
+        let (cam, world) = match o {
+            Some(o) => (rigid_mat4(&o.cam_from_object), rot_mat4(&o.world_from_object)),
+            None => (Mat4::IDENTITY, Mat4::IDENTITY),
+        };
+        u.extend(cam.to_cols_array());
+        u.extend(world.to_cols_array());
+        u.extend([c.fx as f32, c.fy as f32, c.cx as f32, c.cy as f32]);
+        u.extend([c.width as f32, c.height as f32, NEAR, FAR]);
+        let a = o.map_or([1.0; 3], |o| o.albedo);
+        u.extend([a[0], a[1], a[2], 1.0]);
+        self.gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("uniforms"),
+            contents: &u.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+            usage: wgpu::BufferUsages::UNIFORM,
+        })
+    }
+}
+
+fn texture_desc(
+    label: &str,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::TextureDescriptor<'_> {
+    wgpu::TextureDescriptor {
+        label: Some(label),
         size: wgpu::Extent3d {
             width: w,
             height: h,
@@ -108,185 +359,29 @@ pub fn render_diffuse(
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        format,
+        usage,
         view_formats: &[],
-    });
-    let depth = d.create_texture(&wgpu::TextureDescriptor {
-        label: Some("depth"),
-        size: target.size(),
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Depth32Float,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-        view_formats: &[],
-    });
-    let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some("shade"),
-        entries: &[
-            wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            },
-            tex_entry(1),
-            tex_entry(2),
-        ],
-    });
-    let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("shade"),
-        bind_group_layouts: &[Some(&layout)],
-        immediate_size: 0,
-    });
-    let pipeline = |vs: &str, fs: &str, buffers: &[Option<wgpu::VertexBufferLayout>], depth_test: bool| {
-        d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some(vs),
-            layout: Some(&pl),
-            vertex: wgpu::VertexState {
-                module: &module,
-                entry_point: Some(vs),
-                compilation_options: Default::default(),
-                buffers,
-            },
-            primitive: wgpu::PrimitiveState {
-                cull_mode: None,
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: wgpu::TextureFormat::Depth32Float,
-                depth_write_enabled: Some(depth_test),
-                depth_compare: Some(if depth_test {
-                    wgpu::CompareFunction::Less
-                } else {
-                    wgpu::CompareFunction::Always
-                }),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &module,
-                entry_point: Some(fs),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::TextureFormat::Rgba32Float.into())],
-            }),
-            multiview_mask: None,
-            cache: None,
-        })
-    };
-    let vertex_layout = wgpu::VertexBufferLayout {
-        array_stride: 24,
-        step_mode: wgpu::VertexStepMode::Vertex,
-        attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
-    };
-    let bg_pipe = pipeline("vs_bg", "fs_bg", &[], false);
-    let mesh_pipe = pipeline("vs_mesh", "fs_mesh", &[Some(vertex_layout)], true);
-    let bind = |uniform: &wgpu::Buffer| {
-        d.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: uniform.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: wgpu::BindingResource::TextureView(&diffuse_view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: wgpu::BindingResource::TextureView(&bg_view),
-                },
-            ],
-        })
-    };
-    let uniform_for = |o: Option<&Object>| {
-        let mut u: Vec<f32> = Vec::with_capacity(48);
-        let (cam, world) = match o {
-            Some(o) => (rigid_mat4(&o.cam_from_object), rot_mat4(&o.world_from_object)),
-            None => (Mat4::IDENTITY, Mat4::IDENTITY),
-        };
-        u.extend(cam.to_cols_array());
-        u.extend(world.to_cols_array());
-        u.extend([camera.fx as f32, camera.fy as f32, camera.cx as f32, camera.cy as f32]);
-        u.extend([w as f32, h as f32, NEAR, FAR]);
-        let a = o.map_or([1.0; 3], |o| o.albedo);
-        u.extend([a[0], a[1], a[2], 1.0]);
-        d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("uniforms"),
-            contents: &u.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
-            usage: wgpu::BufferUsages::UNIFORM,
-        })
-    };
-    let bg_bind = bind(&uniform_for(None));
-    let drawn: Vec<(wgpu::BindGroup, wgpu::Buffer, wgpu::Buffer, u32)> = objects
-        .iter()
-        .map(|o| {
-            let verts: Vec<u8> = o
-                .mesh
-                .positions
-                .iter()
-                .zip(&o.mesh.normals)
-                .flat_map(|(p, n)| [p[0], p[1], p[2], n[0], n[1], n[2]])
-                .flat_map(f32::to_le_bytes)
-                .collect();
-            let vb = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("vertices"),
-                contents: &verts,
-                usage: wgpu::BufferUsages::VERTEX,
-            });
-            let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("indices"),
-                contents: &o.mesh.indices.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(),
-                usage: wgpu::BufferUsages::INDEX,
-            });
-            (bind(&uniform_for(Some(o))), vb, ib, o.mesh.indices.len() as u32)
-        })
-        .collect();
-    let view = target.create_view(&Default::default());
-    let depth_view = depth.create_view(&Default::default());
-    let mut enc = d.create_command_encoder(&Default::default());
-    {
-        let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("environment illumination"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &view,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &depth_view,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(1.0),
-                    store: wgpu::StoreOp::Store,
-                }),
-                stencil_ops: None,
-            }),
-            ..Default::default()
-        });
-        pass.set_pipeline(&bg_pipe);
-        pass.set_bind_group(0, &bg_bind, &[]);
-        pass.draw(0..3, 0..1);
-        pass.set_pipeline(&mesh_pipe);
-        for (bg, vb, ib, n) in &drawn {
-            pass.set_bind_group(0, bg, &[]);
-            pass.set_vertex_buffer(0, vb.slice(..));
-            pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-            pass.draw_indexed(0..*n, 0, 0..1);
-        }
     }
-    read_back(gpu, enc, &target)
+}
+
+/// Writes RGB as RGBA f32 into a texture of the same size.
+fn upload(gpu: &Gpu, t: &wgpu::Texture, data: &[[f32; 3]]) {
+    let bytes: Vec<u8> = data
+        .iter()
+        .flat_map(|p| [p[0], p[1], p[2], 1.0])
+        .flat_map(f32::to_le_bytes)
+        .collect();
+    gpu.queue.write_texture(
+        t.as_image_copy(),
+        &bytes,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(t.width() * 16),
+            rows_per_image: Some(t.height()),
+        },
+        t.size(),
+    );
 }
 
 fn tex_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {

@@ -166,3 +166,46 @@ fn a_single_light_lights_the_side_facing_it() {
         mean(&left)
     );
 }
+
+#[test]
+fn a_new_probe_is_swapped_in_between_frames() {
+    use lightprobe::render::shade::Renderer;
+    let (gpu, cam, sphere, pose) = setup();
+    let bg = vec![[0.0f32; 3]; 320 * 240];
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo: [1.0; 3],
+    };
+    let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
+    r.set_background(&bg).unwrap();
+    let mut times = Vec::new();
+    let mut frames = Vec::new();
+    for k in 0..20 {
+        if k == 10 {
+            // A new capture arrives: a map of another size and level.
+            r.set_diffuse(&LatLongMap {
+                width: 32,
+                height: 16,
+                data: vec![[3.0; 3]; 32 * 16],
+            })
+            .unwrap();
+        }
+        let t = std::time::Instant::now();
+        frames.push(r.render(std::slice::from_ref(&obj)).unwrap());
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let level = |img: &[[f32; 4]]| img.iter().find(|p| p[3] == 1.0).map(|p| p[0]).unwrap();
+    assert!((level(&frames[9]) - 1.0).abs() < 1e-3 && (level(&frames[10]) - 3.0).abs() < 1e-3);
+    let mut sorted = times[1..].to_vec();
+    sorted.sort_by(f64::total_cmp);
+    // Reported, not asserted: frame times on a shared CI machine are noise.
+    println!(
+        "hot swap: frame after the swap {:.2} ms, median {:.2} ms, worst {:.2} ms (ratio {:.2})",
+        times[10],
+        sorted[sorted.len() / 2],
+        sorted[sorted.len() - 1],
+        times[10] / sorted[sorted.len() / 2]
+    );
+}

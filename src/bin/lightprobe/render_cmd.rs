@@ -9,7 +9,7 @@ use clap::Args;
 use lightprobe::render::capture_scene::CaptureScene;
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::mesh::Mesh;
-use lightprobe::render::shade::render_diffuse;
+use lightprobe::render::shade::Renderer;
 
 /// Arguments of `lightprobe render`.
 #[derive(Args)]
@@ -50,17 +50,15 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     anyhow::ensure!(size.is_finite() && size > 0.0, "--size must be positive");
     let gpu = Gpu::headless()?;
     let (obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
+    let built = std::time::Instant::now();
+    let mut renderer = Renderer::new(&gpu, &scene.camera, &scene.diffuse)?;
+    renderer.set_background(&scene.background)?;
+    let setup_ms = built.elapsed().as_secs_f64() * 1e3;
     let mut times = Vec::with_capacity(cmd.frames as usize);
     let mut img = Vec::new();
     for _ in 0..cmd.frames {
         let t = std::time::Instant::now();
-        img = render_diffuse(
-            &gpu,
-            &scene.camera,
-            &scene.background,
-            std::slice::from_ref(&obj),
-            &scene.diffuse,
-        )?;
+        img = renderer.render(std::slice::from_ref(&obj))?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
     let png = lightprobe::io::png::encode_8bit(scene.camera.width, scene.camera.height, 3, &scene.encode(&img))?;
@@ -70,7 +68,7 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let p95 = times[((times.len() - 1) as f64 * 0.95) as usize];
     println!(
         "{} frames of {}×{} on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
-         (each frame: upload, diffuse pass, read back; pipelines are rebuilt per frame for now); \
+         (each frame: the diffuse pass and the read-back; set-up {setup_ms:.0} ms; the first frame uploads the mesh); \
          {} triangles; wrote {}",
         cmd.frames,
         scene.camera.width,
