@@ -16,7 +16,7 @@ use crate::manifest::Manifest;
 use crate::render::capture_scene::CaptureScene;
 use crate::render::gpu::Gpu;
 use crate::render::mesh::Mesh;
-use crate::render::shade::render_diffuse;
+use crate::render::shade::Renderer;
 
 /// Albedo of the preview's sphere (0.8 shows the light's direction clearly
 /// beside chrome).
@@ -51,7 +51,10 @@ pub fn write_preview(
     let gpu = Gpu::headless()?;
     let sphere = Mesh::sphere(1.0, 48, 96);
     let (obj, _) = scene.beside_ball(&sphere, 2.0 * 3f64.sqrt() * radius, [ALBEDO; 3]);
-    let img = render_diffuse(&gpu, camera, &scene.background, &[obj], &scene.diffuse)?;
+    // Four accumulation samples: an antialiased outline.
+    let mut r = Renderer::new(&gpu, camera, &scene.diffuse)?;
+    r.set_background(&scene.background)?;
+    let img = r.render_accumulated(&[obj], 4)?;
     let png = crate::io::png::encode_8bit(camera.width, camera.height, 3, &scene.encode(&img))?;
     crate::io::atomic::write_atomic(&dir.join("preview.png"), &png)?;
     tracing::info!(gpu = %gpu.name, exposure_s = scene.exposure_s, "preview written");

@@ -66,6 +66,18 @@ pub struct Renderer<'g> {
     diffuse: wgpu::Texture,
     background: wgpu::Texture,
     meshes: Vec<(usize, usize, wgpu::Buffer, wgpu::Buffer)>,
+    jitter: [f32; 2],
+}
+
+/// The radical inverse of `i` in `base` (the Halton sequence), in [0, 1).
+fn halton(mut i: u32, base: u32) -> f64 {
+    let (mut f, mut r) = (1.0, 0.0);
+    while i > 0 {
+        f /= base as f64;
+        r += f * (i % base) as f64;
+        i /= base;
+    }
+    r
 }
 
 impl<'g> Renderer<'g> {
@@ -186,6 +198,7 @@ impl<'g> Renderer<'g> {
                 sampled,
             )),
             meshes: Vec::new(),
+            jitter: [0.0; 2],
         };
         r.set_diffuse(diffuse)?;
         Ok(r)
@@ -224,6 +237,39 @@ impl<'g> Renderer<'g> {
 
     /// Draws one frame and reads it back (see [`render_diffuse`]).
     pub fn render(&mut self, objects: &[Object]) -> Result<Vec<[f32; 4]>, Error> {
+        self.render_jittered(objects, [0.0; 2])
+    }
+
+    /// The paper's accumulation-buffer antialiasing: the mean of `samples`
+    /// frames whose geometry is shifted by sub-pixel offsets from the
+    /// (2, 3) Halton sequence, centred on the pixel (the video is not
+    /// resampled). Alpha becomes the covered fraction. The error against
+    /// the area-averaged image falls roughly as 1/N along edges.
+    pub fn render_accumulated(&mut self, objects: &[Object], samples: u32) -> Result<Vec<[f32; 4]>, Error> {
+        if samples <= 1 {
+            return self.render(objects);
+        }
+        let mut acc: Vec<[f32; 4]> = Vec::new();
+        for k in 0..samples {
+            let j = [halton(k + 1, 2) as f32 - 0.5, halton(k + 1, 3) as f32 - 0.5];
+            let img = self.render_jittered(objects, j)?;
+            if acc.is_empty() {
+                acc = img;
+            } else {
+                for (a, p) in acc.iter_mut().zip(&img) {
+                    for c in 0..4 {
+                        a[c] += p[c];
+                    }
+                }
+            }
+        }
+        let n = samples as f32;
+        acc.iter_mut().for_each(|p| p.iter_mut().for_each(|v| *v /= n));
+        Ok(acc)
+    }
+
+    fn render_jittered(&mut self, objects: &[Object], jitter: [f32; 2]) -> Result<Vec<[f32; 4]>, Error> {
+        self.jitter = jitter;
         let d = &self.gpu.device;
         for o in objects {
             // Meshes are keyed by address and size: the same mesh, drawn
@@ -334,6 +380,7 @@ impl<'g> Renderer<'g> {
         u.extend([c.width as f32, c.height as f32, NEAR, FAR]);
         let a = o.map_or([1.0; 3], |o| o.albedo);
         u.extend([a[0], a[1], a[2], 1.0]);
+        u.extend([self.jitter[0], self.jitter[1], 0.0, 0.0]);
         self.gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("uniforms"),
             contents: &u.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),

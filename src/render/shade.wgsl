@@ -12,6 +12,8 @@ struct U {
     // width, height, near, far
     size: vec4<f32>,
     albedo: vec4<f32>,
+    // Sub-pixel offset of this accumulation sample (pixels), 0, 0.
+    jitter: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> u: U;
@@ -29,8 +31,8 @@ fn vs_mesh(@location(0) p: vec3<f32>, @location(1) n: vec3<f32>) -> VOut {
     let z = c.z;
     // Pixel u = fx·x/z + cx has its centre at framebuffer x = u + 0.5, so
     // x_ndc = 2(u + 0.5)/W − 1; multiplied through by w = z.
-    let px = u.intr.x * c.x + (u.intr.z + 0.5) * z;
-    let py = u.intr.y * c.y + (u.intr.w + 0.5) * z;
+    let px = u.intr.x * c.x + (u.intr.z + 0.5 + u.jitter.x) * z;
+    let py = u.intr.y * c.y + (u.intr.w + 0.5 + u.jitter.y) * z;
     let x = 2.0 * px / u.size.x - z;
     let y = z - 2.0 * py / u.size.y;
     let near = u.size.z;

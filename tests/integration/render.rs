@@ -209,3 +209,36 @@ fn a_new_probe_is_swapped_in_between_frames() {
         times[10] / sorted[sorted.len() / 2]
     );
 }
+
+#[test]
+fn accumulation_error_falls_as_samples_increase() {
+    use lightprobe::render::shade::Renderer;
+    let (gpu, cam, sphere, pose) = setup();
+    let bg = vec![[0.0f32; 3]; 320 * 240];
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo: [1.0; 3],
+    };
+    let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
+    r.set_background(&bg).unwrap();
+    // The reference: 256 samples of the coverage (white object on black).
+    let reference = r.render_accumulated(std::slice::from_ref(&obj), 256).unwrap();
+    let mut err = |n: u32| {
+        let img = r.render_accumulated(std::slice::from_ref(&obj), n).unwrap();
+        let se: f64 = img
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| ((a[3] - b[3]) as f64).powi(2))
+            .sum();
+        (se / img.len() as f64).sqrt()
+    };
+    let e: Vec<f64> = [1, 4, 16, 64].iter().map(|&n| err(n)).collect();
+    println!(
+        "accumulation RMS coverage error against 256 samples: N=1 {:.5}, 4 {:.5}, 16 {:.5}, 64 {:.5}",
+        e[0], e[1], e[2], e[3]
+    );
+    assert!(e.windows(2).all(|w| w[1] < w[0]), "{e:?}");
+    assert!(e[2] < 0.4 * e[0], "{e:?}");
+}

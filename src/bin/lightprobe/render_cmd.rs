@@ -26,6 +26,9 @@ pub struct RenderCmd {
     /// Diffuse albedo.
     #[arg(long, default_value_t = 0.8)]
     albedo: f32,
+    /// Accumulation antialiasing: jittered samples averaged per frame.
+    #[arg(long, default_value_t = 1)]
+    samples: u32,
     /// Frames to render (the PNG is the last; times are per frame).
     #[arg(long, default_value_t = 1)]
     frames: u32,
@@ -37,6 +40,7 @@ pub struct RenderCmd {
 /// Runs `lightprobe render`.
 pub fn render(cmd: RenderCmd) -> Result<()> {
     anyhow::ensure!((1..=10_000).contains(&cmd.frames), "--frames must be 1 to 10000");
+    anyhow::ensure!((1..=1024).contains(&cmd.samples), "--samples must be 1 to 1024");
     anyhow::ensure!(
         cmd.albedo.is_finite() && (0.0..=1.0).contains(&cmd.albedo),
         "--albedo must be in [0, 1]"
@@ -58,7 +62,7 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let mut img = Vec::new();
     for _ in 0..cmd.frames {
         let t = std::time::Instant::now();
-        img = renderer.render(std::slice::from_ref(&obj))?;
+        img = renderer.render_accumulated(std::slice::from_ref(&obj), cmd.samples)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
     let png = lightprobe::io::png::encode_8bit(scene.camera.width, scene.camera.height, 3, &scene.encode(&img))?;
@@ -67,12 +71,13 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let median = times[times.len() / 2];
     let p95 = times[((times.len() - 1) as f64 * 0.95) as usize];
     println!(
-        "{} frames of {}×{} on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
+        "{} frames of {}×{} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
          (each frame: the diffuse pass and the read-back; set-up {setup_ms:.0} ms; the first frame uploads the mesh); \
          {} triangles; wrote {}",
         cmd.frames,
         scene.camera.width,
         scene.camera.height,
+        cmd.samples,
         gpu.name,
         1e3 / median,
         mesh.indices.len() / 3,
