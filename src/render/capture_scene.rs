@@ -94,7 +94,8 @@ impl CaptureScene {
     }
 
     /// `mesh` scaled so that its bounding box's diagonal is `size` metres,
-    /// centred beside the ball (on the side of the frame with more room).
+    /// upright in the probe frame (+Y up), centred beside the ball (on the
+    /// side of the frame with more room).
     pub fn beside_ball<'a>(&self, mesh: &'a Mesh, size: f64, albedo: [f32; 3]) -> (Object<'a>, f64) {
         let (lo, hi) = mesh.bounds();
         let diag = (hi - lo).length().max(1e-12) as f64;
@@ -107,15 +108,19 @@ impl CaptureScene {
         };
         let at = self.ball_cam + DVec3::X * side * (self.ball_radius_m + 0.35 * size);
         let mid = ((lo + hi) * 0.5).as_dvec3();
+        // Upright in the probe frame: meshes are +Y up (OBJ and glTF
+        // convention), and the object's axes are the probe frame's.
+        let cam_from_world = self.world_from_cam.transpose();
         (
             Object {
                 mesh,
                 cam_from_object: Rigid {
-                    rotation: DMat3::from_diagonal(DVec3::splat(scale)),
-                    translation: at - mid * scale,
+                    rotation: cam_from_world * scale,
+                    translation: at - cam_from_world * mid * scale,
                 },
-                world_from_object: self.world_from_cam,
+                world_from_object: DMat3::IDENTITY,
                 albedo,
+                specular: 0.0,
             },
             scale,
         )

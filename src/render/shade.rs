@@ -29,6 +29,8 @@ pub struct Object<'a> {
     pub world_from_object: DMat3,
     /// Diffuse albedo.
     pub albedo: [f32; 3],
+    /// Weight of the glossy map ([`Renderer::set_glossy`]); 0 = diffuse only.
+    pub specular: f32,
 }
 
 /// Depth range, metres.
@@ -64,6 +66,7 @@ pub struct Renderer<'g> {
     target: wgpu::Texture,
     depth: wgpu::TextureView,
     diffuse: wgpu::Texture,
+    glossy: wgpu::Texture,
     background: wgpu::Texture,
     meshes: Vec<(usize, usize, wgpu::Buffer, wgpu::Buffer)>,
     jitter: [f32; 2],
@@ -126,6 +129,7 @@ impl<'g> Renderer<'g> {
                 },
                 tex_entry(1),
                 tex_entry(2),
+                tex_entry(3),
             ],
         });
         let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -190,6 +194,7 @@ impl<'g> Renderer<'g> {
                 wgpu::TextureFormat::Rgba32Float,
                 sampled,
             )),
+            glossy: d.create_texture(&texture_desc("glossy", 1, 1, wgpu::TextureFormat::Rgba32Float, sampled)),
             background: d.create_texture(&texture_desc(
                 "background",
                 w,
@@ -201,6 +206,7 @@ impl<'g> Renderer<'g> {
             jitter: [0.0; 2],
         };
         r.set_diffuse(diffuse)?;
+        upload(gpu, &r.glossy, &[[0.0; 3]]);
         Ok(r)
     }
 
@@ -219,6 +225,24 @@ impl<'g> Renderer<'g> {
             ));
         }
         upload(self.gpu, &self.diffuse, &diffuse.data);
+        Ok(())
+    }
+
+    /// Sets the glossy map (`glossy_s<EXP>.exr`: radiance prefiltered with a
+    /// normalised Phong lobe, by reflection direction) that objects with a
+    /// `specular` weight reflect.
+    pub fn set_glossy(&mut self, glossy: &LatLongMap) -> Result<(), Error> {
+        if glossy.data.len() != (glossy.width * glossy.height) as usize || glossy.width == 0 {
+            return Err(Error::bad_input("<render>", "the glossy map's size and data disagree"));
+        }
+        self.glossy = self.gpu.device.create_texture(&texture_desc(
+            "glossy",
+            glossy.width,
+            glossy.height,
+            wgpu::TextureFormat::Rgba32Float,
+            wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        ));
+        upload(self.gpu, &self.glossy, &glossy.data);
         Ok(())
     }
 
@@ -299,6 +323,7 @@ impl<'g> Renderer<'g> {
         }
         let diffuse_view = self.diffuse.create_view(&Default::default());
         let bg_view = self.background.create_view(&Default::default());
+        let glossy_view = self.glossy.create_view(&Default::default());
         let bind = |uniform: &wgpu::Buffer| {
             d.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: None,
@@ -315,6 +340,10 @@ impl<'g> Renderer<'g> {
                     wgpu::BindGroupEntry {
                         binding: 2,
                         resource: wgpu::BindingResource::TextureView(&bg_view),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: wgpu::BindingResource::TextureView(&glossy_view),
                     },
                 ],
             })
@@ -381,6 +410,13 @@ impl<'g> Renderer<'g> {
         let a = o.map_or([1.0; 3], |o| o.albedo);
         u.extend([a[0], a[1], a[2], 1.0]);
         u.extend([self.jitter[0], self.jitter[1], 0.0, 0.0]);
+        // world_from_cam = world_from_obj · (cam_from_obj)⁻¹, rotation only.
+        let wfc = match o {
+            Some(o) => rot_mat4(&(o.world_from_object * o.cam_from_object.rotation.inverse())),
+            None => Mat4::IDENTITY,
+        };
+        u.extend(wfc.to_cols_array());
+        u.extend([o.map_or(0.0, |o| o.specular), 0.0, 0.0, 0.0]);
         self.gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("uniforms"),
             contents: &u.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),

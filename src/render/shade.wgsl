@@ -14,15 +14,21 @@ struct U {
     albedo: vec4<f32>,
     // Sub-pixel offset of this accumulation sample (pixels), 0, 0.
     jitter: vec4<f32>,
+    world_from_cam: mat4x4<f32>,
+    // Phong specular weight k_s of the glossy map, 0, 0, 0.
+    spec: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> u: U;
 @group(0) @binding(1) var diffuse: texture_2d<f32>;
 @group(0) @binding(2) var background: texture_2d<f32>;
+@group(0) @binding(3) var glossy: texture_2d<f32>;
 
 struct VOut {
     @builtin(position) pos: vec4<f32>,
     @location(0) n: vec3<f32>,
+    // World-frame direction from the camera to the surface.
+    @location(1) v: vec3<f32>,
 };
 
 @vertex
@@ -40,13 +46,14 @@ fn vs_mesh(@location(0) p: vec3<f32>, @location(1) n: vec3<f32>) -> VOut {
     var o: VOut;
     o.pos = vec4<f32>(x, y, (z - near) * far / (far - near), z);
     o.n = (u.world_from_obj * vec4<f32>(n, 0.0)).xyz;
+    o.v = (u.world_from_cam * vec4<f32>(c.xyz, 0.0)).xyz;
     return o;
 }
 
 // Bilinear read of the lat-long map (DESIGN.md: u = atan2(x, −z)/2π + ½,
 // v = acos(y)/π), u wrapping, v clamped — as `LatLongMap::sample`.
-fn latlong(d: vec3<f32>) -> vec3<f32> {
-    let dims = vec2<f32>(textureDimensions(diffuse));
+fn latlong(t: texture_2d<f32>, d: vec3<f32>) -> vec3<f32> {
+    let dims = vec2<f32>(textureDimensions(t));
     let uu = atan2(d.x, -d.z) / 6.2831853 + 0.5;
     let vv = acos(clamp(d.y, -1.0, 1.0)) / 3.1415927;
     let x = uu * dims.x - 0.5;
@@ -61,16 +68,21 @@ fn latlong(d: vec3<f32>) -> vec3<f32> {
     let xb = (xa + 1) % w;
     let ya = i32(y0);
     let yb = min(ya + 1, h - 1);
-    let a = textureLoad(diffuse, vec2<i32>(xa, ya), 0).rgb;
-    let b = textureLoad(diffuse, vec2<i32>(xb, ya), 0).rgb;
-    let c = textureLoad(diffuse, vec2<i32>(xa, yb), 0).rgb;
-    let e = textureLoad(diffuse, vec2<i32>(xb, yb), 0).rgb;
+    let a = textureLoad(t, vec2<i32>(xa, ya), 0).rgb;
+    let b = textureLoad(t, vec2<i32>(xb, ya), 0).rgb;
+    let c = textureLoad(t, vec2<i32>(xa, yb), 0).rgb;
+    let e = textureLoad(t, vec2<i32>(xb, yb), 0).rgb;
     return mix(mix(a, b, fx), mix(c, e, fx), fy);
 }
 
 @fragment
 fn fs_mesh(v: VOut) -> @location(0) vec4<f32> {
-    return vec4<f32>(u.albedo.rgb * latlong(normalize(v.n)), 1.0);
+    // Diffuse by the normal; glossy (view-independent, prefiltered with the
+    // normalised Phong lobe) by the reflection of the view direction.
+    let n = normalize(v.n);
+    let r = reflect(normalize(v.v), n);
+    let c = u.albedo.rgb * latlong(diffuse, n) + u.spec.x * latlong(glossy, r);
+    return vec4<f32>(c, 1.0);
 }
 
 @vertex

@@ -46,6 +46,7 @@ fn white_furnace_gives_albedo_times_l_over_the_background() {
         cam_from_object: pose,
         world_from_object: DMat3::IDENTITY,
         albedo,
+        specular: 0.0,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| l)).unwrap();
     let covered: Vec<&[f32; 4]> = img.iter().filter(|p| p[3] == 1.0).collect();
@@ -106,6 +107,7 @@ fn the_silhouette_matches_the_projected_mesh_within_a_pixel() {
         cam_from_object: pose,
         world_from_object: DMat3::IDENTITY,
         albedo: [1.0; 3],
+        specular: 0.0,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 1.0)).unwrap();
     let cpu = cpu_mask(&cam, &sphere, &pose);
@@ -143,6 +145,7 @@ fn a_single_light_lights_the_side_facing_it() {
         cam_from_object: pose,
         world_from_object: DMat3::IDENTITY,
         albedo: [0.8; 3],
+        specular: 0.0,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|n| n.dot(l).max(0.0) as f32)).unwrap();
     let centre_x = cam.project(pose.translation).unwrap().x;
@@ -177,6 +180,7 @@ fn a_new_probe_is_swapped_in_between_frames() {
         cam_from_object: pose,
         world_from_object: DMat3::IDENTITY,
         albedo: [1.0; 3],
+        specular: 0.0,
     };
     let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
     r.set_background(&bg).unwrap();
@@ -220,6 +224,7 @@ fn accumulation_error_falls_as_samples_increase() {
         cam_from_object: pose,
         world_from_object: DMat3::IDENTITY,
         albedo: [1.0; 3],
+        specular: 0.0,
     };
     let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
     r.set_background(&bg).unwrap();
@@ -241,4 +246,39 @@ fn accumulation_error_falls_as_samples_increase() {
     );
     assert!(e.windows(2).all(|w| w[1] < w[0]), "{e:?}");
     assert!(e[2] < 0.4 * e[0], "{e:?}");
+}
+
+#[test]
+fn a_glossy_object_reflects_the_glossy_map_by_the_reflection_direction() {
+    use lightprobe::render::shade::Renderer;
+    let (gpu, cam, sphere, pose) = setup();
+    let bg = vec![[0.0f32; 3]; 320 * 240];
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo: [0.5; 3],
+        specular: 0.3,
+    };
+    let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
+    r.set_background(&bg).unwrap();
+    // White furnace: albedo·L_d + k_s·L_g everywhere.
+    r.set_glossy(&map_of(|_| 2.0)).unwrap();
+    let img = r.render(std::slice::from_ref(&obj)).unwrap();
+    assert!(
+        img.iter().filter(|p| p[3] == 1.0).all(|p| (p[0] - 1.1).abs() < 0.02),
+        "furnace"
+    );
+    // A bright patch back towards the camera (−z here): the highlight sits
+    // where the sphere faces the camera, at its projected centre.
+    r.set_glossy(&map_of(|d| if d.dot(-DVec3::Z) > 0.99 { 50.0 } else { 0.0 }))
+        .unwrap();
+    let img = r.render(std::slice::from_ref(&obj)).unwrap();
+    let (k, _) = img.iter().enumerate().max_by(|a, b| a.1[0].total_cmp(&b.1[0])).unwrap();
+    let peak = DVec2::new((k % 320) as f64, (k / 320) as f64);
+    // The point whose normal bisects the view ray and −z: close to the
+    // projected centre for a sphere 1 m away.
+    let centre = cam.project(pose.translation).unwrap();
+    println!("glossy highlight at {peak}, sphere centre at {centre}");
+    assert!((peak - centre).length() < 6.0, "{peak} vs {centre}");
 }

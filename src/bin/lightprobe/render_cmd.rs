@@ -26,6 +26,13 @@ pub struct RenderCmd {
     /// Diffuse albedo.
     #[arg(long, default_value_t = 0.8)]
     albedo: f32,
+    /// Glossy weight k_s: the object also reflects the capture's
+    /// `glossy_s<EXP>.exr` by the reflection direction (0: diffuse only).
+    #[arg(long, default_value_t = 0.0)]
+    specular: f32,
+    /// Phong exponent of the glossy map (one the capture wrote: 10 or 100).
+    #[arg(long, default_value_t = 100.0)]
+    glossy_exponent: f64,
     /// Accumulation antialiasing: jittered samples averaged per frame.
     #[arg(long, default_value_t = 1)]
     samples: u32,
@@ -53,10 +60,19 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let size = cmd.size.unwrap_or(2.0 * 3f64.sqrt() * scene.ball_radius_m);
     anyhow::ensure!(size.is_finite() && size > 0.0, "--size must be positive");
     let gpu = Gpu::headless()?;
-    let (obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
+    anyhow::ensure!(
+        cmd.specular.is_finite() && (0.0..=1.0).contains(&cmd.specular),
+        "--specular must be in [0, 1]"
+    );
+    let (mut obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
+    obj.specular = cmd.specular;
     let built = std::time::Instant::now();
     let mut renderer = Renderer::new(&gpu, &scene.camera, &scene.diffuse)?;
     renderer.set_background(&scene.background)?;
+    if cmd.specular > 0.0 {
+        let path = cmd.capture.join(format!("glossy_s{}.exr", cmd.glossy_exponent));
+        renderer.set_glossy(&lightprobe::io::exr::read_latlong(&path)?)?;
+    }
     let setup_ms = built.elapsed().as_secs_f64() * 1e3;
     let mut times = Vec::with_capacity(cmd.frames as usize);
     let mut img = Vec::new();
