@@ -121,6 +121,7 @@ impl CaptureScene {
                 world_from_object: DMat3::IDENTITY,
                 albedo,
                 specular: 0.0,
+                texture: None,
             },
             scale,
         )

@@ -13,7 +13,7 @@ use glam::{DMat3, Mat4};
 use wgpu::util::DeviceExt;
 
 use super::gpu::Gpu;
-use super::mesh::Mesh;
+use super::mesh::{Image, Mesh};
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::geom::{CameraModel, Rigid};
@@ -31,6 +31,9 @@ pub struct Object<'a> {
     pub albedo: [f32; 3],
     /// Weight of the glossy map ([`Renderer::set_glossy`]); 0 = diffuse only.
     pub specular: f32,
+    /// The skin (albedo) texture, multiplied into `albedo` by the mesh's
+    /// texture coordinates (the paper's skin-texture pass).
+    pub texture: Option<&'a Image>,
 }
 
 /// Depth range, metres.
@@ -69,6 +72,9 @@ pub struct Renderer<'g> {
     glossy: wgpu::Texture,
     background: wgpu::Texture,
     meshes: Vec<(usize, usize, wgpu::Buffer, wgpu::Buffer)>,
+    /// Skin textures by address; the 1×1 white stands in for none.
+    textures: Vec<(usize, wgpu::Texture)>,
+    white: wgpu::Texture,
     jitter: [f32; 2],
 }
 
@@ -130,6 +136,7 @@ impl<'g> Renderer<'g> {
                 tex_entry(1),
                 tex_entry(2),
                 tex_entry(3),
+                tex_entry(4),
             ],
         });
         let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -174,9 +181,9 @@ impl<'g> Renderer<'g> {
             })
         };
         let vertex_layout = wgpu::VertexBufferLayout {
-            array_stride: 24,
+            array_stride: 32,
             step_mode: wgpu::VertexStepMode::Vertex,
-            attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3],
+            attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2],
         };
         let sampled = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
         let mut r = Renderer {
@@ -203,10 +210,13 @@ impl<'g> Renderer<'g> {
                 sampled,
             )),
             meshes: Vec::new(),
+            textures: Vec::new(),
+            white: d.create_texture(&texture_desc("white", 1, 1, wgpu::TextureFormat::Rgba32Float, sampled)),
             jitter: [0.0; 2],
         };
         r.set_diffuse(diffuse)?;
         upload(gpu, &r.glossy, &[[0.0; 3]]);
+        upload(gpu, &r.white, &[[1.0; 3]]);
         Ok(r)
     }
 
@@ -305,7 +315,11 @@ impl<'g> Renderer<'g> {
                     .positions
                     .iter()
                     .zip(&o.mesh.normals)
-                    .flat_map(|(p, n)| [p[0], p[1], p[2], n[0], n[1], n[2]])
+                    .enumerate()
+                    .flat_map(|(k, (p, n))| {
+                        let t = o.mesh.uvs.get(k).copied().unwrap_or([0.0; 2]);
+                        [p[0], p[1], p[2], n[0], n[1], n[2], t[0], t[1]]
+                    })
                     .flat_map(f32::to_le_bytes)
                     .collect();
                 let vb = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -324,7 +338,34 @@ impl<'g> Renderer<'g> {
         let diffuse_view = self.diffuse.create_view(&Default::default());
         let bg_view = self.background.create_view(&Default::default());
         let glossy_view = self.glossy.create_view(&Default::default());
-        let bind = |uniform: &wgpu::Buffer| {
+        for o in objects {
+            if let Some(t) = o.texture {
+                let key = t as *const Image as usize;
+                if !self.textures.iter().any(|e| e.0 == key) {
+                    let tex = d.create_texture(&texture_desc(
+                        "skin",
+                        t.width.max(1),
+                        t.height.max(1),
+                        wgpu::TextureFormat::Rgba32Float,
+                        wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                    ));
+                    if t.rgb.len() == (t.width * t.height) as usize && !t.rgb.is_empty() {
+                        upload(self.gpu, &tex, &t.rgb);
+                    } else {
+                        return Err(Error::bad_input("<render>", "a skin texture's size and data disagree"));
+                    }
+                    self.textures.push((key, tex));
+                }
+            }
+        }
+        let skin_view = |o: Option<&Object>| {
+            let t = o
+                .and_then(|o| o.texture)
+                .and_then(|t| self.textures.iter().find(|e| e.0 == t as *const Image as usize))
+                .map_or(&self.white, |e| &e.1);
+            t.create_view(&Default::default())
+        };
+        let bind = |uniform: &wgpu::Buffer, skin: &wgpu::TextureView| {
             d.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: None,
                 layout: &self.layout,
@@ -345,16 +386,24 @@ impl<'g> Renderer<'g> {
                         binding: 3,
                         resource: wgpu::BindingResource::TextureView(&glossy_view),
                     },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: wgpu::BindingResource::TextureView(skin),
+                    },
                 ],
             })
         };
-        let bg_bind = bind(&self.uniforms(None));
+        let bg_bind = bind(&self.uniforms(None), &skin_view(None));
         let drawn: Vec<(wgpu::BindGroup, usize, u32)> = objects
             .iter()
             .map(|o| {
                 let key = (o.mesh as *const Mesh as usize, o.mesh.indices.len());
                 let slot = self.meshes.iter().position(|m| (m.0, m.1) == key).unwrap_or(0);
-                (bind(&self.uniforms(Some(o))), slot, o.mesh.indices.len() as u32)
+                (
+                    bind(&self.uniforms(Some(o)), &skin_view(Some(o))),
+                    slot,
+                    o.mesh.indices.len() as u32,
+                )
             })
             .collect();
         let view = self.target.create_view(&Default::default());

@@ -23,16 +23,19 @@ struct U {
 @group(0) @binding(1) var diffuse: texture_2d<f32>;
 @group(0) @binding(2) var background: texture_2d<f32>;
 @group(0) @binding(3) var glossy: texture_2d<f32>;
+// The skin (albedo) texture, linear; 1×1 white when the object has none.
+@group(0) @binding(4) var skin: texture_2d<f32>;
 
 struct VOut {
     @builtin(position) pos: vec4<f32>,
     @location(0) n: vec3<f32>,
     // World-frame direction from the camera to the surface.
     @location(1) v: vec3<f32>,
+    @location(2) uv: vec2<f32>,
 };
 
 @vertex
-fn vs_mesh(@location(0) p: vec3<f32>, @location(1) n: vec3<f32>) -> VOut {
+fn vs_mesh(@location(0) p: vec3<f32>, @location(1) n: vec3<f32>, @location(2) uv: vec2<f32>) -> VOut {
     let c = u.cam_from_obj * vec4<f32>(p, 1.0);
     let z = c.z;
     // Pixel u = fx·x/z + cx has its centre at framebuffer x = u + 0.5, so
@@ -47,6 +50,7 @@ fn vs_mesh(@location(0) p: vec3<f32>, @location(1) n: vec3<f32>) -> VOut {
     o.pos = vec4<f32>(x, y, (z - near) * far / (far - near), z);
     o.n = (u.world_from_obj * vec4<f32>(n, 0.0)).xyz;
     o.v = (u.world_from_cam * vec4<f32>(c.xyz, 0.0)).xyz;
+    o.uv = uv;
     return o;
 }
 
@@ -75,13 +79,29 @@ fn latlong(t: texture_2d<f32>, d: vec3<f32>) -> vec3<f32> {
     return mix(mix(a, b, fx), mix(c, e, fx), fy);
 }
 
+// Bilinear, repeating: texture coordinates (0, 0) at the top-left corner.
+fn skin_at(uv: vec2<f32>) -> vec3<f32> {
+    let dims = vec2<f32>(textureDimensions(skin));
+    let q = uv * dims - 0.5;
+    let q0 = floor(q);
+    let f = q - q0;
+    let w = vec2<i32>(dims);
+    let a = (vec2<i32>(q0) % w + w) % w;
+    let b = (a + vec2<i32>(1, 1)) % w;
+    let t00 = textureLoad(skin, a, 0).rgb;
+    let t10 = textureLoad(skin, vec2<i32>(b.x, a.y), 0).rgb;
+    let t01 = textureLoad(skin, vec2<i32>(a.x, b.y), 0).rgb;
+    let t11 = textureLoad(skin, b, 0).rgb;
+    return mix(mix(t00, t10, f.x), mix(t01, t11, f.x), f.y);
+}
+
 @fragment
 fn fs_mesh(v: VOut) -> @location(0) vec4<f32> {
     // Diffuse by the normal; glossy (view-independent, prefiltered with the
     // normalised Phong lobe) by the reflection of the view direction.
     let n = normalize(v.n);
     let r = reflect(normalize(v.v), n);
-    let c = u.albedo.rgb * latlong(diffuse, n) + u.spec.x * latlong(glossy, r);
+    let c = u.albedo.rgb * skin_at(v.uv) * latlong(diffuse, n) + u.spec.x * latlong(glossy, r);
     return vec4<f32>(c, 1.0);
 }
 

@@ -47,6 +47,7 @@ fn white_furnace_gives_albedo_times_l_over_the_background() {
         world_from_object: DMat3::IDENTITY,
         albedo,
         specular: 0.0,
+        texture: None,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| l)).unwrap();
     let covered: Vec<&[f32; 4]> = img.iter().filter(|p| p[3] == 1.0).collect();
@@ -108,6 +109,7 @@ fn the_silhouette_matches_the_projected_mesh_within_a_pixel() {
         world_from_object: DMat3::IDENTITY,
         albedo: [1.0; 3],
         specular: 0.0,
+        texture: None,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 1.0)).unwrap();
     let cpu = cpu_mask(&cam, &sphere, &pose);
@@ -146,6 +148,7 @@ fn a_single_light_lights_the_side_facing_it() {
         world_from_object: DMat3::IDENTITY,
         albedo: [0.8; 3],
         specular: 0.0,
+        texture: None,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|n| n.dot(l).max(0.0) as f32)).unwrap();
     let centre_x = cam.project(pose.translation).unwrap().x;
@@ -181,6 +184,7 @@ fn a_new_probe_is_swapped_in_between_frames() {
         world_from_object: DMat3::IDENTITY,
         albedo: [1.0; 3],
         specular: 0.0,
+        texture: None,
     };
     let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
     r.set_background(&bg).unwrap();
@@ -225,6 +229,7 @@ fn accumulation_error_falls_as_samples_increase() {
         world_from_object: DMat3::IDENTITY,
         albedo: [1.0; 3],
         specular: 0.0,
+        texture: None,
     };
     let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
     r.set_background(&bg).unwrap();
@@ -259,6 +264,7 @@ fn a_glossy_object_reflects_the_glossy_map_by_the_reflection_direction() {
         world_from_object: DMat3::IDENTITY,
         albedo: [0.5; 3],
         specular: 0.3,
+        texture: None,
     };
     let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
     r.set_background(&bg).unwrap();
@@ -281,4 +287,58 @@ fn a_glossy_object_reflects_the_glossy_map_by_the_reflection_direction() {
     let centre = cam.project(pose.translation).unwrap();
     println!("glossy highlight at {peak}, sphere centre at {centre}");
     assert!((peak - centre).length() < 6.0, "{peak} vs {centre}");
+}
+
+#[test]
+fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
+    use lightprobe::render::mesh::Image;
+    let (gpu, cam, sphere, pose) = setup();
+    let bg = vec![[0.0f32; 3]; 320 * 240];
+    // A constant texture: the furnace gives texture × L.
+    let flat = Image {
+        width: 2,
+        height: 2,
+        rgb: vec![[0.25, 0.5, 1.0]; 4],
+    };
+    let obj = Object {
+        mesh: &sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo: [1.0; 3],
+        specular: 0.0,
+        texture: Some(&flat),
+    };
+    let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 2.0)).unwrap();
+    let covered: Vec<&[f32; 4]> = img.iter().filter(|p| p[3] == 1.0).collect();
+    assert!(covered.len() > 5000);
+    for p in covered {
+        assert!(
+            (p[0] - 0.5).abs() < 0.01 && (p[1] - 1.0).abs() < 0.01 && (p[2] - 2.0).abs() < 0.02,
+            "{p:?}"
+        );
+    }
+    // The shared textured box: its logo shows (the covered pixels vary), and
+    // the texture's sRGB is decoded to linear.
+    let path = crate::common::shared_data("meshes/valid/BoxTextured/BoxTextured.gltf");
+    let boxed = Mesh::load(&path).unwrap();
+    let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
+    assert!(tex.rgb.iter().all(|p| p.iter().all(|v| (0.0..=1.0).contains(v))));
+    let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
+    let obj = Object {
+        mesh: &boxed,
+        cam_from_object: Rigid {
+            rotation: turn * 0.3,
+            translation: DVec3::new(0.0, 0.0, 1.0),
+        },
+        world_from_object: turn,
+        albedo: [1.0; 3],
+        specular: 0.0,
+        texture: Some(&tex),
+    };
+    let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 1.0)).unwrap();
+    let g: Vec<f32> = img.iter().filter(|p| p[3] == 1.0).map(|p| p[1]).collect();
+    let mean = g.iter().sum::<f32>() / g.len() as f32;
+    let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32).sqrt();
+    println!("textured box: {} px, green mean {mean:.3}, sd {sd:.3}", g.len());
+    assert!(g.len() > 3000 && sd > 0.1 * mean, "{sd} vs {mean}");
 }

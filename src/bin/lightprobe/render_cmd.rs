@@ -8,7 +8,7 @@ use clap::Args;
 
 use lightprobe::render::capture_scene::CaptureScene;
 use lightprobe::render::gpu::Gpu;
-use lightprobe::render::mesh::Mesh;
+use lightprobe::render::mesh::{Image, Mesh};
 use lightprobe::render::shade::Renderer;
 
 /// Arguments of `lightprobe render`.
@@ -64,8 +64,18 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         cmd.specular.is_finite() && (0.0..=1.0).contains(&cmd.specular),
         "--specular must be in [0, 1]"
     );
+    // The material's skin texture, if it names one; a broken or missing one
+    // renders untextured, with a warning.
+    let texture = mesh.albedo_texture.as_ref().and_then(|p| match Image::load_albedo(p) {
+        Ok(t) => Some(t),
+        Err(e) => {
+            tracing::warn!("rendering without the skin texture: {e}");
+            None
+        }
+    });
     let (mut obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
     obj.specular = cmd.specular;
+    obj.texture = texture.as_ref();
     let built = std::time::Instant::now();
     let mut renderer = Renderer::new(&gpu, &scene.camera, &scene.diffuse)?;
     renderer.set_background(&scene.background)?;
