@@ -21,6 +21,26 @@ fn setup() -> (Gpu, CameraModel, Mesh, Rigid) {
     (gpu, cam, sphere, pose)
 }
 
+/// The test sphere at its pose, world frame = camera frame, untextured.
+fn posed<'a>(sphere: &'a Mesh, pose: Rigid, albedo: [f32; 3], specular: f32) -> Object<'a> {
+    Object {
+        mesh: sphere,
+        cam_from_object: pose,
+        world_from_object: DMat3::IDENTITY,
+        albedo,
+        specular,
+        texture: None,
+    }
+}
+
+/// A frame loop over a black background, lit by `diffuse`.
+fn on_black<'g>(gpu: &'g Gpu, cam: &CameraModel, diffuse: &LatLongMap) -> lightprobe::render::shade::Renderer<'g> {
+    let mut r = lightprobe::render::shade::Renderer::new(gpu, cam, diffuse).unwrap();
+    r.set_background(&vec![[0.0f32; 3]; (cam.width * cam.height) as usize])
+        .unwrap();
+    r
+}
+
 fn map_of(f: impl Fn(DVec3) -> f32) -> LatLongMap {
     let (w, h) = (64, 32);
     LatLongMap {
@@ -41,14 +61,7 @@ fn white_furnace_gives_albedo_times_l_over_the_background() {
     let l = 2.0;
     let albedo = [1.0, 0.5, 0.25];
     let bg = vec![[0.3f32; 3]; 320 * 240];
-    let obj = Object {
-        mesh: &sphere,
-        cam_from_object: pose,
-        world_from_object: DMat3::IDENTITY,
-        albedo,
-        specular: 0.0,
-        texture: None,
-    };
+    let obj = posed(&sphere, pose, albedo, 0.0);
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| l)).unwrap();
     let covered: Vec<&[f32; 4]> = img.iter().filter(|p| p[3] == 1.0).collect();
     assert!(covered.len() > 5000, "{} covered pixels", covered.len());
@@ -103,14 +116,7 @@ fn cpu_mask(cam: &CameraModel, mesh: &Mesh, pose: &Rigid) -> Vec<bool> {
 fn the_silhouette_matches_the_projected_mesh_within_a_pixel() {
     let (gpu, cam, sphere, pose) = setup();
     let bg = vec![[0.0f32; 3]; 320 * 240];
-    let obj = Object {
-        mesh: &sphere,
-        cam_from_object: pose,
-        world_from_object: DMat3::IDENTITY,
-        albedo: [1.0; 3],
-        specular: 0.0,
-        texture: None,
-    };
+    let obj = posed(&sphere, pose, [1.0; 3], 0.0);
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 1.0)).unwrap();
     let cpu = cpu_mask(&cam, &sphere, &pose);
     let (w, h) = (320i64, 240i64);
@@ -142,14 +148,7 @@ fn a_single_light_lights_the_side_facing_it() {
     let bg = vec![[0.0f32; 3]; 320 * 240];
     // A light towards camera-frame +x (the world frame here): E(n)/π ∝ max(0, n·l).
     let l = DVec3::X;
-    let obj = Object {
-        mesh: &sphere,
-        cam_from_object: pose,
-        world_from_object: DMat3::IDENTITY,
-        albedo: [0.8; 3],
-        specular: 0.0,
-        texture: None,
-    };
+    let obj = posed(&sphere, pose, [0.8; 3], 0.0);
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|n| n.dot(l).max(0.0) as f32)).unwrap();
     let centre_x = cam.project(pose.translation).unwrap().x;
     let (mut right, mut left) = (Vec::new(), Vec::new());
@@ -175,19 +174,9 @@ fn a_single_light_lights_the_side_facing_it() {
 
 #[test]
 fn a_new_probe_is_swapped_in_between_frames() {
-    use lightprobe::render::shade::Renderer;
     let (gpu, cam, sphere, pose) = setup();
-    let bg = vec![[0.0f32; 3]; 320 * 240];
-    let obj = Object {
-        mesh: &sphere,
-        cam_from_object: pose,
-        world_from_object: DMat3::IDENTITY,
-        albedo: [1.0; 3],
-        specular: 0.0,
-        texture: None,
-    };
-    let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
-    r.set_background(&bg).unwrap();
+    let obj = posed(&sphere, pose, [1.0; 3], 0.0);
+    let mut r = on_black(&gpu, &cam, &map_of(|_| 1.0));
     let mut times = Vec::new();
     let mut frames = Vec::new();
     for k in 0..20 {
@@ -220,19 +209,9 @@ fn a_new_probe_is_swapped_in_between_frames() {
 
 #[test]
 fn accumulation_error_falls_as_samples_increase() {
-    use lightprobe::render::shade::Renderer;
     let (gpu, cam, sphere, pose) = setup();
-    let bg = vec![[0.0f32; 3]; 320 * 240];
-    let obj = Object {
-        mesh: &sphere,
-        cam_from_object: pose,
-        world_from_object: DMat3::IDENTITY,
-        albedo: [1.0; 3],
-        specular: 0.0,
-        texture: None,
-    };
-    let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
-    r.set_background(&bg).unwrap();
+    let obj = posed(&sphere, pose, [1.0; 3], 0.0);
+    let mut r = on_black(&gpu, &cam, &map_of(|_| 1.0));
     // The reference: 256 samples of the coverage (white object on black).
     let reference = r.render_accumulated(std::slice::from_ref(&obj), 256).unwrap();
     let mut err = |n: u32| {
@@ -255,19 +234,9 @@ fn accumulation_error_falls_as_samples_increase() {
 
 #[test]
 fn a_glossy_object_reflects_the_glossy_map_by_the_reflection_direction() {
-    use lightprobe::render::shade::Renderer;
     let (gpu, cam, sphere, pose) = setup();
-    let bg = vec![[0.0f32; 3]; 320 * 240];
-    let obj = Object {
-        mesh: &sphere,
-        cam_from_object: pose,
-        world_from_object: DMat3::IDENTITY,
-        albedo: [0.5; 3],
-        specular: 0.3,
-        texture: None,
-    };
-    let mut r = Renderer::new(&gpu, &cam, &map_of(|_| 1.0)).unwrap();
-    r.set_background(&bg).unwrap();
+    let obj = posed(&sphere, pose, [0.5; 3], 0.3);
+    let mut r = on_black(&gpu, &cam, &map_of(|_| 1.0));
     // White furnace: albedo·L_d + k_s·L_g everywhere.
     r.set_glossy(&map_of(|_| 2.0)).unwrap();
     let img = r.render(std::slice::from_ref(&obj)).unwrap();
