@@ -1,7 +1,10 @@
 //! The headless wgpu device: any adapter, Mesa's lavapipe (a CPU Vulkan) in
 //! CI and on machines without a GPU.
 
+use glam::{DMat3, Mat4};
+
 use crate::error::Error;
+use crate::geom::Rigid;
 
 /// A device and its queue.
 pub struct Gpu {
@@ -50,4 +53,142 @@ impl Gpu {
             name: format!("{} ({:?})", info.name, info.backend),
         })
     }
+}
+
+// Small wgpu helpers shared by the passes.
+
+pub(crate) fn tex_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: false },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    }
+}
+
+pub(crate) fn rigid_mat4(r: &Rigid) -> Mat4 {
+    let m = r.rotation;
+    let t = r.translation;
+    Mat4::from_cols_array(&[
+        m.x_axis.x as f32,
+        m.x_axis.y as f32,
+        m.x_axis.z as f32,
+        0.0,
+        m.y_axis.x as f32,
+        m.y_axis.y as f32,
+        m.y_axis.z as f32,
+        0.0,
+        m.z_axis.x as f32,
+        m.z_axis.y as f32,
+        m.z_axis.z as f32,
+        0.0,
+        t.x as f32,
+        t.y as f32,
+        t.z as f32,
+        1.0,
+    ])
+}
+
+pub(crate) fn rot_mat4(m: &DMat3) -> Mat4 {
+    rigid_mat4(&Rigid {
+        rotation: *m,
+        translation: Default::default(),
+    })
+}
+
+pub(crate) fn texture_desc(
+    label: &str,
+    w: u32,
+    h: u32,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> wgpu::TextureDescriptor<'_> {
+    wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    }
+}
+
+/// Writes RGB as RGBA f32 into a texture of the same size.
+pub(crate) fn upload(gpu: &Gpu, t: &wgpu::Texture, data: &[[f32; 3]]) {
+    let bytes: Vec<u8> = data
+        .iter()
+        .flat_map(|p| [p[0], p[1], p[2], 1.0])
+        .flat_map(f32::to_le_bytes)
+        .collect();
+    gpu.queue.write_texture(
+        t.as_image_copy(),
+        &bytes,
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(t.width() * 16),
+            rows_per_image: Some(t.height()),
+        },
+        t.size(),
+    );
+}
+
+/// Copies an Rgba32Float texture back to the CPU.
+pub(crate) fn read_back(
+    gpu: &Gpu,
+    mut enc: wgpu::CommandEncoder,
+    target: &wgpu::Texture,
+) -> Result<Vec<[f32; 4]>, Error> {
+    let (w, h) = (target.width(), target.height());
+    let row = (w * 16).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+    let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size: (row * h) as u64,
+        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        mapped_at_creation: false,
+    });
+    enc.copy_texture_to_buffer(
+        target.as_image_copy(),
+        wgpu::TexelCopyBufferInfo {
+            buffer: &buf,
+            layout: wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(row),
+                rows_per_image: Some(h),
+            },
+        },
+        target.size(),
+    );
+    gpu.queue.submit([enc.finish()]);
+    let slice = buf.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| Error::bad_input("<gpu>", format!("the GPU did not finish: {e}")))?;
+    rx.recv()
+        .map_err(|_| Error::bad_input("<gpu>", "the read-back was dropped"))?
+        .map_err(|e| Error::bad_input("<gpu>", format!("cannot read the frame back: {e}")))?;
+    let bytes = slice
+        .get_mapped_range()
+        .map_err(|e| Error::bad_input("<gpu>", format!("cannot map the frame: {e}")))?;
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h as usize {
+        let r = &bytes[y * row as usize..][..w as usize * 16];
+        out.extend(r.chunks_exact(16).map(|p| {
+            std::array::from_fn(|c| f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]]))
+        }));
+    }
+    Ok(out)
 }
