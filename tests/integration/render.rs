@@ -311,3 +311,97 @@ fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
     println!("textured box: {} px, green mean {mean:.3}, sd {sd:.3}", g.len());
     assert!(g.len() > 3000 && sd > 0.1 * mean, "{sd} vs {mean}");
 }
+
+/// Mean SSIM (Wang et al. 2004) of two grey images over 8 × 8 windows with
+/// stride 4, on luma in [0, 1]: C1 = (0.01)², C2 = (0.03)².
+fn ssim(a: &[f32], b: &[f32], w: usize, h: usize) -> f64 {
+    let (c1, c2) = (1e-4, 9e-4);
+    let mut total = 0.0;
+    let mut n = 0.0;
+    for y in (0..h.saturating_sub(8)).step_by(4) {
+        for x in (0..w.saturating_sub(8)).step_by(4) {
+            let win = |img: &[f32]| -> Vec<f64> { (0..64).map(|k| img[(y + k / 8) * w + x + k % 8] as f64).collect() };
+            let (pa, pb) = (win(a), win(b));
+            let (ma, mb) = (pa.iter().sum::<f64>() / 64.0, pb.iter().sum::<f64>() / 64.0);
+            let va = pa.iter().map(|v| (v - ma).powi(2)).sum::<f64>() / 63.0;
+            let vb = pb.iter().map(|v| (v - mb).powi(2)).sum::<f64>() / 63.0;
+            let cov = pa.iter().zip(&pb).map(|(p, q)| (p - ma) * (q - mb)).sum::<f64>() / 63.0;
+            total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2)) / ((ma * ma + mb * mb + c1) * (va + vb + c2));
+            n += 1.0;
+        }
+    }
+    total / n
+}
+
+/// A regression guard, not a correctness test (the analytic tests above are
+/// those): a textured box and a glossy sphere under a sky-like diffuse map,
+/// against `tests/data/golden/scene.png` by SSIM ≥ 0.98 on luma. Regenerate
+/// with `UPDATE_GOLDEN=1 cargo test --test integration golden`.
+#[test]
+fn golden_scene_matches_by_ssim() {
+    use lightprobe::render::mesh::Image;
+    let (gpu, cam, sphere, pose) = setup();
+    let sky = map_of(|d| (0.6 + 0.4 * d.y.max(-0.5)) as f32);
+    let path = crate::common::shared_data("meshes/valid/BoxTextured/BoxTextured.gltf");
+    let boxed = Mesh::load(&path).unwrap();
+    let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
+    let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
+    let cube = Object {
+        mesh: &boxed,
+        cam_from_object: Rigid {
+            rotation: turn * 0.25,
+            translation: DVec3::new(-0.25, 0.05, 1.2),
+        },
+        world_from_object: turn,
+        albedo: [1.0; 3],
+        specular: 0.0,
+        texture: Some(&tex),
+    };
+    let ball = posed(&sphere, pose, [0.6, 0.5, 0.4], 0.2);
+    let mut r = on_black(&gpu, &cam, &sky);
+    r.set_glossy(&map_of(|d| if d.y > 0.8 { 4.0 } else { 0.3 })).unwrap();
+    let img = r.render_accumulated(&[cube, ball], 4).unwrap();
+    // sRGB-encoded 8-bit, as a viewer would show it.
+    let srgb = |v: f32| {
+        let v = v.clamp(0.0, 1.0);
+        let e = if v <= 0.003_130_8 {
+            12.92 * v
+        } else {
+            1.055 * v.powf(1.0 / 2.4) - 0.055
+        };
+        (e * 255.0).round() as u8
+    };
+    let rgb: Vec<u8> = img.iter().flat_map(|p| [srgb(p[0]), srgb(p[1]), srgb(p[2])]).collect();
+    let golden = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden/scene.png");
+    if std::env::var_os("UPDATE_GOLDEN").is_some() {
+        std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
+        std::fs::write(&golden, lightprobe::io::png::encode_8bit(320, 240, 3, &rgb).unwrap()).unwrap();
+    }
+    let want = lightprobe::io::png::read_png(&golden).expect("the golden image (UPDATE_GOLDEN=1 writes it)");
+    let luma = |px: &mut dyn Iterator<Item = f32>| -> Vec<f32> {
+        let v: Vec<f32> = px.collect();
+        v.chunks_exact(3)
+            .map(|c| (0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]) / 255.0)
+            .collect()
+    };
+    let a = luma(&mut rgb.iter().map(|v| *v as f32));
+    let b = luma(&mut want.pixels.iter().map(|v| *v as f32));
+    let s = ssim(&a, &b, 320, 240);
+    // The metric can fail: the same render moved by 3 px falls below it.
+    let moved: Vec<f32> = (0..a.len())
+        .map(|k| if k % 320 >= 3 { a[k - 3] } else { 0.0 })
+        .collect();
+    let s_moved = ssim(&moved, &b, 320, 240);
+    assert!(
+        s_moved < 0.98,
+        "SSIM of a 3-px shift {s_moved}: the threshold is too loose"
+    );
+    println!(
+        "golden scene: SSIM {s:.4} against {} (a 3-px shift: {s_moved:.4})",
+        golden.display()
+    );
+    assert!(
+        s >= 0.98,
+        "SSIM {s} < 0.98: a rendering change (UPDATE_GOLDEN=1 to accept it)"
+    );
+}
