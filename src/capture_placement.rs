@@ -99,7 +99,7 @@ fn find_marker(dir: &Path, manifest: &Manifest, cfg: &Config, cam: &CameraModel)
             .pixels
             .chunks_exact(3)
             .map(|p| {
-                let v = (p[0] as u32 * 4899 + p[1] as u32 * 9617 + p[2] as u32 * 1868 + 8192) >> 14;
+                let v = crate::calib::render::luma601(p[0] as u32, p[1] as u32, p[2] as u32);
                 (v >> shift).min(255) as u8
             })
             .collect(),

@@ -44,7 +44,7 @@ pub fn write_preview(
         background: map.rgb.clone(),
         diffuse,
         response: Response::read_csv(&dir.join("response.csv"))?,
-        exposure_s: best.exposure_s * best.gain * best.nd_transmission,
+        exposure_s: best.effective_exposure_s(),
         ball_cam,
         ball_radius_m: radius,
     };

@@ -78,6 +78,13 @@ pub struct FrameRecord {
     pub bit_depth: u8,
 }
 
+impl FrameRecord {
+    /// Effective exposure, seconds: time × gain × ND transmission.
+    pub fn effective_exposure_s(&self) -> f64 {
+        self.exposure_s * self.gain * self.nd_transmission
+    }
+}
+
 /// Where the probe was.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProbePose {

@@ -88,7 +88,7 @@ pub fn load_gray(path: &Path) -> Result<Gray8, Error> {
         other => other
             .to_rgb8()
             .pixels()
-            .map(|p| ((p[0] as u32 * 4899 + p[1] as u32 * 9617 + p[2] as u32 * 1868 + 8192) >> 14) as u8)
+            .map(|p| crate::calib::render::luma601(p[0] as u32, p[1] as u32, p[2] as u32) as u8)
             .collect(),
     };
     Ok(Gray8 { width, height, pixels })

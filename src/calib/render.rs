@@ -68,6 +68,12 @@ pub struct Gray8 {
     pub pixels: Vec<u8>,
 }
 
+/// Grey from RGB exactly as OpenCV's `IMREAD_GRAYSCALE` / `cvtColor`
+/// computes it: BT.601 weights in 14-bit fixed point, rounded.
+pub fn luma601(r: u32, g: u32, b: u32) -> u32 {
+    (r * 4899 + g * 9617 + b * 1868 + 8192) >> 14
+}
+
 impl Gray8 {
     /// Encodes as PNG.
     pub fn to_png(&self) -> Result<Vec<u8>, crate::Error> {

@@ -82,7 +82,7 @@ impl CaptureScene {
             .best_exposed_frame()
             .ok_or_else(|| Error::bad_input(dir, "the manifest lists no frames"))?;
         Ok(CaptureScene {
-            exposure_s: best.exposure_s * best.gain * best.nd_transmission,
+            exposure_s: best.effective_exposure_s(),
             diffuse: crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?,
             response: Response::read_csv(&dir.join("response.csv"))?,
             background: radiance.rgb,
