@@ -68,6 +68,8 @@ pub fn merge_images(
         })
         .collect();
     let pixels: Vec<&[u16]> = images.iter().map(|im| im.pixels.as_slice()).collect();
+    // Each block's tables, typed once for the whole merge (not per chunk).
+    let blocks: Vec<BlockLut> = lut.chunks(BLOCK).map(BlockLut::new).collect();
     let started = std::time::Instant::now();
     let mut map = RadianceMap::zeros(w, h);
     map.rgb
@@ -83,10 +85,9 @@ pub fn merge_images(
             |sums, (chunk, (((rgb, var), valid), flags))| {
                 let (start, n) = (chunk * CH * 3, rgb.len() * 3);
                 let sums = &mut sums[..n];
-                for (b, (px, table)) in pixels.chunks(BLOCK).zip(lut.chunks(BLOCK)).enumerate() {
+                for (b, (px, table)) in pixels.chunks(BLOCK).zip(&blocks).enumerate() {
                     let px: Vec<&[u16]> = px.iter().map(|p| &p[start..start + n]).collect();
-                    let table: Vec<&[Entry]> = table.iter().map(|t| t.as_slice()).collect();
-                    fold_block(&px, &table, sums, b == 0);
+                    fold_block(&px, table, sums, b == 0);
                 }
                 for k in 0..rgb.len() {
                     let (mut v, mut f) = (u8::MAX, 0u8);
@@ -163,17 +164,32 @@ impl Lut for [Entry] {
     }
 }
 
+/// One block's per-frame tables: fixed-size for 8-bit codes (no bounds
+/// check in the kernel), slices for deeper ones.
+enum BlockLut<'a> {
+    Small(Vec<&'a [Entry; 256]>),
+    Deep(Vec<&'a [Entry]>),
+}
+
+impl<'a> BlockLut<'a> {
+    fn new(tables: &'a [Vec<Entry>]) -> Self {
+        match tables.iter().map(|t| t.as_slice().try_into().ok()).collect() {
+            Some(small) => BlockLut::Small(small),
+            None => BlockLut::Deep(tables.iter().map(Vec::as_slice).collect()),
+        }
+    }
+}
+
 /// Adds up to [`BLOCK`] frames into `sums` (one per interleaved sample; the
 /// `first` block overwrites them),
 /// through a kernel specialised to the block's frame count so that the
 /// frame loop unrolls and the sums stay in registers.
-fn fold_block(px: &[&[u16]], lut: &[&[Entry]], sums: &mut [Sums], first: bool) {
-    let small: Option<Vec<&[Entry; 256]>> = lut.iter().map(|t| (*t).try_into().ok()).collect();
+fn fold_block(px: &[&[u16]], lut: &BlockLut, sums: &mut [Sums], first: bool) {
     macro_rules! dispatch {
         ($($n:literal)*) => {
-            match (px.len(), small) {
-                $(($n, Some(small)) => kernel::<$n, _>(px.try_into().unwrap(), small.try_into().unwrap(), sums, first),)*
-                $(($n, None) => kernel::<$n, _>(px.try_into().unwrap(), lut.try_into().unwrap(), sums, first),)*
+            match lut {
+                $(BlockLut::Small(t) if px.len() == $n => kernel::<$n, _>(px.try_into().unwrap(), t[..].try_into().unwrap(), sums, first),)*
+                $(BlockLut::Deep(t) if px.len() == $n => kernel::<$n, _>(px.try_into().unwrap(), t[..].try_into().unwrap(), sums, first),)*
                 _ => unreachable!("blocks hold 1 to {BLOCK} frames"),
             }
         };
