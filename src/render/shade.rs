@@ -222,38 +222,14 @@ impl<'g> Renderer<'g> {
 
     /// Replaces the illumination (a new capture): the next frame uses it.
     pub fn set_diffuse(&mut self, diffuse: &LatLongMap) -> Result<(), Error> {
-        if diffuse.data.len() != (diffuse.width * diffuse.height) as usize || diffuse.width == 0 {
-            return Err(Error::bad_input("<render>", "the diffuse map's size and data disagree"));
-        }
-        if (self.diffuse.width(), self.diffuse.height()) != (diffuse.width, diffuse.height) {
-            self.diffuse = self.gpu.device.create_texture(&texture_desc(
-                "diffuse",
-                diffuse.width,
-                diffuse.height,
-                wgpu::TextureFormat::Rgba32Float,
-                wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            ));
-        }
-        upload(self.gpu, &self.diffuse, &diffuse.data);
-        Ok(())
+        refill(self.gpu, &mut self.diffuse, "diffuse", diffuse)
     }
 
     /// Sets the glossy map (`glossy_s<EXP>.exr`: radiance prefiltered with a
     /// normalised Phong lobe, by reflection direction) that objects with a
     /// `specular` weight reflect.
     pub fn set_glossy(&mut self, glossy: &LatLongMap) -> Result<(), Error> {
-        if glossy.data.len() != (glossy.width * glossy.height) as usize || glossy.width == 0 {
-            return Err(Error::bad_input("<render>", "the glossy map's size and data disagree"));
-        }
-        self.glossy = self.gpu.device.create_texture(&texture_desc(
-            "glossy",
-            glossy.width,
-            glossy.height,
-            wgpu::TextureFormat::Rgba32Float,
-            wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-        ));
-        upload(self.gpu, &self.glossy, &glossy.data);
-        Ok(())
+        refill(self.gpu, &mut self.glossy, "glossy", glossy)
     }
 
     /// Replaces the video frame (linear radiance, the camera's size).
@@ -472,4 +448,26 @@ impl<'g> Renderer<'g> {
             usage: wgpu::BufferUsages::UNIFORM,
         })
     }
+}
+
+/// Uploads a lat-long map into `tex`, replacing the texture when the size
+/// changes (a new capture may have another resolution).
+fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> Result<(), Error> {
+    if map.data.len() != (map.width * map.height) as usize || map.width == 0 {
+        return Err(Error::bad_input(
+            "<render>",
+            format!("the {label} map's size and data disagree"),
+        ));
+    }
+    if (tex.width(), tex.height()) != (map.width, map.height) {
+        *tex = gpu.device.create_texture(&texture_desc(
+            label,
+            map.width,
+            map.height,
+            wgpu::TextureFormat::Rgba32Float,
+            wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        ));
+    }
+    upload(gpu, tex, &map.data);
+    Ok(())
 }
