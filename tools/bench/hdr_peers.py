@@ -119,11 +119,11 @@ def in_process_merge(lp, stack, out, csv, runs):
     for _ in range(max(runs, 5)):
         p = subprocess.run([lp, "merge", "--list", stack, "--out", out / "lightprobe.hdr", "--response", csv],
                            capture_output=True, text=True, env=env)
-        m = re.search(r"fold=([0-9.]+)(ms|µs|s)\b.*in-cache merge|in-cache merge.*fold=([0-9.]+)(ms|µs|s)",
-                      re.sub(r"\x1b\[[0-9;]*m", "", p.stderr + p.stdout))
-        if m:
-            v, unit = (m.group(1), m.group(2)) if m.group(1) else (m.group(3), m.group(4))
-            folds.append(float(v) * {"ms": 1e-3, "µs": 1e-6, "s": 1.0}[unit])
+        log = re.sub(r"\x1b\[[0-9;]*m", "", p.stderr + p.stdout)
+        for line in (l for l in log.splitlines() if "in-cache merge" in l):
+            t = re.search(r"fold=([0-9.]+)(ms|µs|s)\b", line)
+            if t:
+                folds.append(float(t.group(1)) * {"ms": 1e-3, "µs": 1e-6, "s": 1.0}[t.group(2)])
     if not folds:
         raise RuntimeError("lightprobe printed no in-cache merge timing (RUST_LOG=lightprobe=debug)")
     return float(np.median(folds)), folds
