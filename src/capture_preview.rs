@@ -2,7 +2,9 @@
 //! placed beside it and lit by the capture's own `diffuse.exr`, composited
 //! into the camera's merged frame and encoded through the recovered response
 //! at the best frame's exposure ([`crate::render::capture_scene`] has the
-//! units). The same as `lightprobe render --capture DIR` with its defaults.
+//! units), with the shadows of the dominant lights (if the capture has
+//! any) on the ground under it. The same as `lightprobe render --capture
+//! DIR` with its defaults.
 
 use std::path::Path;
 
@@ -47,6 +49,13 @@ pub fn write_preview(
         exposure_s: best.effective_exposure_s(),
         ball_cam,
         ball_radius_m: radius,
+        ball_px: manifest.probe.ball_circle,
+        // Written before the preview; the dominant lights cast its shadows.
+        lights: match dir.join("lights.json") {
+            p if p.exists() => crate::illum::lights::read_lights(&p)?,
+            _ => Vec::new(),
+        },
+        dir: dir.to_path_buf(),
     };
     let gpu = Gpu::headless()?;
     let sphere = Mesh::sphere(1.0, 48, 96);
@@ -54,6 +63,7 @@ pub fn write_preview(
     // Four accumulation samples: an antialiased outline.
     let mut r = Renderer::new(&gpu, camera, &scene.diffuse)?;
     r.set_background(&scene.background)?;
+    r.set_shadows(&scene.lights, world_from_cam, Some(scene.ground_under(&obj)))?;
     let img = r.render_accumulated(&[obj], 4)?;
     let png = crate::io::png::encode_8bit(camera.width, camera.height, 3, &scene.encode(&img))?;
     crate::io::atomic::write_atomic(&dir.join("preview.png"), &png)?;

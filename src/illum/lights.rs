@@ -60,6 +60,21 @@ impl Light {
     }
 }
 
+/// Reads `lights.json` (`{"lights": [...]}`), checking every light.
+pub fn read_lights(path: &std::path::Path) -> Result<Vec<Light>> {
+    #[derive(Deserialize)]
+    struct File {
+        lights: Vec<Light>,
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io("reading the lights", path, e))?;
+    let f: File = serde_json::from_str(&text)
+        .map_err(|e| Error::bad_input(path, format!("not a lights file ({e}): expected {{\"lights\": [...]}}")))?;
+    for l in &f.lights {
+        l.validate(path)?;
+    }
+    Ok(f.lights)
+}
+
 /// What [`extract_dominant`] returns.
 #[derive(Clone, Debug)]
 pub struct Extraction {

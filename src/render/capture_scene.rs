@@ -10,17 +10,19 @@
 //! L·Δt: applying the response forward to video and objects alike means
 //! nothing is gamma-encoded twice.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DVec3};
 
 use super::mesh::Mesh;
 use super::shade::Object;
+use super::shadow::Catcher;
 use crate::camera::sim::scene::BallCircle;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::geom::{rotation_from_rvec, CameraModel, Rigid};
 use crate::hdr::Response;
+use crate::illum::lights::{median_cut, read_lights, Light};
 use crate::manifest::Manifest;
 
 /// What a capture folder holds for rendering.
@@ -41,6 +43,24 @@ pub struct CaptureScene {
     pub ball_cam: DVec3,
     /// The ball's radius, metres.
     pub ball_radius_m: f64,
+    /// The ball's circle in the image (cx, cy, r), pixels.
+    pub ball_px: Option<[f64; 3]>,
+    /// The dominant lights (`lights.json`; none when the budget needed none).
+    pub lights: Vec<Light>,
+    /// The capture folder.
+    pub dir: PathBuf,
+}
+
+/// Which lights cast shadows (`render --shadows`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShadowMode {
+    /// The capture's dominant lights; none, no shadows (the scene needs none).
+    Auto,
+    /// The dominant lights, or, when the capture has none, four median-cut
+    /// lights of `env.exr` (Debevec 2005): soft shadows from the whole sky.
+    On,
+    /// No shadows.
+    Off,
 }
 
 impl CaptureScene {
@@ -81,7 +101,16 @@ impl CaptureScene {
         let best = m
             .best_exposed_frame()
             .ok_or_else(|| Error::bad_input(dir, "the manifest lists no frames"))?;
+        let lights_path = dir.join("lights.json");
+        let lights = if lights_path.exists() {
+            read_lights(&lights_path)?
+        } else {
+            Vec::new()
+        };
         Ok(CaptureScene {
+            ball_px: Some([cx, cy, r]),
+            lights,
+            dir: dir.to_path_buf(),
             exposure_s: best.effective_exposure_s(),
             diffuse: crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?,
             response: Response::read_csv(&dir.join("response.csv"))?,
@@ -122,9 +151,42 @@ impl CaptureScene {
                 albedo,
                 specular: 0.0,
                 texture: None,
+                probe: 0,
             },
             scale,
         )
+    }
+
+    /// The lights that cast shadows under `mode`.
+    pub fn shadow_lights(&self, mode: ShadowMode) -> Result<Vec<Light>, Error> {
+        Ok(match mode {
+            ShadowMode::Off => Vec::new(),
+            ShadowMode::Auto => self.lights.clone(),
+            ShadowMode::On if !self.lights.is_empty() => self.lights.clone(),
+            ShadowMode::On => median_cut(&crate::io::exr::read_latlong(&self.dir.join("env.exr"))?, 4),
+        })
+    }
+
+    /// The ground the object stands on: the plane through its lowest
+    /// bounding-box corner, normal to the probe frame's up (+Y).
+    pub fn ground_under(&self, obj: &Object) -> Catcher {
+        let (lo, hi) = obj.mesh.bounds();
+        let up = self.world_from_cam.transpose() * DVec3::Y;
+        let lowest = obj
+            .mesh
+            .corners()
+            .into_iter()
+            .map(|p| obj.cam_from_object.apply(p.as_dvec3()))
+            .min_by(|a, b| a.dot(up).total_cmp(&b.dot(up)))
+            .unwrap_or(obj.cam_from_object.translation);
+        // A disc three object sizes across; the ball is not ground.
+        let diag = (hi - lo).length() as f64 * obj.cam_from_object.rotation.x_axis.length();
+        Catcher {
+            point: lowest,
+            normal: up,
+            radius: 1.5 * diag,
+            mask: self.ball_px.map(|[x, y, r]| [x, y, r * 1.05]),
+        }
     }
 
     /// The rendered radiance as 8-bit RGB through the response at the

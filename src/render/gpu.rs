@@ -43,7 +43,12 @@ impl Gpu {
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("lightprobe"),
             required_features: wgpu::Features::empty(),
-            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+            // The accumulation buffer holds a whole frame of f32 RGBA.
+            required_limits: wgpu::Limits {
+                max_storage_buffer_binding_size: adapter.limits().max_storage_buffer_binding_size,
+                max_buffer_size: adapter.limits().max_buffer_size,
+                ..wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits())
+            },
             ..Default::default()
         }))
         .map_err(|e| Error::bad_input("<gpu>", format!("the adapter {} refused a device: {e}", info.name)))?;
@@ -142,6 +147,16 @@ pub(crate) fn upload(gpu: &Gpu, t: &wgpu::Texture, data: &[[f32; 3]]) {
     );
 }
 
+/// A uniform buffer holding `values`.
+pub(crate) fn uniform(gpu: &Gpu, values: &[f32]) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("uniforms"),
+        contents: &values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+        usage: wgpu::BufferUsages::UNIFORM,
+    })
+}
+
 /// Copies an Rgba32Float texture back to the CPU.
 pub(crate) fn read_back(
     gpu: &Gpu,
@@ -168,6 +183,24 @@ pub(crate) fn read_back(
         },
         target.size(),
     );
+    let bytes = map_read(gpu, enc, &buf)?;
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h as usize {
+        out.extend(rgba_f32(&bytes[y * row as usize..][..w as usize * 16]));
+    }
+    Ok(out)
+}
+
+/// Little-endian RGBA f32 texels.
+pub(crate) fn rgba_f32(bytes: &[u8]) -> impl Iterator<Item = [f32; 4]> + '_ {
+    bytes
+        .chunks_exact(16)
+        .map(|p| std::array::from_fn(|c| f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]])))
+}
+
+/// Submits `enc` (which copies into the MAP_READ buffer `buf`), waits for
+/// the GPU and returns the buffer's bytes.
+pub(crate) fn map_read(gpu: &Gpu, enc: wgpu::CommandEncoder, buf: &wgpu::Buffer) -> Result<Vec<u8>, Error> {
     gpu.queue.submit([enc.finish()]);
     let slice = buf.slice(..);
     let (tx, rx) = std::sync::mpsc::channel();
@@ -182,13 +215,8 @@ pub(crate) fn read_back(
         .map_err(|e| Error::bad_input("<gpu>", format!("cannot read the frame back: {e}")))?;
     let bytes = slice
         .get_mapped_range()
-        .map_err(|e| Error::bad_input("<gpu>", format!("cannot map the frame: {e}")))?;
-    let mut out = Vec::with_capacity((w * h) as usize);
-    for y in 0..h as usize {
-        let r = &bytes[y * row as usize..][..w as usize * 16];
-        out.extend(r.chunks_exact(16).map(|p| {
-            std::array::from_fn(|c| f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]]))
-        }));
-    }
-    Ok(out)
+        .map_err(|e| Error::bad_input("<gpu>", format!("cannot map the frame: {e}")))?
+        .to_vec();
+    buf.unmap();
+    Ok(bytes)
 }

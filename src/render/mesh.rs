@@ -96,6 +96,13 @@ impl Mesh {
         )
     }
 
+    /// The eight corners of [`Mesh::bounds`]; corner k takes hi on axis
+    /// i where bit i of k is set.
+    pub fn corners(&self) -> [Vec3; 8] {
+        let (lo, hi) = self.bounds();
+        std::array::from_fn(|k| Vec3::select(glam::BVec3::new(k & 1 != 0, k & 2 != 0, k & 4 != 0), hi, lo))
+    }
+
     fn validate(&self, path: &Path) -> Result<(), Error> {
         if self.indices.len() < 3 || !self.indices.len().is_multiple_of(3) {
             return Err(Error::bad_input(

@@ -3,13 +3,22 @@
 //! - [`mesh`]: OBJ and glTF 2.0 loading, normals where missing, the albedo
 //!   texture's path, and clear errors on broken files;
 //! - [`gpu`] (feature `gpu`): the headless wgpu device (lavapipe in CI);
-//! - [`shade`] (feature `gpu`): the diffuse environment-illumination pass
-//!   through the irradiance map, over the linear camera frame.
+//! - [`shade`] (feature `gpu`): the passes — video, soft shadows on a
+//!   catcher ([`shadow`]), skin, diffuse and glossy environment
+//!   illumination ([`pipes`]) — and accumulation antialiasing ([`accum`]).
 
+#[cfg(feature = "gpu")]
+mod accum;
+#[cfg(feature = "gpu")]
+mod cache;
 #[cfg(feature = "gpu")]
 pub mod capture_scene;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod mesh;
 #[cfg(feature = "gpu")]
+mod pipes;
+#[cfg(feature = "gpu")]
 pub mod shade;
+#[cfg(feature = "gpu")]
+pub mod shadow;

@@ -10,13 +10,17 @@
 //! render yet (undistort the frame, or use a distortion-free model).
 
 use glam::{DMat3, Mat4};
-use wgpu::util::DeviceExt;
 
-use super::gpu::{read_back, rigid_mat4, rot_mat4, tex_entry, texture_desc, upload, Gpu};
+use super::accum::{halton, Accumulator};
+use super::cache::Cache;
+use super::gpu::{read_back, rigid_mat4, rot_mat4, texture_desc, uniform, upload, Gpu};
 use super::mesh::{Image, Mesh};
+use super::pipes::{variant, Pipes, TARGET};
+use super::shadow::{Caster, Catcher, Shadows};
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::geom::{CameraModel, Rigid};
+use crate::illum::lights::Light;
 
 /// One object to draw.
 pub struct Object<'a> {
@@ -34,6 +38,37 @@ pub struct Object<'a> {
     /// The skin (albedo) texture, multiplied into `albedo` by the mesh's
     /// texture coordinates (the paper's skin-texture pass).
     pub texture: Option<&'a Image>,
+    /// Which probe lights it ([`Renderer::set_probe`]); 0 by default.
+    pub probe: usize,
+}
+
+impl<'a> Object<'a> {
+    /// A white diffuse object at `cam_from_object`, its axes the world's
+    /// turned by `world_from_object`, lit by probe 0.
+    pub fn new(mesh: &'a Mesh, cam_from_object: Rigid, world_from_object: DMat3) -> Object<'a> {
+        Object {
+            mesh,
+            cam_from_object,
+            world_from_object,
+            albedo: [1.0; 3],
+            specular: 0.0,
+            texture: None,
+            probe: 0,
+        }
+    }
+
+    /// The passes its material needs: "skin", "diffuse", "glossy".
+    pub fn passes(&self) -> Vec<&'static str> {
+        let mut p = Vec::new();
+        if self.texture.is_some() {
+            p.push("skin");
+        }
+        p.push("diffuse");
+        if self.specular > 0.0 {
+            p.push("glossy");
+        }
+        p
+    }
 }
 
 /// Depth range, metres.
@@ -56,41 +91,38 @@ pub fn render_diffuse(
     r.render(objects)
 }
 
-/// The diffuse pass, built once: pipelines, targets and textures persist
-/// across frames; the background and the illumination can be replaced
+/// The passes, built once: pipelines, targets and textures persist across
+/// frames; the background, the probes' maps and the lights can be replaced
 /// between frames (the hot swap of a new capture), and meshes are uploaded
 /// once per distinct mesh.
 pub struct Renderer<'g> {
     gpu: &'g Gpu,
     camera: CameraModel,
-    layout: wgpu::BindGroupLayout,
-    bg_pipe: wgpu::RenderPipeline,
-    mesh_pipe: wgpu::RenderPipeline,
+    pipes: Pipes,
     target: wgpu::Texture,
     depth: wgpu::TextureView,
-    diffuse: wgpu::Texture,
-    glossy: wgpu::Texture,
+    /// Per probe: its diffuse and glossy maps.
+    probes: Vec<(wgpu::Texture, wgpu::Texture)>,
     background: wgpu::Texture,
-    meshes: Vec<(usize, usize, wgpu::Buffer, wgpu::Buffer)>,
-    /// Skin textures by address; the 1×1 white stands in for none.
-    textures: Vec<(usize, wgpu::Texture)>,
+    cache: Cache,
+    /// The 1×1 white that stands in for no skin texture.
     white: wgpu::Texture,
+    shadows: Shadows,
+    /// The differential-shadow ratio per pixel.
+    ratio: wgpu::Texture,
+    accum: Option<Accumulator>,
     jitter: [f32; 2],
 }
 
-/// The radical inverse of `i` in `base` (the Halton sequence), in [0, 1).
-fn halton(mut i: u32, base: u32) -> f64 {
-    let (mut f, mut r) = (1.0, 0.0);
-    while i > 0 {
-        f /= base as f64;
-        r += f * (i % base) as f64;
-        i /= base;
-    }
-    r
+const SAMPLED: wgpu::TextureUsages = wgpu::TextureUsages::TEXTURE_BINDING.union(wgpu::TextureUsages::COPY_DST);
+
+fn map_texture(gpu: &Gpu, label: &str, w: u32, h: u32) -> wgpu::Texture {
+    gpu.device
+        .create_texture(&texture_desc(label, w, h, wgpu::TextureFormat::Rgba32Float, SAMPLED))
 }
 
 impl<'g> Renderer<'g> {
-    /// The pass for `camera`'s image size, lit by `diffuse`.
+    /// The passes for `camera`'s image size, lit by `diffuse` (probe 0).
     pub fn new(gpu: &'g Gpu, camera: &CameraModel, diffuse: &LatLongMap) -> Result<Self, Error> {
         let (w, h) = (camera.width, camera.height);
         if w == 0 || h == 0 || w > 8192 || h > 8192 {
@@ -100,16 +132,14 @@ impl<'g> Renderer<'g> {
             ));
         }
         let d = &gpu.device;
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("shade"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shade.wgsl").into()),
-        });
         let target = d.create_texture(&texture_desc(
             "radiance",
             w,
             h,
-            wgpu::TextureFormat::Rgba32Float,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            TARGET,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::TEXTURE_BINDING,
         ));
         let depth = d
             .create_texture(&texture_desc(
@@ -120,116 +150,93 @@ impl<'g> Renderer<'g> {
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
             ))
             .create_view(&Default::default());
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("shade"),
-            entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                tex_entry(1),
-                tex_entry(2),
-                tex_entry(3),
-                tex_entry(4),
-            ],
-        });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("shade"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = |vs: &str, fs: &str, buffers: &[Option<wgpu::VertexBufferLayout>], depth_test: bool| {
-            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(vs),
-                layout: Some(&pl),
-                vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some(vs),
-                    compilation_options: Default::default(),
-                    buffers,
-                },
-                primitive: wgpu::PrimitiveState {
-                    cull_mode: None,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: wgpu::TextureFormat::Depth32Float,
-                    depth_write_enabled: Some(depth_test),
-                    depth_compare: Some(if depth_test {
-                        wgpu::CompareFunction::Less
-                    } else {
-                        wgpu::CompareFunction::Always
-                    }),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some(fs),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::TextureFormat::Rgba32Float.into())],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let vertex_layout = wgpu::VertexBufferLayout {
-            array_stride: 32,
-            step_mode: wgpu::VertexStepMode::Vertex,
-            attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Float32x2],
-        };
-        let sampled = wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST;
         let mut r = Renderer {
             gpu,
             camera: camera.clone(),
-            bg_pipe: pipeline("vs_bg", "fs_bg", &[], false),
-            mesh_pipe: pipeline("vs_mesh", "fs_mesh", &[Some(vertex_layout)], true),
-            layout,
+            pipes: Pipes::new(gpu),
             target,
             depth,
-            diffuse: d.create_texture(&texture_desc(
-                "diffuse",
-                diffuse.width,
-                diffuse.height,
-                wgpu::TextureFormat::Rgba32Float,
-                sampled,
-            )),
-            glossy: d.create_texture(&texture_desc("glossy", 1, 1, wgpu::TextureFormat::Rgba32Float, sampled)),
-            background: d.create_texture(&texture_desc(
-                "background",
+            probes: Vec::new(),
+            background: map_texture(gpu, "background", w, h),
+            cache: Cache::default(),
+            white: map_texture(gpu, "white", 1, 1),
+            shadows: Shadows::new(gpu),
+            ratio: d.create_texture(&texture_desc(
+                "shadow ratio",
                 w,
                 h,
-                wgpu::TextureFormat::Rgba32Float,
-                sampled,
+                TARGET,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
             )),
-            meshes: Vec::new(),
-            textures: Vec::new(),
-            white: d.create_texture(&texture_desc("white", 1, 1, wgpu::TextureFormat::Rgba32Float, sampled)),
+            accum: None,
             jitter: [0.0; 2],
         };
-        r.set_diffuse(diffuse)?;
-        upload(gpu, &r.glossy, &[[0.0; 3]]);
         upload(gpu, &r.white, &[[1.0; 3]]);
+        r.set_probe(0, diffuse, None)?;
         Ok(r)
     }
 
-    /// Replaces the illumination (a new capture): the next frame uses it.
+    /// Replaces probe 0's diffuse map (a new capture): the next frame uses it.
     pub fn set_diffuse(&mut self, diffuse: &LatLongMap) -> Result<(), Error> {
-        refill(self.gpu, &mut self.diffuse, "diffuse", diffuse)
+        refill(self.gpu, &mut self.probes[0].0, "diffuse", diffuse)
     }
 
-    /// Sets the glossy map (`glossy_s<EXP>.exr`: radiance prefiltered with a
-    /// normalised Phong lobe, by reflection direction) that objects with a
-    /// `specular` weight reflect.
+    /// Sets probe 0's glossy map (`glossy_s<EXP>.exr`: radiance prefiltered
+    /// with a normalised Phong lobe, by reflection direction) that objects
+    /// with a `specular` weight reflect.
     pub fn set_glossy(&mut self, glossy: &LatLongMap) -> Result<(), Error> {
-        refill(self.gpu, &mut self.glossy, "glossy", glossy)
+        refill(self.gpu, &mut self.probes[0].1, "glossy", glossy)
+    }
+
+    /// Sets probe `slot`'s maps (slots are added in order: `slot` may be at
+    /// most the number of probes); objects choose theirs by
+    /// [`Object::probe`]. No glossy map leaves the slot's one (black at
+    /// first).
+    pub fn set_probe(&mut self, slot: usize, diffuse: &LatLongMap, glossy: Option<&LatLongMap>) -> Result<(), Error> {
+        if slot > self.probes.len() {
+            return Err(Error::bad_input(
+                "<render>",
+                format!("probe {slot} set before probe {}", self.probes.len()),
+            ));
+        }
+        if slot == self.probes.len() {
+            let black = map_texture(self.gpu, "glossy", 1, 1);
+            upload(self.gpu, &black, &[[0.0; 3]]);
+            self.probes.push((map_texture(self.gpu, "diffuse", 1, 1), black));
+        }
+        refill(self.gpu, &mut self.probes[slot].0, "diffuse", diffuse)?;
+        if let Some(g) = glossy {
+            refill(self.gpu, &mut self.probes[slot].1, "glossy", g)?;
+        }
+        Ok(())
+    }
+
+    /// Turns on soft shadows: `lights` (world frame, as `lights.json`) cast
+    /// the objects' shadows onto `catcher` (camera frame), and the video is
+    /// darkened there by differential rendering ([`super::shadow`]). No
+    /// lights or no catcher turns the pass off.
+    pub fn set_shadows(
+        &mut self,
+        lights: &[Light],
+        world_from_cam: DMat3,
+        catcher: Option<Catcher>,
+    ) -> Result<(), Error> {
+        self.shadows.set(lights, world_from_cam, catcher)
+    }
+
+    /// The scene's passes for `objects` and `samples`, as the timing report
+    /// names them.
+    pub fn describe_passes(&self, objects: &[Object], samples: u32) -> String {
+        let mut scene = vec!["video".to_string()];
+        if self.shadows.active() {
+            scene.push("shadow maps + differential shadows".into());
+        }
+        let objs: Vec<String> = objects.iter().map(|o| o.passes().join("+")).collect();
+        scene.push(format!("objects [{}]", objs.join(", ")));
+        if samples > 1 {
+            scene.push(format!("accumulation ×{samples}"));
+        }
+        scene.join(" → ")
     }
 
     /// Replaces the video frame (linear radiance, the camera's size).
@@ -247,178 +254,186 @@ impl<'g> Renderer<'g> {
 
     /// Draws one frame and reads it back (see [`render_diffuse`]).
     pub fn render(&mut self, objects: &[Object]) -> Result<Vec<[f32; 4]>, Error> {
-        self.render_jittered(objects, [0.0; 2])
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        let frame = self.prepare(&mut enc, objects)?;
+        self.draw(&mut enc, objects, &frame, [0.0; 2]);
+        read_back(self.gpu, enc, &self.target)
     }
 
     /// The paper's accumulation-buffer antialiasing: the mean of `samples`
     /// frames whose geometry is shifted by sub-pixel offsets from the
     /// (2, 3) Halton sequence, centred on the pixel (the video is not
     /// resampled). Alpha becomes the covered fraction. The error against
-    /// the area-averaged image falls roughly as 1/N along edges.
+    /// the area-averaged image falls roughly as 1/N along edges. The sum is
+    /// kept on the GPU ([`super::accum`]); one read-back per frame.
     pub fn render_accumulated(&mut self, objects: &[Object], samples: u32) -> Result<Vec<[f32; 4]>, Error> {
         if samples <= 1 {
             return self.render(objects);
         }
-        let mut acc: Vec<[f32; 4]> = Vec::new();
+        if self.accum.is_none() {
+            self.accum = Some(Accumulator::new(self.gpu, self.camera.width, self.camera.height)?);
+        }
+        let view = self.target.create_view(&Default::default());
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        let frame = self.prepare(&mut enc, objects)?;
         for k in 0..samples {
             let j = [halton(k + 1, 2) as f32 - 0.5, halton(k + 1, 3) as f32 - 0.5];
-            let img = self.render_jittered(objects, j)?;
-            if acc.is_empty() {
-                acc = img;
-            } else {
-                for (a, p) in acc.iter_mut().zip(&img) {
-                    for c in 0..4 {
-                        a[c] += p[c];
-                    }
-                }
+            self.draw(&mut enc, objects, &frame, j);
+            let acc = self.accum.as_ref().expect("made above");
+            acc.add(self.gpu, &mut enc, &view, 1.0 / samples as f32, k == 0);
+            // Submit as we go, so a long accumulation does not hold every
+            // sample's bind groups at once.
+            if k + 1 < samples && k % 4 == 3 {
+                let done = std::mem::replace(&mut enc, self.gpu.device.create_command_encoder(&Default::default()));
+                self.gpu.queue.submit([done.finish()]);
             }
         }
-        let n = samples as f32;
-        acc.iter_mut().for_each(|p| p.iter_mut().for_each(|v| *v /= n));
-        Ok(acc)
+        self.accum.as_ref().expect("made above").read(self.gpu, enc)
     }
 
-    fn render_jittered(&mut self, objects: &[Object], jitter: [f32; 2]) -> Result<Vec<[f32; 4]>, Error> {
-        self.jitter = jitter;
-        let d = &self.gpu.device;
+    /// Uploads what `objects` need, and records the frame's shadow maps and
+    /// shadow ratio (once per frame, whatever the samples).
+    fn prepare(&mut self, enc: &mut wgpu::CommandEncoder, objects: &[Object]) -> Result<Frame, Error> {
+        let gpu = self.gpu;
+        let mut slots = Vec::with_capacity(objects.len());
         for o in objects {
-            // Meshes are keyed by address and size: the same mesh, drawn
-            // frame after frame, is uploaded once.
-            let key = (o.mesh as *const Mesh as usize, o.mesh.indices.len());
-            if !self.meshes.iter().any(|m| (m.0, m.1) == key) {
-                let verts: Vec<u8> = o
-                    .mesh
-                    .positions
-                    .iter()
-                    .zip(&o.mesh.normals)
-                    .enumerate()
-                    .flat_map(|(k, (p, n))| {
-                        let t = o.mesh.uvs.get(k).copied().unwrap_or([0.0; 2]);
-                        [p[0], p[1], p[2], n[0], n[1], n[2], t[0], t[1]]
-                    })
-                    .flat_map(f32::to_le_bytes)
-                    .collect();
-                let vb = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("vertices"),
-                    contents: &verts,
-                    usage: wgpu::BufferUsages::VERTEX,
-                });
-                let ib = d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("indices"),
-                    contents: &o.mesh.indices.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>(),
-                    usage: wgpu::BufferUsages::INDEX,
-                });
-                self.meshes.push((key.0, key.1, vb, ib));
+            if o.probe >= self.probes.len() {
+                return Err(Error::bad_input(
+                    "<render>",
+                    format!("an object uses probe {} of {}", o.probe, self.probes.len()),
+                ));
             }
-        }
-        let diffuse_view = self.diffuse.create_view(&Default::default());
-        let bg_view = self.background.create_view(&Default::default());
-        let glossy_view = self.glossy.create_view(&Default::default());
-        for o in objects {
+            slots.push(self.cache.mesh(gpu, o.mesh));
             if let Some(t) = o.texture {
-                let key = t as *const Image as usize;
-                if !self.textures.iter().any(|e| e.0 == key) {
-                    let tex = d.create_texture(&texture_desc(
-                        "skin",
-                        t.width.max(1),
-                        t.height.max(1),
-                        wgpu::TextureFormat::Rgba32Float,
-                        wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-                    ));
-                    if t.rgb.len() == (t.width * t.height) as usize && !t.rgb.is_empty() {
-                        upload(self.gpu, &tex, &t.rgb);
-                    } else {
-                        return Err(Error::bad_input("<render>", "a skin texture's size and data disagree"));
-                    }
-                    self.textures.push((key, tex));
-                }
+                self.cache.add_skin(gpu, t)?;
             }
         }
-        let skin_view = |o: Option<&Object>| {
-            let t = o
-                .and_then(|o| o.texture)
-                .and_then(|t| self.textures.iter().find(|e| e.0 == t as *const Image as usize))
-                .map_or(&self.white, |e| &e.1);
-            t.create_view(&Default::default())
-        };
-        let bind = |uniform: &wgpu::Buffer, skin: &wgpu::TextureView| {
-            d.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: None,
-                layout: &self.layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: uniform.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: wgpu::BindingResource::TextureView(&diffuse_view),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: wgpu::BindingResource::TextureView(&bg_view),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: wgpu::BindingResource::TextureView(&glossy_view),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 4,
-                        resource: wgpu::BindingResource::TextureView(skin),
-                    },
-                ],
-            })
-        };
-        let bg_bind = bind(&self.uniforms(None), &skin_view(None));
-        let drawn: Vec<(wgpu::BindGroup, usize, u32)> = objects
+        let casters: Vec<Caster> = objects
             .iter()
-            .map(|o| {
-                let key = (o.mesh as *const Mesh as usize, o.mesh.indices.len());
-                let slot = self.meshes.iter().position(|m| (m.0, m.1) == key).unwrap_or(0);
-                (
-                    bind(&self.uniforms(Some(o)), &skin_view(Some(o))),
-                    slot,
-                    o.mesh.indices.len() as u32,
-                )
-            })
+            .zip(&slots)
+            .map(|(o, &slot)| Caster::of(slot, o.mesh, rigid_mat4(&o.cam_from_object)))
             .collect();
-        let view = self.target.create_view(&Default::default());
-        let mut enc = d.create_command_encoder(&Default::default());
-        {
+        let values = self.shadows.encode(gpu, enc, &self.cache, &casters);
+        let frame = Frame {
+            shadowed: values[20] > 0.0,
+            shadows: uniform(gpu, &values),
+            slots,
+        };
+        if frame.shadowed {
+            self.jitter = [0.0; 2];
+            let b = self.bind(&frame, &self.uniforms(None), 0, &self.white, &self.white);
+            let view = self.ratio.create_view(&Default::default());
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("environment illumination"),
+                label: Some("differential shadows"),
                 color_attachments: &[Some(wgpu::RenderPassColorAttachment {
                     view: &view,
                     depth_slice: None,
                     resolve_target: None,
                     ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        load: wgpu::LoadOp::Clear(wgpu::Color::WHITE),
                         store: wgpu::StoreOp::Store,
                     },
                 })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &self.depth,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Store,
-                    }),
-                    stencil_ops: None,
-                }),
                 ..Default::default()
             });
-            pass.set_pipeline(&self.bg_pipe);
-            pass.set_bind_group(0, &bg_bind, &[]);
+            pass.set_pipeline(&self.pipes.ratio);
+            pass.set_bind_group(0, &b, &[]);
             pass.draw(0..3, 0..1);
-            pass.set_pipeline(&self.mesh_pipe);
-            for (bg, slot, n) in &drawn {
-                let (_, _, vb, ib) = &self.meshes[*slot];
-                pass.set_bind_group(0, bg, &[]);
-                pass.set_vertex_buffer(0, vb.slice(..));
-                pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..*n, 0, 0..1);
-            }
         }
-        read_back(self.gpu, enc, &self.target)
+        Ok(frame)
+    }
+
+    /// A bind group of the shading layout.
+    fn bind(
+        &self,
+        frame: &Frame,
+        uniforms: &wgpu::Buffer,
+        probe: usize,
+        skin: &wgpu::Texture,
+        ratio: &wgpu::Texture,
+    ) -> wgpu::BindGroup {
+        let (diffuse, glossy) = &self.probes[probe];
+        let view = |t: &wgpu::Texture| t.create_view(&Default::default());
+        let views = [
+            (1, view(diffuse)),
+            (2, view(&self.background)),
+            (3, view(glossy)),
+            (4, view(skin)),
+            (6, self.shadows.view()),
+            (7, view(ratio)),
+        ];
+        let mut entries: Vec<wgpu::BindGroupEntry> = views
+            .iter()
+            .map(|(k, v)| wgpu::BindGroupEntry {
+                binding: *k,
+                resource: wgpu::BindingResource::TextureView(v),
+            })
+            .collect();
+        entries.push(wgpu::BindGroupEntry {
+            binding: 0,
+            resource: uniforms.as_entire_binding(),
+        });
+        entries.push(wgpu::BindGroupEntry {
+            binding: 5,
+            resource: frame.shadows.as_entire_binding(),
+        });
+        self.gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &self.pipes.layout,
+            entries: &entries,
+        })
+    }
+
+    /// Records one sample (video, then objects) into `enc`.
+    fn draw(&mut self, enc: &mut wgpu::CommandEncoder, objects: &[Object], frame: &Frame, jitter: [f32; 2]) {
+        self.jitter = jitter;
+        let bg_bind = self.bind(frame, &self.uniforms(None), 0, &self.white, &self.ratio);
+        let drawn: Vec<(wgpu::BindGroup, usize, usize)> = objects
+            .iter()
+            .zip(&frame.slots)
+            .map(|(o, &slot)| {
+                let skin = o.texture.and_then(|t| self.cache.skin(t)).unwrap_or(&self.white);
+                let v = variant(o.texture.is_some(), o.specular > 0.0);
+                (
+                    self.bind(frame, &self.uniforms(Some(o)), o.probe, skin, &self.white),
+                    slot,
+                    v,
+                )
+            })
+            .collect();
+        let view = self.target.create_view(&Default::default());
+        let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("environment illumination"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &self.depth,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Store,
+                }),
+                stencil_ops: None,
+            }),
+            ..Default::default()
+        });
+        pass.set_pipeline(&self.pipes.bg);
+        pass.set_bind_group(0, &bg_bind, &[]);
+        pass.draw(0..3, 0..1);
+        for (bg, slot, v) in &drawn {
+            let m = self.cache.get(*slot);
+            pass.set_pipeline(&self.pipes.mesh[*v]);
+            pass.set_bind_group(0, bg, &[]);
+            pass.set_vertex_buffer(0, m.vertices.slice(..));
+            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..m.count, 0, 0..1);
+        }
     }
 
     fn uniforms(&self, o: Option<&Object>) -> wgpu::Buffer {
@@ -442,12 +457,15 @@ impl<'g> Renderer<'g> {
         };
         u.extend(wfc.to_cols_array());
         u.extend([o.map_or(0.0, |o| o.specular), 0.0, 0.0, 0.0]);
-        self.gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("uniforms"),
-            contents: &u.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
-            usage: wgpu::BufferUsages::UNIFORM,
-        })
+        uniform(self.gpu, &u)
     }
+}
+
+/// What a frame's samples share: the mesh slots and the shadow uniform.
+struct Frame {
+    slots: Vec<usize>,
+    shadows: wgpu::Buffer,
+    shadowed: bool,
 }
 
 /// Uploads a lat-long map into `tex`, replacing the texture when the size
@@ -460,13 +478,7 @@ fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> 
         ));
     }
     if (tex.width(), tex.height()) != (map.width, map.height) {
-        *tex = gpu.device.create_texture(&texture_desc(
-            label,
-            map.width,
-            map.height,
-            wgpu::TextureFormat::Rgba32Float,
-            wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-        ));
+        *tex = map_texture(gpu, label, map.width, map.height);
     }
     upload(gpu, tex, &map.data);
     Ok(())

@@ -26,6 +26,34 @@ struct U {
 // The skin (albedo) texture, linear; 1×1 white when the object has none.
 @group(0) @binding(4) var skin: texture_2d<f32>;
 
+// Which of the paper's passes this object runs (pipeline constants).
+override SKIN: bool = true;
+override GLOSSY: bool = true;
+
+// Shadows on the catcher plane (shadow.rs): light k's orthographic
+// clip-from-camera matrix, its camera-frame direction, irradiance (Σ L·dω)
+// and (tan α, metres per shadow texel, depth range m, bias m).
+struct ShadowLight {
+    clip_from_cam: mat4x4<f32>,
+    dir: vec4<f32>,
+    e: vec4<f32>,
+    p: vec4<f32>,
+};
+struct Shadows {
+    world_from_cam: mat4x4<f32>,
+    // Camera-frame plane: unit normal n and n·P₀.
+    plane: vec4<f32>,
+    // Number of lights (0: no catcher); the masked pixel circle cx, cy, r.
+    info: vec4<f32>,
+    // The catcher disc's centre (camera frame) and radius.
+    disc: vec4<f32>,
+    lights: array<ShadowLight, 4>,
+};
+@group(0) @binding(5) var<uniform> sh: Shadows;
+@group(0) @binding(6) var shadow_maps: texture_depth_2d_array;
+// The differential-shadow ratio per pixel (fs_ratio), once per frame.
+@group(0) @binding(7) var ratio: texture_2d<f32>;
+
 struct VOut {
     @builtin(position) pos: vec4<f32>,
     @location(0) n: vec3<f32>,
@@ -100,8 +128,14 @@ fn fs_mesh(v: VOut) -> @location(0) vec4<f32> {
     // Diffuse by the normal; glossy (view-independent, prefiltered with the
     // normalised Phong lobe) by the reflection of the view direction.
     let n = normalize(v.n);
-    let r = reflect(normalize(v.v), n);
-    let c = u.albedo.rgb * skin_at(v.uv) * latlong(diffuse, n) + u.spec.x * latlong(glossy, r);
+    var albedo = u.albedo.rgb;
+    if SKIN {
+        albedo = albedo * skin_at(v.uv);
+    }
+    var c = albedo * latlong(diffuse, n);
+    if GLOSSY {
+        c = c + u.spec.x * latlong(glossy, reflect(normalize(v.v), n));
+    }
     return vec4<f32>(c, 1.0);
 }
 
@@ -111,7 +145,97 @@ fn vs_bg(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
     return vec4<f32>(p[i], 1.0, 1.0);
 }
 
+// Shadow-map depth (metres from the map's near plane) at texel t; none
+// outside the map.
+fn shadow_depth(k: i32, t: vec2<f32>) -> f32 {
+    let s = i32(textureDimensions(shadow_maps).x);
+    let q = vec2<i32>(floor(t));
+    if q.x < 0 || q.y < 0 || q.x >= s || q.y >= s {
+        return 1e30;
+    }
+    return textureLoad(shadow_maps, q, k, 0) * sh.lights[k].p.z;
+}
+
+// Tap i of n on the unit disc, evenly spread (Vogel's golden-angle spiral:
+// r = √((i + ½)/n), θ = 2.39996·i).
+fn vogel(i: i32, n: i32) -> vec2<f32> {
+    let r = sqrt((f32(i) + 0.5) / f32(n));
+    let a = 2.3999632 * f32(i);
+    return r * vec2<f32>(cos(a), sin(a));
+}
+
+// The visible fraction of light k from the camera-frame point x: PCSS
+// (shadow.rs) — a 16-tap blocker search over the widest possible penumbra,
+// then PCF over the disc of radius (d_r − d_b)·tan α, 64 taps.
+fn visibility(k: i32, x: vec3<f32>) -> f32 {
+    let l = sh.lights[k];
+    let q = l.clip_from_cam * vec4<f32>(x, 1.0);
+    let s = f32(textureDimensions(shadow_maps).x);
+    let t = vec2<f32>((q.x * 0.5 + 0.5) * s, (0.5 - q.y * 0.5) * s);
+    let zr = q.z * l.p.z - l.p.w;
+    let search = clamp(zr * l.p.x / l.p.y, 1.0, 64.0);
+    var sum = 0.0;
+    var n = 0.0;
+    for (var i = 0; i < 16; i++) {
+        let z = shadow_depth(k, t + vogel(i, 16) * search);
+        if z < zr {
+            sum += z;
+            n += 1.0;
+        }
+    }
+    if n == 0.0 {
+        return 1.0;
+    }
+    let r = clamp((zr - sum / n) * l.p.x / l.p.y, 0.5, 64.0);
+    var lit = 0.0;
+    for (var i = 0; i < 64; i++) {
+        if shadow_depth(k, t + vogel(i, 64) * r) >= zr {
+            lit += 1.0;
+        }
+    }
+    return lit / 64.0;
+}
+
+// The ratio of shadowed to unshadowed irradiance where the catcher disc
+// is seen (differential rendering), 1 elsewhere; once per frame.
+@fragment
+fn fs_ratio(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
+    let one = vec4<f32>(1.0);
+    let m = sh.info.yzw;
+    if m.z > 0.0 && distance(p.xy - vec2<f32>(0.5), m.xy) <= m.z {
+        return one;
+    }
+    let ray = vec3<f32>((p.x - 0.5 - u.intr.z) / u.intr.x, (p.y - 0.5 - u.intr.w) / u.intr.y, 1.0);
+    let nd = dot(sh.plane.xyz, ray);
+    if abs(nd) < 1e-9 {
+        return one;
+    }
+    let t = sh.plane.w / nd;
+    let x = ray * t;
+    if t <= 0.0 || distance(x, sh.disc.xyz) > sh.disc.w {
+        return one;
+    }
+    let total = 3.1415927 * latlong(diffuse, (sh.world_from_cam * vec4<f32>(sh.plane.xyz, 0.0)).xyz);
+    var lost = vec3<f32>(0.0);
+    for (var k = 0; k < i32(sh.info.x); k++) {
+        let c = dot(sh.plane.xyz, sh.lights[k].dir.xyz);
+        if c > 0.0 {
+            lost += sh.lights[k].e.rgb * c * (1.0 - visibility(k, x));
+        }
+    }
+    let r = clamp(vec3<f32>(1.0) - lost / max(total, vec3<f32>(1e-30)), vec3<f32>(0.0), vec3<f32>(1.0));
+    // Faded out over the disc's outer fifth: no hard edge where it ends.
+    let fade = smoothstep(0.8 * sh.disc.w, sh.disc.w, distance(x, sh.disc.xyz));
+    return vec4<f32>(mix(r, vec3<f32>(1.0), fade), 1.0);
+}
+
+// The video, darkened by the shadow ratio.
 @fragment
 fn fs_bg(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
-    return vec4<f32>(textureLoad(background, vec2<i32>(p.xy), 0).rgb, 0.0);
+    let q = vec2<i32>(p.xy);
+    var video = textureLoad(background, q, 0).rgb;
+    if sh.info.x > 0.0 {
+        video = video * textureLoad(ratio, q, 0).rgb;
+    }
+    return vec4<f32>(video, 0.0);
 }

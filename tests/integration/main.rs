@@ -17,4 +17,6 @@ mod mesh;
 mod probe;
 #[cfg(feature = "gpu")]
 mod render;
+#[cfg(feature = "gpu")]
+mod shadows;
 mod sim_physics;

@@ -30,6 +30,7 @@ fn posed<'a>(sphere: &'a Mesh, pose: Rigid, albedo: [f32; 3], specular: f32) -> 
         albedo,
         specular,
         texture: None,
+        probe: 0,
     }
 }
 
@@ -276,6 +277,7 @@ fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
         albedo: [1.0; 3],
         specular: 0.0,
         texture: Some(&flat),
+        probe: 0,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 2.0)).unwrap();
     let covered: Vec<&[f32; 4]> = img.iter().filter(|p| p[3] == 1.0).collect();
@@ -303,6 +305,7 @@ fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
         albedo: [1.0; 3],
         specular: 0.0,
         texture: Some(&tex),
+        probe: 0,
     };
     let img = render_diffuse(&gpu, &cam, &bg, &[obj], &map_of(|_| 1.0)).unwrap();
     let g: Vec<f32> = img.iter().filter(|p| p[3] == 1.0).map(|p| p[1]).collect();
@@ -356,6 +359,7 @@ fn golden_scene_matches_by_ssim() {
         albedo: [1.0; 3],
         specular: 0.0,
         texture: Some(&tex),
+        probe: 0,
     };
     let ball = posed(&sphere, pose, [0.6, 0.5, 0.4], 0.2);
     let mut r = on_black(&gpu, &cam, &sky);

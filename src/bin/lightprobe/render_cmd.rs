@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use lightprobe::render::capture_scene::CaptureScene;
+use lightprobe::render::capture_scene::{CaptureScene, ShadowMode};
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::mesh::{Image, Mesh};
 use lightprobe::render::shade::Renderer;
@@ -36,6 +36,11 @@ pub struct RenderCmd {
     /// Accumulation antialiasing: jittered samples averaged per frame.
     #[arg(long, default_value_t = 1)]
     samples: u32,
+    /// Soft shadows on the ground under the object: `auto` from the
+    /// capture's dominant lights (none: no shadows), `on` also from
+    /// median-cut lights of env.exr when it has none, `off`.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "on", "off"])]
+    shadows: String,
     /// Frames to render (the PNG is the last; times are per frame).
     #[arg(long, default_value_t = 1)]
     frames: u32,
@@ -83,6 +88,14 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         let path = cmd.capture.join(format!("glossy_s{}.exr", cmd.glossy_exponent));
         renderer.set_glossy(&lightprobe::io::exr::read_latlong(&path)?)?;
     }
+    let mode = match cmd.shadows.as_str() {
+        "on" => ShadowMode::On,
+        "off" => ShadowMode::Off,
+        _ => ShadowMode::Auto,
+    };
+    let lights = scene.shadow_lights(mode)?;
+    renderer.set_shadows(&lights, scene.world_from_cam, Some(scene.ground_under(&obj)))?;
+    let passes = renderer.describe_passes(std::slice::from_ref(&obj), cmd.samples);
     let setup_ms = built.elapsed().as_secs_f64() * 1e3;
     let mut times = Vec::with_capacity(cmd.frames as usize);
     let mut img = Vec::new();
@@ -98,8 +111,8 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let p95 = times[((times.len() - 1) as f64 * 0.95) as usize];
     println!(
         "{} frames of {}×{} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
-         (each frame: the diffuse pass and the read-back; set-up {setup_ms:.0} ms; the first frame uploads the mesh); \
-         {} triangles; wrote {}",
+         (each frame: {passes}, and the read-back; set-up {setup_ms:.0} ms; the first frame uploads the mesh); \
+         {} triangles, {} shadowing lights; wrote {}",
         cmd.frames,
         scene.camera.width,
         scene.camera.height,
@@ -107,6 +120,7 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         gpu.name,
         1e3 / median,
         mesh.indices.len() / 3,
+        lights.len(),
         cmd.out.display()
     );
     Ok(())
