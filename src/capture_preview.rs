@@ -50,6 +50,7 @@ pub fn write_preview(
         ball_cam,
         ball_radius_m: radius,
         ball_px: manifest.probe.ball_circle,
+        ball_world: DVec3::from_array(manifest.probe.position_m),
         // Written before the preview; the dominant lights cast its shadows.
         lights: match dir.join("lights.json") {
             p if p.exists() => crate::illum::lights::read_lights(&p)?,

@@ -131,6 +131,11 @@ impl Accumulator {
         pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
     }
 
+    /// The buffer.
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        &self.buf
+    }
+
     /// Submits `enc` and reads the accumulated frame back.
     pub fn read(&self, gpu: &Gpu, mut enc: wgpu::CommandEncoder) -> Result<Vec<[f32; 4]>, Error> {
         let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {

@@ -43,6 +43,8 @@ pub struct CaptureScene {
     pub ball_cam: DVec3,
     /// The ball's radius, metres.
     pub ball_radius_m: f64,
+    /// The ball's centre in the probe frame (`probe.position_m`), metres.
+    pub ball_world: DVec3,
     /// The ball's circle in the image (cx, cy, r), pixels.
     pub ball_px: Option<[f64; 3]>,
     /// The dominant lights (`lights.json`; none when the budget needed none).
@@ -109,6 +111,7 @@ impl CaptureScene {
         };
         Ok(CaptureScene {
             ball_px: Some([cx, cy, r]),
+            ball_world: DVec3::from_array(m.probe.position_m),
             lights,
             dir: dir.to_path_buf(),
             exposure_s: best.effective_exposure_s(),
@@ -155,6 +158,12 @@ impl CaptureScene {
             },
             scale,
         )
+    }
+
+    /// A camera-frame point's position in the probe frame (through the
+    /// ball, seen in both).
+    pub fn to_probe_frame(&self, cam: DVec3) -> DVec3 {
+        self.ball_world + self.world_from_cam * (cam - self.ball_cam)
     }
 
     /// The lights that cast shadows under `mode`.

@@ -15,10 +15,14 @@ mod cache;
 pub mod capture_scene;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod hmd;
 pub mod mesh;
+pub mod probes;
 #[cfg(feature = "gpu")]
 mod pipes;
 #[cfg(feature = "gpu")]
 pub mod shade;
 #[cfg(feature = "gpu")]
 pub mod shadow;
+#[cfg(feature = "gpu")]
+pub mod warp;

@@ -23,6 +23,7 @@ use crate::geom::{CameraModel, Rigid};
 use crate::illum::lights::Light;
 
 /// One object to draw.
+#[derive(Clone)]
 pub struct Object<'a> {
     /// Its mesh (object frame).
     pub mesh: &'a Mesh,
@@ -270,25 +271,49 @@ impl<'g> Renderer<'g> {
         if samples <= 1 {
             return self.render(objects);
         }
+        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+        self.encode_frame(&mut enc, objects, samples)?;
+        self.accum.as_ref().expect("made by encode_frame").read(self.gpu, enc)
+    }
+
+    /// Records a whole frame of `samples` (1: unjittered) into the
+    /// accumulation buffer ([`Renderer::frame_buffer`]), submitting `enc` as
+    /// it goes.
+    pub(crate) fn encode_frame(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        objects: &[Object],
+        samples: u32,
+    ) -> Result<(), Error> {
         if self.accum.is_none() {
             self.accum = Some(Accumulator::new(self.gpu, self.camera.width, self.camera.height)?);
         }
         let view = self.target.create_view(&Default::default());
-        let mut enc = self.gpu.device.create_command_encoder(&Default::default());
-        let frame = self.prepare(&mut enc, objects)?;
-        for k in 0..samples {
-            let j = [halton(k + 1, 2) as f32 - 0.5, halton(k + 1, 3) as f32 - 0.5];
-            self.draw(&mut enc, objects, &frame, j);
+        let frame = self.prepare(enc, objects)?;
+        let n = samples.max(1);
+        for k in 0..n {
+            let j = if n == 1 {
+                [0.0; 2]
+            } else {
+                [halton(k + 1, 2) as f32 - 0.5, halton(k + 1, 3) as f32 - 0.5]
+            };
+            self.draw(enc, objects, &frame, j);
             let acc = self.accum.as_ref().expect("made above");
-            acc.add(self.gpu, &mut enc, &view, 1.0 / samples as f32, k == 0);
+            acc.add(self.gpu, enc, &view, 1.0 / n as f32, k == 0);
             // Submit as we go, so a long accumulation does not hold every
             // sample's bind groups at once.
-            if k + 1 < samples && k % 4 == 3 {
-                let done = std::mem::replace(&mut enc, self.gpu.device.create_command_encoder(&Default::default()));
+            if k + 1 < n && k % 4 == 3 {
+                let done = std::mem::replace(enc, self.gpu.device.create_command_encoder(&Default::default()));
                 self.gpu.queue.submit([done.finish()]);
             }
         }
-        self.accum.as_ref().expect("made above").read(self.gpu, enc)
+        Ok(())
+    }
+
+    /// The accumulation buffer [`Renderer::encode_frame`] fills: RGBA f32,
+    /// row-major, the camera's size.
+    pub(crate) fn frame_buffer(&self) -> Option<&wgpu::Buffer> {
+        self.accum.as_ref().map(|a| a.buffer())
     }
 
     /// Uploads what `objects` need, and records the frame's shadow maps and

@@ -263,6 +263,34 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     let differs = bunny.pixels.iter().zip(&preview.pixels).filter(|(a, b)| a != b).count();
     assert!(differs > 1000, "{differs}");
     println!("{text}");
+    // Stereo through the HMD profile, with a second probe 0.5 m along +x
+    // and the object moving there: the nearest probe changes on the way.
+    let second = dir.path().join("probe-b");
+    std::fs::create_dir_all(&second).unwrap();
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.dir.join("manifest.json")).unwrap()).unwrap();
+    let x = m["probe"]["position_m"][0].as_f64().unwrap();
+    m["probe"]["position_m"][0] = serde_json::json!(x + 0.5);
+    std::fs::write(second.join("manifest.json"), m.to_string()).unwrap();
+    std::fs::copy(s.dir.join("diffuse.exr"), second.join("diffuse.exr")).unwrap();
+    let out = dir.path().join("stereo.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["render", "--hmd", "sim", "--shadows", "on", "--probe-mode", "nearest", "--capture"])
+        .arg(&s.dir)
+        .arg("--probe")
+        .arg(&second)
+        .args(["--move", "0.6,0,0", "--frames", "3", "--samples", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
+    println!("{text}");
+    assert!(text.contains("latency") && text.contains("lens pre-distortion"), "{text}");
+    assert!(text.contains("from frame 0: capture-"), "{text}");
+    assert!(text.contains("from frame 1: probe-b") || text.contains("from frame 2: probe-b"), "{text}");
+    let stereo = lightprobe::io::png::read_png(&out).unwrap();
+    assert_eq!((stereo.width, stereo.height), (2560, 720));
     // A broken mesh is a clear error.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
         .args(["render", "--capture"])

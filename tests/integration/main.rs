@@ -15,8 +15,11 @@ mod hdr_memory;
 mod illum;
 mod mesh;
 mod probe;
+mod probe_set;
 #[cfg(feature = "gpu")]
 mod render;
 #[cfg(feature = "gpu")]
 mod shadows;
+#[cfg(feature = "gpu")]
+mod hmd;
 mod sim_physics;

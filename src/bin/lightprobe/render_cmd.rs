@@ -1,15 +1,21 @@
 //! `lightprobe render`: a mesh lit by a capture's probe, headless, to PNG,
-//! with a frame-time report.
+//! mono or stereo through an HMD profile, with a timing report (frame time,
+//! latency, the passes and the probe each frame used).
 
 use std::path::PathBuf;
+use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
+use glam::DVec3;
 
 use lightprobe::render::capture_scene::{CaptureScene, ShadowMode};
 use lightprobe::render::gpu::Gpu;
+use lightprobe::render::hmd::{Eye, HmdProfile};
 use lightprobe::render::mesh::{Image, Mesh};
+use lightprobe::render::probes::{Probe, ProbeMode, ProbeSet};
 use lightprobe::render::shade::Renderer;
+use lightprobe::render::warp::Stereo;
 
 /// Arguments of `lightprobe render`.
 #[derive(Args)]
@@ -17,6 +23,15 @@ pub struct RenderCmd {
     /// A capture folder (with camera.yml: a simulated or calibrated camera).
     #[arg(long)]
     capture: PathBuf,
+    /// More probes: capture folders taken at other positions (probe frame).
+    #[arg(long = "probe")]
+    probes: Vec<PathBuf>,
+    /// With several probes: `nearest`, or `blend` the two nearest.
+    #[arg(long, default_value = "blend", value_parser = ["nearest", "blend"])]
+    probe_mode: String,
+    /// Move the object by DX,DY,DZ metres (probe frame) over the frames.
+    #[arg(long = "move", value_delimiter = ',', allow_negative_numbers = true)]
+    motion: Option<Vec<f64>>,
     /// Mesh (.obj, .gltf, .glb); default: a sphere.
     #[arg(long)]
     mesh: Option<PathBuf>,
@@ -33,17 +48,22 @@ pub struct RenderCmd {
     /// Phong exponent of the glossy map (one the capture wrote: 10 or 100).
     #[arg(long, default_value_t = 100.0)]
     glossy_exponent: f64,
-    /// Accumulation antialiasing: jittered samples averaged per frame.
-    #[arg(long, default_value_t = 1)]
-    samples: u32,
     /// Soft shadows on the ground under the object: `auto` from the
     /// capture's dominant lights (none: no shadows), `on` also from
     /// median-cut lights of env.exr when it has none, `off`.
     #[arg(long, default_value = "auto", value_parser = ["auto", "on", "off"])]
     shadows: String,
+    /// Accumulation antialiasing: jittered samples averaged per frame.
+    #[arg(long, default_value_t = 1)]
+    samples: u32,
     /// Frames to render (the PNG is the last; times are per frame).
     #[arg(long, default_value_t = 1)]
     frames: u32,
+    /// Stereo for a head-mounted display, side by side and pre-distorted
+    /// for its lens: an HMD profile (TOML), or `sim` — the built-in lens and
+    /// IPD with both eyes the capture camera cropped to 1280×720.
+    #[arg(long)]
+    hmd: Option<String>,
     /// Output PNG.
     #[arg(long, default_value = "render.png")]
     out: PathBuf,
@@ -57,18 +77,38 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         cmd.albedo.is_finite() && (0.0..=1.0).contains(&cmd.albedo),
         "--albedo must be in [0, 1]"
     );
+    anyhow::ensure!(
+        cmd.specular.is_finite() && (0.0..=1.0).contains(&cmd.specular),
+        "--specular must be in [0, 1]"
+    );
+    let motion = match &cmd.motion {
+        Some(v) => {
+            anyhow::ensure!(
+                v.len() == 3 && v.iter().all(|x| x.is_finite()),
+                "--move must be three finite numbers, DX,DY,DZ"
+            );
+            DVec3::new(v[0], v[1], v[2])
+        }
+        None => DVec3::ZERO,
+    };
     let scene = CaptureScene::load(&cmd.capture)?;
+    let glossy_exp = (cmd.specular > 0.0).then_some(cmd.glossy_exponent);
+    let mut loaded = vec![Probe::load(&cmd.capture, glossy_exp)?];
+    for dir in &cmd.probes {
+        loaded.push(Probe::load(dir, glossy_exp).with_context(|| format!("--probe {}", dir.display()))?);
+    }
+    let mode = if cmd.probe_mode == "nearest" {
+        ProbeMode::Nearest
+    } else {
+        ProbeMode::Blend
+    };
+    let probes = ProbeSet::new(loaded, mode)?;
     let mesh = match &cmd.mesh {
         Some(p) => Mesh::load(p)?,
         None => Mesh::sphere(1.0, 48, 96),
     };
     let size = cmd.size.unwrap_or(2.0 * 3f64.sqrt() * scene.ball_radius_m);
     anyhow::ensure!(size.is_finite() && size > 0.0, "--size must be positive");
-    let gpu = Gpu::headless()?;
-    anyhow::ensure!(
-        cmd.specular.is_finite() && (0.0..=1.0).contains(&cmd.specular),
-        "--specular must be in [0, 1]"
-    );
     // The material's skin texture, if it names one; a broken or missing one
     // renders untextured, with a warning.
     let texture = mesh.albedo_texture.as_ref().and_then(|p| match Image::load_albedo(p) {
@@ -81,47 +121,161 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let (mut obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
     obj.specular = cmd.specular;
     obj.texture = texture.as_ref();
-    let built = std::time::Instant::now();
-    let mut renderer = Renderer::new(&gpu, &scene.camera, &scene.diffuse)?;
-    renderer.set_background(&scene.background)?;
-    if cmd.specular > 0.0 {
-        let path = cmd.capture.join(format!("glossy_s{}.exr", cmd.glossy_exponent));
-        renderer.set_glossy(&lightprobe::io::exr::read_latlong(&path)?)?;
-    }
-    let mode = match cmd.shadows.as_str() {
+    let shadow_mode = match cmd.shadows.as_str() {
         "on" => ShadowMode::On,
         "off" => ShadowMode::Off,
         _ => ShadowMode::Auto,
     };
-    let lights = scene.shadow_lights(mode)?;
-    renderer.set_shadows(&lights, scene.world_from_cam, Some(scene.ground_under(&obj)))?;
-    let passes = renderer.describe_passes(std::slice::from_ref(&obj), cmd.samples);
-    let setup_ms = built.elapsed().as_secs_f64() * 1e3;
-    let mut times = Vec::with_capacity(cmd.frames as usize);
-    let mut img = Vec::new();
-    for _ in 0..cmd.frames {
-        let t = std::time::Instant::now();
-        img = renderer.render_accumulated(std::slice::from_ref(&obj), cmd.samples)?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
+    let lights = scene.shadow_lights(shadow_mode)?;
+    let gpu = Gpu::headless()?;
+    let built = Instant::now();
+    let mut out = match &cmd.hmd {
+        None => Output::Mono(Renderer::new(&gpu, &scene.camera, &scene.diffuse)?),
+        Some(spec) => {
+            let profile = match spec.as_str() {
+                "sim" => sim_profile(&scene),
+                path => HmdProfile::load(std::path::Path::new(path))?,
+            };
+            Output::Stereo(Box::new(Stereo::new(&gpu, &profile, &scene.diffuse)?))
+        }
+    };
+    let catcher = scene.ground_under(&obj);
+    match &mut out {
+        Output::Mono(r) => r.set_shadows(&lights, scene.world_from_cam, Some(catcher))?,
+        Output::Stereo(s) => {
+            // The video is the capture's frame centred in each eye's image.
+            let (w, h) = (s.profile.eye.width, s.profile.eye.height);
+            let video = crop_centred(&scene.background, scene.camera.width, scene.camera.height, w, h);
+            for eye in [Eye::Left, Eye::Right] {
+                s.eye(eye).set_background(&video)?;
+            }
+            let mut c = catcher;
+            c.mask = c.mask.map(|[x, y, r]| {
+                let (dx, dy) = crop_offset(scene.camera.width, scene.camera.height, w, h);
+                [x - dx as f64, y - dy as f64, r]
+            });
+            s.set_shadows(&lights, scene.world_from_cam, Some(c))?;
+        }
     }
-    let png = lightprobe::io::png::encode_8bit(scene.camera.width, scene.camera.height, 3, &scene.encode(&img))?;
+    let passes = match &out {
+        Output::Mono(r) => r.describe_passes(std::slice::from_ref(&obj), cmd.samples),
+        Output::Stereo(s) => format!("per eye: {}; lens pre-distortion", s.describe_passes(&obj, cmd.samples)),
+    };
+    let setup_ms = built.elapsed().as_secs_f64() * 1e3;
+    let (mut times, mut latency) = (Vec::new(), Vec::new());
+    let mut chosen: Vec<(u32, String)> = Vec::new();
+    let mut last_choice = None;
+    let mut img = Vec::new();
+    let cam_from_world = scene.world_from_cam.transpose();
+    let mid = mesh.corners().iter().sum::<glam::Vec3>().as_dvec3() / 8.0;
+    for f in 0..cmd.frames {
+        // The video frame's timestamp: when it reaches the renderer.
+        let stamp = Instant::now();
+        let t = if cmd.frames > 1 { f as f64 / (cmd.frames - 1) as f64 } else { 0.0 };
+        let mut o = obj.clone();
+        o.cam_from_object.translation += cam_from_world * (motion * t);
+        let choice = probes.choose(scene.to_probe_frame(o.cam_from_object.apply(mid)));
+        if last_choice.as_ref() != Some(&choice) {
+            let (d, g) = probes.maps(&choice);
+            out.set_probe(&d, g.as_ref())?;
+            chosen.push((f, probes.describe(&choice)));
+            last_choice = Some(choice);
+        }
+        if let Output::Mono(r) = &mut out {
+            r.set_background(&scene.background)?;
+        }
+        let start = Instant::now();
+        img = match &mut out {
+            Output::Mono(r) => r.render_accumulated(std::slice::from_ref(&o), cmd.samples)?,
+            Output::Stereo(s) => s.render(std::slice::from_ref(&o), cmd.samples)?,
+        };
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+        latency.push(stamp.elapsed().as_secs_f64() * 1e3);
+    }
+    let (w, h) = match &out {
+        Output::Mono(_) => (scene.camera.width, scene.camera.height),
+        Output::Stereo(s) => (2 * s.profile.eye.width, s.profile.eye.height),
+    };
+    let png = lightprobe::io::png::encode_8bit(w, h, 3, &scene.encode(&img))?;
     lightprobe::io::atomic::write_atomic(&cmd.out, &png)?;
-    times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
-    let p95 = times[((times.len() - 1) as f64 * 0.95) as usize];
+    let (median, p95) = stats(&mut times);
+    let (lat_median, lat_p95) = stats(&mut latency);
+    let probe_report: Vec<String> = chosen.iter().map(|(f, d)| format!("from frame {f}: {d}")).collect();
     println!(
-        "{} frames of {}×{} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
-         (each frame: {passes}, and the read-back; set-up {setup_ms:.0} ms; the first frame uploads the mesh); \
-         {} triangles, {} shadowing lights; wrote {}",
+        "{} frames of {w}×{h} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms; \
+         latency (frame timestamp → frame read back) median {lat_median:.1} ms, p95 {lat_p95:.1} ms \
+         (each frame: {passes}; set-up {setup_ms:.0} ms; the first frame uploads the mesh); \
+         {} triangles, {} shadowing lights; probes: {}; wrote {}",
         cmd.frames,
-        scene.camera.width,
-        scene.camera.height,
         cmd.samples,
         gpu.name,
         1e3 / median,
         mesh.indices.len() / 3,
         lights.len(),
+        probe_report.join("; "),
         cmd.out.display()
     );
     Ok(())
+}
+
+/// Mono or stereo output.
+enum Output<'g> {
+    Mono(Renderer<'g>),
+    Stereo(Box<Stereo<'g>>),
+}
+
+impl Output<'_> {
+    fn set_probe(&mut self, d: &lightprobe::envmap::LatLongMap, g: Option<&lightprobe::envmap::LatLongMap>) -> Result<()> {
+        match self {
+            Output::Mono(r) => r.set_probe(0, d, g)?,
+            Output::Stereo(s) => {
+                for eye in [Eye::Left, Eye::Right] {
+                    s.eye(eye).set_probe(0, d, g)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Sorts `v` and returns its median and 95th percentile.
+fn stats(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[((v.len() - 1) as f64 * 0.95) as usize])
+}
+
+/// The built-in HMD's lens and IPD, both eyes the capture camera's
+/// intrinsics cropped to the profile's eye size.
+fn sim_profile(scene: &CaptureScene) -> HmdProfile {
+    let mut p = HmdProfile::builtin();
+    let c = &scene.camera;
+    let (dx, dy) = crop_offset(c.width, c.height, p.eye.width, p.eye.height);
+    for i in [&mut p.left, &mut p.right] {
+        i.fx = c.fx;
+        i.fy = c.fy;
+        i.cx = c.cx - dx as f64;
+        i.cy = c.cy - dy as f64;
+    }
+    p.name = format!("{} with the capture camera's eyes", p.name);
+    p
+}
+
+/// Where a w×h window centred on an sw×sh image starts (negative: padded).
+fn crop_offset(sw: u32, sh: u32, w: u32, h: u32) -> (i64, i64) {
+    ((sw as i64 - w as i64) / 2, (sh as i64 - h as i64) / 2)
+}
+
+/// The w×h window centred on `src` (black where it runs off).
+fn crop_centred(src: &[[f32; 3]], sw: u32, sh: u32, w: u32, h: u32) -> Vec<[f32; 3]> {
+    let (dx, dy) = crop_offset(sw, sh, w, h);
+    (0..h as i64)
+        .flat_map(|y| (0..w as i64).map(move |x| (x + dx, y + dy)))
+        .map(|(x, y)| {
+            if x >= 0 && y >= 0 && x < sw as i64 && y < sh as i64 {
+                src[(y * sw as i64 + x) as usize]
+            } else {
+                [0.0; 3]
+            }
+        })
+        .collect()
 }
