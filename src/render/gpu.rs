@@ -128,11 +128,16 @@ pub(crate) fn texture_desc(
     }
 }
 
-/// Writes RGB as RGBA f32 into a texture of the same size.
+/// Writes RGB as RGBA f32 (alpha 1) into a texture of the same size.
 pub(crate) fn upload(gpu: &Gpu, t: &wgpu::Texture, data: &[[f32; 3]]) {
+    upload_alpha(gpu, t, data, 1.0)
+}
+
+/// Writes RGB and a constant alpha as RGBA f32 into a texture of the same size.
+pub(crate) fn upload_alpha(gpu: &Gpu, t: &wgpu::Texture, data: &[[f32; 3]], alpha: f32) {
     let bytes: Vec<u8> = data
         .iter()
-        .flat_map(|p| [p[0], p[1], p[2], 1.0])
+        .flat_map(|p| [p[0], p[1], p[2], alpha])
         .flat_map(f32::to_le_bytes)
         .collect();
     gpu.queue.write_texture(

@@ -94,8 +94,8 @@ impl HmdProfile {
 
     /// Parses and checks a profile's TOML; errors name the key.
     pub fn parse(text: &str, path: &Path) -> Result<HmdProfile, Error> {
-        let p: HmdProfile = toml::from_str(text)
-            .map_err(|e| Error::bad_input(path, format!("not an HMD profile: {}", e.message())))?;
+        let p: HmdProfile =
+            toml::from_str(text).map_err(|e| Error::bad_input(path, format!("not an HMD profile: {}", e.message())))?;
         let bad = |key: &str, why: &str| Err(Error::bad_input(path, format!("{key}: {why}")));
         if !(1..=8192).contains(&p.eye.width) || !(1..=8192).contains(&p.eye.height) {
             return bad("eye.width/height", "each must be 1 to 8192 pixels");

@@ -17,9 +17,9 @@ pub mod capture_scene;
 pub mod gpu;
 pub mod hmd;
 pub mod mesh;
-pub mod probes;
 #[cfg(feature = "gpu")]
 mod pipes;
+pub mod probes;
 #[cfg(feature = "gpu")]
 pub mod shade;
 #[cfg(feature = "gpu")]

@@ -15,10 +15,8 @@ pub(crate) const TARGET: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
 /// The layout and pipelines.
 pub(crate) struct Pipes {
     pub layout: wgpu::BindGroupLayout,
-    /// The background: the video, darkened by the catcher's shadows.
-    pub bg: wgpu::RenderPipeline,
-    /// The shadow ratio, once per frame (no depth).
-    pub ratio: wgpu::RenderPipeline,
+    /// The video darkened by the catcher's shadows, once per frame.
+    pub shadowed: wgpu::RenderPipeline,
     /// Objects, by [`variant`].
     pub mesh: Vec<wgpu::RenderPipeline>,
 }
@@ -57,7 +55,6 @@ impl Pipes {
                 tex_entry(3),
                 tex_entry(4),
                 uniform_entry(5),
-                tex_entry(7),
                 wgpu::BindGroupLayoutEntry {
                     binding: 6,
                     visibility: wgpu::ShaderStages::FRAGMENT,
@@ -127,8 +124,7 @@ impl Pipes {
             })
             .collect();
         Pipes {
-            bg: pipeline("vs_bg", "fs_bg", false, true, &[]),
-            ratio: pipeline("vs_bg", "fs_ratio", false, false, &[]),
+            shadowed: pipeline("vs_bg", "fs_shadowed", false, false, &[]),
             mesh,
             layout,
         }

@@ -13,7 +13,7 @@ use glam::{DMat3, Mat4};
 
 use super::accum::{halton, Accumulator};
 use super::cache::Cache;
-use super::gpu::{read_back, rigid_mat4, rot_mat4, texture_desc, uniform, upload, Gpu};
+use super::gpu::{read_back, rigid_mat4, rot_mat4, texture_desc, uniform, upload, upload_alpha, Gpu};
 use super::mesh::{Image, Mesh};
 use super::pipes::{variant, Pipes, TARGET};
 use super::shadow::{Caster, Catcher, Shadows};
@@ -109,8 +109,9 @@ pub struct Renderer<'g> {
     /// The 1×1 white that stands in for no skin texture.
     white: wgpu::Texture,
     shadows: Shadows,
-    /// The differential-shadow ratio per pixel.
-    ratio: wgpu::Texture,
+    /// The video darkened by the shadows (differential rendering), made
+    /// once per frame.
+    shadowed: wgpu::Texture,
     accum: Option<Accumulator>,
     jitter: [f32; 2],
 }
@@ -140,6 +141,7 @@ impl<'g> Renderer<'g> {
             TARGET,
             wgpu::TextureUsages::RENDER_ATTACHMENT
                 | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::COPY_DST
                 | wgpu::TextureUsages::TEXTURE_BINDING,
         ));
         let depth = d
@@ -158,16 +160,22 @@ impl<'g> Renderer<'g> {
             target,
             depth,
             probes: Vec::new(),
-            background: map_texture(gpu, "background", w, h),
-            cache: Cache::default(),
-            white: map_texture(gpu, "white", 1, 1),
-            shadows: Shadows::new(gpu),
-            ratio: d.create_texture(&texture_desc(
-                "shadow ratio",
+            background: d.create_texture(&texture_desc(
+                "background",
                 w,
                 h,
                 TARGET,
-                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+                SAMPLED | wgpu::TextureUsages::COPY_SRC,
+            )),
+            cache: Cache::default(),
+            white: map_texture(gpu, "white", 1, 1),
+            shadows: Shadows::new(gpu),
+            shadowed: d.create_texture(&texture_desc(
+                "shadowed video",
+                w,
+                h,
+                TARGET,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
             )),
             accum: None,
             jitter: [0.0; 2],
@@ -249,7 +257,8 @@ impl<'g> Renderer<'g> {
                 format!("the background has {} pixels, the camera {w}×{h}", background.len()),
             ));
         }
-        upload(self.gpu, &self.background, background);
+        // Alpha 0: the video is what no object covers.
+        upload_alpha(self.gpu, &self.background, background, 0.0);
         Ok(())
     }
 
@@ -346,8 +355,8 @@ impl<'g> Renderer<'g> {
         };
         if frame.shadowed {
             self.jitter = [0.0; 2];
-            let b = self.bind(&frame, &self.uniforms(None), 0, &self.white, &self.white);
-            let view = self.ratio.create_view(&Default::default());
+            let b = self.bind(&frame, &self.uniforms(None), 0, &self.white);
+            let view = self.shadowed.create_view(&Default::default());
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("differential shadows"),
                 color_attachments: &[Some(wgpu::RenderPassColorAttachment {
@@ -361,7 +370,7 @@ impl<'g> Renderer<'g> {
                 })],
                 ..Default::default()
             });
-            pass.set_pipeline(&self.pipes.ratio);
+            pass.set_pipeline(&self.pipes.shadowed);
             pass.set_bind_group(0, &b, &[]);
             pass.draw(0..3, 0..1);
         }
@@ -369,14 +378,7 @@ impl<'g> Renderer<'g> {
     }
 
     /// A bind group of the shading layout.
-    fn bind(
-        &self,
-        frame: &Frame,
-        uniforms: &wgpu::Buffer,
-        probe: usize,
-        skin: &wgpu::Texture,
-        ratio: &wgpu::Texture,
-    ) -> wgpu::BindGroup {
+    fn bind(&self, frame: &Frame, uniforms: &wgpu::Buffer, probe: usize, skin: &wgpu::Texture) -> wgpu::BindGroup {
         let (diffuse, glossy) = &self.probes[probe];
         let view = |t: &wgpu::Texture| t.create_view(&Default::default());
         let views = [
@@ -385,7 +387,6 @@ impl<'g> Renderer<'g> {
             (3, view(glossy)),
             (4, view(skin)),
             (6, self.shadows.view()),
-            (7, view(ratio)),
         ];
         let mut entries: Vec<wgpu::BindGroupEntry> = views
             .iter()
@@ -412,20 +413,23 @@ impl<'g> Renderer<'g> {
     /// Records one sample (video, then objects) into `enc`.
     fn draw(&mut self, enc: &mut wgpu::CommandEncoder, objects: &[Object], frame: &Frame, jitter: [f32; 2]) {
         self.jitter = jitter;
-        let bg_bind = self.bind(frame, &self.uniforms(None), 0, &self.white, &self.ratio);
         let drawn: Vec<(wgpu::BindGroup, usize, usize)> = objects
             .iter()
             .zip(&frame.slots)
             .map(|(o, &slot)| {
                 let skin = o.texture.and_then(|t| self.cache.skin(t)).unwrap_or(&self.white);
                 let v = variant(o.texture.is_some(), o.specular > 0.0);
-                (
-                    self.bind(frame, &self.uniforms(Some(o)), o.probe, skin, &self.white),
-                    slot,
-                    v,
-                )
+                (self.bind(frame, &self.uniforms(Some(o)), o.probe, skin), slot, v)
             })
             .collect();
+        // The video (shadowed, if the frame has shadows), alpha 0: a copy,
+        // not a pass.
+        let video = if frame.shadowed {
+            &self.shadowed
+        } else {
+            &self.background
+        };
+        enc.copy_texture_to_texture(video.as_image_copy(), self.target.as_image_copy(), self.target.size());
         let view = self.target.create_view(&Default::default());
         let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("environment illumination"),
@@ -434,7 +438,7 @@ impl<'g> Renderer<'g> {
                 depth_slice: None,
                 resolve_target: None,
                 ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    load: wgpu::LoadOp::Load,
                     store: wgpu::StoreOp::Store,
                 },
             })],
@@ -448,9 +452,6 @@ impl<'g> Renderer<'g> {
             }),
             ..Default::default()
         });
-        pass.set_pipeline(&self.pipes.bg);
-        pass.set_bind_group(0, &bg_bind, &[]);
-        pass.draw(0..3, 0..1);
         for (bg, slot, v) in &drawn {
             let m = self.cache.get(*slot);
             pass.set_pipeline(&self.pipes.mesh[*v]);

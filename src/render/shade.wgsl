@@ -51,8 +51,6 @@ struct Shadows {
 };
 @group(0) @binding(5) var<uniform> sh: Shadows;
 @group(0) @binding(6) var shadow_maps: texture_depth_2d_array;
-// The differential-shadow ratio per pixel (fs_ratio), once per frame.
-@group(0) @binding(7) var ratio: texture_2d<f32>;
 
 struct VOut {
     @builtin(position) pos: vec4<f32>,
@@ -196,24 +194,25 @@ fn visibility(k: i32, x: vec3<f32>) -> f32 {
     return lit / 64.0;
 }
 
-// The ratio of shadowed to unshadowed irradiance where the catcher disc
-// is seen (differential rendering), 1 elsewhere; once per frame.
+// The video darkened by the ratio of shadowed to unshadowed irradiance
+// where the catcher disc is seen (differential rendering); once per frame,
+// then copied under every accumulation sample.
 @fragment
-fn fs_ratio(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
-    let one = vec4<f32>(1.0);
+fn fs_shadowed(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
+    let video = vec4<f32>(textureLoad(background, vec2<i32>(p.xy), 0).rgb, 0.0);
     let m = sh.info.yzw;
     if m.z > 0.0 && distance(p.xy - vec2<f32>(0.5), m.xy) <= m.z {
-        return one;
+        return video;
     }
     let ray = vec3<f32>((p.x - 0.5 - u.intr.z) / u.intr.x, (p.y - 0.5 - u.intr.w) / u.intr.y, 1.0);
     let nd = dot(sh.plane.xyz, ray);
     if abs(nd) < 1e-9 {
-        return one;
+        return video;
     }
     let t = sh.plane.w / nd;
     let x = ray * t;
     if t <= 0.0 || distance(x, sh.disc.xyz) > sh.disc.w {
-        return one;
+        return video;
     }
     let total = 3.1415927 * latlong(diffuse, (sh.world_from_cam * vec4<f32>(sh.plane.xyz, 0.0)).xyz);
     var lost = vec3<f32>(0.0);
@@ -226,16 +225,5 @@ fn fs_ratio(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
     let r = clamp(vec3<f32>(1.0) - lost / max(total, vec3<f32>(1e-30)), vec3<f32>(0.0), vec3<f32>(1.0));
     // Faded out over the disc's outer fifth: no hard edge where it ends.
     let fade = smoothstep(0.8 * sh.disc.w, sh.disc.w, distance(x, sh.disc.xyz));
-    return vec4<f32>(mix(r, vec3<f32>(1.0), fade), 1.0);
-}
-
-// The video, darkened by the shadow ratio.
-@fragment
-fn fs_bg(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
-    let q = vec2<i32>(p.xy);
-    var video = textureLoad(background, q, 0).rgb;
-    if sh.info.x > 0.0 {
-        video = video * textureLoad(ratio, q, 0).rgb;
-    }
-    return vec4<f32>(video, 0.0);
+    return vec4<f32>(video.rgb * mix(r, vec3<f32>(1.0), fade), 0.0);
 }

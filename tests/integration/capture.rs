@@ -275,7 +275,16 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     std::fs::copy(s.dir.join("diffuse.exr"), second.join("diffuse.exr")).unwrap();
     let out = dir.path().join("stereo.png");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
-        .args(["render", "--hmd", "sim", "--shadows", "on", "--probe-mode", "nearest", "--capture"])
+        .args([
+            "render",
+            "--hmd",
+            "sim",
+            "--shadows",
+            "on",
+            "--probe-mode",
+            "nearest",
+            "--capture",
+        ])
         .arg(&s.dir)
         .arg("--probe")
         .arg(&second)
@@ -286,9 +295,15 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
     println!("{text}");
-    assert!(text.contains("latency") && text.contains("lens pre-distortion"), "{text}");
+    assert!(
+        text.contains("latency") && text.contains("lens pre-distortion"),
+        "{text}"
+    );
     assert!(text.contains("from frame 0: capture-"), "{text}");
-    assert!(text.contains("from frame 1: probe-b") || text.contains("from frame 2: probe-b"), "{text}");
+    assert!(
+        text.contains("from frame 1: probe-b") || text.contains("from frame 2: probe-b"),
+        "{text}"
+    );
     let stereo = lightprobe::io::png::read_png(&out).unwrap();
     assert_eq!((stereo.width, stereo.height), (2560, 720));
     // A broken mesh is a clear error.

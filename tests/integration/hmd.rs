@@ -47,7 +47,9 @@ fn profiles_are_checked_and_errors_name_the_key() {
         ("width = 1280", "width = 0", "eye"),
         ("k2 = 0.24", "k2 = 0.24\nk3 = 1.0", "k3"),
     ] {
-        let err = HmdProfile::parse(&text.replacen(from, to, 1), path).unwrap_err().to_string();
+        let err = HmdProfile::parse(&text.replacen(from, to, 1), path)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains(key), "{err}");
     }
 }
@@ -66,7 +68,10 @@ fn the_distortion_mesh_is_within_a_quarter_pixel_of_the_lens_model() {
             let v = |a: usize| DVec2::new(verts[a][2] as f64, verts[a][3] as f64);
             let a = j * row + i;
             let mid = (v(a + 1) + v(a + row)) / 2.0;
-            let d = DVec2::new((i as f64 + 0.5) * w / GRID_X as f64, (j as f64 + 0.5) * h / GRID_Y as f64) - 0.5;
+            let d = DVec2::new(
+                (i as f64 + 0.5) * w / GRID_X as f64,
+                (j as f64 + 0.5) * h / GRID_Y as f64,
+            ) - 0.5;
             let exact = p.predistort(Eye::Left, d);
             // Only where the display shows the image (elsewhere it is black).
             if exact.x >= 0.0 && exact.y >= 0.0 && exact.x <= w - 1.0 && exact.y <= h - 1.0 {
@@ -74,7 +79,9 @@ fn the_distortion_mesh_is_within_a_quarter_pixel_of_the_lens_model() {
             }
         }
     }
-    println!("distortion mesh: worst {worst:.4} px from the lens model at the centres of the cells that show the image");
+    println!(
+        "distortion mesh: worst {worst:.4} px from the lens model at the centres of the cells that show the image"
+    );
     assert!(worst < 0.25, "{worst}");
     // The centre is fixed; the edge is pulled in from outside (barrel).
     let c = DVec2::new(p.left.cx, p.left.cy);

@@ -12,6 +12,8 @@ mod files;
 mod hdr;
 mod hdr_extremes;
 mod hdr_memory;
+#[cfg(feature = "gpu")]
+mod hmd;
 mod illum;
 mod mesh;
 mod probe;
@@ -20,6 +22,4 @@ mod probe_set;
 mod render;
 #[cfg(feature = "gpu")]
 mod shadows;
-#[cfg(feature = "gpu")]
-mod hmd;
 mod sim_physics;

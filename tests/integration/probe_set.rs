@@ -23,7 +23,11 @@ fn probe(name: &str, x: f64, level: f32) -> Probe {
 }
 
 fn set(mode: ProbeMode) -> ProbeSet {
-    ProbeSet::new(vec![probe("A", 0.0, 1.0), probe("B", 1.0, 3.0), probe("C", 3.0, 9.0)], mode).unwrap()
+    ProbeSet::new(
+        vec![probe("A", 0.0, 1.0), probe("B", 1.0, 3.0), probe("C", 3.0, 9.0)],
+        mode,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -77,7 +81,10 @@ fn two_objects_in_one_frame_are_lit_by_their_own_probes() {
     let mut r = Renderer::new(&gpu, &cam, &flat(16, 8, 1.0)).unwrap();
     r.set_background(&vec![[0.0; 3]; 320 * 240]).unwrap();
     r.set_probe(1, &flat(16, 8, 3.0), None).unwrap();
-    assert!(r.set_probe(3, &flat(16, 8, 3.0), None).is_err(), "slots are added in order");
+    assert!(
+        r.set_probe(3, &flat(16, 8, 3.0), None).is_err(),
+        "slots are added in order"
+    );
     let sphere = Mesh::sphere(0.1, 16, 32);
     let at = |x: f64| Rigid {
         rotation: DMat3::IDENTITY,

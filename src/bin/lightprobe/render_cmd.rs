@@ -130,7 +130,7 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let gpu = Gpu::headless()?;
     let built = Instant::now();
     let mut out = match &cmd.hmd {
-        None => Output::Mono(Renderer::new(&gpu, &scene.camera, &scene.diffuse)?),
+        None => Output::Mono(Box::new(Renderer::new(&gpu, &scene.camera, &scene.diffuse)?)),
         Some(spec) => {
             let profile = match spec.as_str() {
                 "sim" => sim_profile(&scene),
@@ -145,10 +145,6 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         Output::Stereo(s) => {
             // The video is the capture's frame centred in each eye's image.
             let (w, h) = (s.profile.eye.width, s.profile.eye.height);
-            let video = crop_centred(&scene.background, scene.camera.width, scene.camera.height, w, h);
-            for eye in [Eye::Left, Eye::Right] {
-                s.eye(eye).set_background(&video)?;
-            }
             let mut c = catcher;
             c.mask = c.mask.map(|[x, y, r]| {
                 let (dx, dy) = crop_offset(scene.camera.width, scene.camera.height, w, h);
@@ -161,6 +157,17 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         Output::Mono(r) => r.describe_passes(std::slice::from_ref(&obj), cmd.samples),
         Output::Stereo(s) => format!("per eye: {}; lens pre-distortion", s.describe_passes(&obj, cmd.samples)),
     };
+    // Each eye's video: the capture's frame centred in the eye's image.
+    let video = match &out {
+        Output::Mono(_) => scene.background.clone(),
+        Output::Stereo(s) => crop_centred(
+            &scene.background,
+            scene.camera.width,
+            scene.camera.height,
+            s.profile.eye.width,
+            s.profile.eye.height,
+        ),
+    };
     let setup_ms = built.elapsed().as_secs_f64() * 1e3;
     let (mut times, mut latency) = (Vec::new(), Vec::new());
     let mut chosen: Vec<(u32, String)> = Vec::new();
@@ -171,7 +178,11 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     for f in 0..cmd.frames {
         // The video frame's timestamp: when it reaches the renderer.
         let stamp = Instant::now();
-        let t = if cmd.frames > 1 { f as f64 / (cmd.frames - 1) as f64 } else { 0.0 };
+        let t = if cmd.frames > 1 {
+            f as f64 / (cmd.frames - 1) as f64
+        } else {
+            0.0
+        };
         let mut o = obj.clone();
         o.cam_from_object.translation += cam_from_world * (motion * t);
         let choice = probes.choose(scene.to_probe_frame(o.cam_from_object.apply(mid)));
@@ -181,8 +192,14 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
             chosen.push((f, probes.describe(&choice)));
             last_choice = Some(choice);
         }
-        if let Output::Mono(r) = &mut out {
-            r.set_background(&scene.background)?;
+        // The frame's video arrives (uploaded, as a live frame would be).
+        match &mut out {
+            Output::Mono(r) => r.set_background(&video)?,
+            Output::Stereo(s) => {
+                for eye in [Eye::Left, Eye::Right] {
+                    s.eye(eye).set_background(&video)?;
+                }
+            }
         }
         let start = Instant::now();
         img = match &mut out {
@@ -220,12 +237,16 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
 
 /// Mono or stereo output.
 enum Output<'g> {
-    Mono(Renderer<'g>),
+    Mono(Box<Renderer<'g>>),
     Stereo(Box<Stereo<'g>>),
 }
 
 impl Output<'_> {
-    fn set_probe(&mut self, d: &lightprobe::envmap::LatLongMap, g: Option<&lightprobe::envmap::LatLongMap>) -> Result<()> {
+    fn set_probe(
+        &mut self,
+        d: &lightprobe::envmap::LatLongMap,
+        g: Option<&lightprobe::envmap::LatLongMap>,
+    ) -> Result<()> {
         match self {
             Output::Mono(r) => r.set_probe(0, d, g)?,
             Output::Stereo(s) => {
