@@ -117,7 +117,8 @@ impl CaptureScene {
             exposure_s: best.effective_exposure_s(),
             diffuse: crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?,
             response: Response::read_csv(&dir.join("response.csv"))?,
-            background: radiance.rgb,
+            // In the renderer's pinhole geometry.
+            background: super::video::undistort(&camera, &radiance.rgb)?,
             camera,
             world_from_cam,
             ball_cam,

@@ -16,6 +16,7 @@ pub mod capture_scene;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod hmd;
+pub mod live;
 pub mod mesh;
 #[cfg(feature = "gpu")]
 mod pipes;
@@ -24,5 +25,6 @@ pub mod probes;
 pub mod shade;
 #[cfg(feature = "gpu")]
 pub mod shadow;
+pub mod video;
 #[cfg(feature = "gpu")]
 pub mod warp;

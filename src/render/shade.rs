@@ -220,6 +220,13 @@ impl<'g> Renderer<'g> {
         Ok(())
     }
 
+    /// Swaps in a new capture's illumination (probe 0's maps) and, when
+    /// shadows are on, its lights ([`super::live`]).
+    pub fn swap_in(&mut self, ill: &super::live::Illumination) -> Result<(), Error> {
+        self.set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
+        self.shadows.replace_lights(&ill.lights)
+    }
+
     /// Turns on soft shadows: `lights` (world frame, as `lights.json`) cast
     /// the objects' shadows onto `catcher` (camera frame), and the video is
     /// darkened there by differential rendering ([`super::shadow`]). No

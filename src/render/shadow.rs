@@ -210,6 +210,14 @@ impl Shadows {
         Ok(())
     }
 
+    /// New lights for the same catcher and camera (a new capture).
+    pub fn replace_lights(&mut self, lights: &[Light]) -> Result<(), Error> {
+        if self.catcher.is_none() {
+            return Ok(());
+        }
+        self.set(lights, self.world_from_cam, self.catcher)
+    }
+
     /// Whether the pass runs.
     pub fn active(&self) -> bool {
         self.catcher.is_some() && !self.lights.is_empty()

@@ -23,3 +23,4 @@ mod render;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;
+mod video;

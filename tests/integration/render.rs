@@ -174,38 +174,77 @@ fn a_single_light_lights_the_side_facing_it() {
 }
 
 #[test]
-fn a_new_probe_is_swapped_in_between_frames() {
+fn new_probes_from_the_pipeline_channel_swap_in_without_a_hitch() {
+    use lightprobe::render::live::{channel, newest, Illumination};
     let (gpu, cam, sphere, pose) = setup();
     let obj = posed(&sphere, pose, [1.0; 3], 0.0);
     let mut r = on_black(&gpu, &cam, &map_of(|_| 1.0));
-    let mut times = Vec::new();
-    let mut frames = Vec::new();
-    for k in 0..20 {
-        if k == 10 {
-            // A new capture arrives: a map of another size and level.
-            r.set_diffuse(&LatLongMap {
-                width: 32,
-                height: 16,
-                data: vec![[3.0; 3]; 32 * 16],
-            })
-            .unwrap();
+    // The pipeline: a new capture every ~8 frames, of another size and
+    // level each time, sent from its own thread.
+    let (tx, rx) = channel(2);
+    let sender = std::thread::spawn(move || {
+        for k in 0..5u32 {
+            std::thread::sleep(std::time::Duration::from_millis(60));
+            let (w, h) = (32 << (k % 2), 16 << (k % 2));
+            let ill = Illumination {
+                name: format!("capture {k}"),
+                position: DVec3::ZERO,
+                diffuse: LatLongMap {
+                    width: w,
+                    height: h,
+                    data: vec![[2.0 + k as f32; 3]; (w * h) as usize],
+                },
+                glossy: None,
+                lights: Vec::new(),
+            };
+            if tx.send(ill).is_err() {
+                break;
+            }
         }
-        let t = std::time::Instant::now();
-        frames.push(r.render(std::slice::from_ref(&obj)).unwrap());
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
+    });
     let level = |img: &[[f32; 4]]| img.iter().find(|p| p[3] == 1.0).map(|p| p[0]).unwrap();
-    assert!((level(&frames[9]) - 1.0).abs() < 1e-3 && (level(&frames[10]) - 3.0).abs() < 1e-3);
-    let mut sorted = times[1..].to_vec();
-    sorted.sort_by(f64::total_cmp);
-    // Reported, not asserted: frame times on a shared CI machine are noise.
+    let (mut times, mut swaps, mut seen) = (Vec::new(), Vec::new(), Vec::new());
+    let mut expect = 1.0;
+    for frame in 0..400 {
+        let t = std::time::Instant::now();
+        let swapped = match newest(&rx) {
+            Ok(Some(ill)) => {
+                r.swap_in(&ill).unwrap();
+                expect = ill.diffuse.data[0][0];
+                seen.push(ill.name);
+                true
+            }
+            Ok(None) => false,
+            Err(_) => break,
+        };
+        let img = r.render(std::slice::from_ref(&obj)).unwrap();
+        // The frame after a swap already shows the new probe.
+        assert!((level(&img) - expect).abs() < 1e-3, "frame {frame}: {} vs {expect}", level(&img));
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        if frame > 0 {
+            times.push(ms);
+            if swapped {
+                swaps.push(ms);
+            }
+        }
+    }
+    sender.join().unwrap();
+    assert!(!swaps.is_empty() && seen.last().map(String::as_str) == Some("capture 4"), "{seen:?}");
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let worst_swap = swaps.iter().cloned().fold(0.0, f64::max);
+    let (m_all, m_swap) = (median(&mut times), median(&mut swaps));
     println!(
-        "hot swap: frame after the swap {:.2} ms, median {:.2} ms, worst {:.2} ms (ratio {:.2})",
-        times[10],
-        sorted[sorted.len() / 2],
-        sorted[sorted.len() - 1],
-        times[10] / sorted[sorted.len() / 2]
+        "hot swap: {} swaps over {} frames; swap frames median {m_swap:.2} ms, worst {worst_swap:.2} ms; all frames median {m_all:.2} ms (ratio {:.2})",
+        swaps.len(),
+        times.len() + 1,
+        m_swap / m_all
     );
+    // The median, not the worst: a shared CI machine's scheduling noise is
+    // not the renderer's (the worst is reported above).
+    assert!(m_swap < 2.0 * m_all, "swap frames {m_swap} ms against {m_all} ms");
 }
 
 #[test]
