@@ -13,6 +13,7 @@ mod accum;
 mod cache;
 #[cfg(feature = "gpu")]
 pub mod capture_scene;
+pub mod colour;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod hmd;

@@ -21,7 +21,10 @@ use crate::hdr::Response;
 /// effective exposure `exposure_s`.
 pub fn linearise(codes: &[[u16; 3]], response: &Response, exposure_s: f64) -> Result<Vec<[f32; 3]>, Error> {
     if !(exposure_s.is_finite() && exposure_s > 0.0) {
-        return Err(Error::bad_input("<video>", format!("exposure {exposure_s} s must be positive")));
+        return Err(Error::bad_input(
+            "<video>",
+            format!("exposure {exposure_s} s must be positive"),
+        ));
     }
     let n = response.codes();
     let mid = (n / 2) as f64;

@@ -7,6 +7,7 @@ mod calib;
 mod calib_more;
 mod capture;
 mod cli;
+mod colour;
 mod common;
 mod files;
 mod hdr;

@@ -219,7 +219,11 @@ fn new_probes_from_the_pipeline_channel_swap_in_without_a_hitch() {
         };
         let img = r.render(std::slice::from_ref(&obj)).unwrap();
         // The frame after a swap already shows the new probe.
-        assert!((level(&img) - expect).abs() < 1e-3, "frame {frame}: {} vs {expect}", level(&img));
+        assert!(
+            (level(&img) - expect).abs() < 1e-3,
+            "frame {frame}: {} vs {expect}",
+            level(&img)
+        );
         let ms = t.elapsed().as_secs_f64() * 1e3;
         if frame > 0 {
             times.push(ms);
@@ -229,7 +233,10 @@ fn new_probes_from_the_pipeline_channel_swap_in_without_a_hitch() {
         }
     }
     sender.join().unwrap();
-    assert!(!swaps.is_empty() && seen.last().map(String::as_str) == Some("capture 4"), "{seen:?}");
+    assert!(
+        !swaps.is_empty() && seen.last().map(String::as_str) == Some("capture 4"),
+        "{seen:?}"
+    );
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]

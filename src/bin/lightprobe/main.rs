@@ -73,6 +73,19 @@ enum Command {
     /// Render a mesh lit by a capture's probe into its frame, headless, to PNG.
     #[cfg(feature = "gpu")]
     Render(render_cmd::RenderCmd),
+    /// Fit the probe camera → HMD camera radiance transfer (3×3 and scale)
+    /// from the same grey card or chart photographed by both.
+    Colour {
+        /// Patch means in the probe camera's units (CSV rows r,g,b).
+        #[arg(long)]
+        probe: PathBuf,
+        /// The same patches in the HMD camera's units.
+        #[arg(long)]
+        hmd: PathBuf,
+        /// Output JSON (for `render --colour`).
+        #[arg(long, default_value = "colour.json")]
+        out: PathBuf,
+    },
     /// Calibrate camera intrinsics from board images (or live), with uncertainty.
     #[cfg(feature = "opencv")]
     Calibrate(calib_cmd::CalibrateCmd),
@@ -266,6 +279,7 @@ fn main() -> ExitCode {
         Command::Lights(cmd) => illum_cmd::lights(cmd),
         #[cfg(feature = "gpu")]
         Command::Render(cmd) => render_cmd::render(cmd),
+        Command::Colour { probe, hmd, out } => colour(&probe, &hmd, &out),
         #[cfg(feature = "opencv")]
         Command::Bench {
             stage: BenchStage::Calib { out },
@@ -289,4 +303,20 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `lightprobe colour`: fits and writes the probe → HMD radiance transfer.
+fn colour(probe: &std::path::Path, hmd: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    use lightprobe::render::colour::{read_patches, ColourTransfer};
+    let t = ColourTransfer::fit(&read_patches(probe)?, &read_patches(hmd)?)?;
+    t.write(out)?;
+    println!(
+        "{} fit over {} patches: scale {:.6}, residual {:.3}%; wrote {}",
+        t.model,
+        t.patches,
+        t.scale,
+        100.0 * t.rms_relative,
+        out.display()
+    );
+    Ok(())
 }

@@ -10,6 +10,7 @@ use clap::Args;
 use glam::DVec3;
 
 use lightprobe::render::capture_scene::{CaptureScene, ShadowMode};
+use lightprobe::render::colour::ColourTransfer;
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::hmd::{Eye, HmdProfile};
 use lightprobe::render::mesh::{Image, Mesh};
@@ -64,6 +65,10 @@ pub struct RenderCmd {
     /// IPD with both eyes the capture camera cropped to 1280×720.
     #[arg(long)]
     hmd: Option<String>,
+    /// The probe → HMD camera radiance transfer (`lightprobe colour`):
+    /// probe maps and lights are carried into the video's units.
+    #[arg(long)]
+    colour: Option<PathBuf>,
     /// Output PNG.
     #[arg(long, default_value = "render.png")]
     out: PathBuf,
@@ -102,6 +107,16 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     } else {
         ProbeMode::Blend
     };
+    let transfer = match &cmd.colour {
+        Some(p) => Some(ColourTransfer::read(p)?),
+        None => None,
+    };
+    if let Some(t) = &transfer {
+        for p in &mut loaded {
+            p.diffuse = t.apply_map(&p.diffuse);
+            p.glossy = p.glossy.as_ref().map(|g| t.apply_map(g));
+        }
+    }
     let probes = ProbeSet::new(loaded, mode)?;
     let mesh = match &cmd.mesh {
         Some(p) => Mesh::load(p)?,
@@ -126,7 +141,10 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         "off" => ShadowMode::Off,
         _ => ShadowMode::Auto,
     };
-    let lights = scene.shadow_lights(shadow_mode)?;
+    let mut lights = scene.shadow_lights(shadow_mode)?;
+    if let Some(t) = &transfer {
+        lights.iter_mut().for_each(|l| l.irradiance = t.apply(l.irradiance));
+    }
     let gpu = Gpu::headless()?;
     let built = Instant::now();
     let mut out = match &cmd.hmd {
