@@ -34,15 +34,14 @@ pub fn linearise(codes: &[[u16; 3]], response: &Response, exposure_s: f64) -> Re
     codes
         .iter()
         .map(|p| {
-            let mut out = [0.0; 3];
-            for c in 0..3 {
+            let look = |c: usize| {
                 let z = p[c] as usize;
-                let row = table.get(z).ok_or_else(|| {
-                    Error::bad_input("<video>", format!("code {z} is beyond the response's {n} codes"))
-                })?;
-                out[c] = row[c];
-            }
-            Ok(out)
+                table
+                    .get(z)
+                    .map(|row| row[c])
+                    .ok_or_else(|| Error::bad_input("<video>", format!("code {z} is beyond the response's {n} codes")))
+            };
+            Ok([look(0)?, look(1)?, look(2)?])
         })
         .collect()
 }
