@@ -25,7 +25,9 @@ fn chart() -> Vec<[f64; 3]> {
 /// The two cameras' readings of `patches` under light `l`, with 0.2%
 /// multiplicative noise (a few hundred frames' mean), through `hmd_mix`
 /// (a crosstalk between the HMD camera's channels; identity for none).
-fn photograph(patches: &[[f64; 3]], hmd_mix: [[f64; 3]; 3]) -> (Vec<[f64; 3]>, Vec<[f64; 3]>, [[f64; 3]; 3]) {
+type Rgb = [f64; 3];
+
+fn photograph(patches: &[Rgb], hmd_mix: [Rgb; 3]) -> (Vec<Rgb>, Vec<Rgb>, [Rgb; 3]) {
     let probe = SensorParams::default();
     let hmd = SensorParams {
         sensitivity_e: [30_000.0, 61_000.0, 52_000.0],
