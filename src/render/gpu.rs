@@ -42,7 +42,9 @@ impl Gpu {
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("lightprobe"),
-            required_features: wgpu::Features::empty(),
+            // Blending f32 targets, for the paper's blended passes, where the
+            // adapter has it (lavapipe does).
+            required_features: adapter.features() & wgpu::Features::FLOAT32_BLENDABLE,
             // The accumulation buffer holds a whole frame of f32 RGBA.
             required_limits: wgpu::Limits {
                 max_storage_buffer_binding_size: adapter.limits().max_storage_buffer_binding_size,

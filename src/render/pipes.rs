@@ -19,6 +19,9 @@ pub(crate) struct Pipes {
     pub shadowed: wgpu::RenderPipeline,
     /// Objects, by [`variant`].
     pub mesh: Vec<wgpu::RenderPipeline>,
+    /// The paper's blended passes (skin, diffuse, glossy), when the device
+    /// can blend f32 targets.
+    pub paper: Option<[wgpu::RenderPipeline; 3]>,
 }
 
 /// The pipeline variant for an object's passes.
@@ -73,43 +76,7 @@ impl Pipes {
             immediate_size: 0,
         });
         let pipeline = |vs: &str, fs: &str, mesh: bool, depth: bool, constants: &[(&str, f64)]| {
-            d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(fs),
-                layout: Some(&pl),
-                vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some(vs),
-                    compilation_options: Default::default(),
-                    buffers: if mesh { &[Some(VERTEX_LAYOUT)] } else { &[] },
-                },
-                primitive: wgpu::PrimitiveState {
-                    cull_mode: None,
-                    ..Default::default()
-                },
-                depth_stencil: depth.then_some(wgpu::DepthStencilState {
-                    format: wgpu::TextureFormat::Depth32Float,
-                    depth_write_enabled: Some(mesh),
-                    depth_compare: Some(if mesh {
-                        wgpu::CompareFunction::Less
-                    } else {
-                        wgpu::CompareFunction::Always
-                    }),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some(fs),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants,
-                        ..Default::default()
-                    },
-                    targets: &[Some(TARGET.into())],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
+            build_pipeline(d, &pl, &module, (vs, fs), mesh, depth, constants, None)
         };
         let mesh = (0..4)
             .map(|v| {
@@ -123,10 +90,110 @@ impl Pipes {
                 )
             })
             .collect();
+        let blendable = d.features().contains(wgpu::Features::FLOAT32_BLENDABLE);
+        let paper = blendable.then(|| {
+            let keep_alpha = wgpu::BlendComponent {
+                src_factor: wgpu::BlendFactor::Zero,
+                dst_factor: wgpu::BlendFactor::One,
+                operation: wgpu::BlendOperation::Add,
+            };
+            let blend = |src, dst| wgpu::BlendState {
+                color: wgpu::BlendComponent {
+                    src_factor: src,
+                    dst_factor: dst,
+                    operation: wgpu::BlendOperation::Add,
+                },
+                alpha: keep_alpha,
+            };
+            let skin = [("SKIN", 1.0)];
+            [
+                build_pipeline(d, &pl, &module, ("vs_mesh", "fs_paper_skin"), true, true, &skin, None),
+                build_pipeline(
+                    d,
+                    &pl,
+                    &module,
+                    ("vs_mesh", "fs_paper_diffuse"),
+                    true,
+                    true,
+                    &[],
+                    Some(blend(wgpu::BlendFactor::Dst, wgpu::BlendFactor::OneMinusSrcAlpha)),
+                ),
+                build_pipeline(
+                    d,
+                    &pl,
+                    &module,
+                    ("vs_mesh", "fs_paper_glossy"),
+                    true,
+                    true,
+                    &[],
+                    Some(blend(wgpu::BlendFactor::One, wgpu::BlendFactor::One)),
+                ),
+            ]
+        });
         Pipes {
             shadowed: pipeline("vs_bg", "fs_shadowed", false, false, &[]),
             mesh,
+            paper,
             layout,
         }
     }
+}
+
+/// One pipeline of the shading layout: `mesh` takes the vertex buffer and
+/// depth-tests (LESS and writes; EQUAL without writing when `blend` is set,
+/// as the paper's later passes redraw the same surface), `depth` attaches
+/// the depth buffer at all.
+#[allow(clippy::too_many_arguments)]
+fn build_pipeline(
+    d: &wgpu::Device,
+    pl: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    (vs, fs): (&str, &str),
+    mesh: bool,
+    depth: bool,
+    constants: &[(&str, f64)],
+    blend: Option<wgpu::BlendState>,
+) -> wgpu::RenderPipeline {
+    let compare = match (mesh, blend.is_some()) {
+        (false, _) => wgpu::CompareFunction::Always,
+        (true, false) => wgpu::CompareFunction::Less,
+        (true, true) => wgpu::CompareFunction::Equal,
+    };
+    d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(fs),
+        layout: Some(pl),
+        vertex: wgpu::VertexState {
+            module,
+            entry_point: Some(vs),
+            compilation_options: Default::default(),
+            buffers: if mesh { &[Some(VERTEX_LAYOUT)] } else { &[] },
+        },
+        primitive: wgpu::PrimitiveState {
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: depth.then_some(wgpu::DepthStencilState {
+            format: wgpu::TextureFormat::Depth32Float,
+            depth_write_enabled: Some(mesh && blend.is_none()),
+            depth_compare: Some(compare),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module,
+            entry_point: Some(fs),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants,
+                ..Default::default()
+            },
+            targets: &[Some(wgpu::ColorTargetState {
+                format: TARGET,
+                blend,
+                write_mask: wgpu::ColorWrites::ALL,
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
 }

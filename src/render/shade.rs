@@ -15,12 +15,25 @@ use super::accum::{halton, Accumulator};
 use super::cache::Cache;
 use super::gpu::{read_back, rigid_mat4, rot_mat4, texture_desc, uniform, upload, upload_alpha, Gpu};
 use super::mesh::{Image, Mesh};
-use super::pipes::{variant, Pipes, TARGET};
-use super::shadow::{Caster, Catcher, Shadows};
+use super::pipes::{Pipes, TARGET};
+use super::shadow::{Catcher, Shadows};
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::geom::{CameraModel, Rigid};
 use crate::illum::lights::Light;
+
+/// How an object's passes combine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Blend {
+    /// One fused pass, albedo·skin·E/π + k_s·G in f32: physically
+    /// consistent (the default).
+    Physical,
+    /// The paper's separate passes blended in the framebuffer: skin, then
+    /// diffuse with (DST_COLOR, ONE_MINUS_SRC_ALPHA), then glossy with
+    /// (ONE, ONE). In an f32 target it equals `Physical` to rounding (the
+    /// paper's 8-bit framebuffer clamped each pass).
+    Paper,
+}
 
 /// One object to draw.
 #[derive(Clone)]
@@ -114,6 +127,7 @@ pub struct Renderer<'g> {
     shadowed: wgpu::Texture,
     accum: Option<Accumulator>,
     jitter: [f32; 2],
+    blend: Blend,
 }
 
 const SAMPLED: wgpu::TextureUsages = wgpu::TextureUsages::TEXTURE_BINDING.union(wgpu::TextureUsages::COPY_DST);
@@ -179,6 +193,7 @@ impl<'g> Renderer<'g> {
             )),
             accum: None,
             jitter: [0.0; 2],
+            blend: Blend::Physical,
         };
         upload(gpu, &r.white, &[[1.0; 3]]);
         r.set_probe(0, diffuse, None)?;
@@ -227,6 +242,19 @@ impl<'g> Renderer<'g> {
         self.shadows.replace_lights(&ill.lights)
     }
 
+    /// Chooses how an object's passes combine ([`Blend`]); the paper's
+    /// blend needs a device that blends f32 targets.
+    pub fn set_blend(&mut self, blend: Blend) -> Result<(), Error> {
+        if blend == Blend::Paper && self.pipes.paper.is_none() {
+            return Err(Error::bad_input(
+                "<render>",
+                "the paper's blend needs a device that blends f32 targets (FLOAT32_BLENDABLE); use the default",
+            ));
+        }
+        self.blend = blend;
+        Ok(())
+    }
+
     /// Turns on soft shadows: `lights` (world frame, as `lights.json`) cast
     /// the objects' shadows onto `catcher` (camera frame), and the video is
     /// darkened there by differential rendering ([`super::shadow`]). No
@@ -247,7 +275,16 @@ impl<'g> Renderer<'g> {
         if self.shadows.active() {
             scene.push("shadow maps + differential shadows".into());
         }
-        let objs: Vec<String> = objects.iter().map(|o| o.passes().join("+")).collect();
+        let objs: Vec<String> = objects
+            .iter()
+            .map(|o| match self.blend {
+                Blend::Physical => o.passes().join("+"),
+                Blend::Paper if o.specular > 0.0 => {
+                    "skin, diffuse (DST_COLOR, ONE_MINUS_SRC_ALPHA), glossy (ONE, ONE)".into()
+                }
+                Blend::Paper => "skin, diffuse (DST_COLOR, ONE_MINUS_SRC_ALPHA)".into(),
+            })
+            .collect();
         scene.push(format!("objects [{}]", objs.join(", ")));
         if samples > 1 {
             scene.push(format!("accumulation ×{samples}"));
@@ -332,143 +369,6 @@ impl<'g> Renderer<'g> {
         self.accum.as_ref().map(|a| a.buffer())
     }
 
-    /// Uploads what `objects` need, and records the frame's shadow maps and
-    /// shadow ratio (once per frame, whatever the samples).
-    fn prepare(&mut self, enc: &mut wgpu::CommandEncoder, objects: &[Object]) -> Result<Frame, Error> {
-        let gpu = self.gpu;
-        let mut slots = Vec::with_capacity(objects.len());
-        for o in objects {
-            if o.probe >= self.probes.len() {
-                return Err(Error::bad_input(
-                    "<render>",
-                    format!("an object uses probe {} of {}", o.probe, self.probes.len()),
-                ));
-            }
-            slots.push(self.cache.mesh(gpu, o.mesh));
-            if let Some(t) = o.texture {
-                self.cache.add_skin(gpu, t)?;
-            }
-        }
-        let casters: Vec<Caster> = objects
-            .iter()
-            .zip(&slots)
-            .map(|(o, &slot)| Caster::of(slot, o.mesh, rigid_mat4(&o.cam_from_object)))
-            .collect();
-        let values = self.shadows.encode(gpu, enc, &self.cache, &casters);
-        let frame = Frame {
-            shadowed: values[20] > 0.0,
-            shadows: uniform(gpu, &values),
-            slots,
-        };
-        if frame.shadowed {
-            self.jitter = [0.0; 2];
-            let b = self.bind(&frame, &self.uniforms(None), 0, &self.white);
-            let view = self.shadowed.create_view(&Default::default());
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("differential shadows"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::WHITE),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                ..Default::default()
-            });
-            pass.set_pipeline(&self.pipes.shadowed);
-            pass.set_bind_group(0, &b, &[]);
-            pass.draw(0..3, 0..1);
-        }
-        Ok(frame)
-    }
-
-    /// A bind group of the shading layout.
-    fn bind(&self, frame: &Frame, uniforms: &wgpu::Buffer, probe: usize, skin: &wgpu::Texture) -> wgpu::BindGroup {
-        let (diffuse, glossy) = &self.probes[probe];
-        let view = |t: &wgpu::Texture| t.create_view(&Default::default());
-        let views = [
-            (1, view(diffuse)),
-            (2, view(&self.background)),
-            (3, view(glossy)),
-            (4, view(skin)),
-            (6, self.shadows.view()),
-        ];
-        let mut entries: Vec<wgpu::BindGroupEntry> = views
-            .iter()
-            .map(|(k, v)| wgpu::BindGroupEntry {
-                binding: *k,
-                resource: wgpu::BindingResource::TextureView(v),
-            })
-            .collect();
-        entries.push(wgpu::BindGroupEntry {
-            binding: 0,
-            resource: uniforms.as_entire_binding(),
-        });
-        entries.push(wgpu::BindGroupEntry {
-            binding: 5,
-            resource: frame.shadows.as_entire_binding(),
-        });
-        self.gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &self.pipes.layout,
-            entries: &entries,
-        })
-    }
-
-    /// Records one sample (video, then objects) into `enc`.
-    fn draw(&mut self, enc: &mut wgpu::CommandEncoder, objects: &[Object], frame: &Frame, jitter: [f32; 2]) {
-        self.jitter = jitter;
-        let drawn: Vec<(wgpu::BindGroup, usize, usize)> = objects
-            .iter()
-            .zip(&frame.slots)
-            .map(|(o, &slot)| {
-                let skin = o.texture.and_then(|t| self.cache.skin(t)).unwrap_or(&self.white);
-                let v = variant(o.texture.is_some(), o.specular > 0.0);
-                (self.bind(frame, &self.uniforms(Some(o)), o.probe, skin), slot, v)
-            })
-            .collect();
-        // The video (shadowed, if the frame has shadows), alpha 0: a copy,
-        // not a pass.
-        let video = if frame.shadowed {
-            &self.shadowed
-        } else {
-            &self.background
-        };
-        enc.copy_texture_to_texture(video.as_image_copy(), self.target.as_image_copy(), self.target.size());
-        let view = self.target.create_view(&Default::default());
-        let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("environment illumination"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &view,
-                depth_slice: None,
-                resolve_target: None,
-                ops: wgpu::Operations {
-                    load: wgpu::LoadOp::Load,
-                    store: wgpu::StoreOp::Store,
-                },
-            })],
-            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &self.depth,
-                depth_ops: Some(wgpu::Operations {
-                    load: wgpu::LoadOp::Clear(1.0),
-                    store: wgpu::StoreOp::Store,
-                }),
-                stencil_ops: None,
-            }),
-            ..Default::default()
-        });
-        for (bg, slot, v) in &drawn {
-            let m = self.cache.get(*slot);
-            pass.set_pipeline(&self.pipes.mesh[*v]);
-            pass.set_bind_group(0, bg, &[]);
-            pass.set_vertex_buffer(0, m.vertices.slice(..));
-            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
-            pass.draw_indexed(0..m.count, 0, 0..1);
-        }
-    }
-
     fn uniforms(&self, o: Option<&Object>) -> wgpu::Buffer {
         let c = &self.camera;
         let mut u: Vec<f32> = Vec::with_capacity(48);
@@ -494,13 +394,6 @@ impl<'g> Renderer<'g> {
     }
 }
 
-/// What a frame's samples share: the mesh slots and the shadow uniform.
-struct Frame {
-    slots: Vec<usize>,
-    shadows: wgpu::Buffer,
-    shadowed: bool,
-}
-
 /// Uploads a lat-long map into `tex`, replacing the texture when the size
 /// changes (a new capture may have another resolution).
 fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> Result<(), Error> {
@@ -516,3 +409,6 @@ fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> 
     upload(gpu, tex, &map.data);
     Ok(())
 }
+
+#[path = "shade_frame.rs"]
+mod frame;

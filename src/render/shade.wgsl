@@ -53,7 +53,8 @@ struct Shadows {
 @group(0) @binding(6) var shadow_maps: texture_depth_2d_array;
 
 struct VOut {
-    @builtin(position) pos: vec4<f32>,
+    // Invariant: the paper's passes redraw it with depth test EQUAL.
+    @builtin(position) @invariant pos: vec4<f32>,
     @location(0) n: vec3<f32>,
     // World-frame direction from the camera to the surface.
     @location(1) v: vec3<f32>,
@@ -135,6 +136,30 @@ fn fs_mesh(v: VOut) -> @location(0) vec4<f32> {
         c = c + u.spec.x * latlong(glossy, reflect(normalize(v.v), n));
     }
     return vec4<f32>(c, 1.0);
+}
+
+// The paper's passes (Agusanto et al. 2003, §4), blended in the
+// framebuffer: the skin texture (albedo), then the diffuse illumination
+// with (DST_COLOR, ONE_MINUS_SRC_ALPHA) — with source alpha 1 that is
+// dst·E —, then the glossy term added with (ONE, ONE).
+@fragment
+fn fs_paper_skin(v: VOut) -> @location(0) vec4<f32> {
+    var albedo = u.albedo.rgb;
+    if SKIN {
+        albedo = albedo * skin_at(v.uv);
+    }
+    return vec4<f32>(albedo, 1.0);
+}
+
+@fragment
+fn fs_paper_diffuse(v: VOut) -> @location(0) vec4<f32> {
+    return vec4<f32>(latlong(diffuse, normalize(v.n)), 1.0);
+}
+
+@fragment
+fn fs_paper_glossy(v: VOut) -> @location(0) vec4<f32> {
+    let n = normalize(v.n);
+    return vec4<f32>(u.spec.x * latlong(glossy, reflect(normalize(v.v), n)), 0.0);
 }
 
 @vertex

@@ -455,3 +455,54 @@ fn golden_scene_matches_by_ssim() {
         "SSIM {s} < 0.98: a rendering change (UPDATE_GOLDEN=1 to accept it)"
     );
 }
+
+#[test]
+fn the_papers_blended_passes_equal_the_fused_pass_in_f32() {
+    use lightprobe::render::mesh::Image;
+    use lightprobe::render::shade::Blend;
+    let (gpu, cam, sphere, pose) = setup();
+    let path = crate::common::shared_data("meshes/valid/BoxTextured/BoxTextured.gltf");
+    let boxed = Mesh::load(&path).unwrap();
+    let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
+    let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
+    let cube = Object {
+        albedo: [0.9, 0.8, 0.7],
+        texture: Some(&tex),
+        ..Object::new(
+            &boxed,
+            Rigid {
+                rotation: turn * 0.25,
+                translation: DVec3::new(-0.25, 0.05, 1.2),
+            },
+            turn,
+        )
+    };
+    let ball = posed(&sphere, pose, [0.6, 0.5, 0.4], 0.2);
+    let mut r = on_black(&gpu, &cam, &map_of(|d| (0.6 + 0.4 * d.y.max(-0.5)) as f32));
+    r.set_glossy(&map_of(|d| if d.y > 0.8 { 4.0 } else { 0.3 })).unwrap();
+    let objects = [cube, ball];
+    let fused = r.render(&objects).unwrap();
+    // lavapipe blends f32 targets; a device that cannot gets a clear error.
+    r.set_blend(Blend::Paper).expect("FLOAT32_BLENDABLE on this adapter");
+    let passes = r.describe_passes(&objects, 1);
+    assert!(
+        passes.contains("DST_COLOR, ONE_MINUS_SRC_ALPHA") && passes.contains("glossy (ONE, ONE)"),
+        "{passes}"
+    );
+    let paper = r.render(&objects).unwrap();
+    let (mut differ, mut covered) = (0, 0);
+    for (a, b) in fused.iter().zip(&paper) {
+        assert_eq!(a[3], b[3], "coverage differs");
+        if a[3] == 1.0 {
+            covered += 1;
+            if (0..3).any(|c| (a[c] - b[c]).abs() > 1e-5 * a[c].max(1e-3)) {
+                differ += 1;
+            }
+        }
+    }
+    // Where two faces meet exactly at a pixel centre, both pass the later
+    // passes' EQUAL depth test and blend twice: the multi-pass method's own
+    // artefact, on a handful of edge pixels.
+    println!("paper's blend against the fused pass: {differ} of {covered} covered pixels differ by more than 1e-5");
+    assert!(covered > 5000 && differ * 1000 < covered, "{differ} of {covered}");
+}

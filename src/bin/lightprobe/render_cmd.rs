@@ -15,7 +15,7 @@ use lightprobe::render::gpu::Gpu;
 use lightprobe::render::hmd::{Eye, HmdProfile};
 use lightprobe::render::mesh::{Image, Mesh};
 use lightprobe::render::probes::{Probe, ProbeMode, ProbeSet};
-use lightprobe::render::shade::Renderer;
+use lightprobe::render::shade::{Blend, Renderer};
 use lightprobe::render::warp::Stereo;
 
 /// Arguments of `lightprobe render`.
@@ -54,6 +54,11 @@ pub struct RenderCmd {
     /// median-cut lights of env.exr when it has none, `off`.
     #[arg(long, default_value = "auto", value_parser = ["auto", "on", "off"])]
     shadows: String,
+    /// How the passes combine: `physical` (one fused pass in f32), or
+    /// `paper` (skin, then diffuse blended with DST_COLOR,
+    /// ONE_MINUS_SRC_ALPHA, then glossy with ONE, ONE).
+    #[arg(long, default_value = "physical", value_parser = ["physical", "paper"])]
+    blend: String,
     /// Accumulation antialiasing: jittered samples averaged per frame.
     #[arg(long, default_value_t = 1)]
     samples: u32,
@@ -157,6 +162,19 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
             Output::Stereo(Box::new(Stereo::new(&gpu, &profile, &scene.diffuse)?))
         }
     };
+    let blend = if cmd.blend == "paper" {
+        Blend::Paper
+    } else {
+        Blend::Physical
+    };
+    match &mut out {
+        Output::Mono(r) => r.set_blend(blend)?,
+        Output::Stereo(s) => {
+            for eye in [Eye::Left, Eye::Right] {
+                s.eye(eye).set_blend(blend)?;
+            }
+        }
+    }
     let catcher = scene.ground_under(&obj);
     match &mut out {
         Output::Mono(r) => r.set_shadows(&lights, scene.world_from_cam, Some(catcher))?,
