@@ -51,6 +51,7 @@ pub fn write_preview(
         ball_radius_m: radius,
         ball_px: manifest.probe.ball_circle,
         ball_world: DVec3::from_array(manifest.probe.position_m),
+        frame: manifest.probe.frame.clone(),
         // Written before the preview; the dominant lights cast its shadows.
         lights: match dir.join("lights.json") {
             p if p.exists() => crate::illum::lights::read_lights(&p)?,
@@ -64,7 +65,7 @@ pub fn write_preview(
     // Four accumulation samples: an antialiased outline.
     let mut r = Renderer::new(&gpu, camera, &scene.diffuse)?;
     r.set_background(&scene.background)?;
-    r.set_shadows(&scene.lights, world_from_cam, Some(scene.ground_under(&obj)))?;
+    r.set_shadows(&scene.lights, world_from_cam, Some(scene.ground_under(&obj, DVec3::Y)))?;
     let img = r.render_accumulated(&[obj], 4)?;
     let png = crate::io::png::encode_8bit(camera.width, camera.height, 3, &scene.encode(&img))?;
     crate::io::atomic::write_atomic(&dir.join("preview.png"), &png)?;

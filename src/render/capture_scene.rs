@@ -43,6 +43,8 @@ pub struct CaptureScene {
     pub ball_cam: DVec3,
     /// The ball's radius, metres.
     pub ball_radius_m: f64,
+    /// The probe frame: `world` (the simulator's or the rig's) or `marker`.
+    pub frame: String,
     /// The ball's centre in the probe frame (`probe.position_m`), metres.
     pub ball_world: DVec3,
     /// The ball's circle in the image (cx, cy, r), pixels.
@@ -112,6 +114,7 @@ impl CaptureScene {
         Ok(CaptureScene {
             ball_px: Some([cx, cy, r]),
             ball_world: DVec3::from_array(m.probe.position_m),
+            frame: m.probe.frame.clone(),
             lights,
             dir: dir.to_path_buf(),
             exposure_s: best.effective_exposure_s(),
@@ -161,6 +164,16 @@ impl CaptureScene {
         )
     }
 
+    /// camera ← probe frame (through the ball, seen in both).
+    pub fn cam_from_world(&self) -> Rigid {
+        let rotation = self.world_from_cam.transpose();
+        let cam_in_world = self.ball_world - self.world_from_cam * self.ball_cam;
+        Rigid {
+            rotation,
+            translation: -(rotation * cam_in_world),
+        }
+    }
+
     /// A camera-frame point's position in the probe frame (through the
     /// ball, seen in both).
     pub fn to_probe_frame(&self, cam: DVec3) -> DVec3 {
@@ -178,10 +191,11 @@ impl CaptureScene {
     }
 
     /// The ground the object stands on: the plane through its lowest
-    /// bounding-box corner, normal to the probe frame's up (+Y).
-    pub fn ground_under(&self, obj: &Object) -> Catcher {
+    /// bounding-box corner, normal to the probe frame's `up` (+Y beside the
+    /// ball).
+    pub fn ground_under(&self, obj: &Object, up: DVec3) -> Catcher {
         let (lo, hi) = obj.mesh.bounds();
-        let up = self.world_from_cam.transpose() * DVec3::Y;
+        let up = (self.world_from_cam.transpose() * up).normalize();
         let lowest = obj
             .mesh
             .corners()

@@ -21,6 +21,7 @@ pub mod live;
 pub mod mesh;
 #[cfg(feature = "gpu")]
 mod pipes;
+pub mod place;
 pub mod probes;
 #[cfg(feature = "gpu")]
 pub mod shade;

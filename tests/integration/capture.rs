@@ -306,6 +306,25 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     );
     let stereo = lightprobe::io::png::read_png(&out).unwrap();
     assert_eq!((stereo.width, stereo.height), (2560, 720));
+    // Posed in the probe frame: standing 12 cm to the ball's +x.
+    let at = format!(
+        "{},{},{}",
+        x + 0.12,
+        m["probe"]["position_m"][1].as_f64().unwrap(),
+        m["probe"]["position_m"][2].as_f64().unwrap()
+    );
+    let posed = dir.path().join("posed.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["render", "--at", &at, "--capture"])
+        .arg(&s.dir)
+        .arg("--out")
+        .arg(&posed)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let posed = lightprobe::io::png::read_png(&posed).unwrap();
+    let moved = posed.pixels.iter().zip(&preview.pixels).filter(|(a, b)| a != b).count();
+    assert!(moved > 500, "{moved}");
     // A broken mesh is a clear error.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
         .args(["render", "--capture"])

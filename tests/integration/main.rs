@@ -17,6 +17,7 @@ mod hdr_memory;
 mod hmd;
 mod illum;
 mod mesh;
+mod place;
 mod probe;
 mod probe_set;
 #[cfg(feature = "gpu")]

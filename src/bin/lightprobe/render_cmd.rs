@@ -14,6 +14,7 @@ use lightprobe::render::colour::ColourTransfer;
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::hmd::{Eye, HmdProfile};
 use lightprobe::render::mesh::{Image, Mesh};
+use lightprobe::render::place::upright;
 use lightprobe::render::probes::{Probe, ProbeMode, ProbeSet};
 use lightprobe::render::shade::{Blend, Renderer};
 use lightprobe::render::warp::Stereo;
@@ -33,6 +34,15 @@ pub struct RenderCmd {
     /// Move the object by DX,DY,DZ metres (probe frame) over the frames.
     #[arg(long = "move", value_delimiter = ',', allow_negative_numbers = true)]
     motion: Option<Vec<f64>>,
+    /// Stand the object at X,Y,Z metres in the probe frame (the marker's,
+    /// when the capture found one: `probe.frame = "marker"`), instead of
+    /// beside the ball.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    at: Option<Vec<f64>>,
+    /// The probe frame's up axis for `--at`: x, y or z (default: z in a
+    /// marker's frame — the marker lies flat, z out of it — else y).
+    #[arg(long, value_parser = ["x", "y", "z"])]
+    up: Option<String>,
     /// Mesh (.obj, .gltf, .glb); default: a sphere.
     #[arg(long)]
     mesh: Option<PathBuf>,
@@ -139,6 +149,24 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         }
     });
     let (mut obj, _) = scene.beside_ball(&mesh, size, [cmd.albedo; 3]);
+    let mut up = DVec3::Y;
+    if let Some(at) = &cmd.at {
+        anyhow::ensure!(at.len() == 3, "--at must be three numbers, X,Y,Z");
+        up = match (cmd.up.as_deref(), scene.frame.as_str()) {
+            (Some("x"), _) => DVec3::X,
+            (Some("z"), _) | (None, "marker") => DVec3::Z,
+            _ => DVec3::Y,
+        };
+        let (cam_from_object, world_from_object) = upright(
+            &mesh,
+            size,
+            &scene.cam_from_world(),
+            DVec3::new(at[0], at[1], at[2]),
+            up,
+        )?;
+        obj.cam_from_object = cam_from_object;
+        obj.world_from_object = world_from_object;
+    }
     obj.specular = cmd.specular;
     obj.texture = texture.as_ref();
     let shadow_mode = match cmd.shadows.as_str() {
@@ -175,7 +203,7 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
             }
         }
     }
-    let catcher = scene.ground_under(&obj);
+    let catcher = scene.ground_under(&obj, up);
     match &mut out {
         Output::Mono(r) => r.set_shadows(&lights, scene.world_from_cam, Some(catcher))?,
         Output::Stereo(s) => {
