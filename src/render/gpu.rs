@@ -14,6 +14,8 @@ pub struct Gpu {
     pub queue: wgpu::Queue,
     /// What it runs on, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)".
     pub name: String,
+    /// The adapter (a window's surface asks it for its formats).
+    pub adapter: wgpu::Adapter,
 }
 
 impl Gpu {
@@ -24,10 +26,16 @@ impl Gpu {
             backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
             ..wgpu::InstanceDescriptor::new_without_display_handle()
         });
+        Self::with(&instance, None)
+    }
+
+    /// An adapter of `instance` that can present to `surface` (a window's),
+    /// or any adapter.
+    pub fn with(instance: &wgpu::Instance, surface: Option<&wgpu::Surface>) -> Result<Gpu, Error> {
         let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
             power_preference: wgpu::PowerPreference::HighPerformance,
             force_fallback_adapter: false,
-            compatible_surface: None,
+            compatible_surface: surface,
             apply_limit_buckets: false,
         }))
         .map_err(|e| {
@@ -58,6 +66,7 @@ impl Gpu {
             device,
             queue,
             name: format!("{} ({:?})", info.name, info.backend),
+            adapter,
         })
     }
 }

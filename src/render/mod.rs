@@ -22,6 +22,8 @@ pub mod mesh;
 #[cfg(feature = "gpu")]
 mod pipes;
 pub mod place;
+#[cfg(feature = "gpu")]
+pub mod present;
 pub mod probes;
 #[cfg(feature = "gpu")]
 pub mod shade;

@@ -150,6 +150,11 @@ impl<'g> Stereo<'g> {
         }
     }
 
+    /// Both eyes' renderers.
+    pub fn eyes(&mut self) -> (&mut Renderer<'g>, &mut Renderer<'g>) {
+        (&mut self.left, &mut self.right)
+    }
+
     /// One eye's passes for `obj` (both eyes run the same).
     pub fn describe_passes(&self, obj: &Object, samples: u32) -> String {
         self.left.describe_passes(std::slice::from_ref(obj), samples)

@@ -325,6 +325,39 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     let posed = lightprobe::io::png::read_png(&posed).unwrap();
     let moved = posed.pixels.iter().zip(&preview.pixels).filter(|(a, b)| a != b).count();
     assert!(moved > 500, "{moved}");
+    // `view`: the same frames in a window, on a virtual X server (xvfb,
+    // installed by tools/setup), in stereo.
+    let o = std::process::Command::new("xvfb-run")
+        .args([
+            "-a",
+            env!("CARGO_BIN_EXE_lightprobe"),
+            "view",
+            "--hmd",
+            "sim",
+            "--frames",
+            "3",
+            "--capture",
+        ])
+        .arg(&s.dir)
+        .output()
+        .expect("xvfb-run (tools/setup installs xvfb)");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        text.contains("3 frames of 2560×720") && text.contains("→ present"),
+        "{text}"
+    );
+    println!("{text}");
+    // Without a display, a clear error.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["view", "--frames", "1", "--capture"])
+        .arg(&s.dir)
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("xvfb-run"), "{err}");
     // A broken mesh is a clear error.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
         .args(["render", "--capture"])

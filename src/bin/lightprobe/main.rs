@@ -19,6 +19,10 @@ mod hdr_cmd;
 mod illum_cmd;
 #[cfg(feature = "gpu")]
 mod render_cmd;
+#[cfg(feature = "gpu")]
+mod render_session;
+#[cfg(feature = "gpu")]
+mod view_cmd;
 
 /// The default config, built in so that `lightprobe capture` works anywhere.
 const DEFAULT_CONFIG: &str = include_str!("../../../configs/sim.toml");
@@ -73,6 +77,9 @@ enum Command {
     /// Render a mesh lit by a capture's probe into its frame, headless, to PNG.
     #[cfg(feature = "gpu")]
     Render(render_cmd::RenderCmd),
+    /// The same scene as `render`, live in a window (X11).
+    #[cfg(feature = "gpu")]
+    View(render_cmd::RenderCmd),
     /// Fit the probe camera → HMD camera radiance transfer (3×3 and scale)
     /// from the same grey card or chart photographed by both.
     Colour {
@@ -279,6 +286,8 @@ fn main() -> ExitCode {
         Command::Lights(cmd) => illum_cmd::lights(cmd),
         #[cfg(feature = "gpu")]
         Command::Render(cmd) => render_cmd::render(cmd),
+        #[cfg(feature = "gpu")]
+        Command::View(cmd) => view_cmd::view(cmd),
         Command::Colour { probe, hmd, out } => colour(&probe, &hmd, &out),
         #[cfg(feature = "opencv")]
         Command::Bench {

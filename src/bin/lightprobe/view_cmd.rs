@@ -1,0 +1,145 @@
+//! `lightprobe view`: the same scene and frames as `render`, in a window
+//! (winit, X11), until it is closed or `--frames` have been shown; the
+//! timing report adds the latency from each frame's timestamp to its
+//! present. `--move` swings the object back and forth over 240 frames.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use winit::application::ApplicationHandler;
+use winit::dpi::PhysicalSize;
+use winit::event::WindowEvent;
+use winit::event_loop::{ActiveEventLoop, EventLoop};
+use winit::window::{Window, WindowId};
+
+use lightprobe::render::gpu::Gpu;
+use lightprobe::render::present::Presenter;
+
+use crate::render_cmd::RenderCmd;
+use crate::render_session::{load_mesh, stats, Session};
+
+/// Frames per swing of `--move` in the window.
+const SWING: u32 = 240;
+
+struct App<'s, 'a> {
+    session: &'s mut Session<'a>,
+    gpu: &'a Gpu,
+    window: Arc<Window>,
+    presenter: Presenter,
+    frames: Option<u32>,
+    shown: u32,
+    times: Vec<f64>,
+    latency: Vec<f64>,
+    error: Option<anyhow::Error>,
+}
+
+impl App<'_, '_> {
+    fn draw(&mut self) -> Result<()> {
+        let stamp = Instant::now();
+        let k = self.shown % SWING;
+        // 0 → 1 → 0 over a swing.
+        let t = 1.0 - (2.0 * k as f64 / SWING as f64 - 1.0).abs();
+        let img = self.session.frame(self.shown, t)?;
+        let rendered = stamp.elapsed().as_secs_f64() * 1e3;
+        self.presenter.present(self.gpu, &self.session.scene.encode(&img))?;
+        self.times.push(rendered);
+        self.latency.push(stamp.elapsed().as_secs_f64() * 1e3);
+        self.shown += 1;
+        Ok(())
+    }
+}
+
+impl ApplicationHandler for App<'_, '_> {
+    fn resumed(&mut self, _: &ActiveEventLoop) {
+        self.window.request_redraw();
+    }
+
+    fn window_event(&mut self, event_loop: &ActiveEventLoop, _: WindowId, event: WindowEvent) {
+        match event {
+            WindowEvent::CloseRequested => event_loop.exit(),
+            WindowEvent::Resized(size) => self.presenter.resize(self.gpu, (size.width, size.height)),
+            WindowEvent::RedrawRequested => {
+                if let Err(e) = self.draw() {
+                    self.error = Some(e);
+                    event_loop.exit();
+                } else if self.frames.is_some_and(|n| self.shown >= n) {
+                    event_loop.exit();
+                } else {
+                    self.window.request_redraw();
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Runs `lightprobe view`.
+pub fn view(cmd: RenderCmd) -> Result<()> {
+    if let Some(n) = cmd.frames {
+        anyhow::ensure!(
+            n >= 1,
+            "--frames must be at least 1 (leave it out to run until the window closes)"
+        );
+    }
+    let (mesh, texture) = load_mesh(&cmd)?;
+    let event_loop = EventLoop::new()
+        .context("cannot open a window: no X11 display (set DISPLAY; without a screen, run under `xvfb-run -a`)")?;
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
+        ..wgpu::InstanceDescriptor::new_with_display_handle(Box::new(event_loop.owned_display_handle()))
+    });
+    // The scene first (its size sizes the window), on a GPU that can
+    // present to the window.
+    #[allow(deprecated)] // winit 0.30: windows are made before run_app here.
+    let window = Arc::new(
+        event_loop
+            .create_window(
+                Window::default_attributes()
+                    .with_title("lightprobe view")
+                    .with_visible(true),
+            )
+            .context("cannot create the window")?,
+    );
+    let surface = instance
+        .create_surface(window.clone())
+        .context("cannot draw into the window")?;
+    let gpu = Gpu::with(&instance, Some(&surface))?;
+    let mut session = Session::new(&cmd, &gpu, &mesh, texture.as_ref())?;
+    let (w, h) = session.size();
+    let size = window
+        .request_inner_size(PhysicalSize::new(w, h))
+        .unwrap_or(window.inner_size());
+    let presenter = Presenter::new(&gpu, surface, (size.width, size.height), (w, h))?;
+    let mut app = App {
+        session: &mut session,
+        gpu: &gpu,
+        window,
+        presenter,
+        frames: cmd.frames,
+        shown: 0,
+        times: Vec::new(),
+        latency: Vec::new(),
+        error: None,
+    };
+    event_loop.run_app(&mut app).context("the window's event loop failed")?;
+    if let Some(e) = app.error.take() {
+        return Err(e);
+    }
+    anyhow::ensure!(!app.times.is_empty(), "the window closed before a frame was shown");
+    let shown = app.shown;
+    let (median, p95) = stats(&mut app.times);
+    let (lat, lat95) = stats(&mut app.latency);
+    drop(app);
+    println!(
+        "{shown} frames of {w}×{h} ({} samples each) presented on {}: render median {median:.1} ms ({:.1} fps), \
+         p95 {p95:.1} ms; latency (frame timestamp → present) median {lat:.1} ms, p95 {lat95:.1} ms \
+         (each frame: the video upload, {}); probes: {}",
+        cmd.samples,
+        gpu.name,
+        1e3 / median,
+        session.passes,
+        session.probe_report()
+    );
+    Ok(())
+}
