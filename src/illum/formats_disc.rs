@@ -345,6 +345,16 @@ fn filter_disc_image(
                 jac(if clip { rho_c.min(1.0 - 0.5 * dx) } else { rho_c }).1 * dx,
                 src_angle,
             );
+            // A texel the rim cuts averages its part inside, unless none of
+            // its sample points is inside: then (extended maps) the extended
+            // projection over the whole texel, never black — bilinear
+            // lookups just inside the rim read these texels too.
+            let h = dx / k as f64;
+            let any_inside = (0..k * k).any(|s| {
+                let (a, b) = (a0 + ((s % k) as f64 + 0.5) * h, b0 + ((s / k) as f64 + 0.5) * h);
+                a.hypot(b) <= 1.0
+            });
+            let clip = clip && (any_inside || !extend);
             let sample = |a: f64, b: f64| {
                 let r = a.hypot(b);
                 (!clip || r <= 1.0)

@@ -33,7 +33,7 @@ impl Illumination {
     /// Reads a capture folder's maps and lights (`lights.json` may be
     /// absent: no lights).
     pub fn load(dir: &Path, glossy_exponent: Option<f64>) -> Result<Illumination, Error> {
-        let p = super::probes::Probe::load(dir, glossy_exponent)?;
+        let p = super::probes::Probe::load(dir, glossy_exponent, false)?;
         let lights_path = dir.join("lights.json");
         Ok(Illumination {
             name: p.name,

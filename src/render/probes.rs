@@ -30,15 +30,22 @@ pub struct Probe {
     pub diffuse: LatLongMap,
     /// The glossy map, if one was asked for.
     pub glossy: Option<LatLongMap>,
+    /// Whether `glossy` is a dual paraboloid (front | back) rather than
+    /// lat-long.
+    pub glossy_paraboloid: bool,
 }
 
 impl Probe {
     /// Loads a capture folder's probe: its position, `diffuse.exr` and, with
-    /// `glossy_exponent`, `glossy_s<EXP>.exr`.
-    pub fn load(dir: &Path, glossy_exponent: Option<f64>) -> Result<Probe, Error> {
+    /// `glossy_exponent`, `glossy_s<EXP>.exr` (or, `paraboloid`,
+    /// `glossy_s<EXP>_paraboloid.exr`).
+    pub fn load(dir: &Path, glossy_exponent: Option<f64>, paraboloid: bool) -> Result<Probe, Error> {
         let m = Manifest::read(&dir.join("manifest.json"))?;
+        let suffix = if paraboloid { "_paraboloid" } else { "" };
         let glossy = match glossy_exponent {
-            Some(s) => Some(crate::io::exr::read_latlong(&dir.join(format!("glossy_s{s}.exr")))?),
+            Some(s) => Some(crate::io::exr::read_latlong(
+                &dir.join(format!("glossy_s{s}{suffix}.exr")),
+            )?),
             None => None,
         };
         Ok(Probe {
@@ -48,6 +55,7 @@ impl Probe {
             position: DVec3::from_array(m.probe.position_m),
             diffuse: crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?,
             glossy,
+            glossy_paraboloid: paraboloid,
         })
     }
 }
@@ -86,6 +94,15 @@ impl ProbeSet {
         for p in &probes {
             if !p.position.is_finite() {
                 return Err(Error::bad_input(&p.name, "the probe's position is not finite"));
+            }
+            // Paraboloids blend texel by texel only on one grid (blending
+            // resamples other sizes as lat-long).
+            let size = |q: &Probe| q.glossy.as_ref().map(|g| (g.width, g.height));
+            if (p.glossy_paraboloid || probes[0].glossy_paraboloid) && size(p) != size(&probes[0]) {
+                return Err(Error::bad_input(
+                    &p.name,
+                    "dual-paraboloid glossy maps of several probes must all be the same size",
+                ));
             }
         }
         Ok(ProbeSet { probes, mode })

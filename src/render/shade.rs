@@ -117,6 +117,8 @@ pub struct Renderer<'g> {
     depth: wgpu::TextureView,
     /// Per probe: its diffuse and glossy maps.
     probes: Vec<(wgpu::Texture, wgpu::Texture)>,
+    /// Per probe: whether its glossy map is a dual paraboloid.
+    paraboloid: Vec<bool>,
     background: wgpu::Texture,
     cache: Cache,
     /// The 1×1 white that stands in for no skin texture.
@@ -174,6 +176,7 @@ impl<'g> Renderer<'g> {
             target,
             depth,
             probes: Vec::new(),
+            paraboloid: Vec::new(),
             background: d.create_texture(&texture_desc(
                 "background",
                 w,
@@ -209,7 +212,33 @@ impl<'g> Renderer<'g> {
     /// with a normalised Phong lobe, by reflection direction) that objects
     /// with a `specular` weight reflect.
     pub fn set_glossy(&mut self, glossy: &LatLongMap) -> Result<(), Error> {
+        self.paraboloid[0] = false;
         refill(self.gpu, &mut self.probes[0].1, "glossy", glossy)
+    }
+
+    /// Sets probe `slot`'s glossy map as a dual paraboloid
+    /// (`glossy_s<EXP>_paraboloid.exr`: front | back, 2N × N), read by the
+    /// reflection direction in that layout (view-independent, as the paper's
+    /// glossy maps).
+    pub fn set_glossy_paraboloid(&mut self, slot: usize, image: &LatLongMap) -> Result<(), Error> {
+        if slot >= self.probes.len() {
+            return Err(Error::bad_input(
+                "<render>",
+                format!("no probe {slot}: set its maps first"),
+            ));
+        }
+        if image.width != 2 * image.height || image.height == 0 {
+            return Err(Error::bad_input(
+                "<render>",
+                format!(
+                    "a dual paraboloid is 2N × N (front | back); this image is {}×{}",
+                    image.width, image.height
+                ),
+            ));
+        }
+        refill(self.gpu, &mut self.probes[slot].1, "glossy", image)?;
+        self.paraboloid[slot] = true;
+        Ok(())
     }
 
     /// Sets probe `slot`'s maps (slots are added in order: `slot` may be at
@@ -227,9 +256,11 @@ impl<'g> Renderer<'g> {
             let black = map_texture(self.gpu, "glossy", 1, 1);
             upload(self.gpu, &black, &[[0.0; 3]]);
             self.probes.push((map_texture(self.gpu, "diffuse", 1, 1), black));
+            self.paraboloid.push(false);
         }
         refill(self.gpu, &mut self.probes[slot].0, "diffuse", diffuse)?;
         if let Some(g) = glossy {
+            self.paraboloid[slot] = false;
             refill(self.gpu, &mut self.probes[slot].1, "glossy", g)?;
         }
         Ok(())
@@ -389,7 +420,13 @@ impl<'g> Renderer<'g> {
             None => Mat4::IDENTITY,
         };
         u.extend(wfc.to_cols_array());
-        u.extend([o.map_or(0.0, |o| o.specular), 0.0, 0.0, 0.0]);
+        let paraboloid = o.is_some_and(|o| self.paraboloid.get(o.probe) == Some(&true));
+        u.extend([
+            o.map_or(0.0, |o| o.specular),
+            if paraboloid { 1.0 } else { 0.0 },
+            0.0,
+            0.0,
+        ]);
         uniform(self.gpu, &u)
     }
 }

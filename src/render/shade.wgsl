@@ -15,7 +15,8 @@ struct U {
     // Sub-pixel offset of this accumulation sample (pixels), 0, 0.
     jitter: vec4<f32>,
     world_from_cam: mat4x4<f32>,
-    // Phong specular weight k_s of the glossy map, 0, 0, 0.
+    // Phong specular weight k_s of the glossy map; its layout (0 lat-long,
+    // 1 dual paraboloid), 0, 0.
     spec: vec4<f32>,
 };
 
@@ -106,6 +107,42 @@ fn latlong(t: texture_2d<f32>, d: vec3<f32>) -> vec3<f32> {
     return mix(mix(a, b, fx), mix(c, e, fx), fy);
 }
 
+// Bilinear read of a dual-paraboloid image (front | back, each N², as
+// `illum::formats_disc`: Heidrich & Seidel 1998 with +Y at the front's
+// centre): front (y ≥ 0) (a, b) = (x, z)/(1 + y), back (x, −z)/(1 − y);
+// u = (a + 1)/2, v = (b + 1)/2; clamped within the half.
+fn paraboloid(t: texture_2d<f32>, d: vec3<f32>) -> vec3<f32> {
+    let n = f32(textureDimensions(t).y);
+    let front = d.y >= 0.0;
+    var ab: vec2<f32>;
+    var x0 = 0;
+    if front {
+        ab = vec2<f32>(d.x, d.z) / (1.0 + d.y);
+    } else {
+        ab = vec2<f32>(d.x, -d.z) / (1.0 - d.y);
+        x0 = i32(n);
+    }
+    let q = clamp((ab + 1.0) * 0.5 * n - 0.5, vec2<f32>(0.0), vec2<f32>(n - 1.0));
+    let q0 = floor(q);
+    let f = q - q0;
+    let last = i32(n) - 1;
+    let a = vec2<i32>(q0);
+    let b = min(a + vec2<i32>(1, 1), vec2<i32>(last, last));
+    let t00 = textureLoad(t, vec2<i32>(a.x + x0, a.y), 0).rgb;
+    let t10 = textureLoad(t, vec2<i32>(b.x + x0, a.y), 0).rgb;
+    let t01 = textureLoad(t, vec2<i32>(a.x + x0, b.y), 0).rgb;
+    let t11 = textureLoad(t, vec2<i32>(b.x + x0, b.y), 0).rgb;
+    return mix(mix(t00, t10, f.x), mix(t01, t11, f.x), f.y);
+}
+
+// The glossy map by reflection direction, in its layout.
+fn glossy_at(r: vec3<f32>) -> vec3<f32> {
+    if u.spec.y > 0.5 {
+        return paraboloid(glossy, r);
+    }
+    return latlong(glossy, r);
+}
+
 // Bilinear, repeating: texture coordinates (0, 0) at the top-left corner.
 fn skin_at(uv: vec2<f32>) -> vec3<f32> {
     let dims = vec2<f32>(textureDimensions(skin));
@@ -133,7 +170,7 @@ fn fs_mesh(v: VOut) -> @location(0) vec4<f32> {
     }
     var c = albedo * latlong(diffuse, n);
     if GLOSSY {
-        c = c + u.spec.x * latlong(glossy, reflect(normalize(v.v), n));
+        c = c + u.spec.x * glossy_at(reflect(normalize(v.v), n));
     }
     return vec4<f32>(c, 1.0);
 }
@@ -159,7 +196,7 @@ fn fs_paper_diffuse(v: VOut) -> @location(0) vec4<f32> {
 @fragment
 fn fs_paper_glossy(v: VOut) -> @location(0) vec4<f32> {
     let n = normalize(v.n);
-    return vec4<f32>(u.spec.x * latlong(glossy, reflect(normalize(v.v), n)), 0.0);
+    return vec4<f32>(u.spec.x * glossy_at(reflect(normalize(v.v), n)), 0.0);
 }
 
 @vertex

@@ -325,6 +325,26 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     let posed = lightprobe::io::png::read_png(&posed).unwrap();
     let moved = posed.pixels.iter().zip(&preview.pixels).filter(|(a, b)| a != b).count();
     assert!(moved > 500, "{moved}");
+    // The glossy map read from the dual paraboloid looks like the lat-long.
+    let glossy = |format: &str| {
+        let out = dir.path().join(format!("glossy-{format}.png"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+            .args(["render", "--specular", "0.5", "--glossy-format", format, "--capture"])
+            .arg(&s.dir)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        lightprobe::io::png::read_png(&out).unwrap().pixels
+    };
+    let (ll, para) = (glossy("latlong"), glossy("paraboloid"));
+    let off = ll.iter().zip(&para).filter(|(a, b)| a.abs_diff(**b) > 3).count();
+    println!(
+        "glossy: {off} of {} channel values differ by more than 3 codes",
+        ll.len()
+    );
+    assert!(off * 200 < ll.len(), "{off}");
     // `view`: the same frames in a window, on a virtual X server (xvfb,
     // installed by tools/setup), in stereo.
     let o = std::process::Command::new("xvfb-run")

@@ -257,3 +257,33 @@ fn direct_filtering_is_chosen_where_sh_alone_cannot_meet_the_budget() {
     );
     assert!(e <= 0.006 && e <= 2.0 * c.nrmse + 0.001, "estimate {} vs {e}", c.nrmse);
 }
+
+/// Bilinear lookups just inside the paraboloid's rim (the horizon) read
+/// texels the rim cuts; one whose sample points all fall outside once came
+/// out black (24% low at the horizon). Now within 2% all round (1.4% at 64 texels).
+#[test]
+fn paraboloid_lookups_at_the_horizon_are_not_darkened() {
+    let f = |d: glam::DVec3| 1.0 + 0.6 * d.y + 0.3 * d.x;
+    let (w, h) = (256, 128);
+    let map = lightprobe::envmap::LatLongMap {
+        width: w,
+        height: h,
+        data: (0..w * h)
+            .map(|k| {
+                let (u, v) = lightprobe::envmap::texel_center_uv(k % w, k / w, w, h);
+                [f(lightprobe::envmap::latlong_uv_to_dir(u, v)) as f32; 3]
+            })
+            .collect(),
+    };
+    let p = lightprobe::illum::formats::DualParaboloid::from_latlong(&map, 64).unwrap();
+    let mut worst = 0.0f64;
+    for k in 0..720 {
+        let phi = k as f64 * std::f64::consts::PI / 360.0;
+        for y in [-0.01, -0.002, 0.0, 0.002, 0.01] {
+            let d = glam::DVec3::new(phi.cos(), y, phi.sin()).normalize();
+            worst = worst.max((p.sample(d)[0] as f64 / f(d) - 1.0).abs());
+        }
+    }
+    println!("dual paraboloid at the horizon: worst {:.2}%", 100.0 * worst);
+    assert!(worst < 0.02, "{worst}");
+}

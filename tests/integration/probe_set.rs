@@ -19,6 +19,7 @@ fn probe(name: &str, x: f64, level: f32) -> Probe {
         position: DVec3::new(x, 0.0, 0.0),
         diffuse: flat(16, 8, level),
         glossy: None,
+        glossy_paraboloid: false,
     }
 }
 

@@ -506,3 +506,52 @@ fn the_papers_blended_passes_equal_the_fused_pass_in_f32() {
     println!("paper's blend against the fused pass: {differ} of {covered} covered pixels differ by more than 1e-5");
     assert!(covered > 5000 && differ * 1000 < covered, "{differ} of {covered}");
 }
+
+#[test]
+fn a_dual_paraboloid_glossy_map_reflects_like_its_lat_long() {
+    use lightprobe::illum::formats::DualParaboloid;
+    let (gpu, cam, sphere, pose) = setup();
+    let obj = posed(&sphere, pose, [0.2; 3], 0.5);
+    // A smooth sky with a brighter zenith and a warm side.
+    let f = |d: DVec3| (1.0 + 0.6 * d.y + 0.3 * d.x) as f32;
+    let latlong = map_of(f);
+    let fine = LatLongMap {
+        width: 256,
+        height: 128,
+        data: (0..256 * 128)
+            .map(|k| {
+                let (u, v) = texel_center_uv(k % 256, k / 256, 256, 128);
+                [f(latlong_uv_to_dir(u, v)); 3]
+            })
+            .collect(),
+    };
+    let para = DualParaboloid::from_latlong(&fine, 64).unwrap().to_image();
+    let mut r = on_black(&gpu, &cam, &map_of(|_| 1.0));
+    r.set_glossy(&latlong).unwrap();
+    let a = r.render(std::slice::from_ref(&obj)).unwrap();
+    r.set_glossy_paraboloid(0, &para).unwrap();
+    let b = r.render(std::slice::from_ref(&obj)).unwrap();
+    let mut worst = 0.0f32;
+    for (p, q) in a.iter().zip(&b) {
+        if p[3] == 1.0 {
+            worst = worst.max((p[0] - q[0]).abs() / p[0]);
+        }
+    }
+    println!(
+        "glossy from the dual paraboloid against the lat-long: worst {:.2}%",
+        100.0 * worst
+    );
+    assert!(worst < 0.02, "{worst}");
+    // Not 2N × N: refused.
+    assert!(
+        r.set_glossy_paraboloid(0, &latlong.clone()).is_ok(),
+        "64 × 32 is 2N × N"
+    );
+    let square = LatLongMap {
+        width: 16,
+        height: 16,
+        data: vec![[1.0; 3]; 256],
+    };
+    assert!(r.set_glossy_paraboloid(0, &square).is_err());
+    assert!(r.set_glossy_paraboloid(5, &para).is_err());
+}

@@ -52,6 +52,10 @@ pub struct RenderCmd {
     /// Phong exponent of the glossy map (one the capture wrote: 10 or 100).
     #[arg(long, default_value_t = 100.0)]
     pub glossy_exponent: f64,
+    /// The glossy map's layout: `latlong` (`glossy_s<EXP>.exr`) or
+    /// `paraboloid` (the dual paraboloid, `glossy_s<EXP>_paraboloid.exr`).
+    #[arg(long, default_value = "latlong", value_parser = ["latlong", "paraboloid"])]
+    pub glossy_format: String,
     /// Soft shadows on the ground under the object: `auto` from the
     /// capture's dominant lights (none: no shadows), `on` also from
     /// median-cut lights of env.exr when it has none, `off`.

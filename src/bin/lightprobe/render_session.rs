@@ -107,9 +107,10 @@ impl<'a> Session<'a> {
         let motion = triple(&cmd.motion, "--move")?.unwrap_or(DVec3::ZERO);
         let scene = CaptureScene::load(&cmd.capture)?;
         let glossy_exp = (cmd.specular > 0.0).then_some(cmd.glossy_exponent);
-        let mut loaded = vec![Probe::load(&cmd.capture, glossy_exp)?];
+        let para = cmd.glossy_format == "paraboloid";
+        let mut loaded = vec![Probe::load(&cmd.capture, glossy_exp, para)?];
         for dir in &cmd.probes {
-            loaded.push(Probe::load(dir, glossy_exp).with_context(|| format!("--probe {}", dir.display()))?);
+            loaded.push(Probe::load(dir, glossy_exp, para).with_context(|| format!("--probe {}", dir.display()))?);
         }
         let transfer = match &cmd.colour {
             Some(p) => Some(ColourTransfer::read(p)?),
@@ -230,8 +231,15 @@ impl<'a> Session<'a> {
             .choose(self.scene.to_probe_frame(o.cam_from_object.apply(self.mid)));
         if self.last.as_ref() != Some(&choice) {
             let (d, g): (LatLongMap, Option<LatLongMap>) = self.probes.maps(&choice);
+            let para = self.probes.probes[0].glossy_paraboloid;
             for r in self.out.renderers() {
-                r.set_probe(0, &d, g.as_ref())?;
+                match &g {
+                    Some(g) if para => {
+                        r.set_probe(0, &d, None)?;
+                        r.set_glossy_paraboloid(0, g)?;
+                    }
+                    _ => r.set_probe(0, &d, g.as_ref())?,
+                }
             }
             self.chosen.push((f, self.probes.describe(&choice)));
             self.last = Some(choice);
