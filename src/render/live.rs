@@ -5,7 +5,8 @@
 //! uploads a few small textures (a 128×64 diffuse map is 128 KiB) and no
 //! frame stalls.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 use glam::DVec3;
@@ -13,6 +14,7 @@ use glam::DVec3;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::illum::lights::{read_lights, Light};
+use crate::manifest::{Manifest, Status};
 
 /// A capture's illumination, ready to upload.
 #[derive(Clone, Debug)]
@@ -69,4 +71,58 @@ pub fn newest(rx: &Receiver<Illumination>) -> Result<Option<Illumination>, Error
             }
         }
     }
+}
+
+/// Watches `dir` (a captures folder) from a thread, every `every`, and sends
+/// each capture that appears complete — a `capture-*` folder whose manifest
+/// says `complete`; staging and `.failed` folders never are — as a new
+/// illumination, in name (time) order; captures already there at the start
+/// are skipped unless `include_existing`. A capture that cannot be read is
+/// logged and skipped. The thread ends at the first send after the
+/// receiver is dropped, or with the process.
+pub fn watch(
+    dir: PathBuf,
+    glossy_exponent: Option<f64>,
+    every: Duration,
+    include_existing: bool,
+) -> Receiver<Illumination> {
+    let (tx, rx) = channel(2);
+    let complete = |dir: &Path| -> Vec<PathBuf> {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return Vec::new();
+        };
+        let mut v: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let name = p
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                name.starts_with("capture-")
+                    && !name.ends_with(".failed")
+                    && Manifest::read(&p.join("manifest.json")).is_ok_and(|m| m.status == Status::Complete)
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let mut seen: Vec<PathBuf> = if include_existing { Vec::new() } else { complete(&dir) };
+    std::thread::spawn(move || loop {
+        for p in complete(&dir) {
+            if seen.contains(&p) {
+                continue;
+            }
+            seen.push(p.clone());
+            match Illumination::load(&p, glossy_exponent) {
+                Ok(ill) => {
+                    if tx.send(ill).is_err() {
+                        return;
+                    }
+                }
+                Err(e) => tracing::warn!("skipping {}: {e}", p.display()),
+            }
+        }
+        std::thread::sleep(every);
+    });
+    rx
 }

@@ -108,6 +108,24 @@ impl ProbeSet {
         Ok(ProbeSet { probes, mode })
     }
 
+    /// Adds a new capture's probe; one within 1 cm of an existing probe
+    /// replaces it (the same spot captured again). Returns its index.
+    pub fn add(&mut self, probe: Probe) -> Result<usize, Error> {
+        if !probe.position.is_finite() {
+            return Err(Error::bad_input(&probe.name, "the probe's position is not finite"));
+        }
+        if let Some(k) = self
+            .probes
+            .iter()
+            .position(|p| p.position.distance(probe.position) < 0.01)
+        {
+            self.probes[k] = probe;
+            return Ok(k);
+        }
+        self.probes.push(probe);
+        Ok(self.probes.len() - 1)
+    }
+
     /// The probes that light a point at `at` (probe frame).
     pub fn choose(&self, at: DVec3) -> Choice {
         let mut by: Vec<(usize, f64)> = self

@@ -270,7 +270,12 @@ impl<'g> Renderer<'g> {
     /// shadows are on, its lights ([`super::live`]).
     pub fn swap_in(&mut self, ill: &super::live::Illumination) -> Result<(), Error> {
         self.set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
-        self.shadows.replace_lights(&ill.lights)
+        self.set_lights(&ill.lights)
+    }
+
+    /// New shadowing lights (a new capture's) for the same catcher.
+    pub fn set_lights(&mut self, lights: &[Light]) -> Result<(), Error> {
+        self.shadows.replace_lights(lights)
     }
 
     /// Chooses how an object's passes combine ([`Blend`]); the paper's

@@ -345,6 +345,30 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
         ll.len()
     );
     assert!(off * 200 < ll.len(), "{off}");
+    // The pipeline's feed: a watched captures folder sends each capture
+    // that completes there, and nothing else.
+    let watched = dir.path().join("watched");
+    let plant = |name: &str, status: &str| {
+        let d = watched.join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        let mut m = m.clone();
+        m["status"] = serde_json::json!(status);
+        std::fs::write(d.join("manifest.json"), m.to_string()).unwrap();
+        std::fs::copy(s.dir.join("diffuse.exr"), d.join("diffuse.exr")).unwrap();
+    };
+    plant("capture-a", "complete");
+    let rx = lightprobe::render::live::watch(watched.clone(), None, std::time::Duration::from_millis(20), false);
+    plant(".staging-capture-b", "complete");
+    plant("capture-c.failed", "failed");
+    plant("capture-d", "complete");
+    let got = rx
+        .recv_timeout(std::time::Duration::from_secs(10))
+        .expect("the new capture");
+    assert_eq!(got.name, "capture-d");
+    assert!(
+        rx.recv_timeout(std::time::Duration::from_millis(300)).is_err(),
+        "only capture-d"
+    );
     // `view`: the same frames in a window, on a virtual X server (xvfb,
     // installed by tools/setup), in stereo.
     let o = std::process::Command::new("xvfb-run")

@@ -82,6 +82,11 @@ pub struct RenderCmd {
     /// probe maps and lights are carried into the video's units.
     #[arg(long)]
     pub colour: Option<PathBuf>,
+    /// Watch a captures folder: each capture that completes there joins
+    /// the probes (replacing one at the same spot) and its lights cast the
+    /// shadows, swapped in between frames.
+    #[arg(long)]
+    pub watch: Option<PathBuf>,
     /// Output PNG.
     #[arg(long, default_value = "render.png")]
     pub out: PathBuf,
@@ -111,13 +116,14 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let (w, h) = s.size();
     let png = lightprobe::io::png::encode_8bit(w, h, 3, &s.scene.encode(&img))?;
     lightprobe::io::atomic::write_atomic(&cmd.out, &png)?;
+    let swaps = s.swap_report(&times);
     let (median, p95) = stats(&mut times);
     let (lat_median, lat_p95) = stats(&mut latency);
     println!(
         "{frames} frames of {w}×{h} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms; \
          latency (frame timestamp → frame read back) median {lat_median:.1} ms, p95 {lat_p95:.1} ms \
          (each frame: the video upload, {}; set-up {:.0} ms; the first frame uploads the mesh); \
-         {} triangles, {} shadowing lights; probes: {}; wrote {}",
+         {} triangles, {} shadowing lights; probes: {}{}; wrote {}",
         cmd.samples,
         gpu.name,
         1e3 / median,
@@ -126,6 +132,7 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         mesh.indices.len() / 3,
         s.lights,
         s.probe_report(),
+        swaps,
         cmd.out.display()
     );
     Ok(())

@@ -13,6 +13,7 @@ use lightprobe::render::capture_scene::{CaptureScene, ShadowMode};
 use lightprobe::render::colour::ColourTransfer;
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::hmd::{Eye, HmdProfile};
+use lightprobe::render::live::{newest, watch, Illumination};
 use lightprobe::render::mesh::{Image, Mesh};
 use lightprobe::render::place::upright;
 use lightprobe::render::probes::{Choice, Probe, ProbeMode, ProbeSet};
@@ -77,6 +78,11 @@ pub struct Session<'a> {
     pub lights: usize,
     /// Set-up time, ms.
     pub setup_ms: f64,
+    /// New captures from `--watch`.
+    feed: Option<crossbeam_channel::Receiver<Illumination>>,
+    transfer: Option<ColourTransfer>,
+    /// Frames at which a new capture was swapped in.
+    pub swaps: Vec<u32>,
 }
 
 fn triple(v: &Option<Vec<f64>>, flag: &str) -> Result<Option<DVec3>> {
@@ -108,6 +114,10 @@ impl<'a> Session<'a> {
         let scene = CaptureScene::load(&cmd.capture)?;
         let glossy_exp = (cmd.specular > 0.0).then_some(cmd.glossy_exponent);
         let para = cmd.glossy_format == "paraboloid";
+        anyhow::ensure!(
+            !(para && cmd.watch.is_some()),
+            "--watch takes the lat-long glossy maps: leave out --glossy-format paraboloid"
+        );
         let mut loaded = vec![Probe::load(&cmd.capture, glossy_exp, para)?];
         for dir in &cmd.probes {
             loaded.push(Probe::load(dir, glossy_exp, para).with_context(|| format!("--probe {}", dir.display()))?);
@@ -209,6 +219,12 @@ impl<'a> Session<'a> {
             last: None,
             chosen: Vec::new(),
             passes,
+            feed: cmd
+                .watch
+                .clone()
+                .map(|d| watch(d, glossy_exp, std::time::Duration::from_millis(200), false)),
+            transfer,
+            swaps: Vec::new(),
         })
     }
 
@@ -223,6 +239,26 @@ impl<'a> Session<'a> {
     /// Renders frame `f`, the object moved by `t` ∈ [0, 1] of `--move`: the
     /// probe choice, the video upload (as a live frame's), the passes.
     pub fn frame(&mut self, f: u32, t: f64) -> Result<Vec<[f32; 4]>> {
+        if let Some(ill) = self.feed.as_ref().map(newest).transpose()?.flatten() {
+            let map = |m: &LatLongMap| self.transfer.as_ref().map_or_else(|| m.clone(), |t| t.apply_map(m));
+            let mut lights = ill.lights.clone();
+            if let Some(t) = &self.transfer {
+                lights.iter_mut().for_each(|l| l.irradiance = t.apply(l.irradiance));
+            }
+            self.probes.add(Probe {
+                diffuse: map(&ill.diffuse),
+                glossy: ill.glossy.as_ref().map(map),
+                glossy_paraboloid: false,
+                name: ill.name,
+                position: ill.position,
+            })?;
+            for r in self.out.renderers() {
+                r.set_lights(&lights)?;
+            }
+            // Choose again, now with the new probe.
+            self.last = None;
+            self.swaps.push(f);
+        }
         let mut o = self.obj.clone();
         let cam_from_world = self.scene.world_from_cam.transpose();
         o.cam_from_object.translation += cam_from_world * (self.motion * t);
@@ -251,6 +287,24 @@ impl<'a> Session<'a> {
             Output::Mono(r) => r.render_accumulated(std::slice::from_ref(&o), self.samples)?,
             Output::Stereo(s) => s.render(std::slice::from_ref(&o), self.samples)?,
         })
+    }
+
+    /// "; new captures swapped in at frames [12, 40] (those frames 31.0,
+    /// 29.5 ms)", or nothing; `times` are the frames' times in order.
+    pub fn swap_report(&self, times: &[f64]) -> String {
+        if self.feed.is_none() {
+            return String::new();
+        }
+        let at: Vec<String> = self
+            .swaps
+            .iter()
+            .filter_map(|&f| times.get(f as usize).map(|t| format!("{t:.1}")))
+            .collect();
+        format!(
+            "; new captures swapped in at frames {:?} (those frames {} ms)",
+            self.swaps,
+            at.join(", ")
+        )
     }
 
     /// "from frame 0: A; from frame 5: B".

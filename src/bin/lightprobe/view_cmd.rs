@@ -128,18 +128,20 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
     }
     anyhow::ensure!(!app.times.is_empty(), "the window closed before a frame was shown");
     let shown = app.shown;
+    let swaps = app.session.swap_report(&app.times);
     let (median, p95) = stats(&mut app.times);
     let (lat, lat95) = stats(&mut app.latency);
     drop(app);
     println!(
         "{shown} frames of {w}×{h} ({} samples each) presented on {}: render median {median:.1} ms ({:.1} fps), \
          p95 {p95:.1} ms; latency (frame timestamp → present) median {lat:.1} ms, p95 {lat95:.1} ms \
-         (each frame: the video upload, {}); probes: {}",
+         (each frame: the video upload, {}); probes: {}{}",
         cmd.samples,
         gpu.name,
         1e3 / median,
         session.passes,
-        session.probe_report()
+        session.probe_report(),
+        swaps
     );
     Ok(())
 }
