@@ -2,7 +2,7 @@
 //! buffer with weight 1/N by a compute pass (`accum.wgsl`), and only the
 //! mean is read back — one read-back per output frame, not per sample.
 
-use super::gpu::{map_read, rgba_f32, uniform, Gpu};
+use super::gpu::{bind, buffer_entry, layouts, map_read, rgba_f32, shader, tex_entry, uniform, Gpu};
 use crate::error::Error;
 
 /// The radical inverse of `i` in `base` (the Halton sequence), in [0, 1).
@@ -37,50 +37,20 @@ impl Accumulator {
                 format!("accumulating {w}×{h} needs {bytes} bytes, more than this device's {limit}: render fewer pixels or one sample"),
             ));
         }
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("accum"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("accum.wgsl").into()),
-        });
-        let entry = |binding, ty| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty,
-            count: None,
-        };
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("accum"),
-            entries: &[
-                entry(
-                    0,
-                    wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                ),
-                entry(
-                    1,
-                    wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage { read_only: false },
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                ),
-                entry(
-                    2,
-                    wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                ),
+        let module = shader(gpu, "accum", include_str!("accum.wgsl"));
+        let compute = wgpu::ShaderStages::COMPUTE;
+        let (layout, pl) = layouts(
+            gpu,
+            "accum",
+            &[
+                wgpu::BindGroupLayoutEntry {
+                    visibility: compute,
+                    ..tex_entry(0)
+                },
+                buffer_entry(1, compute, wgpu::BufferBindingType::Storage { read_only: false }),
+                buffer_entry(2, compute, wgpu::BufferBindingType::Uniform),
             ],
-        });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("accum"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        );
         let pipe = d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("accum"),
             layout: Some(&pl),
@@ -107,24 +77,15 @@ impl Accumulator {
     pub fn add(&self, gpu: &Gpu, enc: &mut wgpu::CommandEncoder, frame: &wgpu::TextureView, weight: f32, first: bool) {
         let (w, h) = self.size;
         let params = uniform(gpu, &[weight, if first { 1.0 } else { 0.0 }, w as f32, h as f32]);
-        let bind = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &self.layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(frame),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: self.buf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: params.as_entire_binding(),
-                },
+        let bind = bind(
+            gpu,
+            &self.layout,
+            &[
+                (0, wgpu::BindingResource::TextureView(frame)),
+                (1, self.buf.as_entire_binding()),
+                (2, params.as_entire_binding()),
             ],
-        });
+        );
         let mut pass = enc.begin_compute_pass(&Default::default());
         pass.set_pipeline(&self.pipe);
         pass.set_bind_group(0, &bind, &[]);

@@ -7,7 +7,7 @@
 //! the passes its material needs; four variants are built once.
 
 use super::cache::VERTEX_LAYOUT;
-use super::gpu::{tex_entry, Gpu};
+use super::gpu::{buffer_entry, layouts, shader, tex_entry, Gpu};
 
 /// The target format of the fused passes: f32, so a sun cannot overflow.
 pub(crate) const TARGET: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
@@ -30,28 +30,21 @@ pub(crate) fn variant(skin: bool, glossy: bool) -> usize {
 }
 
 fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
+    buffer_entry(
         binding,
-        visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
+        wgpu::ShaderStages::VERTEX_FRAGMENT,
+        wgpu::BufferBindingType::Uniform,
+    )
 }
 
 impl Pipes {
     pub fn new(gpu: &Gpu) -> Pipes {
         let d = &gpu.device;
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("shade"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shade.wgsl").into()),
-        });
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("shade"),
-            entries: &[
+        let module = shader(gpu, "shade", include_str!("shade.wgsl"));
+        let (layout, pl) = layouts(
+            gpu,
+            "shade",
+            &[
                 uniform_entry(0),
                 tex_entry(1),
                 tex_entry(2),
@@ -69,12 +62,7 @@ impl Pipes {
                     count: None,
                 },
             ],
-        });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("shade"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        );
         let pipeline = |vs: &str, fs: &str, mesh: bool, depth: bool, constants: &[(&str, f64)]| {
             build_pipeline(d, &pl, &module, (vs, fs), mesh, depth, constants, None)
         };

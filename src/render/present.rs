@@ -3,7 +3,7 @@
 //! an 8-bit texture and drawn over the window's surface (`present.wgsl`).
 //! The same frames as `render`: only the last step differs.
 
-use super::gpu::{texture_desc, uniform, Gpu};
+use super::gpu::{bind, buffer_entry, layouts, shader, tex_entry, texture_desc, uniform, Gpu};
 use crate::error::Error;
 
 /// A window's surface and the pass that fills it.
@@ -51,31 +51,15 @@ impl Presenter {
         };
         surface.configure(&gpu.device, &config);
         let d = &gpu.device;
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("present"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("present.wgsl").into()),
-        });
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("present"),
-            entries: &[
-                super::gpu::tex_entry(0),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
+        let module = shader(gpu, "present", include_str!("present.wgsl"));
+        let (layout, pl) = layouts(
+            gpu,
+            "present",
+            &[
+                tex_entry(0),
+                buffer_entry(1, wgpu::ShaderStages::FRAGMENT, wgpu::BufferBindingType::Uniform),
             ],
-        });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("present"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        );
         let pipe = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("present"),
             layout: Some(&pl),
@@ -149,20 +133,14 @@ impl Presenter {
         let srgb = if self.config.format.is_srgb() { 1.0 } else { 0.0 };
         let params = uniform(gpu, &[self.config.width as f32, self.config.height as f32, srgb, 0.0]);
         let view = self.frame.create_view(&Default::default());
-        let bind = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &self.layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&view),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: params.as_entire_binding(),
-                },
+        let bind = bind(
+            gpu,
+            &self.layout,
+            &[
+                (0, wgpu::BindingResource::TextureView(&view)),
+                (1, params.as_entire_binding()),
             ],
-        });
+        );
         let target = out.texture.create_view(&Default::default());
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         {

@@ -4,7 +4,7 @@
 
 use super::{Blend, Object, Renderer};
 use crate::error::Error;
-use crate::render::gpu::{rigid_mat4, uniform};
+use crate::render::gpu::{bind, rigid_mat4, uniform};
 use crate::render::pipes::variant;
 use crate::render::shadow::Caster;
 
@@ -79,26 +79,13 @@ impl Renderer<'_> {
             (4, view(skin)),
             (6, self.shadows.view()),
         ];
-        let mut entries: Vec<wgpu::BindGroupEntry> = views
+        let mut resources: Vec<(u32, wgpu::BindingResource)> = views
             .iter()
-            .map(|(k, v)| wgpu::BindGroupEntry {
-                binding: *k,
-                resource: wgpu::BindingResource::TextureView(v),
-            })
+            .map(|(k, v)| (*k, wgpu::BindingResource::TextureView(v)))
             .collect();
-        entries.push(wgpu::BindGroupEntry {
-            binding: 0,
-            resource: uniforms.as_entire_binding(),
-        });
-        entries.push(wgpu::BindGroupEntry {
-            binding: 5,
-            resource: frame.shadows.as_entire_binding(),
-        });
-        self.gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &self.pipes.layout,
-            entries: &entries,
-        })
+        resources.push((0, uniforms.as_entire_binding()));
+        resources.push((5, frame.shadows.as_entire_binding()));
+        bind(self.gpu, &self.pipes.layout, &resources)
     }
 
     /// Records one sample (video, then objects) into `enc`.

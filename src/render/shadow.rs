@@ -26,7 +26,7 @@
 use glam::{DMat3, DVec3, Mat4, Vec3, Vec4};
 
 use super::cache::Cache;
-use super::gpu::{texture_desc, uniform, Gpu};
+use super::gpu::{bind, buffer_entry, layouts, shader, texture_desc, uniform, Gpu};
 use crate::error::Error;
 use crate::illum::lights::Light;
 
@@ -99,28 +99,16 @@ pub(crate) const UNIFORM_FLOATS: usize = 16 + 4 + 4 + 4 + MAX_LIGHTS * 28;
 impl Shadows {
     pub fn new(gpu: &Gpu) -> Shadows {
         let d = &gpu.device;
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("shadow"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shadow.wgsl").into()),
-        });
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("shadow"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
-        });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("shadow"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        let module = shader(gpu, "shadow", include_str!("shadow.wgsl"));
+        let (layout, pl) = layouts(
+            gpu,
+            "shadow",
+            &[buffer_entry(
+                0,
+                wgpu::ShaderStages::VERTEX,
+                wgpu::BufferBindingType::Uniform,
+            )],
+        );
         let positions = wgpu::VertexBufferLayout {
             array_stride: 32,
             step_mode: wgpu::VertexStepMode::Vertex,
@@ -266,14 +254,7 @@ impl Shadows {
                 .iter()
                 .map(|c| {
                     let m = uniform(gpu, &(clip_from_cam * c.cam_from_object).to_cols_array());
-                    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                        label: None,
-                        layout: &self.layout,
-                        entries: &[wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: m.as_entire_binding(),
-                        }],
-                    })
+                    bind(gpu, &self.layout, &[(0, m.as_entire_binding())])
                 })
                 .collect();
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {

@@ -10,7 +10,7 @@
 use glam::DVec2;
 use wgpu::util::DeviceExt;
 
-use super::gpu::{read_back, texture_desc, uniform, Gpu};
+use super::gpu::{bind, buffer_entry, layouts, read_back, shader, texture_desc, uniform, Gpu};
 use super::hmd::{Eye, HmdProfile};
 use super::pipes::TARGET;
 use super::shade::{Object, Renderer};
@@ -45,42 +45,16 @@ impl<'g> Stereo<'g> {
     /// Both eyes' passes, lit by `diffuse`.
     pub fn new(gpu: &'g Gpu, profile: &HmdProfile, diffuse: &LatLongMap) -> Result<Stereo<'g>, Error> {
         let d = &gpu.device;
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("warp"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("warp.wgsl").into()),
-        });
-        let entry = |binding, ty| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-            ty,
-            count: None,
-        };
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("warp"),
-            entries: &[
-                entry(
-                    0,
-                    wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage { read_only: true },
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                ),
-                entry(
-                    1,
-                    wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                ),
+        let module = shader(gpu, "warp", include_str!("warp.wgsl"));
+        let vf = wgpu::ShaderStages::VERTEX_FRAGMENT;
+        let (layout, pl) = layouts(
+            gpu,
+            "warp",
+            &[
+                buffer_entry(0, vf, wgpu::BufferBindingType::Storage { read_only: true }),
+                buffer_entry(1, vf, wgpu::BufferBindingType::Uniform),
             ],
-        });
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("warp"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        );
         let pipe = d.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("warp"),
             layout: Some(&pl),
@@ -201,20 +175,11 @@ impl<'g> Stereo<'g> {
             .iter()
             .map(|r| {
                 let buf = r.frame_buffer().expect("encode_frame made it");
-                gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: None,
-                    layout: &self.layout,
-                    entries: &[
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: buf.as_entire_binding(),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: params.as_entire_binding(),
-                        },
-                    ],
-                })
+                bind(
+                    gpu,
+                    &self.layout,
+                    &[(0, buf.as_entire_binding()), (1, params.as_entire_binding())],
+                )
             })
             .collect();
         let view = self.out.create_view(&Default::default());

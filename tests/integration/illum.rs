@@ -265,16 +265,7 @@ fn direct_filtering_is_chosen_where_sh_alone_cannot_meet_the_budget() {
 fn paraboloid_lookups_at_the_horizon_are_not_darkened() {
     let f = |d: glam::DVec3| 1.0 + 0.6 * d.y + 0.3 * d.x;
     let (w, h) = (256, 128);
-    let map = lightprobe::envmap::LatLongMap {
-        width: w,
-        height: h,
-        data: (0..w * h)
-            .map(|k| {
-                let (u, v) = lightprobe::envmap::texel_center_uv(k % w, k / w, w, h);
-                [f(lightprobe::envmap::latlong_uv_to_dir(u, v)) as f32; 3]
-            })
-            .collect(),
-    };
+    let map = crate::common::latlong_of(w, h, |d| f(d) as f32);
     let p = lightprobe::illum::formats::DualParaboloid::from_latlong(&map, 64).unwrap();
     let mut worst = 0.0f64;
     for k in 0..720 {

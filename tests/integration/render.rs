@@ -2,7 +2,7 @@
 //! silhouette against the projected mesh, a single light's side.
 
 use glam::{DMat3, DVec2, DVec3};
-use lightprobe::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
+use lightprobe::envmap::LatLongMap;
 use lightprobe::geom::{CameraModel, Rigid};
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::mesh::Mesh;
@@ -43,17 +43,7 @@ fn on_black<'g>(gpu: &'g Gpu, cam: &CameraModel, diffuse: &LatLongMap) -> lightp
 }
 
 fn map_of(f: impl Fn(DVec3) -> f32) -> LatLongMap {
-    let (w, h) = (64, 32);
-    LatLongMap {
-        width: w,
-        height: h,
-        data: (0..w * h)
-            .map(|k| {
-                let (u, v) = texel_center_uv(k % w, k / w, w, h);
-                [f(latlong_uv_to_dir(u, v)); 3]
-            })
-            .collect(),
-    }
+    crate::common::latlong_of(64, 32, f)
 }
 
 #[test]
@@ -515,16 +505,7 @@ fn a_dual_paraboloid_glossy_map_reflects_like_its_lat_long() {
     // A smooth sky with a brighter zenith and a warm side.
     let f = |d: DVec3| (1.0 + 0.6 * d.y + 0.3 * d.x) as f32;
     let latlong = map_of(f);
-    let fine = LatLongMap {
-        width: 256,
-        height: 128,
-        data: (0..256 * 128)
-            .map(|k| {
-                let (u, v) = texel_center_uv(k % 256, k / 256, 256, 128);
-                [f(latlong_uv_to_dir(u, v)); 3]
-            })
-            .collect(),
-    };
+    let fine = crate::common::latlong_of(256, 128, f);
     let para = DualParaboloid::from_latlong(&fine, 64).unwrap().to_image();
     let mut r = on_black(&gpu, &cam, &map_of(|_| 1.0));
     r.set_glossy(&latlong).unwrap();

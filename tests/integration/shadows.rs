@@ -7,7 +7,7 @@
 use std::f64::consts::{PI, TAU};
 
 use glam::{DMat3, DVec3};
-use lightprobe::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
+use lightprobe::envmap::LatLongMap;
 use lightprobe::geom::{CameraModel, Rigid};
 use lightprobe::illum::lights::Light;
 use lightprobe::render::gpu::Gpu;
@@ -71,18 +71,8 @@ fn light(dir: DVec3, alpha: f64) -> Light {
 
 /// The diffuse map of that light alone: E(n)/π = max(0, n·ω).
 fn diffuse_of(l: &Light) -> LatLongMap {
-    let (w, h) = (64, 32);
     let d = DVec3::from_array(l.direction);
-    LatLongMap {
-        width: w,
-        height: h,
-        data: (0..w * h)
-            .map(|k| {
-                let (u, v) = texel_center_uv(k % w, k / w, w, h);
-                [latlong_uv_to_dir(u, v).dot(d).max(0.0) as f32; 3]
-            })
-            .collect(),
-    }
+    crate::common::latlong_of(64, 32, |n| n.dot(d).max(0.0) as f32)
 }
 
 fn render(stage: &Stage, gpu: &Gpu, objects: &[Object], l: &Light, video: f32) -> Vec<[f32; 4]> {
