@@ -58,6 +58,7 @@ pub mod plot;
 pub mod probe;
 pub mod render;
 pub mod rng;
+pub mod service;
 pub mod shutter;
 #[cfg(feature = "opencv")]
 pub mod track;

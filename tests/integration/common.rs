@@ -33,14 +33,19 @@ pub fn small_camera(f: impl FnOnce(&mut SimParams)) -> SimCamera {
 /// The default config with the small simulator, with `extra` TOML merged
 /// over it (tables merge key by key).
 pub fn small_config(extra: &str) -> Config {
+    let text = small_config_text(extra);
+    Config::parse(&text, std::path::Path::new("test-config.toml")).expect("test config is valid")
+}
+
+/// The TOML of [`small_config`].
+pub fn small_config_text(extra: &str) -> String {
     let mut base: toml::Table = include_str!("../../configs/sim.toml").parse().expect("sim.toml parses");
     let small: toml::Table = "[sim]\nwidth = 320\nheight = 240\n[sim.lens]\nfx = 275.0\nfy = 275.0\n"
         .parse()
         .unwrap();
     merge(&mut base, small);
     merge(&mut base, extra.parse().expect("test TOML parses"));
-    let text = toml::to_string(&base).expect("serialises");
-    Config::parse(&text, std::path::Path::new("test-config.toml")).expect("test config is valid")
+    toml::to_string(&base).expect("serialises")
 }
 
 fn merge(into: &mut toml::Table, from: toml::Table) {

@@ -17,11 +17,13 @@ mod hdr_memory;
 mod hmd;
 mod illum;
 mod mesh;
+#[cfg(feature = "gpu")]
 mod place;
 mod probe;
 mod probe_set;
 #[cfg(feature = "gpu")]
 mod render;
+mod service;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;

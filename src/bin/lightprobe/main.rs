@@ -21,6 +21,7 @@ mod illum_cmd;
 mod render_cmd;
 #[cfg(feature = "gpu")]
 mod render_session;
+mod serve_cmd;
 #[cfg(feature = "gpu")]
 mod view_cmd;
 
@@ -80,6 +81,10 @@ enum Command {
     /// The same scene as `render`, live in a window (X11).
     #[cfg(feature = "gpu")]
     View(render_cmd::RenderCmd),
+    /// Run the daemon: the NDJSON API on a Unix socket, captures queued one at a time.
+    Serve(serve_cmd::ServeCmd),
+    /// Talk to the daemon (status, capture, list, get, cancel, subscribe).
+    Ctl(serve_cmd::CtlCmd),
     /// Fit the probe camera → HMD camera radiance transfer (3×3 and scale)
     /// from the same grey card or chart photographed by both.
     Colour {
@@ -289,6 +294,8 @@ fn main() -> ExitCode {
         #[cfg(feature = "gpu")]
         Command::View(cmd) => view_cmd::view(cmd),
         Command::Colour { probe, hmd, out } => colour(&probe, &hmd, &out),
+        Command::Serve(cmd) => serve_cmd::serve(cmd),
+        Command::Ctl(cmd) => serve_cmd::ctl(cmd),
         #[cfg(feature = "opencv")]
         Command::Bench {
             stage: BenchStage::Calib { out },

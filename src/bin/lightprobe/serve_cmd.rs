@@ -1,0 +1,193 @@
+//! `lightprobe serve` (the daemon) and `lightprobe ctl` (its client).
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use lightprobe::service::server::Service;
+
+/// Arguments of `lightprobe serve`.
+#[derive(Args)]
+pub struct ServeCmd {
+    /// Config file (default: the built-in configs/sim.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The API socket (default: service.socket).
+    #[arg(long)]
+    socket: Option<PathBuf>,
+}
+
+/// Runs the daemon until it is stopped.
+pub fn serve(cmd: ServeCmd) -> Result<()> {
+    let mut cfg = crate::load_config(cmd.config.as_deref())?;
+    if let Some(s) = cmd.socket {
+        cfg.service.socket = s;
+    }
+    let socket = cfg.resolve(&cfg.service.socket);
+    let service = Service::start(cfg)?;
+    service.serve(|| {
+        tracing::info!(socket = %socket.display(), captures = %service.captures().display(), "serving");
+        // systemd (Type=notify): ready, and the watchdog's pings.
+        let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
+        let mut usec = 0;
+        if sd_notify::watchdog_enabled(false, &mut usec) {
+            let every = std::time::Duration::from_micros(usec / 2);
+            std::thread::spawn(move || loop {
+                let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
+                std::thread::sleep(every);
+            });
+        }
+    })?;
+    Ok(())
+}
+
+/// Arguments of `lightprobe ctl`.
+#[derive(Args)]
+pub struct CtlCmd {
+    /// The daemon's socket (default: the config's service.socket).
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    /// Config file whose service.socket to use.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    what: Ctl,
+}
+
+/// What to ask.
+#[derive(Subcommand)]
+enum Ctl {
+    /// The daemon's state.
+    Status,
+    /// Queue a capture.
+    Capture {
+        /// Meter the stops.
+        #[arg(long)]
+        auto: bool,
+        /// The stops, e.g. 1/200,1/30,1/2.
+        #[arg(long, value_delimiter = ',')]
+        stops: Option<Vec<String>>,
+        /// Wait for the job to finish, printing its events.
+        #[arg(long)]
+        wait: bool,
+    },
+    /// The captures.
+    List,
+    /// One capture's manifest.
+    Get {
+        /// Its name (from list).
+        id: String,
+    },
+    /// Cancel the running job, or a queued one.
+    Cancel {
+        /// The job id; none: the running one.
+        id: Option<String>,
+    },
+    /// Print events as they come.
+    Subscribe {
+        /// Stop after this many events.
+        #[arg(long)]
+        count: Option<usize>,
+    },
+    /// Send one raw JSON request line.
+    Raw {
+        /// The request.
+        json: String,
+    },
+}
+
+/// Runs `lightprobe ctl`: prints each reply line; exits non-zero on an
+/// error reply.
+pub fn ctl(cmd: CtlCmd) -> Result<()> {
+    let socket = match cmd.socket {
+        Some(s) => s,
+        None => {
+            let cfg = crate::load_config(cmd.config.as_deref())?;
+            cfg.resolve(&cfg.service.socket)
+        }
+    };
+    let stream = UnixStream::connect(&socket).with_context(|| {
+        format!(
+            "cannot reach the daemon at {}: is `lightprobe serve` running (and is this its socket)?",
+            socket.display()
+        )
+    })?;
+    let mut writer = stream.try_clone()?;
+    let mut reader = BufReader::new(stream);
+    let (request, events, wait_job) = match &cmd.what {
+        Ctl::Status => (json!({"cmd": "status"}), None, false),
+        Ctl::Capture { auto, stops, wait } => {
+            let mut r = json!({"cmd": "capture", "auto": auto});
+            if let Some(s) = stops {
+                r["stops"] = json!(s);
+            }
+            (r, None, *wait)
+        }
+        Ctl::List => (json!({"cmd": "list"}), None, false),
+        Ctl::Get { id } => (json!({"cmd": "get", "id": id}), None, false),
+        Ctl::Cancel { id } => (json!({"cmd": "cancel", "id": id}), None, false),
+        Ctl::Subscribe { count } => (json!({"cmd": "subscribe"}), Some(count.unwrap_or(usize::MAX)), false),
+        Ctl::Raw { json } => (
+            serde_json::from_str(json).unwrap_or(serde_json::Value::String(json.clone())),
+            None,
+            false,
+        ),
+    };
+    // A raw request that is not JSON is sent as typed (the daemon answers).
+    let line = match (&cmd.what, &request) {
+        (Ctl::Raw { json }, serde_json::Value::String(_)) => json.clone(),
+        _ => request.to_string(),
+    };
+    if wait_job {
+        // Subscribe first on a second connection, so no event is missed.
+        return capture_and_wait(&socket, &line);
+    }
+    writeln!(writer, "{line}")?;
+    let mut reply = String::new();
+    reader.read_line(&mut reply)?;
+    println!("{}", reply.trim_end());
+    let ok = serde_json::from_str::<serde_json::Value>(&reply).is_ok_and(|v| v["ok"] == true);
+    anyhow::ensure!(ok, "the daemon refused the request");
+    if let Some(n) = events {
+        for line in reader.lines().take(n) {
+            println!("{}", line?);
+        }
+    }
+    Ok(())
+}
+
+fn capture_and_wait(socket: &std::path::Path, request: &str) -> Result<()> {
+    let events = UnixStream::connect(socket)?;
+    let mut ev_writer = events.try_clone()?;
+    writeln!(ev_writer, "{}", json!({"cmd": "subscribe"}))?;
+    let mut ev = BufReader::new(events);
+    let mut first = String::new();
+    ev.read_line(&mut first)?;
+    let mut s = UnixStream::connect(socket)?;
+    writeln!(s, "{request}")?;
+    let mut reply = String::new();
+    BufReader::new(s.try_clone()?).read_line(&mut reply)?;
+    println!("{}", reply.trim_end());
+    let v: serde_json::Value = serde_json::from_str(&reply)?;
+    anyhow::ensure!(v["ok"] == true, "the daemon refused the capture");
+    let job = v["job"].as_str().unwrap_or_default().to_string();
+    for line in ev.lines() {
+        let line = line?;
+        let e: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
+        if e["id"] == job.as_str() || e["event"] == "illumination" {
+            println!("{line}");
+        }
+        if e["id"] == job.as_str() && e["event"] == "job" {
+            match e["status"].as_str() {
+                Some("done") => return Ok(()),
+                Some("failed") | Some("cancelled") => anyhow::bail!("the capture did not complete: {}", e["error"]),
+                _ => {}
+            }
+        }
+    }
+    anyhow::bail!("the daemon closed the connection before the job finished")
+}

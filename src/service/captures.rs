@@ -1,0 +1,61 @@
+//! `list` and `get`: what the captures folder holds. Only finished folders
+//! count — `<name>` (complete) and `<name>.failed`; staging folders are
+//! work in progress and never listed.
+
+use std::path::Path;
+
+use serde_json::{json, Value};
+
+use crate::error::Error;
+use crate::manifest::{Manifest, Status};
+
+/// Every finished capture, oldest first: name, status, created, frames,
+/// and the error of a failed one.
+pub fn list(out: &Path) -> Result<Vec<Value>, Error> {
+    let entries = std::fs::read_dir(out).map_err(|e| Error::io("cannot read the captures folder", out, e))?;
+    let mut names: Vec<String> = entries
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("capture-"))
+        .collect();
+    names.sort();
+    Ok(names
+        .iter()
+        .map(|n| {
+            let dir = out.join(n);
+            match Manifest::read(&dir.join("manifest.json")) {
+                // A folder without the `.failed` suffix is complete only if
+                // its manifest says so.
+                Ok(m) => json!({
+                    "id": n,
+                    "status": if m.status == Status::Complete && !n.ends_with(".failed") { "complete" } else { "failed" },
+                    "created_utc": m.created_utc,
+                    "frames": m.frames.len(),
+                    "error": m.error,
+                }),
+                // Interrupted before its manifest: the journal's note.
+                Err(_) => {
+                    let note: Option<Value> = std::fs::read_to_string(dir.join("FAILED.json"))
+                        .ok()
+                        .and_then(|t| serde_json::from_str(&t).ok());
+                    let error = note.map_or_else(|| json!("no readable manifest"), |v| v["error"].clone());
+                    json!({"id": n, "status": "failed", "error": error})
+                }
+            }
+        })
+        .collect())
+}
+
+/// One capture's manifest (as JSON), by its folder name.
+pub fn get(out: &Path, id: &str) -> Result<Value, Error> {
+    if id.is_empty() || id.contains('/') || id.starts_with('.') {
+        return Err(Error::bad_input(id, "not a capture name: use one that list returns"));
+    }
+    let path = out.join(id).join("manifest.json");
+    if !path.exists() {
+        return Err(Error::bad_input(id, "no such capture (list shows them)"));
+    }
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::bad_input(&path, format!("unreadable manifest: {e}")))
+}

@@ -1,0 +1,332 @@
+//! The daemon end to end: `lightprobe serve` as a process, spoken to over
+//! its socket — captures queued and completed, bad requests answered while
+//! it keeps serving, a bad config refused at start, cancel, `kill -9` in
+//! mid-capture and the journal's recovery, and 50 concurrent clients.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    caps: PathBuf,
+}
+
+impl Daemon {
+    fn start(dir: &Path, extra: &str) -> Daemon {
+        let cfg = dir.join("lightprobe.toml");
+        let text = crate::common::small_config_text(&format!(
+            "[output]\ndir = \"caps\"\n[service]\nsocket = \"api.sock\"\nmax_request_bytes = 4096\n{extra}"
+        ));
+        std::fs::write(&cfg, text).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+            .args(["serve", "--config"])
+            .arg(&cfg)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let d = Daemon {
+            child,
+            socket: dir.join("api.sock"),
+            caps: dir.join("caps"),
+        };
+        let t = Instant::now();
+        while UnixStream::connect(&d.socket).is_err() {
+            assert!(
+                t.elapsed() < Duration::from_secs(20),
+                "the daemon did not start listening"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        d
+    }
+
+    fn client(&self) -> Client {
+        let s = UnixStream::connect(&self.socket).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+        Client {
+            reader: BufReader::new(s.try_clone().unwrap()),
+            writer: s,
+        }
+    }
+
+    fn rss_kib(&self) -> u64 {
+        let s = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).unwrap_or_default();
+        s.lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next()?.parse().ok())
+            .unwrap_or(0)
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Client {
+    reader: BufReader<UnixStream>,
+    writer: UnixStream,
+}
+
+impl Client {
+    fn send_raw(&mut self, line: &[u8]) -> Value {
+        self.writer.write_all(line).unwrap();
+        self.writer.write_all(b"\n").unwrap();
+        self.next()
+    }
+    fn send(&mut self, v: Value) -> Value {
+        self.send_raw(v.to_string().as_bytes())
+    }
+    fn next(&mut self) -> Value {
+        let mut line = String::new();
+        self.reader.read_line(&mut line).unwrap();
+        serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"))
+    }
+    /// Events until the job's final one.
+    fn until_done(&mut self, job: &str) -> Vec<Value> {
+        let mut seen = Vec::new();
+        loop {
+            let e = self.next();
+            let last = e["event"] == "job"
+                && e["id"] == job
+                && ["done", "failed", "cancelled"].contains(&e["status"].as_str().unwrap_or(""));
+            seen.push(e);
+            if last {
+                return seen;
+            }
+        }
+    }
+}
+
+const STOPS: &str = r#"["1/200","1/30","1/2"]"#;
+
+#[test]
+fn captures_queue_complete_and_are_listed_while_bad_requests_get_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let mode = std::fs::metadata(&d.socket).map(|m| std::os::unix::fs::PermissionsExt::mode(&m.permissions()));
+    assert_eq!(mode.unwrap() & 0o777, 0o660);
+    let mut events = d.client();
+    assert_eq!(events.send(json!({"cmd": "subscribe"}))["ok"], true);
+    let mut c = d.client();
+    assert_eq!(c.send(json!({"cmd": "status"}))["state"], "idle");
+    // Bad requests: each an error reply, the connection still serving.
+    let bad: Vec<(&[u8], &str)> = vec![
+        (b"{not json", "malformed JSON"),
+        (br#"{"cmd":"fly"}"#, "unknown command"),
+        (br#"[1,2]"#, "JSON object"),
+        (br#"{"cmd":"capture","stops":["fast"]}"#, "stops[0]"),
+        (br#"{"cmd":"capture","stops":["-1/30"]}"#, "stops[0]"),
+        (br#"{"cmd":"capture","stops":[]}"#, "1 to 64"),
+        (br#"{"cmd":"capture","iso":100}"#, "unknown field"),
+        (br#"{"cmd":"get","id":"../etc"}"#, "not a capture name"),
+        (br#"{"cmd":"get","id":"capture-none"}"#, "no such capture"),
+        (br#"{"cmd":"cancel"}"#, "no such job"),
+    ];
+    for (req, why) in bad {
+        let r = c.send_raw(req);
+        assert_eq!(r["ok"], false, "{r}");
+        assert!(r["error"].as_str().unwrap().contains(why), "{r}");
+    }
+    let huge = format!(r#"{{"cmd":"status","pad":"{}"}}"#, "x".repeat(10_000));
+    let r = c.send_raw(huge.as_bytes());
+    assert!(r["error"].as_str().unwrap().contains("4096-byte limit"), "{r}");
+    assert_eq!(c.send(json!({"cmd": "status"}))["ok"], true, "still serving");
+    // Two captures: the second queues behind the first.
+    let stops: Value = serde_json::from_str(STOPS).unwrap();
+    let a = c.send(json!({"cmd": "capture", "stops": stops}));
+    let b = c.send(json!({"cmd": "capture", "stops": stops}));
+    assert_eq!(a["ok"], true, "{a}");
+    assert_eq!(b["ahead"], 1, "{b}");
+    let mut seen = events.until_done(a["job"].as_str().unwrap());
+    seen.extend(events.until_done(b["job"].as_str().unwrap()));
+    let kinds: Vec<String> = seen.iter().map(|e| format!("{} {}", e["event"], e["status"])).collect();
+    assert!(seen.iter().any(|e| e["event"] == "progress"), "{kinds:?}");
+    assert_eq!(
+        seen.iter().filter(|e| e["event"] == "illumination").count(),
+        2,
+        "{kinds:?}"
+    );
+    let first_started = seen
+        .iter()
+        .position(|e| e["id"] == a["job"] && e["status"] == "started");
+    let second_started = seen
+        .iter()
+        .position(|e| e["id"] == b["job"] && e["status"] == "started");
+    let first_done = seen.iter().position(|e| e["id"] == a["job"] && e["status"] == "done");
+    assert!(
+        first_started < first_done && first_done < second_started,
+        "one at a time: {kinds:?}"
+    );
+    let list = c.send(json!({"cmd": "list"}));
+    let caps = list["captures"].as_array().unwrap();
+    assert_eq!(caps.len(), 2, "{list}");
+    assert!(caps
+        .iter()
+        .all(|c| c["status"] == "complete" && c["frames"].as_u64() > Some(0)));
+    let got = c.send(json!({"cmd": "get", "id": caps[0]["id"]}));
+    assert_eq!(got["manifest"]["status"], "complete", "{got}");
+    // The illumination event points at the maps the renderer loads.
+    let ill = seen.iter().find(|e| e["event"] == "illumination").unwrap();
+    assert!(Path::new(ill["diffuse"].as_str().unwrap()).exists(), "{ill}");
+}
+
+#[test]
+fn a_bad_config_stops_the_daemon_at_start_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, crate::common::small_config_text("[service]\nqueue = 0\n")).unwrap_or(());
+    // small_config_text validates nothing; the daemon must.
+    let o = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["serve", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("service.queue"), "{err}");
+    std::fs::write(&cfg, "[service]\nsokcet = \"x\"\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["serve", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("sokcet"), "{err}");
+}
+
+#[test]
+fn cancel_and_a_disconnect_fail_jobs_and_nothing_is_listed_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    // The camera disconnects after 25 frames: the second job fails.
+    let d = Daemon::start(dir.path(), "[sim.faults]\ndisconnect_after_frames = 25\n");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let long: Value = json!(["1/200", "1/100", "1/30", "1/2", "1", "2"]);
+    let a = c.send(json!({"cmd": "capture", "stops": long}));
+    let job = a["job"].as_str().unwrap().to_string();
+    // Cancel once it has started.
+    loop {
+        let e = events.next();
+        if e["id"] == job.as_str() && e["event"] == "progress" {
+            break;
+        }
+    }
+    let r = c.send(json!({"cmd": "cancel", "id": job}));
+    assert_eq!(r["ok"], true, "{r}");
+    let last = events.until_done(&job).pop().unwrap();
+    assert_eq!(last["status"], "cancelled", "{last}");
+    let list = c.send(json!({"cmd": "list"}));
+    assert!(
+        list["captures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["status"] != "complete"),
+        "{list}"
+    );
+    // The same daemon (a fresh camera each job) with the disconnect.
+    let b = c.send(json!({"cmd": "capture", "stops": long}));
+    let last = events.until_done(b["job"].as_str().unwrap()).pop().unwrap();
+    assert_eq!(last["status"], "failed", "{last}");
+    assert!(last["error"].as_str().unwrap().contains("disconnect"), "{last}");
+    assert_eq!(c.send(json!({"cmd": "status"}))["state"], "idle");
+}
+
+#[test]
+fn kill_9_in_mid_capture_then_restart_recovers_and_lists_nothing_half_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = Daemon::start(dir.path(), "");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
+    let job = a["job"].as_str().unwrap().to_string();
+    loop {
+        let e = events.next();
+        if e["id"] == job.as_str() && e["event"] == "progress" && e["stop"].as_u64() >= Some(2) {
+            break;
+        }
+    }
+    let staging: Vec<String> = std::fs::read_dir(&d.caps)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(staging.iter().any(|n| n.starts_with(".staging-")), "{staging:?}");
+    d.child.kill().unwrap(); // SIGKILL
+    d.child.wait().unwrap();
+    drop(d);
+    // Restart: the half-written capture is marked failed, never complete.
+    let d = Daemon::start(dir.path(), "");
+    let mut c = d.client();
+    let list = c.send(json!({"cmd": "list"}));
+    let caps = list["captures"].as_array().unwrap();
+    assert_eq!(caps.len(), 1, "{list}");
+    assert_eq!(caps[0]["status"], "failed");
+    assert!(caps[0]["id"].as_str().unwrap().ends_with(".failed"));
+    assert!(caps[0]["error"].as_str().unwrap().contains("interrupted"), "{list}");
+    let names: Vec<String> = std::fs::read_dir(&d.caps)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.starts_with(".staging-")), "{names:?}");
+}
+
+#[test]
+fn fifty_concurrent_clients_during_a_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let rss0 = d.rss_kib();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
+    let job = a["job"].as_str().unwrap().to_string();
+    let t = Instant::now();
+    let worst = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..50)
+            .map(|k| {
+                let d = &d;
+                s.spawn(move || {
+                    let mut cl = d.client();
+                    let mut worst = Duration::ZERO;
+                    if k % 5 == 0 {
+                        assert_eq!(cl.send(json!({"cmd": "subscribe"}))["ok"], true);
+                        return worst;
+                    }
+                    for i in 0..20 {
+                        let q = Instant::now();
+                        let cmd = if i % 2 == 0 { "status" } else { "list" };
+                        assert_eq!(cl.send(json!({ "cmd": cmd }))["ok"], true);
+                        worst = worst.max(q.elapsed());
+                    }
+                    worst
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).max().unwrap()
+    });
+    let requests_s = t.elapsed().as_secs_f64();
+    let last = events.until_done(&job).pop().unwrap();
+    assert_eq!(last["status"], "done", "{last}");
+    let rss1 = d.rss_kib();
+    println!(
+        "load: 40 clients × 20 requests + 10 subscribers during a capture: worst reply {:.1} ms, \
+         all answered in {requests_s:.2} s; RSS {rss0} → {rss1} KiB",
+        worst.as_secs_f64() * 1e3
+    );
+    assert_eq!(c.send(json!({"cmd": "list"}))["captures"].as_array().unwrap().len(), 1);
+    // Bounded: a capture and 800 requests do not grow the daemon past 512 MiB.
+    assert!(rss1 < 512 * 1024, "{rss1} KiB");
+}
