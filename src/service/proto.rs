@@ -9,7 +9,7 @@
 //! → {"cmd":"capture","auto":false,"stops":["1/200","1/30","1/2"]}
 //! ← {"ok":true,"job":"job-4","queued":0}
 //! → {"cmd":"nope"}
-//! ← {"ok":false,"error":"unknown command \"nope\": use status, capture, list, get, cancel or subscribe"}
+//! ← {"ok":false,"error":"unknown command \"nope\": use status, capture, calibrate, list, get, cancel or subscribe"}
 //! ```
 
 use serde::Deserialize;
@@ -30,6 +30,17 @@ pub enum Request {
         #[serde(default)]
         stops: Option<Vec<String>>,
     },
+    /// Calibrate the camera live (queued like a capture; the camera is
+    /// the capture thread's): `board` as `lightprobe calibrate --board`,
+    /// `views` distinct views (default 20). Writes `calibration-<job>/
+    /// camera.yml` in the captures folder.
+    Calibrate {
+        /// `chessboard:COLSxROWS:SQUARE_M` or `charuco:…`.
+        board: String,
+        /// Views to collect.
+        #[serde(default)]
+        views: Option<usize>,
+    },
     /// The captures on disk: complete and failed.
     List,
     /// One capture's manifest.
@@ -49,7 +60,7 @@ pub enum Request {
 }
 
 /// The commands, for messages.
-pub const COMMANDS: &str = "status, capture, list, get, cancel or subscribe";
+pub const COMMANDS: &str = "status, capture, calibrate, list, get, cancel or subscribe";
 
 /// Parses one request line (without its newline). Errors name the cause
 /// and the fix; nothing here panics on any input.
@@ -69,7 +80,7 @@ pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
         None if value.is_object() => return Err(format!("no \"cmd\": use {COMMANDS}")),
         None => return Err("a request is a JSON object, e.g. {\"cmd\":\"status\"}".into()),
     };
-    let known = ["status", "capture", "list", "get", "cancel", "subscribe"];
+    let known = ["status", "capture", "calibrate", "list", "get", "cancel", "subscribe"];
     if !known.contains(&cmd.as_str()) {
         return Err(format!("unknown command {cmd:?}: use {COMMANDS}"));
     }
@@ -81,6 +92,15 @@ pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
         for (i, s) in stops.iter().enumerate() {
             crate::units::parse_exposure(s).map_err(|m| format!("capture: stops[{i}] {s:?}: {m}"))?;
         }
+    }
+    if let Request::Calibrate { board, views } = &req {
+        if views.is_some_and(|v| !(4..=200).contains(&v)) {
+            return Err("calibrate: views must be 4 to 200".into());
+        }
+        #[cfg(feature = "opencv")]
+        crate::calib::Board::parse(board).map_err(|e| format!("calibrate: {e}"))?;
+        #[cfg(not(feature = "opencv"))]
+        let _ = board;
     }
     if let Request::Get { id } = &req {
         if id.is_empty() || id.contains('/') || id.contains("..") || id.starts_with('.') {

@@ -32,9 +32,19 @@ use crate::error::Error;
 
 struct Job {
     id: String,
-    auto: Option<bool>,
-    stops: Option<Vec<String>>,
+    kind: Kind,
     cancel: Arc<AtomicBool>,
+}
+
+enum Kind {
+    Capture {
+        auto: Option<bool>,
+        stops: Option<Vec<String>>,
+    },
+    Calibrate {
+        board: String,
+        views: usize,
+    },
 }
 
 #[derive(Default)]
@@ -114,11 +124,22 @@ impl Service {
             }
             lock(&self.state).running = Some((job.id.clone(), job.cancel.clone(), Value::Null));
             self.publish(json!({"event": "job", "id": job.id, "status": "started"}));
-            let result = self.run(&job);
+            let result = match &job.kind {
+                Kind::Capture { .. } => self.run(&job).map(Some),
+                Kind::Calibrate { board, views } => self.calibrate(&job, board, *views).map(|v| {
+                    self.publish(json!({"event": "calibration", "id": job.id, "result": v}));
+                    None
+                }),
+            };
             let mut st = lock(&self.state);
             st.running = None;
             match result {
-                Ok((dir, position)) => {
+                Ok(None) => {
+                    st.done += 1;
+                    drop(st);
+                    self.publish(json!({"event": "job", "id": job.id, "status": "done"}));
+                }
+                Ok(Some((dir, position))) => {
                     st.done += 1;
                     drop(st);
                     let name = dir
@@ -142,13 +163,64 @@ impl Service {
         }
     }
 
+    /// A live calibration on the capture thread: camera.yml and the
+    /// intrinsics, in `calibration-<job>/`.
+    #[cfg(feature = "opencv")]
+    fn calibrate(&self, job: &Job, board: &str, views: usize) -> Result<Value, Error> {
+        use crate::calib::job::{collect_live, live_source, run};
+        let board = crate::calib::Board::parse(board)?;
+        let mut next = live_source(&self.cfg, &board)?;
+        let cancel = job.cancel.clone();
+        let mut frames = move || {
+            if cancel.load(Ordering::SeqCst) {
+                return Err(Error::bad_input("<calibrate>", "cancelled"));
+            }
+            next()
+        };
+        let id = job.id.clone();
+        let (inputs, size) = collect_live(
+            &mut frames,
+            &board,
+            crate::calib::detect::Detector::parse("auto")?,
+            views,
+            views * 30,
+            &mut |n, _| self.publish(json!({"event": "progress", "id": id, "views": n, "of": views})),
+        )?;
+        let dir = self.out.join(format!("calibration-{}", job.id));
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io("cannot create", &dir, e))?;
+        let r = run(
+            &inputs,
+            size,
+            &board,
+            &Default::default(),
+            &dir.join("camera.yml"),
+            "live",
+        )?;
+        let c = &r.calibration;
+        Ok(json!({
+            "dir": dir, "fx": c.model.fx, "fy": c.model.fy, "cx": c.model.cx, "cy": c.model.cy,
+            "rms_px": c.rms, "views": r.images.1,
+        }))
+    }
+
+    #[cfg(not(feature = "opencv"))]
+    fn calibrate(&self, _: &Job, _: &str, _: usize) -> Result<Value, Error> {
+        Err(Error::bad_input(
+            "<calibrate>",
+            "this build has no OpenCV (feature `opencv`)",
+        ))
+    }
+
     fn run(&self, job: &Job) -> Result<(PathBuf, [f64; 3]), Error> {
         let mut cfg = (*self.cfg).clone();
-        if let Some(stops) = &job.stops {
+        let Kind::Capture { auto, stops } = &job.kind else {
+            return Err(Error::bad_input("<serve>", "not a capture job"));
+        };
+        if let Some(stops) = stops {
             cfg.bracket.stops = stops.clone();
             cfg.bracket.nd_stops.clear();
         }
-        let auto = job.auto.unwrap_or(cfg.bracket.auto);
+        let auto = auto.unwrap_or(cfg.bracket.auto);
         let opened = open_camera(&cfg)?;
         let id = job.id.clone();
         let mut on_progress = |p: crate::bracket::execute::Progress| {
@@ -189,15 +261,25 @@ impl Service {
                     "version": env!("CARGO_PKG_VERSION"),
                 })
             }
-            Request::Capture { auto, stops } => {
+            Request::Capture { .. } | Request::Calibrate { .. } => {
+                let kind = match req {
+                    Request::Capture { auto, stops } => Kind::Capture {
+                        auto: *auto,
+                        stops: stops.clone(),
+                    },
+                    Request::Calibrate { board, views } => Kind::Calibrate {
+                        board: board.clone(),
+                        views: views.unwrap_or(20),
+                    },
+                    _ => unreachable!("matched above"),
+                };
                 let mut st = lock(&self.state);
                 st.next_id += 1;
                 let id = format!("job-{}", st.next_id);
                 let cancel = Arc::new(AtomicBool::new(false));
                 let job = Job {
                     id: id.clone(),
-                    auto: *auto,
-                    stops: stops.clone(),
+                    kind,
                     cancel: cancel.clone(),
                 };
                 st.queued.push((id.clone(), cancel));

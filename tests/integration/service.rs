@@ -19,18 +19,37 @@ struct Daemon {
 
 impl Daemon {
     fn start(dir: &Path, extra: &str) -> Daemon {
+        Self::start_with(dir, extra, None)
+    }
+
+    /// With `disk_kib`, the captures folder is a tmpfs of that size, in the
+    /// daemon's own mount namespace (`unshare -m`).
+    fn start_with(dir: &Path, extra: &str, disk_kib: Option<u32>) -> Daemon {
         let cfg = dir.join("lightprobe.toml");
         let text = crate::common::small_config_text(&format!(
             "[output]\ndir = \"caps\"\n[service]\nsocket = \"api.sock\"\nmax_request_bytes = 4096\n{extra}"
         ));
         std::fs::write(&cfg, text).unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
-            .args(["serve", "--config"])
-            .arg(&cfg)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        let bin = env!("CARGO_BIN_EXE_lightprobe");
+        let mut cmd = match disk_kib {
+            None => {
+                let mut c = Command::new(bin);
+                c.args(["serve", "--config"]).arg(&cfg);
+                c
+            }
+            Some(kib) => {
+                let caps = dir.join("caps");
+                std::fs::create_dir_all(&caps).unwrap();
+                let mut c = Command::new("unshare");
+                c.args(["-m", "sh", "-c"]).arg(format!(
+                    "mount -t tmpfs -o size={kib}k tmpfs '{}' && exec '{bin}' serve --config '{}'",
+                    caps.display(),
+                    cfg.display()
+                ));
+                c
+            }
+        };
+        let child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
         let d = Daemon {
             child,
             socket: dir.join("api.sock"),
@@ -329,4 +348,86 @@ fn fifty_concurrent_clients_during_a_capture() {
     assert_eq!(c.send(json!({"cmd": "list"}))["captures"].as_array().unwrap().len(), 1);
     // Bounded: a capture and 800 requests do not grow the daemon past 512 MiB.
     assert!(rss1 < 512 * 1024, "{rss1} KiB");
+}
+
+#[test]
+fn a_full_disk_fails_the_job_cleanly_and_the_daemon_serves_on() {
+    let dir = tempfile::tempdir().unwrap();
+    // 256 KiB: room for a frame or two of the bracket, not all of it.
+    let d = Daemon::start_with(dir.path(), "", Some(256));
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
+    let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
+    assert_eq!(last["status"], "failed", "{last}");
+    let why = last["error"].as_str().unwrap().to_lowercase();
+    assert!(
+        why.contains("space") || why.contains("no room") || why.contains("os error 28"),
+        "{last}"
+    );
+    let list = c.send(json!({"cmd": "list"}));
+    assert!(
+        list["captures"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["status"] != "complete"),
+        "{list}"
+    );
+    assert_eq!(c.send(json!({"cmd": "status"}))["state"], "idle");
+}
+
+#[test]
+fn frame_drops_are_survived_and_a_stuck_exposure_fails_the_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "[sim.faults]\ndrop_every = 4\n");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
+    let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
+    assert_eq!(last["status"], "done", "dropped frames are skipped: {last}");
+    drop((events, c, d));
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "[sim.faults]\nstuck_exposure_after_sets = 2\n");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
+    let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
+    assert_eq!(last["status"], "failed", "{last}");
+    assert!(last["error"].as_str().unwrap().contains("stuck"), "{last}");
+    let list = c.send(json!({"cmd": "list"}));
+    assert!(list["captures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|c| c["status"] != "complete"));
+}
+
+#[test]
+fn a_live_calibration_runs_as_a_job_on_the_capture_thread() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let bad = c.send(json!({"cmd": "calibrate", "board": "hexagon"}));
+    assert!(bad["error"].as_str().unwrap().contains("unknown board"), "{bad}");
+    let bad = c.send(json!({"cmd": "calibrate", "board": "chessboard:9x6:0.025", "views": 1}));
+    assert!(bad["error"].as_str().unwrap().contains("4 to 200"), "{bad}");
+    let a = c.send(json!({"cmd": "calibrate", "board": "chessboard:9x6:0.025", "views": 8}));
+    let seen = events.until_done(a["job"].as_str().unwrap());
+    let last = seen.last().unwrap();
+    assert_eq!(last["status"], "done", "{last}");
+    let result = &seen
+        .iter()
+        .find(|e| e["event"] == "calibration")
+        .expect("a calibration event")["result"];
+    // The simulator's lens: fx = fy = 275 px at 320 × 240.
+    println!("live calibration through the daemon: {result}");
+    let fx = result["fx"].as_f64().unwrap();
+    assert!((fx / 275.0 - 1.0).abs() < 0.02, "{result}");
+    assert!(Path::new(result["dir"].as_str().unwrap()).join("camera.yml").exists());
 }

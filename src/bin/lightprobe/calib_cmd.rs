@@ -7,7 +7,6 @@ use clap::Args;
 use lightprobe::calib::detect::Detector;
 use lightprobe::calib::job::{collect_live, detect_images, run, view_of, Input};
 use lightprobe::calib::output::matrix;
-use lightprobe::calib::render::{render_view, sample_poses, RayMap, RenderSettings};
 use lightprobe::calib::stereo::stereo_calibrate;
 use lightprobe::calib::{Board, CalibOptions, LensModel};
 
@@ -105,53 +104,13 @@ fn options(model: &str, fix_aspect: bool, keep_outliers: bool) -> Result<CalibOp
     })
 }
 
-/// Frames from the configured camera as 8-bit grey; for the simulated
-/// camera, a simulated operator sweeping the board through its lens.
+/// The live frames of `--config`'s camera ([`lightprobe::calib::job::live_source`]).
 fn live_source(
     config: Option<&Path>,
     board: &Board,
 ) -> Result<Box<dyn FnMut() -> lightprobe::error::Result<lightprobe::calib::render::Gray8>>> {
     let cfg = crate::load_config(config)?;
-    if cfg.camera.backend == lightprobe::config::Backend::Sim {
-        let model = cfg.sim.camera_model();
-        let poses = sample_poses(&model, board.printed_extent(), 400, cfg.sim.seed);
-        let rays = RayMap::new(&model, 2);
-        let settings = RenderSettings::default();
-        let board = board.clone();
-        let seed = cfg.sim.seed;
-        let mut k = 0usize;
-        return Ok(Box::new(move || {
-            let i = k;
-            k += 1;
-            Ok(render_view(
-                &rays,
-                &board,
-                &poses[i % poses.len()],
-                &settings,
-                seed,
-                i as u64,
-            ))
-        }));
-    }
-    let mut opened = lightprobe::capture::open_camera(&cfg)?;
-    Ok(Box::new(move || {
-        let f = opened.camera.next_frame()?;
-        let scale = 255.0 / f.max_code().max(1) as f64;
-        let pixels = f
-            .pixels
-            .chunks(3)
-            .map(|p| {
-                ((p[0] as f64 * 0.299 + p[1] as f64 * 0.587 + p[2] as f64 * 0.114) * scale)
-                    .round()
-                    .min(255.0) as u8
-            })
-            .collect();
-        Ok(lightprobe::calib::render::Gray8 {
-            width: f.width,
-            height: f.height,
-            pixels,
-        })
-    }))
+    Ok(lightprobe::calib::job::live_source(&cfg, board)?)
 }
 
 /// Runs `lightprobe calibrate`.
