@@ -245,6 +245,31 @@ impl Service {
         Ok((summary.dir, summary.manifest.probe.position_m))
     }
 
+    /// A graceful stop: every queued job and the running one are
+    /// cancelled (the running capture fails cleanly, renamed `.failed`),
+    /// and this waits up to `grace` for the capture thread to let go.
+    /// Returns whether it did.
+    pub fn stop(&self, grace: std::time::Duration) -> bool {
+        {
+            let st = lock(&self.state);
+            for (_, flag) in &st.queued {
+                flag.store(true, Ordering::SeqCst);
+            }
+            if let Some(r) = &st.running {
+                r.1.store(true, Ordering::SeqCst);
+            }
+        }
+        self.publish(json!({"event": "stopping"}));
+        let t = Instant::now();
+        while t.elapsed() < grace {
+            if lock(&self.state).running.is_none() {
+                return true;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        false
+    }
+
     /// The reply to one request; `subscribe` is answered by the caller.
     pub fn handle(&self, req: &Request) -> Value {
         match req {

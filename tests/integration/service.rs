@@ -431,3 +431,38 @@ fn a_live_calibration_runs_as_a_job_on_the_capture_thread() {
     assert!((fx / 275.0 - 1.0).abs() < 0.02, "{result}");
     assert!(Path::new(result["dir"].as_str().unwrap()).join("camera.yml").exists());
 }
+
+#[test]
+fn sigterm_cancels_the_capture_cleanly_and_exits() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut d = Daemon::start(dir.path(), "");
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
+    let job = a["job"].as_str().unwrap().to_string();
+    loop {
+        let e = events.next();
+        if e["id"] == job.as_str() && e["event"] == "progress" {
+            break;
+        }
+    }
+    let t = Instant::now();
+    let pid = d.child.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let status = d.child.wait().unwrap();
+    println!(
+        "SIGTERM mid-capture: exited {status} after {:.2} s",
+        t.elapsed().as_secs_f64()
+    );
+    assert!(status.success(), "{status}");
+    assert!(!d.socket.exists(), "the socket is removed");
+    // The capture failed cleanly: renamed .failed, no staging left behind.
+    let names: Vec<String> = std::fs::read_dir(&d.caps)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.starts_with(".staging-")), "{names:?}");
+    assert!(names.iter().any(|n| n.ends_with(".failed")), "{names:?}");
+}

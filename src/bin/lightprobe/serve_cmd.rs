@@ -29,6 +29,25 @@ pub fn serve(cmd: ServeCmd) -> Result<()> {
     }
     let socket = cfg.resolve(&cfg.service.socket);
     let service = Service::start(cfg)?;
+    // SIGTERM (systemctl stop) or SIGINT: cancel the jobs, let the capture
+    // thread finish its clean failure, remove the socket, exit 0.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone()).context("cannot handle SIGTERM")?;
+    }
+    {
+        let (service, socket) = (service.clone(), socket.clone());
+        std::thread::spawn(move || {
+            while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
+            let clean = service.stop(std::time::Duration::from_secs(8));
+            let _ = std::fs::remove_file(&socket);
+            tracing::info!(clean, "stopped");
+            std::process::exit(if clean { 0 } else { 1 });
+        });
+    }
     service.serve(|| {
         tracing::info!(socket = %socket.display(), captures = %service.captures().display(), "serving");
         // systemd (Type=notify): ready, and the watchdog's pings.
