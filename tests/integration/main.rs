@@ -27,4 +27,5 @@ mod service;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;
+mod udev;
 mod video;
