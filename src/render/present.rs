@@ -3,7 +3,7 @@
 //! an 8-bit texture and drawn over the window's surface (`present.wgsl`).
 //! The same frames as `render`: only the last step differs.
 
-use super::gpu::{bind, buffer_entry, layouts, shader, tex_entry, texture_desc, uniform, Gpu};
+use super::gpu::{bind, buffer_entry, colour_pass, layouts, shader, tex_entry, texture_desc, uniform, Gpu};
 use crate::error::Error;
 
 /// A window's surface and the pass that fills it.
@@ -144,19 +144,7 @@ impl Presenter {
         let target = out.texture.create_view(&Default::default());
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("present"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &target,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                ..Default::default()
-            });
+            let mut pass = colour_pass(&mut enc, "present", &target, Some(wgpu::Color::BLACK));
             pass.set_pipeline(&self.pipe);
             pass.set_bind_group(0, &bind, &[]);
             pass.draw(0..3, 0..1);

@@ -4,7 +4,7 @@
 
 use super::{Blend, Object, Renderer};
 use crate::error::Error;
-use crate::render::gpu::{bind, rigid_mat4, uniform};
+use crate::render::gpu::{bind, colour_pass, rigid_mat4, uniform};
 use crate::render::pipes::variant;
 use crate::render::shadow::Caster;
 
@@ -48,19 +48,7 @@ impl Renderer<'_> {
             self.jitter = [0.0; 2];
             let b = self.bind(&frame, &self.uniforms(None), 0, &self.white);
             let view = self.shadowed.create_view(&Default::default());
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("differential shadows"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::WHITE),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                ..Default::default()
-            });
+            let mut pass = colour_pass(enc, "differential shadows", &view, Some(wgpu::Color::WHITE));
             pass.set_pipeline(&self.pipes.shadowed);
             pass.set_bind_group(0, &b, &[]);
             pass.draw(0..3, 0..1);

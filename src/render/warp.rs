@@ -10,7 +10,7 @@
 use glam::DVec2;
 use wgpu::util::DeviceExt;
 
-use super::gpu::{bind, buffer_entry, layouts, read_back, shader, texture_desc, uniform, Gpu};
+use super::gpu::{bind, buffer_entry, colour_pass, layouts, read_back, shader, texture_desc, uniform, Gpu};
 use super::hmd::{Eye, HmdProfile};
 use super::pipes::TARGET;
 use super::shade::{Object, Renderer};
@@ -184,19 +184,7 @@ impl<'g> Stereo<'g> {
             .collect();
         let view = self.out.create_view(&Default::default());
         {
-            let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("lens pre-distortion"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                ..Default::default()
-            });
+            let mut pass = colour_pass(&mut enc, "lens pre-distortion", &view, Some(wgpu::Color::BLACK));
             pass.set_pipeline(&self.pipe);
             for ((vb, ib), b) in self.meshes.iter().zip(&binds) {
                 pass.set_bind_group(0, b, &[]);

@@ -126,6 +126,31 @@ impl Client {
     }
 }
 
+/// A subscriber and a client, with a six-stop capture queued and past its
+/// `stop`-th stop.
+fn long_capture_under_way(d: &Daemon, stop: u64) -> (Client, Client, String) {
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
+    let job = a["job"].as_str().unwrap().to_string();
+    loop {
+        let e = events.next();
+        if e["id"] == job.as_str() && e["event"] == "progress" && e["stop"].as_u64() >= Some(stop) {
+            return (events, c, job);
+        }
+    }
+}
+
+/// The names in the captures folder.
+fn names(d: &Daemon) -> Vec<String> {
+    std::fs::read_dir(&d.caps)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect()
+}
+
 const STOPS: &str = r#"["1/200","1/30","1/2"]"#;
 
 #[test]
@@ -265,22 +290,8 @@ fn cancel_and_a_disconnect_fail_jobs_and_nothing_is_listed_complete() {
 fn kill_9_in_mid_capture_then_restart_recovers_and_lists_nothing_half_written() {
     let dir = tempfile::tempdir().unwrap();
     let mut d = Daemon::start(dir.path(), "");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
-    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
-    let job = a["job"].as_str().unwrap().to_string();
-    loop {
-        let e = events.next();
-        if e["id"] == job.as_str() && e["event"] == "progress" && e["stop"].as_u64() >= Some(2) {
-            break;
-        }
-    }
-    let staging: Vec<String> = std::fs::read_dir(&d.caps)
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
+    let _under_way = long_capture_under_way(&d, 2);
+    let staging = names(&d);
     assert!(staging.iter().any(|n| n.starts_with(".staging-")), "{staging:?}");
     d.child.kill().unwrap(); // SIGKILL
     d.child.wait().unwrap();
@@ -294,12 +305,8 @@ fn kill_9_in_mid_capture_then_restart_recovers_and_lists_nothing_half_written() 
     assert_eq!(caps[0]["status"], "failed");
     assert!(caps[0]["id"].as_str().unwrap().ends_with(".failed"));
     assert!(caps[0]["error"].as_str().unwrap().contains("interrupted"), "{list}");
-    let names: Vec<String> = std::fs::read_dir(&d.caps)
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
-    assert!(!names.iter().any(|n| n.starts_with(".staging-")), "{names:?}");
+    let left = names(&d);
+    assert!(!left.iter().any(|n| n.starts_with(".staging-")), "{left:?}");
 }
 
 #[test]
@@ -436,17 +443,7 @@ fn a_live_calibration_runs_as_a_job_on_the_capture_thread() {
 fn sigterm_cancels_the_capture_cleanly_and_exits() {
     let dir = tempfile::tempdir().unwrap();
     let mut d = Daemon::start(dir.path(), "");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
-    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
-    let job = a["job"].as_str().unwrap().to_string();
-    loop {
-        let e = events.next();
-        if e["id"] == job.as_str() && e["event"] == "progress" {
-            break;
-        }
-    }
+    let _under_way = long_capture_under_way(&d, 0);
     let t = Instant::now();
     let pid = d.child.id().to_string();
     assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
@@ -458,11 +455,7 @@ fn sigterm_cancels_the_capture_cleanly_and_exits() {
     assert!(status.success(), "{status}");
     assert!(!d.socket.exists(), "the socket is removed");
     // The capture failed cleanly: renamed .failed, no staging left behind.
-    let names: Vec<String> = std::fs::read_dir(&d.caps)
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
-    assert!(names.iter().all(|n| !n.starts_with(".staging-")), "{names:?}");
-    assert!(names.iter().any(|n| n.ends_with(".failed")), "{names:?}");
+    let left = names(&d);
+    assert!(left.iter().all(|n| !n.starts_with(".staging-")), "{left:?}");
+    assert!(left.iter().any(|n| n.ends_with(".failed")), "{left:?}");
 }

@@ -14,7 +14,10 @@ fn udev_test(device: &str, sys: &str) -> String {
         .expect("tools/udev-test runs (umockdev and unshare: tools/setup)");
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(o.status.success(), "{text}{}", String::from_utf8_lossy(&o.stderr));
-    assert!(text.contains("Reading rules file: /run/udev/rules.d/70-lightprobe.rules"), "{text}");
+    assert!(
+        text.contains("Reading rules file: /run/udev/rules.d/70-lightprobe.rules"),
+        "{text}"
+    );
     text
 }
 
@@ -51,12 +54,25 @@ fn a_webcam_gets_its_group_mode_seat_access_and_stable_name() {
 fn a_shutter_cable_is_named_and_kept_from_modemmanager_and_others_are_left_alone() {
     let t = udev_test("ftdi-shutter.umockdev", "/sys/class/tty/ttyUSB0");
     assert!(has(&t, "ID_MM_DEVICE_IGNORE=1"), "{t}");
-    assert!(has(&t, &format!("70-lightprobe.rules:31 GROUP {}", gid("dialout"))), "{t}");
-    assert!(has(&t, "70-lightprobe.rules:32 LINK 'lightprobe/shutter-FT9Z1ABC'"), "{t}");
+    assert!(
+        has(&t, &format!("70-lightprobe.rules:31 GROUP {}", gid("dialout"))),
+        "{t}"
+    );
+    assert!(
+        has(&t, "70-lightprobe.rules:32 LINK 'lightprobe/shutter-FT9Z1ABC'"),
+        "{t}"
+    );
     // A USB-serial adapter that is not a known shutter cable: untouched.
     let t = udev_test("pl2303-other.umockdev", "/sys/class/tty/ttyUSB0");
-    assert!(!t.contains("ID_MM_DEVICE_IGNORE=1") && !t.contains("lightprobe/shutter"), "{t}");
-    assert!(!t.lines().any(|l| l.contains("70-lightprobe.rules:") && !l.contains("Reading")), "{t}");
+    assert!(
+        !t.contains("ID_MM_DEVICE_IGNORE=1") && !t.contains("lightprobe/shutter"),
+        "{t}"
+    );
+    assert!(
+        !t.lines()
+            .any(|l| l.contains("70-lightprobe.rules:") && !l.contains("Reading")),
+        "{t}"
+    );
 }
 
 #[test]
