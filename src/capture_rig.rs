@@ -145,7 +145,14 @@ pub fn open_sim_dslr(cfg: &Config, timing: ShutterTiming) -> Result<OpenedCamera
     let sim = crate::capture::sim_camera(cfg)?;
     let truth = sim.truth();
     let imager = sim.imager();
-    let watch = std::env::temp_dir().join(format!("lightprobe-sim-dslr-{}-{}", std::process::id(), params.seed));
+    // One folder per opening: a daemon opens the camera for every job.
+    static OPENED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = OPENED.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let watch = std::env::temp_dir().join(format!(
+        "lightprobe-sim-dslr-{}-{}-{n}",
+        std::process::id(),
+        params.seed
+    ));
     std::fs::create_dir_all(&watch).map_err(|e| Error::io("cannot create", &watch, e))?;
     let mode = if cfg.dslr.mode == "body" {
         let speeds = crate::capture::requested_stops(cfg)?
@@ -201,6 +208,13 @@ pub fn open_sim_dslr(cfg: &Config, timing: ShutterTiming) -> Result<OpenedCamera
     let wiring = wiring(cfg);
     let mut port = SimPortConfig::new(SimDevice::for_wiring(&wiring));
     port.name = "sim-shutter".into();
+    // The port lost once per process (`sim.faults.shutter_port_lost_after_writes`).
+    static PORT_LOST: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if let Some(n) = params.faults.shutter_port_lost_after_writes {
+        if !PORT_LOST.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            port.disconnect_after_writes = Some(n);
+        }
+    }
     let (shutter, _probe) = sim_shutter(wiring, timing, port, body.into_sink())?;
     let mut dcfg = dslr_config(cfg, watch);
     dcfg.arm_quiet = Duration::from_millis(50);

@@ -459,3 +459,37 @@ fn sigterm_cancels_the_capture_cleanly_and_exits() {
     assert!(left.iter().all(|n| !n.starts_with(".staging-")), "{left:?}");
     assert!(left.iter().any(|n| n.ends_with(".failed")), "{left:?}");
 }
+
+#[test]
+fn a_lost_shutter_port_fails_the_job_and_the_next_one_reopens_it() {
+    let dir = tempfile::tempdir().unwrap();
+    // A simulated DSLR on a serial shutter whose port drops out once.
+    let d = Daemon::start(
+        dir.path(),
+        "[sim]\nprofile = \"dslr\"\n[sim.faults]\nshutter_port_lost_after_writes = 3\n\
+         [dslr]\nmode = \"bulb\"\n[bracket]\nstops = [\"1/2\", \"1\", \"2\"]\n",
+    );
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture"}));
+    let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
+    assert_eq!(last["status"], "failed", "{last}");
+    let why = last["error"].as_str().unwrap();
+    assert!(
+        why.contains("sim-shutter") && why.to_lowercase().contains("disconnect"),
+        "{last}"
+    );
+    // The daemon recovers: the next job opens the port again and completes.
+    let b = c.send(json!({"cmd": "capture"}));
+    let last = events.until_done(b["job"].as_str().unwrap()).pop().unwrap();
+    assert_eq!(last["status"], "done", "{last}");
+    let list = c.send(json!({"cmd": "list"}));
+    let statuses: Vec<&str> = list["captures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["status"].as_str().unwrap())
+        .collect();
+    assert_eq!(statuses.iter().filter(|s| **s == "complete").count(), 1, "{list}");
+}

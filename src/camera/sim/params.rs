@@ -75,6 +75,10 @@ pub struct FaultParams {
     pub disconnect_after_frames: Option<u64>,
     /// Exposure writes after this many are acknowledged but ignored.
     pub stuck_exposure_after_sets: Option<u64>,
+    /// Simulated DSLR: the shutter's serial port goes away after this many
+    /// writes — once per process, as a knocked-out cable that is plugged
+    /// back in: the next opening of the port works.
+    pub shutter_port_lost_after_writes: Option<usize>,
 }
 
 /// Everything about the simulated camera.
