@@ -126,3 +126,39 @@ pub fn watch(
     });
     rx
 }
+
+/// Subscribes to a `lightprobe serve` daemon at `socket` from a thread and
+/// sends each capture its `illumination` events announce, loaded from the
+/// capture folder the event names (the pipeline's own feed). The thread
+/// ends when the daemon closes the connection or the receiver is dropped.
+pub fn subscribe(socket: PathBuf, glossy_exponent: Option<f64>) -> Result<Receiver<Illumination>, Error> {
+    use std::io::{BufRead, BufReader, Write};
+    let mut stream = std::os::unix::net::UnixStream::connect(&socket)
+        .map_err(|e| Error::io("cannot reach the daemon (is `lightprobe serve` running?)", &socket, e))?;
+    stream
+        .write_all(b"{\"cmd\":\"subscribe\"}\n")
+        .map_err(|e| Error::io("cannot subscribe", &socket, e))?;
+    let (tx, rx) = channel(2);
+    std::thread::spawn(move || {
+        let reader = BufReader::new(stream);
+        for line in reader.lines() {
+            let Ok(line) = line else { return };
+            let Ok(event) = serde_json::from_str::<serde_json::Value>(&line) else {
+                continue;
+            };
+            if event["event"] != "illumination" {
+                continue;
+            }
+            let Some(dir) = event["dir"].as_str() else { continue };
+            match Illumination::load(Path::new(dir), glossy_exponent) {
+                Ok(ill) => {
+                    if tx.send(ill).is_err() {
+                        return;
+                    }
+                }
+                Err(e) => tracing::warn!("skipping {dir}: {e}"),
+            }
+        }
+    });
+    Ok(rx)
+}

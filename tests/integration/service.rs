@@ -493,3 +493,22 @@ fn a_lost_shutter_port_fails_the_job_and_the_next_one_reopens_it() {
         .collect();
     assert_eq!(statuses.iter().filter(|s| **s == "complete").count(), 1, "{list}");
 }
+
+#[test]
+fn the_renderer_feed_subscribes_to_the_daemons_new_illumination() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let feed = lightprobe::render::live::subscribe(d.socket.clone(), None).unwrap();
+    let mut c = d.client();
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
+    assert_eq!(a["ok"], true);
+    let ill = feed
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the new capture's illumination");
+    let list = c.send(json!({"cmd": "list"}));
+    assert_eq!(list["captures"][0]["id"], ill.name.as_str(), "{list}");
+    assert!(ill.diffuse.width > 0 && ill.diffuse.data.iter().flatten().all(|v| v.is_finite()));
+    // No daemon: a clear error.
+    let err = lightprobe::render::live::subscribe(dir.path().join("none.sock"), None).unwrap_err();
+    assert!(err.to_string().contains("lightprobe serve"), "{err}");
+}

@@ -85,8 +85,12 @@ pub struct RenderCmd {
     /// Watch a captures folder: each capture that completes there joins
     /// the probes (replacing one at the same spot) and its lights cast the
     /// shadows, swapped in between frames.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "subscribe")]
     pub watch: Option<PathBuf>,
+    /// The same, fed by a running daemon: subscribe to its socket and take
+    /// each capture its `illumination` events announce.
+    #[arg(long)]
+    pub subscribe: Option<PathBuf>,
     /// Output PNG.
     #[arg(long, default_value = "render.png")]
     pub out: PathBuf,

@@ -13,7 +13,7 @@ use lightprobe::render::capture_scene::{CaptureScene, ShadowMode};
 use lightprobe::render::colour::ColourTransfer;
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::hmd::{Eye, HmdProfile};
-use lightprobe::render::live::{newest, watch, Illumination};
+use lightprobe::render::live::{newest, subscribe, watch, Illumination};
 use lightprobe::render::mesh::{Image, Mesh};
 use lightprobe::render::place::upright;
 use lightprobe::render::probes::{Choice, Probe, ProbeMode, ProbeSet};
@@ -115,8 +115,8 @@ impl<'a> Session<'a> {
         let glossy_exp = (cmd.specular > 0.0).then_some(cmd.glossy_exponent);
         let para = cmd.glossy_format == "paraboloid";
         anyhow::ensure!(
-            !(para && cmd.watch.is_some()),
-            "--watch takes the lat-long glossy maps: leave out --glossy-format paraboloid"
+            !(para && (cmd.watch.is_some() || cmd.subscribe.is_some())),
+            "--watch and --subscribe take the lat-long glossy maps: leave out --glossy-format paraboloid"
         );
         let mut loaded = vec![Probe::load(&cmd.capture, glossy_exp, para)?];
         for dir in &cmd.probes {
@@ -219,10 +219,16 @@ impl<'a> Session<'a> {
             last: None,
             chosen: Vec::new(),
             passes,
-            feed: cmd
-                .watch
-                .clone()
-                .map(|d| watch(d, glossy_exp, std::time::Duration::from_millis(200), false)),
+            feed: match (&cmd.watch, &cmd.subscribe) {
+                (Some(d), _) => Some(watch(
+                    d.clone(),
+                    glossy_exp,
+                    std::time::Duration::from_millis(200),
+                    false,
+                )),
+                (None, Some(socket)) => Some(subscribe(socket.clone(), glossy_exp)?),
+                (None, None) => None,
+            },
             transfer,
             swaps: Vec::new(),
         })
