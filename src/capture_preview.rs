@@ -53,10 +53,7 @@ pub fn write_preview(
         ball_world: DVec3::from_array(manifest.probe.position_m),
         frame: manifest.probe.frame.clone(),
         // Written before the preview; the dominant lights cast its shadows.
-        lights: match dir.join("lights.json") {
-            p if p.exists() => crate::illum::lights::read_lights(&p)?,
-            _ => Vec::new(),
-        },
+        lights: crate::illum::lights::read_lights_in(dir)?,
         dir: dir.to_path_buf(),
     };
     let gpu = Gpu::headless()?;

@@ -115,6 +115,19 @@ pub struct ProbePose {
     pub world_from_cam_rvec: Option<[f64; 3]>,
 }
 
+/// Whether `dir` is a finished, complete capture folder: named
+/// `capture-*` (not a `.staging-` one, not `.failed`) with a manifest that
+/// says `complete`.
+pub fn is_complete_capture(dir: &std::path::Path) -> bool {
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    name.starts_with("capture-")
+        && !name.ends_with(".failed")
+        && Manifest::read(&dir.join("manifest.json")).is_ok_and(|m| m.status == Status::Complete)
+}
+
 /// Timing of the bracket.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Timing {

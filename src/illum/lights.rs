@@ -75,6 +75,17 @@ pub fn read_lights(path: &std::path::Path) -> Result<Vec<Light>> {
     Ok(f.lights)
 }
 
+/// `dir`'s `lights.json`, or no lights when it has none (the budget needed
+/// none, or an older capture).
+pub fn read_lights_in(dir: &std::path::Path) -> Result<Vec<Light>> {
+    let path = dir.join("lights.json");
+    if path.exists() {
+        read_lights(&path)
+    } else {
+        Ok(Vec::new())
+    }
+}
+
 /// What [`extract_dominant`] returns.
 #[derive(Clone, Debug)]
 pub struct Extraction {

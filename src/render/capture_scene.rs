@@ -22,7 +22,7 @@ use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::geom::{rotation_from_rvec, CameraModel, Rigid};
 use crate::hdr::Response;
-use crate::illum::lights::{median_cut, read_lights, Light};
+use crate::illum::lights::{median_cut, read_lights_in, Light};
 use crate::manifest::Manifest;
 
 /// What a capture folder holds for rendering.
@@ -105,12 +105,7 @@ impl CaptureScene {
         let best = m
             .best_exposed_frame()
             .ok_or_else(|| Error::bad_input(dir, "the manifest lists no frames"))?;
-        let lights_path = dir.join("lights.json");
-        let lights = if lights_path.exists() {
-            read_lights(&lights_path)?
-        } else {
-            Vec::new()
-        };
+        let lights = read_lights_in(dir)?;
         Ok(CaptureScene {
             ball_px: Some([cx, cy, r]),
             ball_world: DVec3::from_array(m.probe.position_m),

@@ -13,8 +13,8 @@ use glam::DVec3;
 
 use crate::envmap::LatLongMap;
 use crate::error::Error;
-use crate::illum::lights::{read_lights, Light};
-use crate::manifest::{Manifest, Status};
+use crate::illum::lights::{read_lights_in, Light};
+use crate::manifest::is_complete_capture;
 
 /// A capture's illumination, ready to upload.
 #[derive(Clone, Debug)]
@@ -36,17 +36,12 @@ impl Illumination {
     /// absent: no lights).
     pub fn load(dir: &Path, glossy_exponent: Option<f64>) -> Result<Illumination, Error> {
         let p = super::probes::Probe::load(dir, glossy_exponent, false)?;
-        let lights_path = dir.join("lights.json");
         Ok(Illumination {
             name: p.name,
             position: p.position,
             diffuse: p.diffuse,
             glossy: p.glossy,
-            lights: if lights_path.exists() {
-                read_lights(&lights_path)?
-            } else {
-                Vec::new()
-            },
+            lights: read_lights_in(dir)?,
         })
     }
 }
@@ -87,29 +82,27 @@ pub fn watch(
     include_existing: bool,
 ) -> Receiver<Illumination> {
     let (tx, rx) = channel(2);
-    let complete = |dir: &Path| -> Vec<PathBuf> {
+    // Capture folders by name; a manifest is read only for folders not
+    // seen yet (a long-running captures folder holds many).
+    let candidates = |dir: &Path| -> Vec<PathBuf> {
         let Ok(entries) = std::fs::read_dir(dir) else {
             return Vec::new();
         };
-        let mut v: Vec<PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| {
-                let name = p
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                name.starts_with("capture-")
-                    && !name.ends_with(".failed")
-                    && Manifest::read(&p.join("manifest.json")).is_ok_and(|m| m.status == Status::Complete)
-            })
-            .collect();
+        let mut v: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
         v.sort();
         v
     };
-    let mut seen: Vec<PathBuf> = if include_existing { Vec::new() } else { complete(&dir) };
+    let mut seen: Vec<PathBuf> = if include_existing {
+        Vec::new()
+    } else {
+        candidates(&dir)
+            .into_iter()
+            .filter(|p| is_complete_capture(p))
+            .collect()
+    };
     std::thread::spawn(move || loop {
-        for p in complete(&dir) {
-            if seen.contains(&p) {
+        for p in candidates(&dir) {
+            if seen.contains(&p) || !is_complete_capture(&p) {
                 continue;
             }
             seen.push(p.clone());

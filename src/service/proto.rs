@@ -102,11 +102,6 @@ pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
         #[cfg(not(feature = "opencv"))]
         let _ = board;
     }
-    if let Request::Get { id } = &req {
-        if id.is_empty() || id.contains('/') || id.contains("..") || id.starts_with('.') {
-            return Err(format!("get: {id:?} is not a capture name (use one that list returns)"));
-        }
-    }
     Ok(req)
 }
 

@@ -150,27 +150,23 @@ fn the_colour_command_fits_from_csv_and_names_a_bad_file() {
     };
     let (pp, hp) = (csv("probe.csv", &p), csv("hmd.csv", &h));
     let out = dir.path().join("colour.json");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
-        .arg("colour")
-        .arg("--probe")
-        .arg(&pp)
-        .arg("--hmd")
-        .arg(&hp)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let colour = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+            .arg("colour")
+            .arg("--probe")
+            .arg(&pp)
+            .arg("--hmd")
+            .arg(&hp)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let o = colour();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(worst_error(&ColourTransfer::read(&out).unwrap(), &truth) < 0.005);
     std::fs::write(&hp, "r,g,b\n1,2\n").unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
-        .arg("colour")
-        .arg("--probe")
-        .arg(&pp)
-        .arg("--hmd")
-        .arg(&hp)
-        .output()
-        .unwrap();
+    let o = colour();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && err.contains("hmd.csv") && err.contains("line 2"),

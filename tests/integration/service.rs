@@ -126,12 +126,17 @@ impl Client {
     }
 }
 
+/// A subscribed connection and a client connection.
+fn subscribed(d: &Daemon) -> (Client, Client) {
+    let mut events = d.client();
+    events.send(json!({"cmd": "subscribe"}));
+    (events, d.client())
+}
+
 /// A subscriber and a client, with a six-stop capture queued and past its
 /// `stop`-th stop.
 fn long_capture_under_way(d: &Daemon, stop: u64) -> (Client, Client, String) {
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(d);
     let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
     let job = a["job"].as_str().unwrap().to_string();
     loop {
@@ -252,9 +257,7 @@ fn cancel_and_a_disconnect_fail_jobs_and_nothing_is_listed_complete() {
     let dir = tempfile::tempdir().unwrap();
     // The camera disconnects after 25 frames: the second job fails.
     let d = Daemon::start(dir.path(), "[sim.faults]\ndisconnect_after_frames = 25\n");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let long: Value = json!(["1/200", "1/100", "1/30", "1/2", "1", "2"]);
     let a = c.send(json!({"cmd": "capture", "stops": long}));
     let job = a["job"].as_str().unwrap().to_string();
@@ -313,9 +316,7 @@ fn kill_9_in_mid_capture_then_restart_recovers_and_lists_nothing_half_written() 
 fn fifty_concurrent_clients_during_a_capture() {
     let dir = tempfile::tempdir().unwrap();
     let d = Daemon::start(dir.path(), "");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let rss0 = d.rss_kib();
     let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
     let job = a["job"].as_str().unwrap().to_string();
@@ -362,9 +363,7 @@ fn a_full_disk_fails_the_job_cleanly_and_the_daemon_serves_on() {
     let dir = tempfile::tempdir().unwrap();
     // 256 KiB: room for a frame or two of the bracket, not all of it.
     let d = Daemon::start_with(dir.path(), "", Some(256));
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
     let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
     assert_eq!(last["status"], "failed", "{last}");
@@ -389,18 +388,14 @@ fn a_full_disk_fails_the_job_cleanly_and_the_daemon_serves_on() {
 fn frame_drops_are_survived_and_a_stuck_exposure_fails_the_job() {
     let dir = tempfile::tempdir().unwrap();
     let d = Daemon::start(dir.path(), "[sim.faults]\ndrop_every = 4\n");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
     let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
     assert_eq!(last["status"], "done", "dropped frames are skipped: {last}");
     drop((events, c, d));
     let dir = tempfile::tempdir().unwrap();
     let d = Daemon::start(dir.path(), "[sim.faults]\nstuck_exposure_after_sets = 2\n");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
     let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
     assert_eq!(last["status"], "failed", "{last}");
@@ -417,9 +412,7 @@ fn frame_drops_are_survived_and_a_stuck_exposure_fails_the_job() {
 fn a_live_calibration_runs_as_a_job_on_the_capture_thread() {
     let dir = tempfile::tempdir().unwrap();
     let d = Daemon::start(dir.path(), "");
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let bad = c.send(json!({"cmd": "calibrate", "board": "hexagon"}));
     assert!(bad["error"].as_str().unwrap().contains("unknown board"), "{bad}");
     let bad = c.send(json!({"cmd": "calibrate", "board": "chessboard:9x6:0.025", "views": 1}));
@@ -469,9 +462,7 @@ fn a_lost_shutter_port_fails_the_job_and_the_next_one_reopens_it() {
         "[sim]\nprofile = \"dslr\"\n[sim.faults]\nshutter_port_lost_after_writes = 3\n\
          [dslr]\nmode = \"bulb\"\n[bracket]\nstops = [\"1/2\", \"1\", \"2\"]\n",
     );
-    let mut events = d.client();
-    events.send(json!({"cmd": "subscribe"}));
-    let mut c = d.client();
+    let (mut events, mut c) = subscribed(&d);
     let a = c.send(json!({"cmd": "capture"}));
     let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
     assert_eq!(last["status"], "failed", "{last}");
