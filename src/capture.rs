@@ -59,6 +59,7 @@ pub fn sim_camera(cfg: &Config) -> Result<SimCamera, Error> {
             .into_owned();
     }
     let env = load_environment(&params)?;
+    crate::camera::sim::usb::SimUsb::global().check_open(&format!("sim-{}", params.seed))?;
     Ok(SimCamera::new(params, &env)?)
 }
 

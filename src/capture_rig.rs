@@ -41,6 +41,8 @@ fn open_v4l2(cfg: &Config) -> Result<OpenedCamera, Error> {
     opts.power_line_hz = v.power_line_hz;
     opts.dynamic_framerate = v.dynamic_framerate;
     opts.gain_raw_per_unity = Some(v.gain_raw_per_unity);
+    // No frame for this long: hung (the daemon resets its USB port).
+    opts.timeout = Duration::from_secs_f64(cfg.service.hung_camera_s);
     let mut cam = V4l2Camera::open(opts)?;
     if let Some(changer) = nd_changer(cfg)? {
         cam.set_filter_changer(changer);

@@ -79,6 +79,16 @@ pub enum CameraError {
         /// What was wrong.
         detail: String,
     },
+    /// A USB operation (enumeration, reset) failed.
+    #[error("USB device {device}: {context}: {detail}")]
+    Usb {
+        /// `VID:PID` and bus/address, or the node it was looked up from.
+        device: String,
+        /// What was being done.
+        context: String,
+        /// The cause and, where there is one, the fix.
+        detail: String,
+    },
 }
 
 /// Errors in a configuration file or in command-line plan values.

@@ -9,6 +9,8 @@
 //! - [`dslr::DslrCamera`]: a DSLR fired through a [`crate::shutter::Shutter`],
 //!   its frames arriving in a watched folder with EXIF.
 //!
+//! [`usb`] finds a camera on the USB bus and resets a hung one (`rusb`).
+//!
 //! The capture thread owns its camera as a `Box<dyn Camera>`; nothing shares
 //! it. Setters return what the device applied, not what was asked for.
 
@@ -19,6 +21,7 @@ use crate::error::CameraError;
 pub mod convert;
 pub mod dslr;
 pub mod sim;
+pub mod usb;
 pub mod v4l2;
 
 /// A filter changer (a filter wheel, or a prompt to the operator; configured

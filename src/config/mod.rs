@@ -14,6 +14,8 @@ use crate::units::parse_exposure;
 
 mod hardware;
 pub use hardware::{DslrSection, FilterSection, ShutterSection, V4l2Section};
+mod service;
+pub use service::{CameraUsb, ServiceSection};
 
 /// The whole configuration file.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -263,32 +265,6 @@ impl Default for OutputSection {
     }
 }
 
-/// `lightprobe serve`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ServiceSection {
-    /// The Unix socket of the API (mode 0660).
-    pub socket: PathBuf,
-    /// The socket's group (a name from /etc/group or a number); empty:
-    /// the daemon's own.
-    pub socket_group: String,
-    /// Longest request line, bytes.
-    pub max_request_bytes: usize,
-    /// Capture jobs that may wait behind the running one.
-    pub queue: usize,
-}
-
-impl Default for ServiceSection {
-    fn default() -> Self {
-        ServiceSection {
-            socket: "/run/lightprobe/api.sock".into(),
-            socket_group: String::new(),
-            max_request_bytes: 65_536,
-            queue: 8,
-        }
-    }
-}
-
 impl Config {
     /// Parses TOML text. `path` is used in messages and for relative paths.
     pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
@@ -321,22 +297,7 @@ impl Config {
 
     /// Checks values that parse but make no sense.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let sv = &self.service;
-        if !(64..=16 << 20).contains(&sv.max_request_bytes) {
-            return Err(ConfigError::invalid(
-                "service.max_request_bytes",
-                format!("{} must be 64 bytes to 16 MiB", sv.max_request_bytes),
-            ));
-        }
-        if !(1..=1000).contains(&sv.queue) {
-            return Err(ConfigError::invalid(
-                "service.queue",
-                format!("{} must be 1 to 1000", sv.queue),
-            ));
-        }
-        if sv.socket.as_os_str().is_empty() {
-            return Err(ConfigError::invalid("service.socket", "must name a socket path"));
-        }
+        self.service.validate()?;
         let b = &self.bracket;
         if b.stops.is_empty() && b.nd_stops.is_empty() && !b.auto {
             return Err(ConfigError::invalid(

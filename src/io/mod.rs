@@ -4,5 +4,6 @@ pub mod atomic;
 pub mod exif;
 pub mod exr;
 pub mod exr_map;
+pub mod links;
 pub mod png;
 pub mod rgbe;

@@ -1,11 +1,13 @@
-//! The daemon (issue 7, in progress): `lightprobe serve`.
+//! The daemon: `lightprobe serve`.
 //!
 //! - [`proto`]: the NDJSON request format and its parser;
 //! - [`server`]: the socket, the connections and the capture worker;
 //! - [`captures`]: `list` and `get`;
+//! - [`devices`]: the camera's USB watch, reconnect and hung-camera reset;
 //! - [`journal`]: crash recovery of the captures folder.
 
 pub mod captures;
+pub mod devices;
 pub mod journal;
 pub mod proto;
 pub mod server;

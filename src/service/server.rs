@@ -25,9 +25,10 @@ use std::time::Instant;
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use serde_json::{json, Value};
 
+use super::devices::{run_recovering, DeviceWatch, Recovery};
 use super::proto::{self, Request};
 use crate::capture::{open_camera, run_capture, CaptureOptions};
-use crate::config::Config;
+use crate::config::{Backend, Config};
 use crate::error::Error;
 
 struct Job {
@@ -64,7 +65,22 @@ pub struct Service {
     state: Arc<Mutex<State>>,
     jobs: Sender<Job>,
     subscribers: Arc<Mutex<Vec<Sender<String>>>>,
+    watch: Option<Arc<DeviceWatch>>,
     started: Instant,
+}
+
+type Subscribers = Mutex<Vec<Sender<String>>>;
+
+fn publish_to(subscribers: &Subscribers, event: Value) {
+    let line = event.to_string();
+    lock(subscribers).retain(|tx| match tx.try_send(line.clone()) {
+        Ok(()) => true,
+        Err(TrySendError::Full(_)) => {
+            tracing::warn!("dropping a subscriber 256 events behind");
+            false
+        }
+        Err(TrySendError::Disconnected(_)) => false,
+    });
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -81,12 +97,16 @@ impl Service {
             tracing::warn!("an interrupted capture was marked failed: {}", r.dir.display());
         }
         let (tx, rx) = bounded::<Job>(cfg.service.queue);
+        let subscribers = Arc::new(Mutex::new(Vec::new()));
+        let sink = subscribers.clone();
+        let watch = super::devices::watch_camera(&cfg, Arc::new(move |v| publish_to(&sink, v)))?;
         let s = Service {
             cfg: Arc::new(cfg),
             out,
             state: Arc::new(Mutex::new(State::default())),
             jobs: tx,
-            subscribers: Arc::new(Mutex::new(Vec::new())),
+            subscribers,
+            watch,
             started: Instant::now(),
         };
         let worker = s.clone();
@@ -103,15 +123,22 @@ impl Service {
     }
 
     fn publish(&self, event: Value) {
-        let line = event.to_string();
-        lock(&self.subscribers).retain(|tx| match tx.try_send(line.clone()) {
-            Ok(()) => true,
-            Err(TrySendError::Full(_)) => {
-                tracing::warn!("dropping a subscriber 256 events behind");
-                false
-            }
-            Err(TrySendError::Disconnected(_)) => false,
-        });
+        publish_to(&self.subscribers, event);
+    }
+
+    /// Runs a job's attempt with the USB recovery ([`run_recovering`]).
+    fn recovering<T>(&self, job: &Job, attempt: impl FnMut() -> Result<T, Error>) -> Result<T, Error> {
+        let node = (self.cfg.camera.backend == Backend::V4l2).then(|| self.cfg.resolve(&self.cfg.v4l2.device));
+        let publish = |v| self.publish(v);
+        let r = Recovery {
+            watch: self.watch.as_deref(),
+            wait: self.cfg.service.reconnect_wait(),
+            node: node.as_deref(),
+            cancel: &job.cancel,
+            job: &job.id,
+            publish: &publish,
+        };
+        run_recovering(&r, attempt)
     }
 
     /// The capture thread: owns the camera while a job runs.
@@ -125,11 +152,13 @@ impl Service {
             lock(&self.state).running = Some((job.id.clone(), job.cancel.clone(), Value::Null));
             self.publish(json!({"event": "job", "id": job.id, "status": "started"}));
             let result = match &job.kind {
-                Kind::Capture { .. } => self.run(&job).map(Some),
-                Kind::Calibrate { board, views } => self.calibrate(&job, board, *views).map(|v| {
-                    self.publish(json!({"event": "calibration", "id": job.id, "result": v}));
-                    None
-                }),
+                Kind::Capture { .. } => self.recovering(&job, || self.run(&job)).map(Some),
+                Kind::Calibrate { board, views } => {
+                    self.recovering(&job, || self.calibrate(&job, board, *views)).map(|v| {
+                        self.publish(json!({"event": "calibration", "id": job.id, "result": v}));
+                        None
+                    })
+                }
             };
             let mut st = lock(&self.state);
             st.running = None;
@@ -282,6 +311,7 @@ impl Service {
                     "queued": st.queued.iter().map(|q| q.0.clone()).collect::<Vec<_>>(),
                     "done": st.done,
                     "failed": st.failed,
+                    "camera": self.watch.as_ref().map(|w| w.status()),
                     "uptime_s": self.started.elapsed().as_secs_f64(),
                     "version": env!("CARGO_PKG_VERSION"),
                 })

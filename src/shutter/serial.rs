@@ -36,7 +36,7 @@ impl SerialLinePort {
     /// Opens `path` at `baud` (8N1, no flow control). The open itself raises
     /// DTR and RTS (module docs).
     pub fn open(path: &str, baud: u32) -> Result<Self, CameraError> {
-        let target = std::fs::canonicalize(path)
+        let target = crate::io::links::resolve(std::path::Path::new(path))
             .map(|p| p.display().to_string())
             .unwrap_or_else(|_| path.to_string());
         let port = serialport::new(path, baud)

@@ -24,6 +24,7 @@ mod probe_set;
 #[cfg(feature = "gpu")]
 mod render;
 mod service;
+mod service_devices;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;

@@ -11,33 +11,49 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-struct Daemon {
-    child: Child,
+/// Where the daemon runs.
+pub(super) enum Under {
+    Host,
+    Tmpfs(u32),
+    Mock(&'static str),
+}
+
+pub(super) struct Daemon {
+    pub(super) child: Child,
     socket: PathBuf,
-    caps: PathBuf,
+    pub(super) caps: PathBuf,
 }
 
 impl Daemon {
-    fn start(dir: &Path, extra: &str) -> Daemon {
-        Self::start_with(dir, extra, None)
+    pub(super) fn start(dir: &Path, extra: &str) -> Daemon {
+        Self::start_with(dir, extra, Under::Host)
     }
 
-    /// With `disk_kib`, the captures folder is a tmpfs of that size, in the
-    /// daemon's own mount namespace (`unshare -m`).
-    fn start_with(dir: &Path, extra: &str, disk_kib: Option<u32>) -> Daemon {
+    /// `Under::Tmpfs(kib)`: the captures folder is a tmpfs of that size, in
+    /// the daemon's own mount namespace (`unshare -m`). `Under::Mock(file)`:
+    /// the daemon runs under umockdev with `tests/data/udev/<file>`
+    /// (`tools/mock-run`).
+    pub(super) fn start_with(dir: &Path, extra: &str, under: Under) -> Daemon {
         let cfg = dir.join("lightprobe.toml");
         let text = crate::common::small_config_text(&format!(
             "[output]\ndir = \"caps\"\n[service]\nsocket = \"api.sock\"\nmax_request_bytes = 4096\n{extra}"
         ));
         std::fs::write(&cfg, text).unwrap();
         let bin = env!("CARGO_BIN_EXE_lightprobe");
-        let mut cmd = match disk_kib {
-            None => {
+        let mut cmd = match under {
+            Under::Host => {
                 let mut c = Command::new(bin);
                 c.args(["serve", "--config"]).arg(&cfg);
                 c
             }
-            Some(kib) => {
+            Under::Mock(file) => {
+                let root = env!("CARGO_MANIFEST_DIR");
+                let mut c = Command::new(format!("{root}/tools/mock-run"));
+                c.arg(format!("{root}/tests/data/udev/{file}"));
+                c.args(["--", bin, "serve", "--config"]).arg(&cfg);
+                c
+            }
+            Under::Tmpfs(kib) => {
                 let caps = dir.join("caps");
                 std::fs::create_dir_all(&caps).unwrap();
                 let mut c = Command::new("unshare");
@@ -66,7 +82,7 @@ impl Daemon {
         d
     }
 
-    fn client(&self) -> Client {
+    pub(super) fn client(&self) -> Client {
         let s = UnixStream::connect(&self.socket).unwrap();
         s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
         Client {
@@ -91,7 +107,7 @@ impl Drop for Daemon {
     }
 }
 
-struct Client {
+pub(super) struct Client {
     reader: BufReader<UnixStream>,
     writer: UnixStream,
 }
@@ -102,16 +118,16 @@ impl Client {
         self.writer.write_all(b"\n").unwrap();
         self.next()
     }
-    fn send(&mut self, v: Value) -> Value {
+    pub(super) fn send(&mut self, v: Value) -> Value {
         self.send_raw(v.to_string().as_bytes())
     }
-    fn next(&mut self) -> Value {
+    pub(super) fn next(&mut self) -> Value {
         let mut line = String::new();
         self.reader.read_line(&mut line).unwrap();
         serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"))
     }
     /// Events until the job's final one.
-    fn until_done(&mut self, job: &str) -> Vec<Value> {
+    pub(super) fn until_done(&mut self, job: &str) -> Vec<Value> {
         let mut seen = Vec::new();
         loop {
             let e = self.next();
@@ -127,7 +143,7 @@ impl Client {
 }
 
 /// A subscribed connection and a client connection.
-fn subscribed(d: &Daemon) -> (Client, Client) {
+pub(super) fn subscribed(d: &Daemon) -> (Client, Client) {
     let mut events = d.client();
     events.send(json!({"cmd": "subscribe"}));
     (events, d.client())
@@ -148,7 +164,7 @@ fn long_capture_under_way(d: &Daemon, stop: u64) -> (Client, Client, String) {
 }
 
 /// The names in the captures folder.
-fn names(d: &Daemon) -> Vec<String> {
+pub(super) fn names(d: &Daemon) -> Vec<String> {
     std::fs::read_dir(&d.caps)
         .unwrap()
         .flatten()
@@ -362,7 +378,7 @@ fn fifty_concurrent_clients_during_a_capture() {
 fn a_full_disk_fails_the_job_cleanly_and_the_daemon_serves_on() {
     let dir = tempfile::tempdir().unwrap();
     // 256 KiB: room for a frame or two of the bracket, not all of it.
-    let d = Daemon::start_with(dir.path(), "", Some(256));
+    let d = Daemon::start_with(dir.path(), "", Under::Tmpfs(256));
     let (mut events, mut c) = subscribed(&d);
     let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
     let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();

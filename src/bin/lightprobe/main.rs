@@ -85,6 +85,13 @@ enum Command {
     Serve(serve_cmd::ServeCmd),
     /// Talk to the daemon (status, capture, list, get, cancel, subscribe).
     Ctl(serve_cmd::CtlCmd),
+    /// The V4L2 cameras sysfs shows, each with its USB device, and the USB
+    /// bus as libusb sees it: what `service.camera_usb` can watch.
+    Devices {
+        /// One JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Fit the probe camera → HMD camera radiance transfer (3×3 and scale)
     /// from the same grey card or chart photographed by both.
     Colour {
@@ -296,6 +303,7 @@ fn main() -> ExitCode {
         Command::Colour { probe, hmd, out } => colour(&probe, &hmd, &out),
         Command::Serve(cmd) => serve_cmd::serve(cmd),
         Command::Ctl(cmd) => serve_cmd::ctl(cmd),
+        Command::Devices { json } => serve_cmd::devices(json),
         #[cfg(feature = "opencv")]
         Command::Bench {
             stage: BenchStage::Calib { out },

@@ -210,3 +210,42 @@ fn capture_and_wait(socket: &std::path::Path, request: &str) -> Result<()> {
     }
     anyhow::bail!("the daemon closed the connection before the job finished")
 }
+
+/// `lightprobe devices`: the V4L2 nodes with their USB devices, and the bus.
+pub fn devices(as_json: bool) -> Result<()> {
+    use lightprobe::camera::usb::{v4l2_nodes, RusbBus, UsbBus};
+    let nodes = v4l2_nodes(std::path::Path::new("/sys"), std::path::Path::new("/dev"));
+    let bus = RusbBus.list();
+    if as_json {
+        let nodes: Vec<_> = nodes
+            .iter()
+            .map(|(n, u)| match u {
+                Ok(u) => json!({"node": n, "usb": u.id().to_string(), "bus": u.bus, "address": u.address}),
+                Err(e) => json!({"node": n, "usb": null, "why": e.to_string()}),
+            })
+            .collect();
+        let bus = match &bus {
+            Ok(list) => json!(list.iter().map(|d| d.to_string()).collect::<Vec<_>>()),
+            Err(e) => json!({"error": e.to_string()}),
+        };
+        println!("{}", json!({"v4l2": nodes, "usb_bus": bus}));
+        return Ok(());
+    }
+    println!("V4L2 nodes (sysfs):");
+    if nodes.is_empty() {
+        println!("  none (is the camera plugged in, and uvcvideo loaded?)");
+    }
+    for (n, u) in &nodes {
+        match u {
+            Ok(u) => println!("  {}  USB {u}  (service.camera_usb = \"{}\")", n.display(), u.id()),
+            Err(e) => println!("  {}  no USB device: {e}", n.display()),
+        }
+    }
+    println!("USB bus (libusb):");
+    match bus {
+        Ok(list) if list.is_empty() => println!("  no devices"),
+        Ok(list) => list.iter().for_each(|d| println!("  {d}")),
+        Err(e) => println!("  {e}"),
+    }
+    Ok(())
+}

@@ -34,6 +34,7 @@ use crate::units::{nd_transmission, quantize_100us};
 pub mod params;
 pub mod scene;
 pub mod sensor;
+pub mod usb;
 
 pub use params::{SimParams, SimProfile};
 use scene::{BallCircle, RadianceImage, Scene};
@@ -323,7 +324,9 @@ impl SimCamera {
     /// Produces frames until one is delivered (skipping dropped ones).
     fn deliver(&mut self) -> Result<(FrameTruth, Duration), CameraError> {
         self.check_connected()?;
-        if let Some(n) = self.params.faults.disconnect_after_frames {
+        let faults = &self.params.faults;
+        usb::SimUsb::global().before_frame(faults, self.delivered, &self.info.id)?;
+        if let (Some(n), None) = (faults.disconnect_after_frames, faults.replug_after_ms) {
             if self.delivered >= n {
                 self.disconnected = true;
                 self.check_connected()?;

@@ -66,7 +66,7 @@ impl Default for FlickerParams {
 }
 
 /// Fault injection.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FaultParams {
     /// Drop every n-th frame (0 = never).
@@ -79,6 +79,29 @@ pub struct FaultParams {
     /// writes — once per process, as a knocked-out cable that is plugged
     /// back in: the next opening of the port works.
     pub shutter_port_lost_after_writes: Option<usize>,
+    /// With `disconnect_after_frames`: the disconnect is an unplug of the
+    /// USB device (once per process), which is back on the bus this many ms
+    /// later ([`super::usb`]).
+    pub replug_after_ms: Option<u64>,
+    /// The camera hangs (no frames) after this many delivered frames, once
+    /// per process, until its USB port is reset ([`super::usb`]).
+    pub hang_after_frames: Option<u64>,
+    /// How long each wait for a frame lasts while hung, ms.
+    pub hang_timeout_ms: u64,
+}
+
+impl Default for FaultParams {
+    fn default() -> Self {
+        FaultParams {
+            drop_every: 0,
+            disconnect_after_frames: None,
+            stuck_exposure_after_sets: None,
+            shutter_port_lost_after_writes: None,
+            replug_after_ms: None,
+            hang_after_frames: None,
+            hang_timeout_ms: 300,
+        }
+    }
 }
 
 /// Everything about the simulated camera.

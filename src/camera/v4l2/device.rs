@@ -80,7 +80,7 @@ impl Dev {
     /// starts empty. The path as given becomes the id.
     pub(super) fn open(path: &Path) -> Result<Dev, CameraError> {
         let id = path.display().to_string();
-        let node = std::fs::canonicalize(path).map_err(|e| match e.kind() {
+        let node = crate::io::links::resolve(path).map_err(|e| match e.kind() {
             io::ErrorKind::NotFound => CameraError::Disconnected {
                 camera: id.clone(),
                 detail: format!("no device at {id} (is it plugged in? `ls /dev/video*`)"),
