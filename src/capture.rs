@@ -5,6 +5,11 @@
 //! into place only when every frame and the manifest are written; a failed
 //! capture is renamed to `<name>.failed` with `status: "failed"` and the
 //! error in its manifest, so nothing half-written ever looks complete.
+//!
+//! Two stages, which the daemon runs on two threads ([`crate::service`]):
+//! [`shoot_bracket`] (the camera; frames written by a writer thread behind a
+//! bounded channel) and [`process_shot`] (HDR, illumination, preview, the
+//! rename). [`run_capture`] runs both in turn.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -143,13 +148,66 @@ fn unique_name(out: &Path, base: &str) -> String {
     name
 }
 
-/// Runs one capture with an already opened camera.
+/// Runs one capture with an already opened camera: [`shoot_bracket`] then
+/// [`process_shot`].
 pub fn run_capture(
     cfg: &Config,
     opened: OpenedCamera,
     out: &Path,
     opts: CaptureOptions<'_>,
 ) -> Result<CaptureSummary, Error> {
+    let shot = shoot_bracket(cfg, opened, out, opts)?;
+    process_shot(cfg, shot)
+}
+
+/// A bracket shot and written into its staging folder, the camera let go:
+/// what the processing stage (HDR → illumination → preview) takes. The
+/// daemon hands it from the capture thread to its processing thread.
+pub struct Shot {
+    name: String,
+    out: PathBuf,
+    staging: PathBuf,
+    manifest: Manifest,
+    truth: Option<SimTruth>,
+    started_at: Instant,
+}
+
+impl Shot {
+    /// The capture's folder name (`capture-<time>-<camera>`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Marks the staged capture failed with `why` and returns the error.
+    pub fn abandon(self, why: &str) -> Error {
+        let e = if why == "cancelled" {
+            Error::Cancelled
+        } else {
+            Error::bad_input(&self.staging, why)
+        };
+        self.fail(e)
+    }
+
+    /// Marks the staged capture failed (`<name>.failed`, the error in its
+    /// manifest) and returns the error.
+    fn fail(mut self, e: Error) -> Error {
+        self.manifest.error = Some(e.to_string());
+        self.manifest.timing.wall_s = self.started_at.elapsed().as_secs_f64();
+        let failed = self.out.join(format!("{}.failed", self.name));
+        // Best effort: the original error matters more than these.
+        let _ = self.manifest.write(&self.staging);
+        let _ = crate::io::atomic::rename_dir(&self.staging, &failed);
+        tracing::error!(folder = %failed.display(), "capture failed: {e}");
+        e
+    }
+}
+
+/// The camera stage: plans and shoots the bracket into
+/// `<out>/.staging-<name>/frames/`, encoding and writing each frame on a
+/// writer thread fed through a bounded channel ([`FRAME_QUEUE`] frames), so
+/// a slow disk holds the camera back rather than filling memory. On failure
+/// the staging folder becomes `<name>.failed`.
+pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: CaptureOptions<'_>) -> Result<Shot, Error> {
     let OpenedCamera { mut camera, truth } = opened;
     std::fs::create_dir_all(out).map_err(|e| Error::io("cannot create output folder", out, e))?;
     let started = SystemTime::now();
@@ -220,30 +278,43 @@ pub fn run_capture(
         &mut manifest,
         roi.is_some(),
     );
-    let result = result
-        .and_then(|()| write_hdr(&staging, &mut manifest, truth.as_ref()))
-        .and_then(|map| match map {
-            Some(m) => crate::capture_probe::write_probe(&staging, &m, &mut manifest, truth.as_ref(), cfg),
-            None => Ok(()),
-        });
-    manifest.timing.wall_s = started_at.elapsed().as_secs_f64();
+    let shot = Shot {
+        name,
+        out: out.to_path_buf(),
+        staging,
+        manifest,
+        truth,
+        started_at,
+    };
     match result {
-        Ok(()) => {
-            manifest.status = Status::Complete;
-            manifest.write(&staging)?;
-            let dir = out.join(&name);
-            crate::io::atomic::rename_dir(&staging, &dir)?;
-            Ok(CaptureSummary { dir, manifest })
-        }
-        Err(e) => {
-            manifest.error = Some(e.to_string());
-            let failed = out.join(format!("{name}.failed"));
-            // Best effort: the original error matters more than these.
-            let _ = manifest.write(&staging);
-            let _ = crate::io::atomic::rename_dir(&staging, &failed);
-            tracing::error!(folder = %failed.display(), "capture failed: {e}");
-            Err(e)
-        }
+        Ok(()) => Ok(shot),
+        Err(e) => Err(shot.fail(e)),
+    }
+}
+
+/// The processing stage: the HDR outputs, the probe's maps and preview, the
+/// manifest, and the rename into place (or `<name>.failed`).
+pub fn process_shot(cfg: &Config, mut shot: Shot) -> Result<CaptureSummary, Error> {
+    let (staging, truth) = (shot.staging.clone(), shot.truth.clone());
+    let result = write_hdr(&staging, &mut shot.manifest, truth.as_ref()).and_then(|map| match map {
+        Some(m) => crate::capture_probe::write_probe(&staging, &m, &mut shot.manifest, truth.as_ref(), cfg),
+        None => Ok(()),
+    });
+    if let Err(e) = result {
+        return Err(shot.fail(e));
+    }
+    shot.manifest.timing.wall_s = shot.started_at.elapsed().as_secs_f64();
+    shot.manifest.status = Status::Complete;
+    if let Err(e) = shot.manifest.write(&staging) {
+        return Err(shot.fail(e));
+    }
+    let dir = shot.out.join(&shot.name);
+    match crate::io::atomic::rename_dir(&staging, &dir) {
+        Ok(()) => Ok(CaptureSummary {
+            dir,
+            manifest: shot.manifest,
+        }),
+        Err(e) => Err(shot.fail(e)),
     }
 }
 
@@ -295,39 +366,77 @@ fn shoot(
     );
     manifest.plan = serde_json::to_value(&plan).unwrap_or_default();
     let mut records = Vec::new();
-    let mut sink = |k: KeptFrame| -> Result<(), Error> {
-        let stop = &plan.stops[k.stop];
-        let file = format!("frames/stop{:02}_{:03}.png", k.stop, k.stack_index);
-        write_frame_png(&frames_dir.join(file.trim_start_matches("frames/")), &k.frame)?;
-        records.push(FrameRecord {
-            file,
-            stop: k.stop,
-            stop_label: stop.label(),
-            stack_index: k.stack_index,
-            requested_exposure_s: stop.exposure.as_secs_f64(),
-            exposure_s: k.exposure.as_secs_f64(),
-            reported_exposure_s: k.frame.reported.as_ref().map(|r| r.exposure.as_secs_f64()),
-            requested_gain: cfg.bracket.gain,
-            gain: k.gain,
-            nd_od: stop.od,
-            nd_transmission: nd_transmission(stop.od),
-            seq: k.frame.seq,
-            timestamp_s: k.frame.timestamp.as_secs_f64(),
-            settle_frames_skipped: k.settle_skipped,
-            settle_attempts: k.attempts,
-            clipped_fraction: k.stats.clipped,
-            dark_fraction: k.stats.dark,
-            bit_depth: if k.frame.bit_depth <= 8 { 8 } else { 16 },
+    let (to_writer, frames) = crossbeam_channel::bounded::<(PathBuf, crate::camera::Frame)>(FRAME_QUEUE);
+    let (report, written) = std::thread::scope(|scope| {
+        let writer = scope.spawn(move || -> Result<(), Error> {
+            for (path, frame) in frames {
+                write_frame_png(&path, &frame)?;
+            }
+            Ok(())
         });
-        Ok(())
-    };
-    let report = execute_bracket(camera, &plan, exec, &mut sink, opts.progress);
+        let report = execute_bracket(
+            camera,
+            &plan,
+            exec,
+            &mut |k: KeptFrame| frame_record(cfg, &plan, frames_dir, k, &mut records, &to_writer),
+            opts.progress,
+        );
+        drop(to_writer);
+        let written = writer
+            .join()
+            .unwrap_or_else(|_| Err(Error::bad_input(frames_dir, "the frame writer panicked")));
+        (report, written)
+    });
     manifest.frames = records;
+    // A writer's failure (a full disk) is the cause; the bracket then saw
+    // only its closed channel.
+    written?;
     let report = report?;
     manifest.warnings.extend(report.warnings);
     manifest.timing.physical_min_s = report.physical_min.as_secs_f64();
     manifest.timing.frames_read = report.frames_read;
     Ok(())
+}
+
+/// Frames waiting for the writer thread: at most this many are held in
+/// memory; beyond it the camera waits.
+pub const FRAME_QUEUE: usize = 4;
+
+/// Records a kept frame and sends it to the writer thread.
+fn frame_record(
+    cfg: &Config,
+    plan: &Plan,
+    frames_dir: &Path,
+    k: KeptFrame,
+    records: &mut Vec<FrameRecord>,
+    to_writer: &crossbeam_channel::Sender<(PathBuf, crate::camera::Frame)>,
+) -> Result<(), Error> {
+    let stop = &plan.stops[k.stop];
+    let file = format!("frames/stop{:02}_{:03}.png", k.stop, k.stack_index);
+    let path = frames_dir.join(file.trim_start_matches("frames/"));
+    records.push(FrameRecord {
+        file,
+        stop: k.stop,
+        stop_label: stop.label(),
+        stack_index: k.stack_index,
+        requested_exposure_s: stop.exposure.as_secs_f64(),
+        exposure_s: k.exposure.as_secs_f64(),
+        reported_exposure_s: k.frame.reported.as_ref().map(|r| r.exposure.as_secs_f64()),
+        requested_gain: cfg.bracket.gain,
+        gain: k.gain,
+        nd_od: stop.od,
+        nd_transmission: nd_transmission(stop.od),
+        seq: k.frame.seq,
+        timestamp_s: k.frame.timestamp.as_secs_f64(),
+        settle_frames_skipped: k.settle_skipped,
+        settle_attempts: k.attempts,
+        clipped_fraction: k.stats.clipped,
+        dark_fraction: k.stats.dark,
+        bit_depth: if k.frame.bit_depth <= 8 { 8 } else { 16 },
+    });
+    to_writer
+        .send((path, k.frame))
+        .map_err(|_| Error::bad_input(frames_dir, "the frame writer stopped (its error follows)"))
 }
 
 /// The HDR outputs of a capture: `response.csv` + `response.png` (recovered

@@ -27,7 +27,7 @@ use serde_json::{json, Value};
 
 use super::devices::{run_recovering, DeviceWatch, Recovery};
 use super::proto::{self, Request};
-use crate::capture::{open_camera, run_capture, CaptureOptions};
+use crate::capture::{open_camera, process_shot, shoot_bracket, CaptureOptions, Shot};
 use crate::config::{Backend, Config};
 use crate::error::Error;
 
@@ -51,6 +51,9 @@ enum Kind {
 #[derive(Default)]
 struct State {
     running: Option<(String, Arc<AtomicBool>, Value)>,
+    /// Jobs whose bracket is shot: the one being processed, then the one
+    /// the capture thread holds until the processing thread takes it.
+    processing: Vec<(String, Arc<AtomicBool>)>,
     queued: Vec<(String, Arc<AtomicBool>)>,
     next_id: u64,
     done: u64,
@@ -141,8 +144,20 @@ impl Service {
         run_recovering(&r, attempt)
     }
 
-    /// The capture thread: owns the camera while a job runs.
+    /// The capture thread: owns the camera while a job runs. A capture's
+    /// bracket is then handed to the processing thread through a rendezvous
+    /// channel: the next job's bracket is shot while the last is processed,
+    /// and a processing stage that falls behind holds the camera back.
     fn work(&self, rx: Receiver<Job>) {
+        let (to_process, shots) = bounded::<(Job, Shot)>(0);
+        let me = self.clone();
+        let processing = std::thread::Builder::new()
+            .name("process".into())
+            .spawn(move || me.process(shots));
+        if let Err(e) = processing {
+            tracing::error!("cannot start the processing thread: {e}");
+            return;
+        }
         for job in rx {
             lock(&self.state).queued.retain(|(id, _)| *id != job.id);
             if job.cancel.load(Ordering::SeqCst) {
@@ -151,43 +166,77 @@ impl Service {
             }
             lock(&self.state).running = Some((job.id.clone(), job.cancel.clone(), Value::Null));
             self.publish(json!({"event": "job", "id": job.id, "status": "started"}));
-            let result = match &job.kind {
-                Kind::Capture { .. } => self.recovering(&job, || self.run(&job)).map(Some),
+            match &job.kind {
+                Kind::Capture { .. } => match self.recovering(&job, || self.shoot(&job)) {
+                    Ok(shot) => {
+                        let mut st = lock(&self.state);
+                        st.running = None;
+                        st.processing.push((job.id.clone(), job.cancel.clone()));
+                        drop(st);
+                        if let Err(e) = to_process.send((job, shot)) {
+                            let (job, shot) = e.into_inner();
+                            self.finish(&job, Err(shot.abandon("the processing thread is gone")));
+                        }
+                    }
+                    Err(e) => self.finish(&job, Err(e)),
+                },
                 Kind::Calibrate { board, views } => {
-                    self.recovering(&job, || self.calibrate(&job, board, *views)).map(|v| {
+                    let r = self.recovering(&job, || self.calibrate(&job, board, *views)).map(|v| {
                         self.publish(json!({"event": "calibration", "id": job.id, "result": v}));
                         None
-                    })
+                    });
+                    self.finish(&job, r);
                 }
+            }
+        }
+    }
+
+    /// The processing thread: HDR → illumination → preview for each shot
+    /// bracket, then the capture's final events.
+    fn process(&self, shots: Receiver<(Job, Shot)>) {
+        for (job, shot) in shots {
+            self.publish(json!({"event": "job", "id": job.id, "status": "processing", "capture": shot.name()}));
+            let r = if job.cancel.load(Ordering::SeqCst) {
+                Err(shot.abandon("cancelled"))
+            } else {
+                process_shot(&self.cfg, shot).map(|s| Some((s.dir, s.manifest.probe.position_m)))
             };
-            let mut st = lock(&self.state);
+            self.finish(&job, r);
+        }
+    }
+
+    /// Counts a finished job and publishes its final events.
+    fn finish(&self, job: &Job, result: Result<Option<(PathBuf, [f64; 3])>, Error>) {
+        let mut st = lock(&self.state);
+        if st.running.as_ref().is_some_and(|r| r.0 == job.id) {
             st.running = None;
-            match result {
-                Ok(None) => {
-                    st.done += 1;
-                    drop(st);
-                    self.publish(json!({"event": "job", "id": job.id, "status": "done"}));
-                }
-                Ok(Some((dir, position))) => {
-                    st.done += 1;
-                    drop(st);
-                    let name = dir
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default();
-                    self.publish(json!({
-                        "event": "illumination", "capture": name, "dir": dir,
-                        "position_m": position, "diffuse": dir.join("diffuse.exr"),
-                    }));
-                    self.publish(json!({"event": "job", "id": job.id, "status": "done", "capture": name}));
-                }
-                Err(e) => {
-                    st.failed += 1;
-                    drop(st);
-                    let cancelled = job.cancel.load(Ordering::SeqCst);
-                    let status = if cancelled { "cancelled" } else { "failed" };
-                    self.publish(json!({"event": "job", "id": job.id, "status": status, "error": e.to_string()}));
-                }
+        }
+        st.processing.retain(|p| p.0 != job.id);
+        match result {
+            Ok(None) => {
+                st.done += 1;
+                drop(st);
+                self.publish(json!({"event": "job", "id": job.id, "status": "done"}));
+            }
+            Ok(Some((dir, position))) => {
+                st.done += 1;
+                drop(st);
+                let name = dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                self.publish(json!({
+                    "event": "illumination", "capture": name, "dir": dir,
+                    "position_m": position, "diffuse": dir.join("diffuse.exr"),
+                }));
+                self.publish(json!({"event": "job", "id": job.id, "status": "done", "capture": name}));
+            }
+            Err(e) => {
+                st.failed += 1;
+                drop(st);
+                let cancelled = job.cancel.load(Ordering::SeqCst);
+                let status = if cancelled { "cancelled" } else { "failed" };
+                self.publish(json!({"event": "job", "id": job.id, "status": status, "error": e.to_string()}));
             }
         }
     }
@@ -240,7 +289,8 @@ impl Service {
         ))
     }
 
-    fn run(&self, job: &Job) -> Result<(PathBuf, [f64; 3]), Error> {
+    /// The camera stage of a capture job.
+    fn shoot(&self, job: &Job) -> Result<Shot, Error> {
         let mut cfg = (*self.cfg).clone();
         let Kind::Capture { auto, stops } = &job.kind else {
             return Err(Error::bad_input("<serve>", "not a capture job"));
@@ -261,7 +311,7 @@ impl Service {
                 self.publish(v);
             }
         };
-        let summary = run_capture(
+        shoot_bracket(
             &cfg,
             opened,
             &self.out,
@@ -270,8 +320,7 @@ impl Service {
                 cancel: Some(&job.cancel),
                 progress: &mut on_progress,
             },
-        )?;
-        Ok((summary.dir, summary.manifest.probe.position_m))
+        )
     }
 
     /// A graceful stop: every queued job and the running one are
@@ -287,11 +336,15 @@ impl Service {
             if let Some(r) = &st.running {
                 r.1.store(true, Ordering::SeqCst);
             }
+            for (_, flag) in &st.processing {
+                flag.store(true, Ordering::SeqCst);
+            }
         }
         self.publish(json!({"event": "stopping"}));
         let t = Instant::now();
         while t.elapsed() < grace {
-            if lock(&self.state).running.is_none() {
+            let st = lock(&self.state);
+            if st.running.is_none() && st.processing.is_empty() {
                 return true;
             }
             std::thread::sleep(std::time::Duration::from_millis(20));
@@ -306,8 +359,13 @@ impl Service {
                 let st = lock(&self.state);
                 json!({
                     "ok": true,
-                    "state": if st.running.is_some() { "capturing" } else { "idle" },
+                    "state": match (&st.running, st.processing.is_empty()) {
+                        (Some(_), _) => "capturing",
+                        (None, false) => "processing",
+                        (None, true) => "idle",
+                    },
                     "running": st.running.as_ref().map(|r| json!({"id": r.0, "progress": r.2})),
+                    "processing": st.processing.iter().map(|p| p.0.clone()).collect::<Vec<_>>(),
                     "queued": st.queued.iter().map(|q| q.0.clone()).collect::<Vec<_>>(),
                     "done": st.done,
                     "failed": st.failed,
@@ -342,7 +400,7 @@ impl Service {
                 // job started before it is announced queued.
                 match self.jobs.try_send(job) {
                     Ok(()) => {
-                        let queued = st.queued.len() - 1 + st.running.is_some() as usize;
+                        let queued = st.queued.len() - 1 + st.running.is_some() as usize + st.processing.len();
                         self.publish(json!({"event": "job", "id": id, "status": "queued"}));
                         json!({"ok": true, "job": id, "ahead": queued})
                     }
@@ -364,7 +422,8 @@ impl Service {
                         .as_ref()
                         .map(|r| (r.0.clone(), r.1.clone()))
                         .filter(|r| r.0 == *id)
-                        .or_else(|| st.queued.iter().find(|q| q.0 == *id).cloned()),
+                        .or_else(|| st.queued.iter().find(|q| q.0 == *id).cloned())
+                        .or_else(|| st.processing.iter().find(|q| q.0 == *id).cloned()),
                 };
                 match hit {
                     Some((id, flag)) => {

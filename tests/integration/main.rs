@@ -25,6 +25,7 @@ mod probe_set;
 mod render;
 mod service;
 mod service_devices;
+mod service_pipeline;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;

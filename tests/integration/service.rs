@@ -227,9 +227,13 @@ fn captures_queue_complete_and_are_listed_while_bad_requests_get_errors() {
     let second_started = seen
         .iter()
         .position(|e| e["id"] == b["job"] && e["status"] == "started");
-    let first_done = seen.iter().position(|e| e["id"] == a["job"] && e["status"] == "done");
+    // One bracket at a time on the camera: the second starts once the
+    // first's last stop is shot (its processing may still run).
+    let first_last_stop = seen
+        .iter()
+        .rposition(|e| e["id"] == a["job"] && e["event"] == "progress");
     assert!(
-        first_started < first_done && first_done < second_started,
+        first_started < first_last_stop && first_last_stop < second_started,
         "one at a time: {kinds:?}"
     );
     let list = c.send(json!({"cmd": "list"}));
