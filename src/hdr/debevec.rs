@@ -18,10 +18,23 @@
 //! g''(z) is the second difference against u = ln(z + ½), not z (see
 //! [`curvature_stencil`]): a gamma curve is a straight line in u, so the prior
 //! no longer flattens the curve near black, where ln X turns fastest in z.
-//! Measured on the simulator: worst code error 13% with the plain stencil,
-//! 2.4% with this one. An observation may sit between codes (the average of
-//! repeated frames, see [`super::samples`]); its row then interpolates g
-//! linearly between the two.
+//! Two more steps remove what is left (measured on the simulator's six
+//! stops, worst code error over codes 10–245; plain stencil 13%, the ln z
+//! stencil 2.4%):
+//! - **A free polynomial** ([`super::prior`]): polynomials of degree ≤ 6 in u
+//!   over the covered codes cost the prior nothing, so it no longer
+//!   straightens sRGB's bend near black (a rank-5 correction to the prior
+//!   matrix, solved in the same system);
+//! - **The data's low-SNR bias** ([`super::debias`]): near black each code's
+//!   observations average to E[ln X | z], several percent (up to ±20% code
+//!   to code) from the curve; the bias is integrated from the noise model and
+//!   the observations' own exposure density and taken off each observation,
+//!   then the curve is solved again.
+//!
+//! Together, with noise weights: 1.4% (blue, code 60; red 0.6%, green
+//! 0.5%). An observation may sit between codes (the average of repeated
+//! frames, see [`super::samples`]); its row then interpolates g linearly
+//! between the two.
 //!
 //! λ' = λ · (N·P / n) so that λ means the same whatever the sample count,
 //! and w̄ is the mean data weight (Debevec weights the smoothness by w(z)
@@ -128,6 +141,22 @@ fn weights_for(n: usize, weighting: Weighting, previous: Option<&[f64]>) -> Vec<
     w
 }
 
+/// What a solve adds to Debevec–Malik's objective (empty: nothing).
+#[derive(Clone, Copy)]
+struct Extra<'a> {
+    /// Columns the prior leaves unpenalised ([`super::prior`]).
+    free: &'a [Vec<f64>],
+    /// Each bin's expected bias, taken off the targets of the observations
+    /// at it ([`super::debias`]).
+    offset: &'a [f64],
+}
+
+impl Extra<'_> {
+    const NONE: Extra<'static> = Extra { free: &[], offset: &[] };
+}
+
+/// Solves channel `c` with data weights `w` and smoothness `lambda` over
+/// the samples `subset` admits, with `extra` ([`Extra`]).
 fn solve(
     s: &Samples,
     c: usize,
@@ -135,7 +164,9 @@ fn solve(
     lambda: f64,
     subset: &(dyn Fn(usize) -> bool + Sync),
     condition: bool,
+    extra: Extra,
 ) -> Option<Fit> {
+    let Extra { free, offset } = extra;
     let n = w.len();
     let mid = n / 2;
     let mut a = vec![0.0f64; n * n];
@@ -154,10 +185,17 @@ fn solve(
         // interpolation, so the sample adds Aᵀ(D − w wᵀ/W)A and
         // Aᵀ(D − w wᵀ/W)·ln Δt, with Aᵀw = Σ_o w_o a_o accumulated sparsely.
         let wsum: f64 = pix.iter().map(|o| o.w).sum();
-        let sum_wy: f64 = pix.iter().map(|o| o.w * s.log_t[o.frame]).sum();
+        // An observation's bias (super::debias) is taken off its target.
+        let y_of = |o: &Observation| {
+            s.log_t[o.frame]
+                - o.row()
+                    .map(|(z, a)| a * offset.get(z).copied().unwrap_or(0.0))
+                    .sum::<f64>()
+        };
+        let sum_wy: f64 = pix.iter().map(|o| o.w * y_of(o)).sum();
         sum_wa.clear();
         for o in &pix {
-            let y = s.log_t[o.frame];
+            let y = y_of(o);
             for (zi, ai) in o.row() {
                 b[zi] += o.w * ai * y;
                 for (zk, ak) in o.row() {
@@ -186,15 +224,8 @@ fn solve(
     // w(z) is smallest exactly where the data are least reliable — near
     // black and full scale — which is where the curve most needs the prior.
     let wbar = w.iter().sum::<f64>() / n as f64;
-    for z in 1..n - 1 {
-        let ws = lam * wbar;
-        let idx = [z - 1, z, z + 1];
-        let v = curvature_stencil(z);
-        for (p, &ip) in idx.iter().enumerate() {
-            for (q, &iq) in idx.iter().enumerate() {
-                a[ip * n + iq] += ws * v[p] * v[q];
-            }
-        }
+    if !super::prior::add_prior(&mut a, n, lam * wbar, &curvature_stencil, free) {
+        return solve(s, c, w, lambda, subset, condition, Extra { free: &[], offset });
     }
     for k in 0..n {
         a[mid * n + k] = 0.0;
@@ -204,7 +235,11 @@ fn solve(
     b[mid] = 0.0;
     // Data-only codes with no data and no smoothness cannot happen: the
     // smoothness term couples every code to its neighbours.
-    let l = cholesky(&a, n)?;
+    let l = match cholesky(&a, n) {
+        Some(l) => l,
+        None if !free.is_empty() => return solve(s, c, w, lambda, subset, condition, Extra { free: &[], offset }),
+        None => return None,
+    };
     let g = cholesky_solve(&l, n, &b);
     let condition = if condition {
         condition_estimate(&a, &l, n)
@@ -298,14 +333,14 @@ const LAMBDA_GRID: [f64; 9] = [0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0
 type ChannelFit = (Vec<f64>, f64, f64, f64, usize);
 
 /// Default λ.
-pub const DEFAULT_LAMBDA: f64 = 16.0;
+pub const DEFAULT_LAMBDA: f64 = 32.0;
 
 fn choose_lambda(s: &Samples, c: usize, w: &[f64]) -> f64 {
     let mut best = (f64::INFINITY, DEFAULT_LAMBDA);
     for &lam in &LAMBDA_GRID {
         let mut err = 0.0;
         for fold in 0..5 {
-            let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold, false) else {
+            let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold, false, Extra::NONE) else {
                 continue;
             };
             err += residual(s, c, &fit.g, w, &|i| i % 5 == fold);
@@ -353,10 +388,50 @@ pub fn recover_with(
                 Lambda::Auto => choose_lambda(s, c, &w),
             };
             let noise = matches!(weighting, Weighting::Noise { .. });
-            let mut fit = solve(s, c, &w, lam, &|_| true, !noise)?;
-            if noise {
+            // Polynomials in ln z over the covered codes cost the prior
+            // nothing (super::prior).
+            let counts = s.code_counts(c);
+            let free = |w: &[f64]| {
+                super::prior::free_basis(n, &|z| f64::from(counts[z]) >= super::prior::MIN_SUPPORT && w[z] > 0.0)
+            };
+            let basis = free(&w);
+            let mut fit = solve(
+                s,
+                c,
+                &w,
+                lam,
+                &|_| true,
+                !noise,
+                Extra {
+                    free: &basis,
+                    offset: &[],
+                },
+            )?;
+            if let Weighting::Noise {
+                full_well_e,
+                read_noise_e,
+            } = weighting
+            {
                 w = weights_for(n, weighting, Some(&fit.g));
-                fit = solve(s, c, &w, lam, &|_| true, true)?;
+                let free = free(&w);
+                // The data's low-SNR bias, from the noise model and the last
+                // curve, taken off the observations (super::debias).
+                for round in 0..super::debias::ROUNDS {
+                    let bias = super::debias::bias(s, c, &fit.g, &w, full_well_e, read_noise_e);
+                    let last = round + 1 == super::debias::ROUNDS;
+                    fit = solve(
+                        s,
+                        c,
+                        &w,
+                        lam,
+                        &|_| true,
+                        last,
+                        Extra {
+                            free: &free,
+                            offset: &bias,
+                        },
+                    )?;
+                }
             }
             if refine {
                 fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
@@ -390,51 +465,5 @@ pub fn recover_with(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::io::png::RgbImage;
-
-    /// Noise-free frames of a smooth radiance ramp through y = x^(1/2.2).
-    fn synthetic(times: &[f64], bits: u8) -> (Vec<RgbImage>, Vec<f64>) {
-        let (w, h) = (200u32, 100u32);
-        let max = ((1u32 << bits) - 1) as f64;
-        let images = times
-            .iter()
-            .map(|t| {
-                let pixels = (0..w * h)
-                    .flat_map(|p| {
-                        // Radiance spans 4 decades across the image.
-                        let l = 10f64.powf(-3.0 + 4.0 * (p % w) as f64 / w as f64 + 0.01 * (p / w) as f64 / h as f64);
-                        let x = (l * t).min(1.0);
-                        let z = (x.powf(1.0 / 2.2) * max).round() as u16;
-                        [z, z, z]
-                    })
-                    .collect();
-                RgbImage {
-                    width: w,
-                    height: h,
-                    bit_depth: bits,
-                    pixels,
-                }
-            })
-            .collect();
-        (images, times.to_vec())
-    }
-
-    #[test]
-    fn recovers_a_known_curve_from_noise_free_data() {
-        let (images, t) = synthetic(&[0.01, 0.04, 0.16, 0.64, 2.56], 8);
-        let s = Samples::select(&images, &t, 2000);
-        let (r, rep) = recover(&s, Weighting::Hat, Lambda::Fixed(DEFAULT_LAMBDA)).unwrap();
-        // One global scale (the curve's gauge is arbitrary), then within 2%.
-        let codes = 20..=250usize;
-        let logs: Vec<f64> = codes
-            .clone()
-            .map(|z| r.log_exposure[1][z] - 2.2 * (z as f64 / 255.0).ln())
-            .collect();
-        let offset = logs.iter().sum::<f64>() / logs.len() as f64;
-        for (z, d) in codes.zip(&logs) {
-            assert!((d - offset).abs() < 0.02, "z={z}: ln error {:.4} ({rep:?})", d - offset);
-        }
-    }
-}
+#[path = "debevec_tests.rs"]
+mod tests;

@@ -14,9 +14,11 @@
 //! photography", CVPR 2010 (variance-optimal merge weights).
 
 pub mod debevec;
+pub mod debias;
 pub mod merge;
 pub mod merge_tiled;
 pub mod pipeline;
+pub mod prior;
 pub mod radiance;
 pub mod refine;
 pub mod response;

@@ -16,6 +16,8 @@
 //! in the middle frame exceeds 4% of full scale (an edge, where blur or a
 //! sub-pixel shift would corrupt the fit) is skipped while others remain.
 
+use rayon::prelude::*;
+
 use crate::io::png::RgbImage;
 
 /// Codes of the selected pixels, binned, per frame and channel.
@@ -69,8 +71,9 @@ impl Samples {
             }
         }
         let reps: Vec<usize> = groups.iter().map(|g| g[0]).collect();
+        // One frame's strata per task: this is most of the selection's time.
         let strata: Vec<Vec<Vec<u32>>> = reps
-            .iter()
+            .par_iter()
             .map(|&j| {
                 // Strata per channel: a scene's blue (say) may reach codes
                 // its green never does.

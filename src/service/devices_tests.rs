@@ -22,6 +22,24 @@ fn states(events: &Mutex<Vec<Value>>, event: &str, key: &str) -> Vec<String> {
     hits.map(|e| e[key].as_str().unwrap_or_default().to_string()).collect()
 }
 
+/// A recovery for job `job` on watch `w`, waiting up to `wait`.
+fn recovery<'a>(
+    w: &'a DeviceWatch,
+    wait: Duration,
+    cancel: &'a AtomicBool,
+    job: &'a str,
+    publish: &'a dyn Fn(Value),
+) -> Recovery<'a> {
+    Recovery {
+        watch: Some(w),
+        wait,
+        node: None,
+        cancel,
+        job,
+        publish,
+    }
+}
+
 fn disconnected() -> Error {
     Error::Camera(CameraError::Disconnected {
         camera: "sim".into(),
@@ -54,14 +72,7 @@ fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
     let (usb, w, events) = watch();
     let never = AtomicBool::new(false);
     let publish = |v: Value| events.lock().unwrap().push(v);
-    let r = Recovery {
-        watch: Some(&w),
-        wait: Duration::from_secs(5),
-        node: None,
-        cancel: &never,
-        job: "job-1",
-        publish: &publish,
-    };
+    let r = recovery(&w, Duration::from_secs(5), &never, "job-1", &publish);
     let tries = Cell::new(0);
     let out = run_recovering(&r, || {
         tries.set(tries.get() + 1);
@@ -82,14 +93,7 @@ fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
 fn a_disconnect_without_leaving_the_bus_is_not_retried() {
     let (_usb, w, _) = watch();
     let never = AtomicBool::new(false);
-    let r = Recovery {
-        watch: Some(&w),
-        wait: Duration::from_secs(5),
-        node: None,
-        cancel: &never,
-        job: "job-1",
-        publish: &|_| {},
-    };
+    let r = recovery(&w, Duration::from_secs(5), &never, "job-1", &|_| {});
     let tries = Cell::new(0);
     let out: Result<(), _> = run_recovering(&r, || {
         tries.set(tries.get() + 1);
@@ -104,14 +108,7 @@ fn a_hung_camera_is_reset_and_the_job_retried() {
     let (usb, w, events) = watch();
     let never = AtomicBool::new(false);
     let publish = |v: Value| events.lock().unwrap().push(v);
-    let r = Recovery {
-        watch: Some(&w),
-        wait: Duration::from_secs(5),
-        node: None,
-        cancel: &never,
-        job: "job-2",
-        publish: &publish,
-    };
+    let r = recovery(&w, Duration::from_secs(5), &never, "job-2", &publish);
     let faults = crate::camera::sim::params::FaultParams {
         hang_after_frames: Some(0),
         hang_timeout_ms: 5,
@@ -136,14 +133,7 @@ fn a_camera_that_stays_away_fails_the_job_naming_the_wait() {
     let never = AtomicBool::new(false);
     assert!(w.wait_for(Duration::from_secs(2), &never, |s| s.present.is_none()));
     let publish = |v: Value| events.lock().unwrap().push(v);
-    let r = Recovery {
-        watch: Some(&w),
-        wait: Duration::from_millis(100),
-        node: None,
-        cancel: &never,
-        job: "job-3",
-        publish: &publish,
-    };
+    let r = recovery(&w, Duration::from_millis(100), &never, "job-3", &publish);
     let tries = Cell::new(0);
     let e = run_recovering(&r, || {
         tries.set(tries.get() + 1);

@@ -189,8 +189,12 @@ fn cancel_fails_the_capture_cleanly() {
 fn capture_measures_the_balls_reflectance_from_the_background() {
     let dir = tempfile::tempdir().unwrap();
     // A wide lens (90° across): background directions far enough off the
-    // ball are reflected inside the rim band.
-    let cfg = small_config("[sim.ball]\nreflectance = [0.6, 0.65, 0.7]\n[sim]\nwidth = 640\nheight = 480\n[sim.lens]\nfx = 320.0\nfy = 320.0\n[probe]\nmeasure_reflectance = true\n");
+    // ball are reflected inside the rim band. 4×4 samples a pixel: the rim
+    // band is a few pixels wide at 640×480, and the default 2×2 aliases it
+    // (measured: −2.1/−2.2/−3.0% at 2×2, −1.0/−1.2/−1.2% at 4×4,
+    // −0.2/−0.4/−1.1% at 2×2 and 1280×960), as a sensor that integrates
+    // its pixels' area does not.
+    let cfg = small_config("[sim.ball]\nreflectance = [0.6, 0.65, 0.7]\n[sim]\nwidth = 640\nheight = 480\nantialias = 4\n[sim.lens]\nfx = 320.0\nfy = 320.0\n[probe]\nmeasure_reflectance = true\n");
     let (s, _) = capture(&cfg, dir.path()).unwrap();
     let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
     assert_eq!(m.probe.reflectance_source.as_deref(), Some("measured"));

@@ -61,7 +61,6 @@ fn response_error(r: &Response, truth: &SimTruth, samples: &Samples, lo: usize, 
 }
 
 #[test]
-#[ignore = "issue 3 target not met yet: measured 2.4% worst case (blue, codes 15-20); run with --ignored"]
 fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245() {
     let (stack, truth, _d) = paper_capture();
     let (samples, r, report) = recover_default(&stack);
@@ -136,22 +135,4 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
     for &i in &clipped {
         assert!(map.rgb[i].iter().all(|v| v.is_finite() && *v > 0.0));
     }
-}
-
-/// What recovery achieves today, guarded against regression until the 2%
-/// target test above passes: within 6% over the observed codes 10–245.
-#[test]
-fn response_accuracy_regression_guard() {
-    let (stack, truth, _d) = paper_capture();
-    let (samples, r, _) = recover_default(&stack);
-    let (err, cov) = response_error(&r, &truth, &samples, 10, 245);
-    // Measured 2.4% (3.8% before repeated frames were averaged and the
-    // smoothness measured against ln z); above code 30, under 2%.
-    let (above, _) = response_error(&r, &truth, &samples, 30, 245);
-    assert!(above < 0.02, "response error above code 30: {above:.4}");
-    assert!(
-        err < 0.03 && cov > 0.8,
-        "response error {err:.4} over {:.0}% of codes",
-        cov * 100.0
-    );
 }

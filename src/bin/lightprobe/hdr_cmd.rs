@@ -38,7 +38,7 @@ pub struct RecoverArgs {
     #[arg(long, value_enum, default_value_t = MethodArg::Debevec)]
     pub method: MethodArg,
     /// Smoothness λ, or `auto` (5-fold cross-validation).
-    #[arg(long, default_value = "16")]
+    #[arg(long, default_value = "32")]
     pub lambda: String,
     /// Weights.
     #[arg(long, value_enum, default_value_t = WeightsArg::Noise)]
