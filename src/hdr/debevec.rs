@@ -246,7 +246,7 @@ fn solve(
     } else {
         f64::NAN
     };
-    let residual = residual(s, c, &g, w, subset);
+    let residual = residual(s, c, &g, w, subset, offset);
     Some(Fit { g, residual, condition })
 }
 
@@ -303,12 +303,20 @@ fn curvature_stencil(z: usize) -> [f64; 3] {
     [hbar / h1, -(hbar / h1 + hbar / h2), hbar / h2]
 }
 
-fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) -> bool) -> f64 {
+/// Weighted RMS of the data residual (ln units), against the targets less
+/// `offset` (the bias the solve took off; empty: none).
+fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) -> bool, offset: &[f64]) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
     for i in (0..s.len()).filter(|&i| subset(i)) {
         let terms: Vec<(f64, f64)> = (0..s.frames())
             .filter_map(|j| observation(s, i, j, c, w))
-            .map(|o| (o.w, o.row().map(|(z, a)| a * g[z]).sum::<f64>() - s.log_t[o.frame]))
+            .map(|o| {
+                let off: f64 = o.row().map(|(z, a)| a * offset.get(z).copied().unwrap_or(0.0)).sum();
+                (
+                    o.w,
+                    o.row().map(|(z, a)| a * g[z]).sum::<f64>() - s.log_t[o.frame] + off,
+                )
+            })
             .collect();
         if terms.len() < 2 {
             continue;
@@ -343,7 +351,7 @@ fn choose_lambda(s: &Samples, c: usize, w: &[f64]) -> f64 {
             let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold, false, Extra::NONE) else {
                 continue;
             };
-            err += residual(s, c, &fit.g, w, &|i| i % 5 == fold);
+            err += residual(s, c, &fit.g, w, &|i| i % 5 == fold, &[]);
         }
         if err < best.0 {
             best = (err, lam);
