@@ -178,19 +178,9 @@ impl Shot {
         &self.name
     }
 
-    /// Marks the staged capture failed with `why` and returns the error.
-    pub fn abandon(self, why: &str) -> Error {
-        let e = if why == "cancelled" {
-            Error::Cancelled
-        } else {
-            Error::bad_input(&self.staging, why)
-        };
-        self.fail(e)
-    }
-
     /// Marks the staged capture failed (`<name>.failed`, the error in its
     /// manifest) and returns the error.
-    fn fail(mut self, e: Error) -> Error {
+    pub fn fail(mut self, e: Error) -> Error {
         self.manifest.error = Some(e.to_string());
         self.manifest.timing.wall_s = self.started_at.elapsed().as_secs_f64();
         let failed = self.out.join(format!("{}.failed", self.name));

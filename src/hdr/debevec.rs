@@ -16,7 +16,7 @@
 //! same minimiser as Debevec's (N·P + n)-unknown SVD.
 //!
 //! g''(z) is the second difference against u = ln(z + ½), not z (see
-//! [`curvature_stencil`]): a gamma curve is a straight line in u, so the prior
+//! [`super::prior::curvature_stencil`]): a gamma curve is a straight line in u, so the prior
 //! no longer flattens the curve near black, where ln X turns fastest in z.
 //! Two more steps remove what is left (measured on the simulator's six
 //! stops, worst code error over codes 10–245; plain stencil 13%, the ln z
@@ -224,7 +224,7 @@ fn solve(
     // w(z) is smallest exactly where the data are least reliable — near
     // black and full scale — which is where the curve most needs the prior.
     let wbar = w.iter().sum::<f64>() / n as f64;
-    if !super::prior::add_prior(&mut a, n, lam * wbar, &curvature_stencil, free) {
+    if !super::prior::add_prior(&mut a, n, lam * wbar, free) {
         return solve(s, c, w, lambda, subset, condition, Extra { free: &[], offset });
     }
     for k in 0..n {
@@ -287,20 +287,6 @@ fn observation(s: &Samples, i: usize, j: usize, c: usize, w: &[f64]) -> Option<O
         t,
         w: wt,
     })
-}
-
-/// The second difference at bin `z` taken against u = ln(z + ½) instead of
-/// z, scaled to the uniform stencil's size: [h̄/h₁, −(h̄/h₁ + h̄/h₂), h̄/h₂]
-/// with h₁ = u_z − u_{z−1}, h₂ = u_{z+1} − u_z, h̄ = (h₁ + h₂)/2 (a divided
-/// difference on the u grid). Its null space is {a + b·ln z}, so a gamma
-/// curve — ln X = γ ln z + c — costs nothing, where the plain [1, −2, 1]
-/// charges it γ/z² and flattens the curve near black, where g = ln X turns
-/// fastest. Far from black it tends to [1, −2, 1].
-fn curvature_stencil(z: usize) -> [f64; 3] {
-    let u = |k: usize| (k as f64 + 0.5).ln();
-    let (h1, h2) = (u(z) - u(z - 1), u(z + 1) - u(z));
-    let hbar = 0.5 * (h1 + h2);
-    [hbar / h1, -(hbar / h1 + hbar / h2), hbar / h2]
 }
 
 /// Weighted RMS of the data residual (ln units), against the targets less
@@ -398,11 +384,11 @@ pub fn recover_with(
             let noise = matches!(weighting, Weighting::Noise { .. });
             // Polynomials in ln z over the covered codes cost the prior
             // nothing (super::prior).
+            // The noise weights are positive wherever the hat is, so one
+            // basis serves every solve.
             let counts = s.code_counts(c);
-            let free = |w: &[f64]| {
-                super::prior::free_basis(n, &|z| f64::from(counts[z]) >= super::prior::MIN_SUPPORT && w[z] > 0.0)
-            };
-            let basis = free(&w);
+            let free =
+                super::prior::free_basis(n, &|z| f64::from(counts[z]) >= super::prior::MIN_SUPPORT && w[z] > 0.0);
             let mut fit = solve(
                 s,
                 c,
@@ -411,7 +397,7 @@ pub fn recover_with(
                 &|_| true,
                 !noise,
                 Extra {
-                    free: &basis,
+                    free: &free,
                     offset: &[],
                 },
             )?;
@@ -421,7 +407,6 @@ pub fn recover_with(
             } = weighting
             {
                 w = weights_for(n, weighting, Some(&fit.g));
-                let free = free(&w);
                 // The data's low-SNR bias, from the noise model and the last
                 // curve, taken off the observations (super::debias).
                 for round in 0..super::debias::ROUNDS {
@@ -445,7 +430,6 @@ pub fn recover_with(
                 fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
             }
             let before = fit.g.clone();
-            let counts = s.code_counts(c);
             make_monotone(&mut fit.g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
             let fixes = before
                 .iter()

@@ -20,6 +20,20 @@
 
 use crate::linalg::{cholesky, cholesky_solve};
 
+/// The second difference at bin `z` taken against u = ln(z + ½) instead of
+/// z, scaled to the uniform stencil's size: [h̄/h₁, −(h̄/h₁ + h̄/h₂), h̄/h₂]
+/// with h₁ = u_z − u_{z−1}, h₂ = u_{z+1} − u_z, h̄ = (h₁ + h₂)/2 (a divided
+/// difference on the u grid). Its null space is {a + b·ln z}, so a gamma
+/// curve — ln X = γ ln z + c — costs nothing, where the plain [1, −2, 1]
+/// charges it γ/z² and flattens the curve near black, where g = ln X turns
+/// fastest. Far from black it tends to [1, −2, 1].
+pub fn curvature_stencil(z: usize) -> [f64; 3] {
+    let u = |k: usize| (k as f64 + 0.5).ln();
+    let (h1, h2) = (u(z) - u(z - 1), u(z + 1) - u(z));
+    let hbar = 0.5 * (h1 + h2);
+    [hbar / h1, -(hbar / h1 + hbar / h2), hbar / h2]
+}
+
 /// Degree of the free polynomial in u.
 pub const DEGREE: usize = 6;
 /// Samples a code needs to count as covered.
@@ -60,11 +74,11 @@ pub fn free_basis(n: usize, covered: &dyn Fn(usize) -> bool) -> Vec<Vec<f64>> {
 }
 
 /// Adds `ws`·(DᵀD − (DᵀDB) M⁻¹ (DᵀDB)ᵀ) to the n×n matrix `a`, with D the
-/// rows `stencil(z)` at z = 1..n−1 and B the columns `basis`. Returns false
-/// if M is singular (then only the plain prior was added).
-pub fn add_prior(a: &mut [f64], n: usize, ws: f64, stencil: &dyn Fn(usize) -> [f64; 3], basis: &[Vec<f64>]) -> bool {
+/// rows [`curvature_stencil`] at z = 1..n−1 and B the columns `basis`.
+/// Returns false if M is singular (then only the plain prior was added).
+pub fn add_prior(a: &mut [f64], n: usize, ws: f64, basis: &[Vec<f64>]) -> bool {
     for z in 1..n - 1 {
-        let v = stencil(z);
+        let v = curvature_stencil(z);
         for p in 0..3 {
             for q in 0..3 {
                 a[(z - 1 + p) * n + (z - 1 + q)] += ws * v[p] * v[q];
@@ -78,7 +92,7 @@ pub fn add_prior(a: &mut [f64], n: usize, ws: f64, stencil: &dyn Fn(usize) -> [f
     let mut g = vec![0.0; n * m];
     let mut mm = vec![0.0; m * m];
     for z in 1..n - 1 {
-        let v = stencil(z);
+        let v = curvature_stencil(z);
         let db: Vec<f64> = basis
             .iter()
             .map(|b| (0..3).map(|p| v[p] * b[z - 1 + p]).sum())
@@ -110,13 +124,6 @@ pub fn add_prior(a: &mut [f64], n: usize, ws: f64, stencil: &dyn Fn(usize) -> [f
 mod tests {
     use super::*;
 
-    fn stencil(z: usize) -> [f64; 3] {
-        let u = |k: usize| (k as f64 + 0.5).ln();
-        let (h1, h2) = (u(z) - u(z - 1), u(z + 1) - u(z));
-        let hb = 0.5 * (h1 + h2);
-        [hb / h1, -(hb / h1 + hb / h2), hb / h2]
-    }
-
     fn cost(a: &[f64], n: usize, g: &[f64]) -> f64 {
         (0..n)
             .map(|i| (0..n).map(|j| g[i] * a[i * n + j] * g[j]).sum::<f64>())
@@ -132,7 +139,7 @@ mod tests {
         let basis = free_basis(n, &|_| true);
         assert_eq!(basis.len(), DEGREE - 1);
         let mut a = vec![0.0; n * n];
-        assert!(add_prior(&mut a, n, 1.0, &stencil, &basis));
+        assert!(add_prior(&mut a, n, 1.0, &basis));
         let u = |z: usize| (z as f64 + 0.5).ln();
         // 0.3 + 1.7u + 0.4x³ − 0.2x⁶ (x = u scaled), through the basis.
         let poly: Vec<f64> = (0..n)
@@ -147,7 +154,7 @@ mod tests {
             .collect();
         assert!(cost(&a, n, &kink) > 1e-3, "{}", cost(&a, n, &kink));
         let mut plain = vec![0.0; n * n];
-        assert!(add_prior(&mut plain, n, 1.0, &stencil, &[]));
+        assert!(add_prior(&mut plain, n, 1.0, &[]));
         assert!(cost(&plain, n, &poly) > 1e-3, "{}", cost(&plain, n, &poly));
         // Few covered codes: no basis (the plain prior).
         assert!(free_basis(n, &|z| z % 20 == 0).is_empty());
@@ -163,7 +170,7 @@ mod tests {
         for b in &basis {
             for z in [2, 10, 20, 30] {
                 assert!(
-                    (stencil(z)
+                    (curvature_stencil(z)
                         .iter()
                         .zip(&b[z - 1..=z + 1])
                         .map(|(v, x)| v * x)

@@ -203,7 +203,7 @@ pub fn watch_camera(cfg: &Config, publish: Publish) -> Result<Option<Arc<DeviceW
         CameraUsb::Auto => return Ok(None),
     };
     let bus: Arc<dyn UsbBus> = if sim {
-        Arc::new(SimUsbBus(SimUsb::global()))
+        Arc::new(SimUsbBus(SimUsb::global().clone()))
     } else {
         Arc::new(RusbBus)
     };
@@ -230,12 +230,12 @@ pub struct Recovery<'a> {
 }
 
 impl Recovery<'_> {
-    fn gone(&self, w: &DeviceWatch, waited: Duration) -> Error {
+    fn gone(&self, w: &DeviceWatch) -> Error {
         Error::Camera(CameraError::Disconnected {
             camera: w.id.to_string(),
             detail: format!(
                 "the camera's USB device is not on the bus (waited {:.0} s, service.reconnect_wait_s); plug it back in",
-                waited.as_secs_f64()
+                self.wait.as_secs_f64()
             ),
         })
     }
@@ -266,7 +266,7 @@ impl Recovery<'_> {
         if ok && node_back() {
             Ok(())
         } else {
-            Err(self.gone(w, self.wait))
+            Err(self.gone(w))
         }
     }
 }

@@ -175,7 +175,8 @@ impl Service {
                         drop(st);
                         if let Err(e) = to_process.send((job, shot)) {
                             let (job, shot) = e.into_inner();
-                            self.finish(&job, Err(shot.abandon("the processing thread is gone")));
+                            let gone = Error::bad_input(self.captures(), "the processing thread is gone");
+                            self.finish(&job, Err(shot.fail(gone)));
                         }
                     }
                     Err(e) => self.finish(&job, Err(e)),
@@ -197,7 +198,7 @@ impl Service {
         for (job, shot) in shots {
             self.publish(json!({"event": "job", "id": job.id, "status": "processing", "capture": shot.name()}));
             let r = if job.cancel.load(Ordering::SeqCst) {
-                Err(shot.abandon("cancelled"))
+                Err(shot.fail(Error::Cancelled))
             } else {
                 process_shot(&self.cfg, shot).map(|s| Some((s.dir, s.manifest.probe.position_m)))
             };

@@ -163,6 +163,13 @@ fn long_capture_under_way(d: &Daemon, stop: u64) -> (Client, Client, String) {
     }
 }
 
+/// How many captures `list` reports complete.
+pub(super) fn listed_complete(c: &mut Client) -> usize {
+    let list = c.send(json!({"cmd": "list"}));
+    let caps = list["captures"].as_array().unwrap_or_else(|| panic!("{list}"));
+    caps.iter().filter(|c| c["status"] == "complete").count()
+}
+
 /// The names in the captures folder.
 pub(super) fn names(d: &Daemon) -> Vec<String> {
     std::fs::read_dir(&d.caps)
@@ -292,15 +299,7 @@ fn cancel_and_a_disconnect_fail_jobs_and_nothing_is_listed_complete() {
     assert_eq!(r["ok"], true, "{r}");
     let last = events.until_done(&job).pop().unwrap();
     assert_eq!(last["status"], "cancelled", "{last}");
-    let list = c.send(json!({"cmd": "list"}));
-    assert!(
-        list["captures"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|c| c["status"] != "complete"),
-        "{list}"
-    );
+    assert_eq!(listed_complete(&mut c), 0);
     // The same daemon (a fresh camera each job) with the disconnect.
     let b = c.send(json!({"cmd": "capture", "stops": long}));
     let last = events.until_done(b["job"].as_str().unwrap()).pop().unwrap();
@@ -392,15 +391,7 @@ fn a_full_disk_fails_the_job_cleanly_and_the_daemon_serves_on() {
         why.contains("space") || why.contains("no room") || why.contains("os error 28"),
         "{last}"
     );
-    let list = c.send(json!({"cmd": "list"}));
-    assert!(
-        list["captures"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|c| c["status"] != "complete"),
-        "{list}"
-    );
+    assert_eq!(listed_complete(&mut c), 0);
     assert_eq!(c.send(json!({"cmd": "status"}))["state"], "idle");
 }
 
@@ -420,12 +411,7 @@ fn frame_drops_are_survived_and_a_stuck_exposure_fails_the_job() {
     let last = events.until_done(a["job"].as_str().unwrap()).pop().unwrap();
     assert_eq!(last["status"], "failed", "{last}");
     assert!(last["error"].as_str().unwrap().contains("stuck"), "{last}");
-    let list = c.send(json!({"cmd": "list"}));
-    assert!(list["captures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .all(|c| c["status"] != "complete"));
+    assert_eq!(listed_complete(&mut c), 0);
 }
 
 #[test]

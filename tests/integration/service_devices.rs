@@ -4,7 +4,7 @@
 
 use serde_json::{json, Value};
 
-use super::service::{names, subscribed, Client, Daemon, Under};
+use super::service::{listed_complete, names, subscribed, Client, Daemon, Under};
 
 const LONG: [&str; 4] = ["1/200", "1/100", "1/30", "1/2"];
 
@@ -28,9 +28,7 @@ fn trail(events: &[Value]) -> Vec<String> {
 }
 
 fn complete(d: &Daemon, c: &mut Client) -> usize {
-    let list = c.send(json!({"cmd": "list"}));
-    let caps = list["captures"].as_array().unwrap().clone();
-    let n = caps.iter().filter(|c| c["status"] == "complete").count();
+    let n = listed_complete(c);
     // Every folder that is not complete is a failed attempt, never a half capture.
     let failed = names(d).iter().filter(|n| n.ends_with(".failed")).count();
     assert_eq!(n + failed, names(d).len(), "{:?}", names(d));

@@ -4,7 +4,7 @@
 
 use serde_json::json;
 
-use super::service::{subscribed, Daemon};
+use super::service::{listed_complete, subscribed, Daemon};
 
 #[test]
 fn the_next_bracket_is_shot_while_the_last_is_processed_and_backpressure_holds_the_third() {
@@ -45,14 +45,7 @@ fn the_next_bracket_is_shot_while_the_last_is_processed_and_backpressure_holds_t
     for j in &jobs {
         assert!(trail.contains(&format!("{j}:done")), "{trail:?}");
     }
-    let list = c.send(json!({"cmd": "list"}));
-    let complete = list["captures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|c| c["status"] == "complete")
-        .count();
-    assert_eq!(complete, 3, "{list}");
+    assert_eq!(listed_complete(&mut c), 3);
     let st = c.send(json!({"cmd": "status"}));
     assert_eq!(
         (st["state"].as_str(), st["processing"].as_array().map(Vec::len)),

@@ -59,9 +59,10 @@ impl Default for SimUsb {
 static GLOBAL: LazyLock<Arc<SimUsb>> = LazyLock::new(Arc::default);
 
 impl SimUsb {
-    /// The process's simulated bus, which [`super::SimCamera`] sits on.
-    pub fn global() -> Arc<SimUsb> {
-        GLOBAL.clone()
+    /// The process's simulated bus, which [`super::SimCamera`] sits on
+    /// (borrowed: the camera consults it before every frame).
+    pub fn global() -> &'static Arc<SimUsb> {
+        &GLOBAL
     }
 
     /// Whether the device is on the bus.
