@@ -139,6 +139,17 @@ fn open_dslr(cfg: &Config) -> Result<OpenedCamera, Error> {
     open_sim_dslr(cfg, timing)
 }
 
+/// A scratch folder removed with its owner.
+struct RemoveOnDrop(std::path::PathBuf);
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        if let Err(e) = std::fs::remove_dir_all(&self.0) {
+            tracing::debug!(path = %self.0.display(), error = %e, "simulated DSLR folder not removed");
+        }
+    }
+}
+
 /// The simulated DSLR: the simulator's scene and sensor behind a simulated
 /// body that writes EXIF-tagged PNGs into a private watched folder, fired
 /// through the real `SerialShutter` over the simulated port.
@@ -156,6 +167,8 @@ pub fn open_sim_dslr(cfg: &Config, timing: ShutterTiming) -> Result<OpenedCamera
         params.seed
     ));
     std::fs::create_dir_all(&watch).map_err(|e| Error::io("cannot create", &watch, e))?;
+    // Removed when the simulated body (which owns the render closure) goes.
+    let folder = RemoveOnDrop(watch.clone());
     let mode = if cfg.dslr.mode == "body" {
         let speeds = crate::capture::requested_stops(cfg)?
             .into_iter()
@@ -182,6 +195,7 @@ pub fn open_sim_dslr(cfg: &Config, timing: ShutterTiming) -> Result<OpenedCamera
     let mut seq = 0u64;
     let log = truth.frames.clone();
     let render = Box::new(move |exposure: Duration, iso: u32| {
+        let _folder = &folder;
         let t = t_render.lock().map(|v| *v).unwrap_or(1.0);
         let gain = iso as f64 / 100.0;
         let pixels = imager.expose(seq, exposure, gain, t, 1.0);

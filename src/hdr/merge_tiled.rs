@@ -90,6 +90,17 @@ pub fn merge_images(
                     fold_block(&px, table, sums, b == 0);
                 }
                 for k in 0..rgb.len() {
+                    let px3: [Sums; 3] = std::array::from_fn(|c| sums[k * 3 + c]);
+                    // The common case: every channel measured, noise-optimal
+                    // weights. Branch-free, so the three channels vectorise.
+                    if !hat && px3.iter().all(|s| s[2] > 0.0) {
+                        let inv: [f32; 3] = std::array::from_fn(|c| 1.0 / px3[c][1]);
+                        rgb[k] = std::array::from_fn(|c| px3[c][0] * inv[c]);
+                        var[k] = inv;
+                        valid[k] = px3.iter().map(|s| s[2]).fold(f32::MAX, f32::min) as u8;
+                        flags[k] = 0;
+                        continue;
+                    }
                     let (mut v, mut f) = (u8::MAX, 0u8);
                     for c in 0..3 {
                         let i = k * 3 + c;
@@ -198,19 +209,22 @@ fn fold_block(px: &[&[u16]], lut: &BlockLut, sums: &mut [Sums], first: bool) {
 }
 
 fn kernel<const N: usize, L: Lut + ?Sized>(px: [&[u16]; N], lut: [&L; N], sums: &mut [Sums], first: bool) {
+    // Whole pixels, and every frame sliced to the same count: the compiler
+    // then drops the bounds checks from the loop.
+    let sums = sums.as_chunks_mut::<3>().0;
     let n = sums.len();
-    let px = px.map(|p| &p[..n]);
-    for (pixel, out) in sums.chunks_exact_mut(3).enumerate() {
-        for (c, s) in out.iter_mut().enumerate() {
-            let i = pixel * 3 + c;
-            let mut acc = if first { [0.0; 4] } else { *s };
-            for j in 0..N {
-                let e = lut[j].entry(px[j][i])[c];
-                for (a, e) in acc.iter_mut().zip(e) {
+    let px: [&[[u16; 3]]; N] = px.map(|p| &p.as_chunks::<3>().0[..n]);
+    for (pixel, out) in sums.iter_mut().enumerate() {
+        let mut acc = if first { [[0.0; 4]; 3] } else { *out };
+        for j in 0..N {
+            let z = px[j][pixel];
+            for (c, a) in acc.iter_mut().enumerate() {
+                let e = lut[j].entry(z[c])[c];
+                for (a, e) in a.iter_mut().zip(e) {
                     *a += e;
                 }
             }
-            *s = acc;
         }
+        *out = acc;
     }
 }

@@ -58,7 +58,17 @@ impl RadianceMap {
     /// NaN/inf/negative audit: the first offending pixel and what is wrong
     /// with it, or `None` if the map is clean.
     pub fn audit(&self) -> Option<(usize, String)> {
-        for (i, (p, v)) in self.rgb.iter().zip(&self.variance).enumerate() {
+        use rayon::prelude::*;
+        // A parallel, branch-free scan finds the first bad pixel; the
+        // sequential check names what is wrong with it.
+        let clean = |x: &f32| x.is_finite() & (*x >= 0.0);
+        let first = self
+            .rgb
+            .par_iter()
+            .zip(&self.variance)
+            .position_first(|(p, v)| !p.iter().chain(v).fold(true, |ok, x| ok & clean(x)))?;
+        let pixels = self.rgb.iter().zip(&self.variance).enumerate().skip(first);
+        for (i, (p, v)) in pixels {
             for c in 0..3 {
                 if !p[c].is_finite() || p[c] < 0.0 {
                     return Some((i, format!("radiance[{c}] = {}", p[c])));
@@ -69,5 +79,24 @@ impl RadianceMap {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn audit_names_the_first_bad_pixel_in_raster_order() {
+        let mut m = RadianceMap::zeros(300, 200);
+        assert_eq!(m.audit(), None);
+        m.variance[50_000][2] = f32::NAN;
+        m.rgb[40_000][1] = -1.0;
+        m.rgb[45_000][0] = f32::INFINITY;
+        assert_eq!(m.audit(), Some((40_000, "radiance[1] = -1".into())));
+        m.rgb[40_000][1] = -0.0; // −0 is not negative
+        assert_eq!(m.audit(), Some((45_000, "radiance[0] = inf".into())));
+        m.rgb[45_000][0] = 1.0;
+        assert_eq!(m.audit(), Some((50_000, "variance[2] = NaN".into())));
     }
 }

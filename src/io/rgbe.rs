@@ -22,6 +22,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::error::Error;
 use crate::hdr::radiance::{RadianceMap, RadianceMeta};
 
@@ -46,30 +48,46 @@ pub fn write_rgbe(path: &Path, map: &RadianceMap) -> Result<(), Error> {
     out.extend_from_slice(format!("LIGHTPROBE_EXPOSURES={}\n", exposures.join(",")).as_bytes());
     out.extend_from_slice(format!("FORMAT=32-bit_rle_rgbe\n\n-Y {h} +X {w}\n").as_bytes());
 
-    let mut line = vec![[0u8; 4]; w];
-    for y in 0..h {
-        for (x, px) in line.iter_mut().enumerate() {
-            let rgb = map.rgb[y * w + x];
-            *px = to_rgbe(rgb).ok_or_else(|| {
-                Error::bad_input(
-                    path,
-                    format!(
-                        "refusing to write: pixel ({x}, {y}) is {rgb:?}; RGBE holds finite values in 0..1.7e38 only"
-                    ),
-                )
-            })?;
-        }
-        if (8..=0x7fff).contains(&w) {
-            out.extend_from_slice(&[2, 2, (w >> 8) as u8, (w & 0xff) as u8]);
-            for c in 0..4 {
-                let bytes: Vec<u8> = line.iter().map(|p| p[c]).collect();
-                rle_encode(&bytes, &mut out);
-            }
-        } else {
-            out.extend(line.iter().flatten());
-        }
+    // Scanlines are encoded in parallel, then joined in order (the first bad
+    // pixel in raster order is the one reported).
+    let lines: Vec<Result<Vec<u8>, Error>> = map
+        .rgb
+        .par_chunks(w)
+        .enumerate()
+        .map(|(y, row)| encode_scanline(path, y, row))
+        .collect();
+    for line in lines {
+        out.extend_from_slice(&line?);
     }
     crate::io::atomic::write_atomic(path, &out)
+}
+
+/// Scanline `y` of the file: new-style RLE where the width allows, else flat.
+fn encode_scanline(path: &Path, y: usize, row: &[[f32; 3]]) -> Result<Vec<u8>, Error> {
+    let w = row.len();
+    let mut line = vec![[0u8; 4]; w];
+    for (x, (px, &rgb)) in line.iter_mut().zip(row).enumerate() {
+        *px = to_rgbe(rgb).ok_or_else(|| {
+            Error::bad_input(
+                path,
+                format!("refusing to write: pixel ({x}, {y}) is {rgb:?}; RGBE holds finite values in 0..1.7e38 only"),
+            )
+        })?;
+    }
+    let mut out = Vec::with_capacity(w * 4 + 4);
+    if (8..=0x7fff).contains(&w) {
+        out.extend_from_slice(&[2, 2, (w >> 8) as u8, (w & 0xff) as u8]);
+        let mut bytes = vec![0u8; w];
+        for c in 0..4 {
+            for (b, p) in bytes.iter_mut().zip(&line) {
+                *b = p[c];
+            }
+            rle_encode(&bytes, &mut out);
+        }
+    } else {
+        out.extend(line.iter().flatten());
+    }
+    Ok(out)
 }
 
 /// Reads a Radiance RGBE file into a [`RadianceMap`] (see the module docs).
@@ -256,23 +274,17 @@ fn to_rgbe(rgb: [f32; 3]) -> Option<[u8; 4]> {
     if v <= 0.0 {
         return Some([0; 4]);
     }
-    // frexp: v = m·2^e with m in [0.5, 1).
-    let mut e = v.log2().floor() as i32 + 1;
-    let mut m = v / 2f64.powi(e);
-    if m >= 1.0 {
-        m /= 2.0;
-        e += 1;
-    } else if m < 0.5 {
-        m *= 2.0;
-        e -= 1;
-    }
+    // frexp: v = m·2^e with m in [0.5, 1), read from the exponent field of
+    // v as an f64 (exact, and normal even for f32 subnormals): e = field − 1022.
+    let e = ((v.to_bits() >> 52) & 0x7ff) as i32 - 1022;
     if e > 127 {
         return None;
     }
     if e < -127 {
         return Some([0; 4]);
     }
-    let k = m * 256.0 / v;
+    // Mantissa scale 256·m/v = 2^(8−e), exactly (a normal f64 for e in −127..=127).
+    let k = f64::from_bits(((1023 + 8 - e) as u64) << 52);
     let q = |c: f32| ((c as f64 * k) as u32).min(255) as u8;
     Some([q(rgb[0]), q(rgb[1]), q(rgb[2]), (e + 128) as u8])
 }

@@ -206,3 +206,37 @@ fn write_refuses_values_rgbe_cannot_hold() {
     assert!(write_rgbe(&p, &m).is_err());
     assert!(!p.exists());
 }
+
+#[test]
+fn the_exponent_is_frexps_over_the_whole_f32_range() {
+    // Powers of two and their neighbours from the smallest subnormal to the
+    // largest finite f32, against frexp computed by exact f64 scaling.
+    let mut values = Vec::new();
+    for k in -149..=127 {
+        let p = 2f64.powi(k) as f32;
+        values.extend([p, p.next_down(), p.next_up(), p * 1.7]);
+    }
+    for v in values.into_iter().filter(|v| v.is_finite() && *v > 0.0) {
+        let got = to_rgbe([v, v * 0.25, 0.0]);
+        let mut e = 0i32;
+        let mut m = v as f64;
+        while m >= 1.0 {
+            m /= 2.0;
+            e += 1;
+        }
+        while m < 0.5 {
+            m *= 2.0;
+            e -= 1;
+        }
+        let want = if e > 127 {
+            None
+        } else if e < -127 {
+            Some([0; 4])
+        } else {
+            let k = 256.0 / 2f64.powi(e);
+            let q = |c: f32| ((c as f64 * k) as u32).min(255) as u8;
+            Some([q(v), q(v * 0.25), 0, (e + 128) as u8])
+        };
+        assert_eq!(got, want, "v = {v:e} (frexp exponent {e})");
+    }
+}

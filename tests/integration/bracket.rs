@@ -298,6 +298,26 @@ fn a_small_exposure_step_with_no_response_still_never_keeps_a_stale_frame() {
 }
 
 #[test]
+fn the_simulated_dslr_removes_its_folder_when_closed() {
+    use lightprobe::capture::open_camera;
+    // A seed no other test uses, so that the folder names are this test's own.
+    let cfg = crate::common::small_config("[sim]\nprofile = \"dslr\"\nseed = 917263\n");
+    let ours = || -> Vec<std::path::PathBuf> {
+        let prefix = format!("lightprobe-sim-dslr-{}-917263-", std::process::id());
+        std::fs::read_dir(std::env::temp_dir())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .map(|e| e.path())
+            .collect()
+    };
+    let opened = open_camera(&cfg).unwrap();
+    assert_eq!(ours().len(), 1, "one watched folder while the camera is open");
+    drop(opened);
+    assert!(ours().is_empty(), "left behind: {:?}", ours());
+}
+
+#[test]
 fn dslr_bracket_records_the_exif_exposure_not_the_plan() {
     use lightprobe::capture::open_camera;
     let dir = tempfile::tempdir().unwrap();

@@ -1,0 +1,59 @@
+#!/usr/bin/env python3
+"""Summary of a multi-scene `tools/bench-hdr` run: one row per scene, each
+tool's median and p95 relative error against the simulator's truth, which
+tool is lowest, and lightprobe's merge throughput against OpenCV's.
+
+    hdr_summary.py OUT SCENE...     (reads OUT/SCENE/report.json, writes OUT/report.{md,json})
+"""
+import json
+import statistics
+import sys
+from pathlib import Path
+
+LP = "lightprobe merge"
+LP_FOLD = "in-process merge (frames decoded; fold + output allocation)"
+
+
+def pct(v):
+    return f"{100 * v:.2f}%"
+
+
+def main():
+    out, scenes = Path(sys.argv[1]), sys.argv[2:]
+    reports = {s: json.loads((out / s / "report.json").read_text()) for s in scenes}
+    tools = list(next(iter(reports.values()))["errors"])
+    rows, ratios, summary = [], [], {}
+    for scene, r in reports.items():
+        err = r["errors"]
+        t = {(x["tool"], x["step"]): x["median_s"] for x in r["timings"]}
+        fold = t.get(("lightprobe", LP_FOLD))
+        cv = next((v for (tool, step), v in t.items() if "Debevec" in tool and step == "in-process merge"), None)
+        ratio = cv / fold if fold and cv else None
+        if ratio:
+            ratios.append(ratio)
+        best = {m: min(err, key=lambda n: err[n][m]) for m in ("median", "p95")}
+        summary[scene] = {"best": best, "merge_ratio": ratio,
+                          "errors": {n: {"median": e["median"], "p95": e["p95"]} for n, e in err.items()}}
+        cells = []
+        for n in tools:
+            e = err.get(n)
+            cells.append("" if e is None else
+                         " / ".join(f"**{pct(e[m])}**" if best[m] == n else pct(e[m]) for m in ("median", "p95")))
+        rows.append(f"| {scene} | " + " | ".join(cells) + f" | {'' if ratio is None else f'{ratio:.1f}×'} |")
+    md = [f"# HDR peers over {len(scenes)} scenes (median / p95 relative error; lowest in bold)", "",
+          "| scene | " + " | ".join(tools) + " | merge vs OpenCV Debevec |",
+          "|---|" + "---:|" * (len(tools) + 1)] + rows
+    wins = {m: sum(s["best"][m] == LP for s in summary.values()) for m in ("median", "p95")}
+    md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes and the lowest p95 "
+           f"in {wins['p95']} of {len(scenes)}."]
+    if ratios:
+        md.append(f"- Merge throughput against OpenCV's MergeDebevec: median {statistics.median(ratios):.1f}×, "
+                  f"range {min(ratios):.1f}–{max(ratios):.1f}× over the scenes.")
+    md.append("- Per-scene tables (timings, error per radiance decade, the sun): `SCENE/report.md`.")
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    (out / "report.json").write_text(json.dumps({"scenes": summary, "lowest": wins}, indent=1))
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
