@@ -337,3 +337,24 @@ fn broken_dwa_names_compression_and_fix() {
         assert!(e.contains("DWAA") && e.contains("ZIP or PIZ"), "{e}");
     }
 }
+
+#[test]
+fn every_offered_compression_round_trips_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = sample_map(40, 33);
+    for (name, want) in [
+        ("piz", Compression::PIZ),
+        ("ZIP", Compression::ZIP16),
+        ("rle", Compression::RLE),
+        ("none", Compression::Uncompressed),
+    ] {
+        let c: ExrCompression = name.parse().unwrap();
+        let p = dir.path().join(format!("{name}.exr"));
+        write_radiance_exr_with(&p, &m, Precision::F32, c).unwrap();
+        assert_eq!(read_radiance_exr(&p).unwrap(), m, "{name}");
+        let meta = MetaData::read_from_file(&p, false).unwrap();
+        assert_eq!(meta.headers[0].compression, want, "{name}");
+    }
+    let e = "dwaa".parse::<ExrCompression>().unwrap_err();
+    assert!(e.contains("piz, zip, rle or none"), "{e}");
+}

@@ -319,3 +319,32 @@ fn the_in_cache_and_streaming_merges_agree_exactly() {
         assert_eq!(a.flags[6], FLAG_DARK);
     }
 }
+
+#[test]
+fn merge_compression_changes_the_file_not_the_map() {
+    let d = tempfile::tempdir().unwrap();
+    let times = [1.0 / 200.0, 1.0 / 30.0, 0.5, 2.0];
+    let list = write_stack(d.path(), &ramp(4.0), &times, 8, gamma);
+    let run = |out: &str, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+            .args(["merge", "--list"])
+            .arg(&list)
+            .arg("--out")
+            .arg(d.path().join(out))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    assert!(run("piz.exr", &[]).status.success());
+    let out = run("rle.exr", &["--compression", "rle"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let piz = lightprobe::io::exr::read_radiance_exr(&d.path().join("piz.exr")).unwrap();
+    let rle = lightprobe::io::exr::read_radiance_exr(&d.path().join("rle.exr")).unwrap();
+    assert_eq!(piz, rle, "the compressions are lossless");
+    // A .hdr has no compression to choose: refused before any work, nothing written.
+    let out = run("o.hdr", &["--compression", "none"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--compression apply to .exr"), "{err}");
+    assert!(!d.path().join("o.hdr").exists());
+}

@@ -9,7 +9,7 @@ use lightprobe::hdr::merge::{MergeOptions, MergeWeighting};
 use lightprobe::hdr::pipeline::{recover_response, stack_to_radiance, Method, RecoverOptions};
 use lightprobe::hdr::stack::ExposureStack;
 use lightprobe::hdr::Response;
-use lightprobe::io::exr::{write_radiance_exr, Precision};
+use lightprobe::io::exr::{write_radiance_exr_with, ExrCompression, Precision};
 
 /// Recovery methods on the command line.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -121,6 +121,9 @@ pub struct MergeCmd {
     /// Write half-float EXR (a scale is stored if the peak exceeds 65504).
     #[arg(long)]
     pub half: bool,
+    /// EXR compression, all lossless: piz (smallest; the default), zip, rle or none (fastest to write).
+    #[arg(long)]
+    pub compression: Option<ExrCompression>,
     /// Codes at or above this fraction of full scale are clipped.
     #[arg(long, default_value_t = 0.98)]
     pub clip: f64,
@@ -166,6 +169,19 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
     if !(cmd.clip > cmd.dark && cmd.clip <= 1.0 && cmd.dark >= 0.0) {
         bail!("need 0 ≤ --dark < --clip ≤ 1");
     }
+    let ext = cmd
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let exr = match ext.as_deref() {
+        Some("exr") => true,
+        Some("hdr") | Some("pic") => false,
+        _ => bail!("--out {}: use a .exr or .hdr file name", cmd.out.display()),
+    };
+    if !exr && (cmd.half || cmd.compression.is_some()) {
+        bail!("--half and --compression apply to .exr output; drop them, or write a .exr file");
+    }
     let stack = ExposureStack::read(&cmd.list)?;
     let response = cmd.response.as_deref().map(Response::read_csv).transpose()?;
     let weighting = match cmd.recover.weights {
@@ -181,16 +197,11 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
         dark: cmd.dark,
     };
     let (map, _, _) = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
-    match cmd
-        .out
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .as_deref()
-    {
-        Some("exr") => write_radiance_exr(&cmd.out, &map, if cmd.half { Precision::Half } else { Precision::F32 })?,
-        Some("hdr") | Some("pic") => lightprobe::io::rgbe::write_rgbe(&cmd.out, &map)?,
-        _ => bail!("--out {}: use a .exr or .hdr file name", cmd.out.display()),
+    if exr {
+        let precision = if cmd.half { Precision::Half } else { Precision::F32 };
+        write_radiance_exr_with(&cmd.out, &map, precision, cmd.compression.unwrap_or_default())?
+    } else {
+        lightprobe::io::rgbe::write_rgbe(&cmd.out, &map)?
     }
     let clipped = map
         .flags
