@@ -286,7 +286,8 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
 /// manifest, and the rename into place (or `<name>.failed`).
 pub fn process_shot(cfg: &Config, mut shot: Shot) -> Result<CaptureSummary, Error> {
     let (staging, truth) = (shot.staging.clone(), shot.truth.clone());
-    let result = write_hdr(&staging, &mut shot.manifest, truth.as_ref()).and_then(|map| match map {
+    let compression = cfg.output.exr_compression;
+    let result = write_hdr(&staging, &mut shot.manifest, truth.as_ref(), compression).and_then(|map| match map {
         Some(m) => crate::capture_probe::write_probe(&staging, &m, &mut shot.manifest, truth.as_ref(), cfg),
         None => Ok(()),
     });
@@ -437,6 +438,7 @@ fn write_hdr(
     dir: &Path,
     manifest: &mut Manifest,
     truth: Option<&SimTruth>,
+    compression: crate::io::exr::ExrCompression,
 ) -> Result<Option<crate::hdr::RadianceMap>, Error> {
     use crate::hdr::merge::MergeOptions;
     use crate::hdr::pipeline::{stack_to_radiance, RecoverOptions};
@@ -458,7 +460,8 @@ fn write_hdr(
         stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default())?;
     response.write_csv(&dir.join("response.csv"))?;
     crate::hdr::response::plot(&response, &dir.join("response.png"))?;
-    crate::io::exr::write_radiance_exr(&dir.join("radiance.exr"), &map, crate::io::exr::Precision::F32)?;
+    let f32 = crate::io::exr::Precision::F32;
+    crate::io::exr::write_radiance_exr_with(&dir.join("radiance.exr"), &map, f32, compression)?;
     if let Some(r) = report {
         manifest.warnings.extend(
             r.monotone_fixes

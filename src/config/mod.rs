@@ -257,11 +257,17 @@ impl Default for ProbeSection {
 pub struct OutputSection {
     /// Folder that receives capture folders.
     pub dir: PathBuf,
+    /// Lossless compression of the capture's `radiance.exr`: `piz`
+    /// (smallest), `zip`, `rle` or `none` (fastest to write).
+    pub exr_compression: crate::io::exr::ExrCompression,
 }
 
 impl Default for OutputSection {
     fn default() -> Self {
-        OutputSection { dir: "captures".into() }
+        OutputSection {
+            dir: "captures".into(),
+            exr_compression: Default::default(),
+        }
     }
 }
 

@@ -33,6 +33,7 @@ use exr::prelude::{
     WritableImage,
 };
 
+pub use super::exr_compression::ExrCompression;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::hdr::radiance::{RadianceMap, RadianceMeta};
@@ -96,46 +97,6 @@ pub fn read_latlong(path: &Path) -> Result<LatLongMap, Error> {
     })
 }
 
-/// The lossless compressions offered for radiance maps: write time against
-/// file size (measured in the README: PIZ is the smallest, RLE and none
-/// the fastest).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum ExrCompression {
-    /// Wavelet + Huffman (the default).
-    #[default]
-    Piz,
-    /// Deflate over 16 scanlines.
-    Zip,
-    /// Run lengths.
-    Rle,
-    /// Uncompressed.
-    None,
-}
-
-impl std::str::FromStr for ExrCompression {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "piz" => Ok(ExrCompression::Piz),
-            "zip" => Ok(ExrCompression::Zip),
-            "rle" => Ok(ExrCompression::Rle),
-            "none" => Ok(ExrCompression::None),
-            _ => Err(format!("unknown EXR compression {s:?}: use piz, zip, rle or none")),
-        }
-    }
-}
-
-impl ExrCompression {
-    fn exr(self) -> Compression {
-        match self {
-            ExrCompression::Piz => Compression::PIZ,
-            ExrCompression::Zip => Compression::ZIP16,
-            ExrCompression::Rle => Compression::RLE,
-            ExrCompression::None => Compression::Uncompressed,
-        }
-    }
-}
-
 /// Writes `map` as an EXR with the HDR channel layout and attributes (see the
 /// module docs), PIZ-compressed, atomically. Refuses a map whose vectors do
 /// not match its size, or with NaN, infinite or negative radiance or variance.
@@ -186,7 +147,7 @@ pub fn write_radiance_exr_with(
     let encoding = Encoding {
         // PIZ by default: on radiance maps here it is both smaller (22 vs
         // 28 MB at 1280×960) and faster to write than ZIP.
-        compression: compression.exr(),
+        compression: compression.to_exr(),
         blocks: Blocks::ScanLines,
         line_order: LineOrder::Increasing,
     };

@@ -3,6 +3,7 @@
 pub mod atomic;
 pub mod exif;
 pub mod exr;
+pub mod exr_compression;
 pub mod exr_map;
 pub mod links;
 pub mod png;

@@ -419,3 +419,20 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("IndexOutOfRange.gltf"), "{err}");
 }
+
+#[test]
+fn the_capture_writes_radiance_exr_with_the_configured_compression() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config("[output]\nexr_compression = \"rle\"\n[bracket]\nstops = [\"1/200\", \"1/30\", \"1/2\"]\n");
+    let (s, _) = capture(&cfg, dir.path()).unwrap();
+    let meta = exr::meta::MetaData::read_from_file(s.dir.join("radiance.exr"), false).unwrap();
+    assert_eq!(meta.headers[0].compression, exr::compression::Compression::RLE);
+    let map = lightprobe::io::exr::read_radiance_exr(&s.dir.join("radiance.exr")).unwrap();
+    assert!(map.audit().is_none());
+    // A compression the writer does not offer is a config error naming the choices.
+    let text = crate::common::small_config_text("[output]\nexr_compression = \"dwaa\"\n");
+    let e = lightprobe::config::Config::parse(&text, std::path::Path::new("bad.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.toml") && e.contains("dwaa") && e.contains("piz"), "{e}");
+}
