@@ -96,20 +96,32 @@ pub fn read_png(path: &Path) -> Result<RgbImage, Error> {
     let (ct, depth) = reader.output_color_type();
     let channels = ct.samples();
     let sixteen = depth == png::BitDepth::Sixteen;
-    let samples: Vec<u16> = if sixteen {
-        buf[..info.buffer_size()]
-            .chunks_exact(2)
-            .map(|b| u16::from_be_bytes([b[0], b[1]]))
-            .collect()
-    } else {
-        buf[..info.buffer_size()].iter().map(|&b| b as u16).collect()
-    };
+    // Straight from the decoder's bytes to RGB samples: no intermediate
+    // buffer of all samples (it cost a frame's worth of fresh memory).
     let n = (info.width * info.height) as usize;
+    let bytes = if sixteen { 2 } else { 1 };
+    let data = &buf[..info.buffer_size()];
+    let at = |px: &[u8], k: usize| -> u16 {
+        if sixteen {
+            u16::from_be_bytes([px[2 * k], px[2 * k + 1]])
+        } else {
+            px[k] as u16
+        }
+    };
     let mut pixels = Vec::with_capacity(n * 3);
-    for p in samples.chunks_exact(channels).take(n) {
-        match channels {
-            1 | 2 => pixels.extend_from_slice(&[p[0], p[0], p[0]]),
-            _ => pixels.extend_from_slice(&p[..3]),
+    match channels {
+        3 if !sixteen => pixels.extend(data.iter().take(n * 3).map(|&b| b as u16)),
+        3 => pixels.extend(data.chunks_exact(2).take(n * 3).map(|b| u16::from_be_bytes([b[0], b[1]]))),
+        1 | 2 => {
+            for px in data.chunks_exact(channels * bytes).take(n) {
+                let v = at(px, 0);
+                pixels.extend_from_slice(&[v, v, v]);
+            }
+        }
+        _ => {
+            for px in data.chunks_exact(channels * bytes).take(n) {
+                pixels.extend_from_slice(&[at(px, 0), at(px, 1), at(px, 2)]);
+            }
         }
     }
     Ok(RgbImage {
@@ -150,6 +162,51 @@ mod tests {
             let shift = if bits <= 8 { 0 } else { 16 - bits as u32 };
             let back: Vec<u16> = img.pixels.iter().map(|&v| v >> shift).collect();
             assert_eq!(back, f.pixels, "bits {bits}");
+        }
+    }
+
+    #[test]
+    fn grey_grey_alpha_and_rgba_read_as_rgb_at_both_depths() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (5u32, 3u32);
+        for (ct, ch) in [
+            (png::ColorType::Grayscale, 1usize),
+            (png::ColorType::GrayscaleAlpha, 2),
+            (png::ColorType::Rgba, 4),
+        ] {
+            for sixteen in [false, true] {
+                let n = (w * h) as usize;
+                // Sample k of pixel p: a value that differs by pixel and channel.
+                let value = |p: usize, k: usize| {
+                    let (step, range) = if sixteen { (901, 65_536) } else { (5, 256) };
+                    ((p * 7 + k * 3 + 1) * step % range) as u16
+                };
+                let mut bytes = Vec::new();
+                for p in 0..n {
+                    for k in 0..ch {
+                        let v = value(p, k);
+                        if sixteen {
+                            bytes.extend_from_slice(&v.to_be_bytes());
+                        } else {
+                            bytes.push(v as u8);
+                        }
+                    }
+                }
+                let path = dir.path().join(format!("{ct:?}-{sixteen}.png"));
+                let mut enc = png::Encoder::new(std::fs::File::create(&path).unwrap(), w, h);
+                enc.set_color(ct);
+                enc.set_depth(if sixteen { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
+                enc.write_header().unwrap().write_image_data(&bytes).unwrap();
+                let img = read_png(&path).unwrap();
+                assert_eq!((img.width, img.height, img.bit_depth), (w, h, if sixteen { 16 } else { 8 }));
+                let want: Vec<u16> = (0..n)
+                    .flat_map(|p| {
+                        let grey = ch < 3;
+                        (0..3).map(move |c| value(p, if grey { 0 } else { c }))
+                    })
+                    .collect();
+                assert_eq!(img.pixels, want, "{ct:?}, 16-bit {sixteen}");
+            }
         }
     }
 
