@@ -111,7 +111,11 @@ pub fn read_png(path: &Path) -> Result<RgbImage, Error> {
     let mut pixels = Vec::with_capacity(n * 3);
     match channels {
         3 if !sixteen => pixels.extend(data.iter().take(n * 3).map(|&b| b as u16)),
-        3 => pixels.extend(data.chunks_exact(2).take(n * 3).map(|b| u16::from_be_bytes([b[0], b[1]]))),
+        3 => pixels.extend(
+            data.chunks_exact(2)
+                .take(n * 3)
+                .map(|b| u16::from_be_bytes([b[0], b[1]])),
+        ),
         1 | 2 => {
             for px in data.chunks_exact(channels * bytes).take(n) {
                 let v = at(px, 0);
@@ -195,10 +199,17 @@ mod tests {
                 let path = dir.path().join(format!("{ct:?}-{sixteen}.png"));
                 let mut enc = png::Encoder::new(std::fs::File::create(&path).unwrap(), w, h);
                 enc.set_color(ct);
-                enc.set_depth(if sixteen { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
+                enc.set_depth(if sixteen {
+                    png::BitDepth::Sixteen
+                } else {
+                    png::BitDepth::Eight
+                });
                 enc.write_header().unwrap().write_image_data(&bytes).unwrap();
                 let img = read_png(&path).unwrap();
-                assert_eq!((img.width, img.height, img.bit_depth), (w, h, if sixteen { 16 } else { 8 }));
+                assert_eq!(
+                    (img.width, img.height, img.bit_depth),
+                    (w, h, if sixteen { 16 } else { 8 })
+                );
                 let want: Vec<u16> = (0..n)
                     .flat_map(|p| {
                         let grey = ch < 3;
