@@ -110,13 +110,13 @@ def run_lightprobe(lp, stack, out, runs):
     return rows, {"lightprobe merge": exr}
 
 
-def in_process_merge(lp, stack, out, csv, runs):
+def in_process_merge(lp, stack, out, csv, runs, at_least=5):
     """Median of the merge step alone (frames decoded, tables built: the fold
     over frames plus the output allocation), from lightprobe's debug log —
     the step OpenCV's `MergeDebevec.process` does."""
     env = dict(os.environ, RUST_LOG="lightprobe=debug", NO_COLOR="1")
     folds = []
-    for _ in range(max(runs, 5)):
+    for _ in range(max(runs, at_least)):
         p = subprocess.run([lp, "merge", "--list", stack, "--out", out / "lightprobe.hdr", "--response", csv],
                            capture_output=True, text=True, env=env)
         log = re.sub(r"\x1b\[[0-9;]*m", "", p.stderr + p.stdout)
@@ -127,6 +127,21 @@ def in_process_merge(lp, stack, out, csv, runs):
     if not folds:
         raise RuntimeError("lightprobe printed no in-cache merge timing (RUST_LOG=lightprobe=debug)")
     return float(np.median(folds)), folds
+
+
+def paired_merge(lp, stack, out, runs):
+    """The merge-throughput ratio from interleaved runs: lightprobe's in-process
+    merge, then OpenCV's in-process MergeDebevec, `runs` times, so that each pair
+    sees the same state of the (shared, drifting) machine. Returns the median of
+    the per-pair ratios, the ratios, and the pairs (seconds)."""
+    csv = out / "lightprobe-response.csv"
+    pairs = []
+    for _ in range(runs):
+        fold = in_process_merge(lp, stack, out, csv, 1, at_least=1)[0]
+        _, _, stdout = timed([sys.executable, __file__, "opencv-merge", "debevec", stack, out / "opencv-debevec.exr"], 1)
+        pairs.append((fold, json.loads(stdout.strip().splitlines()[-1])["merge"]))
+    ratios = [cv / fold for fold, cv in pairs]
+    return float(np.median(ratios)), ratios, pairs
 
 
 def run_opencv(stack, out, runs):
@@ -311,6 +326,10 @@ def main():
     rows, outs = run_opencv(stack, args.out, args.runs)
     timings += rows
     outputs.update(outs)
+    paired = dict(zip(("median_ratio", "ratios", "pairs_s"), paired_merge(args.lightprobe, stack, args.out, args.runs)))
+    notes.append(f"Interleaved merge runs (lightprobe, then OpenCV MergeDebevec, {args.runs} pairs): ratio "
+                 f"median {paired['median_ratio']:.1f}×, per pair "
+                 + ", ".join(f"{r:.1f}" for r in paired["ratios"]) + ".")
     rows, outs, why = run_luminance(frames, args.out, args.runs)
     timings += rows
     outputs.update(outs)
@@ -335,7 +354,7 @@ def main():
     md = report(timings, errors, notes, meta)
     (args.out / "report.md").write_text(md)
     (args.out / "report.json").write_text(json.dumps(
-        {"meta": meta, "notes": notes, "errors": errors,
+        {"meta": meta, "notes": notes, "errors": errors, "paired_merge": paired,
          "timings": [{"tool": a, "step": b, "median_s": t, "runs_s": w} for a, b, t, w in timings]}, indent=1))
     print(md)
 

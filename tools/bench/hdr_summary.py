@@ -28,7 +28,9 @@ def main():
         t = {(x["tool"], x["step"]): x["median_s"] for x in r["timings"]}
         fold = t.get(("lightprobe", LP_FOLD))
         cv = next((v for (tool, step), v in t.items() if "Debevec" in tool and step == "in-process merge"), None)
-        ratio = cv / fold if fold and cv else None
+        # The interleaved pairs where the report has them (both tools in the same machine state).
+        paired = r.get("paired_merge", {}).get("median_ratio")
+        ratio = paired if paired else (cv / fold if fold and cv else None)
         if ratio:
             ratios.append(ratio)
         best = {m: min(err, key=lambda n: err[n][m]) for m in ("median", "p95")}
@@ -47,8 +49,8 @@ def main():
     md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes and the lowest p95 "
            f"in {wins['p95']} of {len(scenes)}."]
     if ratios:
-        md.append(f"- Merge throughput against OpenCV's MergeDebevec: median {statistics.median(ratios):.1f}×, "
-                  f"range {min(ratios):.1f}–{max(ratios):.1f}× over the scenes.")
+        md.append(f"- Merge throughput against OpenCV's MergeDebevec (median of interleaved pairs per scene): "
+                  f"median {statistics.median(ratios):.1f}×, range {min(ratios):.1f}–{max(ratios):.1f}× over the scenes.")
     md.append("- Per-scene tables (timings, error per radiance decade, the sun): `SCENE/report.md`.")
     (out / "report.md").write_text("\n".join(md) + "\n")
     (out / "report.json").write_text(json.dumps({"scenes": summary, "lowest": wins}, indent=1))
