@@ -460,8 +460,8 @@ fn write_hdr(
         stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default())?;
     response.write_csv(&dir.join("response.csv"))?;
     crate::hdr::response::plot(&response, &dir.join("response.png"))?;
-    let f32 = crate::io::exr::Precision::F32;
-    crate::io::exr::write_radiance_exr_with(&dir.join("radiance.exr"), &map, f32, compression)?;
+    use crate::io::exr::{write_radiance_exr_with, Precision};
+    write_radiance_exr_with(&dir.join("radiance.exr"), &map, Precision::F32, compression)?;
     if let Some(r) = report {
         manifest.warnings.extend(
             r.monotone_fixes

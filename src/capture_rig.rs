@@ -139,17 +139,6 @@ fn open_dslr(cfg: &Config) -> Result<OpenedCamera, Error> {
     open_sim_dslr(cfg, timing)
 }
 
-/// A scratch folder removed with its owner.
-struct RemoveOnDrop(std::path::PathBuf);
-
-impl Drop for RemoveOnDrop {
-    fn drop(&mut self) {
-        if let Err(e) = std::fs::remove_dir_all(&self.0) {
-            tracing::debug!(path = %self.0.display(), error = %e, "simulated DSLR folder not removed");
-        }
-    }
-}
-
 /// The simulated DSLR: the simulator's scene and sensor behind a simulated
 /// body that writes EXIF-tagged PNGs into a private watched folder, fired
 /// through the real `SerialShutter` over the simulated port.
@@ -166,9 +155,8 @@ pub fn open_sim_dslr(cfg: &Config, timing: ShutterTiming) -> Result<OpenedCamera
         std::process::id(),
         params.seed
     ));
-    std::fs::create_dir_all(&watch).map_err(|e| Error::io("cannot create", &watch, e))?;
     // Removed when the simulated body (which owns the render closure) goes.
-    let folder = RemoveOnDrop(watch.clone());
+    let folder = crate::io::atomic::ScratchDir::create(watch.clone())?;
     let mode = if cfg.dslr.mode == "body" {
         let speeds = crate::capture::requested_stops(cfg)?
             .into_iter()

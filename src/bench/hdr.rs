@@ -93,7 +93,10 @@ fn ms(t: Instant) -> f64 {
 
 /// Runs the benchmark; writes `hdr_samples.png`, `hdr_stops.png` into `plots`.
 pub fn run(plots: &Path) -> Result<HdrBench, Error> {
-    let work = std::env::temp_dir().join(format!("lightprobe-bench-hdr-{}", std::process::id()));
+    // Removed on return, on error paths too.
+    let work = crate::io::atomic::ScratchDir::create(
+        std::env::temp_dir().join(format!("lightprobe-bench-hdr-{}", std::process::id())),
+    )?;
     let mut cfg = Config::default();
     (cfg.sim.width, cfg.sim.height, cfg.sim.lens.fx, cfg.sim.lens.fy) = (640, 480, 550.0, 550.0);
     let opened = open_camera(&cfg)?;
@@ -104,7 +107,7 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
     let cap = run_capture(
         &cfg,
         opened,
-        &work,
+        work.path(),
         CaptureOptions {
             auto: false,
             cancel: None,
@@ -180,7 +183,6 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
         let (med, p95, _) = map_quality(&map, &truth);
         out.weights.push((name.into(), med, p95, elapsed));
     }
-    let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(plots).map_err(|e| Error::io("cannot create", plots, e))?;
     plot(&out, plots)?;
     Ok(out)

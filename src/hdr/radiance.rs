@@ -59,26 +59,24 @@ impl RadianceMap {
     /// with it, or `None` if the map is clean.
     pub fn audit(&self) -> Option<(usize, String)> {
         use rayon::prelude::*;
-        // A parallel, branch-free scan finds the first bad pixel; the
-        // sequential check names what is wrong with it.
+        // A parallel, branch-free scan finds the first bad pixel; then name
+        // what is wrong with it.
         let clean = |x: &f32| x.is_finite() & (*x >= 0.0);
-        let first = self
+        let i = self
             .rgb
             .par_iter()
             .zip(&self.variance)
             .position_first(|(p, v)| !p.iter().chain(v).fold(true, |ok, x| ok & clean(x)))?;
-        let pixels = self.rgb.iter().zip(&self.variance).enumerate().skip(first);
-        for (i, (p, v)) in pixels {
-            for c in 0..3 {
-                if !p[c].is_finite() || p[c] < 0.0 {
-                    return Some((i, format!("radiance[{c}] = {}", p[c])));
-                }
-                if !v[c].is_finite() || v[c] < 0.0 {
-                    return Some((i, format!("variance[{c}] = {}", v[c])));
-                }
+        let (p, v) = (self.rgb[i], self.variance[i]);
+        (0..3).find_map(|c| {
+            if !clean(&p[c]) {
+                Some((i, format!("radiance[{c}] = {}", p[c])))
+            } else if !clean(&v[c]) {
+                Some((i, format!("variance[{c}] = {}", v[c])))
+            } else {
+                None
             }
-        }
-        None
+        })
     }
 }
 

@@ -1,6 +1,6 @@
 //! Atomic file writes: temp file in the same folder, fsync, rename, fsync the
 //! folder. A reader (or a crash) sees the old file or the new one, never half
-//! of one.
+//! of one. Also [`ScratchDir`], a working folder removed with its owner.
 
 use std::fs::{self, File};
 use std::io::Write;
@@ -10,6 +10,31 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crate::error::Error;
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A scratch folder, created on [`ScratchDir::create`] and removed (with
+/// its contents) when dropped, on error paths too.
+pub struct ScratchDir(PathBuf);
+
+impl ScratchDir {
+    /// Creates `path` (and its parents).
+    pub fn create(path: PathBuf) -> Result<ScratchDir, Error> {
+        fs::create_dir_all(&path).map_err(|e| Error::io("cannot create", &path, e))?;
+        Ok(ScratchDir(path))
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if let Err(e) = fs::remove_dir_all(&self.0) {
+            tracing::debug!(path = %self.0.display(), error = %e, "scratch folder not removed");
+        }
+    }
+}
 
 fn temp_path(path: &Path) -> PathBuf {
     let name = path
