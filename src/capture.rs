@@ -432,8 +432,8 @@ fn frame_record(
 
 /// The HDR outputs of a capture: `response.csv` + `response.png` (recovered
 /// from the bracket), `radiance.exr` (f32, with variance, valid and flag
-/// channels), and for the simulator `truth.exr` (its per-pixel scene
-/// radiance, for benchmarks and tests).
+/// channels), and for the simulator `truth.exr` + `truth.json` (its per-pixel
+/// scene radiance, sensor profile and frames: [`crate::capture_truth`]).
 fn write_hdr(
     dir: &Path,
     manifest: &mut Manifest,
@@ -472,16 +472,7 @@ fn write_hdr(
         );
     }
     if let Some(t) = truth {
-        let mut tm = crate::hdr::RadianceMap::zeros(t.radiance.width, t.radiance.height);
-        tm.rgb = t.radiance.radiance.clone();
-        tm.meta.units = "simulator scene radiance (ground truth)".into();
-        tm.meta.camera_id = manifest
-            .camera
-            .get("id")
-            .and_then(|v| v.as_str())
-            .unwrap_or_default()
-            .into();
-        crate::io::exr::write_radiance_exr(&dir.join("truth.exr"), &tm, crate::io::exr::Precision::F32)?;
+        crate::capture_truth::write_truth(dir, manifest, t)?;
     }
     Ok(Some(map))
 }

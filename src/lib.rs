@@ -45,6 +45,7 @@ pub mod capture_placement;
 pub mod capture_preview;
 pub mod capture_probe;
 pub mod capture_rig;
+pub mod capture_truth;
 pub mod config;
 pub mod envmap;
 pub mod error;

@@ -82,8 +82,8 @@ pub struct RecoveryReport {
     pub residual_rms: [f64; 3],
     /// Condition-number estimate of the normal matrix, per channel.
     pub condition: [f64; 3],
-    /// λ used.
-    pub lambda: f64,
+    /// λ used per channel (`--lambda auto` chooses each channel's own).
+    pub lambda: [f64; 3],
     /// Codes moved by the monotone projection, per channel.
     pub monotone_fixes: [usize; 3],
     /// Samples used.
@@ -149,10 +149,6 @@ struct Extra<'a> {
     /// Each bin's expected bias, taken off the targets of the observations
     /// at it ([`super::debias`]).
     offset: &'a [f64],
-}
-
-impl Extra<'_> {
-    const NONE: Extra<'static> = Extra { free: &[], offset: &[] };
 }
 
 /// Solves channel `c` with data weights `w` and smoothness `lambda` over
@@ -289,26 +285,37 @@ fn observation(s: &Samples, i: usize, j: usize, c: usize, w: &[f64]) -> Option<O
     })
 }
 
+/// Sample `i`'s data terms (weight, g(position) − ln Δt + offset), one per
+/// usable observation, against the targets less `offset` (the bias the solve
+/// took off; empty: none).
+fn sample_terms(s: &Samples, i: usize, c: usize, g: &[f64], w: &[f64], offset: &[f64]) -> Vec<(f64, f64)> {
+    (0..s.frames())
+        .filter_map(|j| observation(s, i, j, c, w))
+        .map(|o| {
+            let off: f64 = o.row().map(|(z, a)| a * offset.get(z).copied().unwrap_or(0.0)).sum();
+            (
+                o.w,
+                o.row().map(|(z, a)| a * g[z]).sum::<f64>() - s.log_t[o.frame] + off,
+            )
+        })
+        .collect()
+}
+
+/// The weighted mean of a sample's terms: its ln E.
+fn weighted_mean(terms: &[(f64, f64)]) -> f64 {
+    terms.iter().map(|t| t.0 * t.1).sum::<f64>() / terms.iter().map(|t| t.0).sum::<f64>()
+}
+
 /// Weighted RMS of the data residual (ln units), against the targets less
 /// `offset` (the bias the solve took off; empty: none).
 fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) -> bool, offset: &[f64]) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
     for i in (0..s.len()).filter(|&i| subset(i)) {
-        let terms: Vec<(f64, f64)> = (0..s.frames())
-            .filter_map(|j| observation(s, i, j, c, w))
-            .map(|o| {
-                let off: f64 = o.row().map(|(z, a)| a * offset.get(z).copied().unwrap_or(0.0)).sum();
-                (
-                    o.w,
-                    o.row().map(|(z, a)| a * g[z]).sum::<f64>() - s.log_t[o.frame] + off,
-                )
-            })
-            .collect();
+        let terms = sample_terms(s, i, c, g, w, offset);
         if terms.len() < 2 {
             continue;
         }
-        let ws: f64 = terms.iter().map(|t| t.0).sum();
-        let ln_e = terms.iter().map(|t| t.0 * t.1).sum::<f64>() / ws;
+        let ln_e = weighted_mean(&terms);
         for (wt, v) in terms {
             num += wt * (v - ln_e).powi(2);
             den += wt;
@@ -321,23 +328,50 @@ fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) 
     }
 }
 
-const LAMBDA_GRID: [f64; 9] = [0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0];
+/// λ values `--lambda auto` tries.
+const LAMBDA_GRID: [f64; 11] = [0.01, 0.1, 1.0, 10.0, 100.0, 300.0, 1000.0, 3000.0, 1e4, 3e4, 1e5];
+
+/// Width of the radiance bands that make the cross-validation folds, in ln E.
+const FOLD_BAND: f64 = 0.1;
 
 /// One channel's result: curve, residual, condition, λ, monotone fixes.
 type ChannelFit = (Vec<f64>, f64, f64, f64, usize);
 
 /// Default λ.
-pub const DEFAULT_LAMBDA: f64 = 32.0;
+pub const DEFAULT_LAMBDA: f64 = 1000.0;
 
-fn choose_lambda(s: &Samples, c: usize, w: &[f64]) -> f64 {
+/// `--lambda auto`: the λ of [`LAMBDA_GRID`] whose curve best predicts the
+/// held-out samples' data (5-fold cross-validation of the data residual),
+/// with the same free polynomial as the final solve.
+///
+/// The folds are bands of radiance, not samples dealt in turn. A scene's
+/// flat patches put many samples at one radiance, so they hit the same codes
+/// in every frame with the same noise; dealt in turn, a patch sits in every
+/// fold, and a curve that bends code by code to fit that patch's noise also
+/// "predicts" its held-out pixels — the residual then prefers λ → 0 (on the
+/// simulator's six stops it chose 0.03, a curve 10% off). Banding the
+/// samples by ln E (from a first solve at [`DEFAULT_LAMBDA`]) in [`FOLD_BAND`]
+/// steps, fold = band mod 5, holds each patch out whole, so its codes must be
+/// predicted from other radiances: what a curve is for.
+fn choose_lambda(s: &Samples, c: usize, w: &[f64], free: &[Vec<f64>]) -> f64 {
+    let extra = Extra { free, offset: &[] };
+    let Some(first) = solve(s, c, w, DEFAULT_LAMBDA, &|_| true, false, extra) else {
+        return DEFAULT_LAMBDA;
+    };
+    let fold: Vec<Option<usize>> = (0..s.len())
+        .map(|i| {
+            let terms = sample_terms(s, i, c, &first.g, w, &[]);
+            (terms.len() >= 2).then(|| ((weighted_mean(&terms) / FOLD_BAND).floor() as i64).rem_euclid(5) as usize)
+        })
+        .collect();
     let mut best = (f64::INFINITY, DEFAULT_LAMBDA);
     for &lam in &LAMBDA_GRID {
         let mut err = 0.0;
-        for fold in 0..5 {
-            let Some(fit) = solve(s, c, w, lam, &|i| i % 5 != fold, false, Extra::NONE) else {
+        for k in 0..5 {
+            let Some(fit) = solve(s, c, w, lam, &|i| fold[i].is_some_and(|f| f != k), false, extra) else {
                 continue;
             };
-            err += residual(s, c, &fit.g, w, &|i| i % 5 == fold, &[]);
+            err += residual(s, c, &fit.g, w, &|i| fold[i] == Some(k), &[]);
         }
         if err < best.0 {
             best = (err, lam);
@@ -367,7 +401,7 @@ pub fn recover_with(
     let mut report = RecoveryReport {
         residual_rms: [0.0; 3],
         condition: [0.0; 3],
-        lambda: 0.0,
+        lambda: [0.0; 3],
         monotone_fixes: [0; 3],
         samples: s.len(),
         elapsed: std::time::Duration::ZERO,
@@ -377,10 +411,6 @@ pub fn recover_with(
         .into_par_iter()
         .map(|c| {
             let mut w = weights_for(n, Weighting::Hat, None);
-            let lam = match lambda {
-                Lambda::Fixed(l) => l,
-                Lambda::Auto => choose_lambda(s, c, &w),
-            };
             let noise = matches!(weighting, Weighting::Noise { .. });
             // Polynomials in ln z over the covered codes cost the prior
             // nothing (super::prior).
@@ -389,6 +419,10 @@ pub fn recover_with(
             let counts = s.code_counts(c);
             let free =
                 super::prior::free_basis(n, &|z| f64::from(counts[z]) >= super::prior::MIN_SUPPORT && w[z] > 0.0);
+            let lam = match lambda {
+                Lambda::Fixed(l) => l,
+                Lambda::Auto => choose_lambda(s, c, &w, &free),
+            };
             let mut fit = solve(
                 s,
                 c,
@@ -444,7 +478,7 @@ pub fn recover_with(
         report.monotone_fixes[c] = fixes;
         report.residual_rms[c] = residual;
         report.condition[c] = condition;
-        report.lambda = lam;
+        report.lambda[c] = lam;
         curves[c] = g;
     }
     let mut r = Response {

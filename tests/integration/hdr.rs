@@ -1,6 +1,7 @@
 //! HDR against the simulator's truth: response recovery and the merge on the
 //! paper's six stops with the default sensor profile.
 
+use lightprobe::camera::sim::sensor::SensorParams;
 use lightprobe::camera::sim::SimTruth;
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
 use lightprobe::hdr::merge::{merge_stack, MergeOptions};
@@ -135,4 +136,108 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
     for &i in &clipped {
         assert!(map.rgb[i].iter().all(|v| v.is_finite() && *v > 0.0));
     }
+}
+
+/// The sensor profile and each frame's (exposure, transmission, gain), as
+/// the capture's `truth.json` records them (checked against the simulator's
+/// own record).
+fn truth_file(stack: &ExposureStack, truth: &SimTruth) -> (SensorParams, Vec<(f64, f64, f64)>) {
+    let capture_dir = stack.frames[0].path.parent().and_then(|p| p.parent()).unwrap();
+    let file: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(capture_dir.join("truth.json")).unwrap()).unwrap();
+    let sensor: SensorParams = serde_json::from_value(file["sensor"].clone()).unwrap();
+    assert_eq!(sensor, truth.sensor, "truth.json holds the simulator's sensor profile");
+    let frames: Vec<(f64, f64, f64)> = file["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            assert_eq!(f["recorded"], true);
+            assert_eq!(f["flicker"], 1.0, "the floors assume no flicker");
+            let g = |k: &str| f[k].as_f64().unwrap();
+            (g("exposure_s"), g("transmission"), g("gain"))
+        })
+        .collect();
+    assert_eq!(frames.len(), stack.frames.len(), "one truth record per frame");
+    (sensor, frames)
+}
+
+/// The merge against the information in the frames: each pixel's error over
+/// a floor s, as (median, p95) of err/s scaled so that 1 means the floor is
+/// reached. For an estimator that reaches it, err/s is |N(0, 1)| (median
+/// 0.674, 95th percentile 1.960). Two floors (`SensorParams`):
+/// - the noise-model floor: the best linear unbiased merge of these frames
+///   (the true curve, oracle inverse-variance weights from shot, read and
+///   quantisation noise);
+/// - the photon-noise floor: the Cramér–Rao bound from the photo-electrons
+///   alone, 1/√(electrons), lower still.
+fn floor_ratios(stack: &ExposureStack, truth: &SimTruth, map: &RadianceMap) -> [(f64, f64); 2] {
+    let (sensor, frames) = truth_file(stack, truth);
+    let rad = &truth.radiance;
+    let (mut model, mut photon) = (Vec::new(), Vec::new());
+    // radiance_errors walks channel by channel over this pixel set, in this order.
+    for c in 0..3 {
+        for i in 0..map.rgb.len() {
+            let l = rad.radiance[i][c] as f64;
+            if rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && l > 0.0 {
+                model.push(sensor.noise_model_floor(l, c, &frames).unwrap());
+                photon.push(sensor.photon_noise_floor(l, c, &frames).unwrap());
+            }
+        }
+    }
+    let errs = radiance_errors(map, truth);
+    assert_eq!(model.len(), errs.len());
+    let over = |floor: &[f64]| {
+        let r: Vec<f64> = errs.iter().zip(floor).map(|(e, s)| e.1 / s).collect();
+        (quantile(r.clone(), 0.5) / 0.6745, quantile(r, 0.95) / 1.96)
+    };
+    [over(&model), over(&photon)]
+}
+
+/// How much of the frames' information the merge, with its *recovered* curve
+/// and weights from the observed codes, leaves unused. (With the simulator's
+/// true curve the same merge reaches 1.01 of the noise-model floor; the
+/// recovered curve's code-to-code error is the rest. At the old default
+/// λ = 32 it was 1.14.)
+#[test]
+fn merge_error_is_within_10_percent_of_the_noise_model_floor() {
+    let (stack, truth, _d) = paper_capture();
+    let (_, r, _) = recover_default(&stack);
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    let [(median, p95), (pm, pp)] = floor_ratios(&stack, &truth, &map);
+    eprintln!(
+        "merge error / noise-model floor: median {median:.3}, p95 {p95:.3}; \
+         / photon-noise floor: median {pm:.3}, p95 {pp:.3} (1 = reaches it)"
+    );
+    assert!(median <= 1.1 && p95 <= 1.1, "median {median:.3} p95 {p95:.3}");
+    assert!(pm >= median && pp >= p95, "the photon floor is the lower one");
+}
+
+/// `--lambda auto`: cross-validation over radiance bands picks a λ whose
+/// curve is within 2% over codes 10–245 and whose merge is within 10% of
+/// the noise-model floor, like the default's.
+#[test]
+fn lambda_auto_picks_a_curve_as_good_as_the_default() {
+    let (stack, truth, _d) = paper_capture();
+    let images = stack.load_all().unwrap();
+    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
+    let samples = Samples::select(&images, &eff, 6000);
+    let w = Weighting::Noise {
+        full_well_e: 11_760.0,
+        read_noise_e: 4.0,
+    };
+    let (r, report) = debevec::recover(&samples, w, Lambda::Auto).unwrap();
+    let (err, _) = response_error(&r, &truth, &samples, 10, 245);
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    let [(median, p95), _] = floor_ratios(&stack, &truth, &map);
+    eprintln!(
+        "λ auto = {:?}: curve error {err:.4}; merge / floor: median {median:.3}, p95 {p95:.3}",
+        report.lambda
+    );
+    assert!(err < 0.02, "curve error {err:.4} at λ = {:?}", report.lambda);
+    assert!(
+        median <= 1.1 && p95 <= 1.1,
+        "median {median:.3} p95 {p95:.3} at λ = {:?}",
+        report.lambda
+    );
 }

@@ -6,7 +6,9 @@ Every tool merges the same PNGs. Each output is compared with the simulator's
 `truth.exr` after one global scale per channel (the median truth/estimate ratio
 over the evaluated pixels), on one pixel set: inside the ball (0.95 r) and not
 flagged by lightprobe (clipped or dark in every frame). The sun (pixels that
-lightprobe flags as clipped in every frame) is reported separately. Times are
+lightprobe flags as clipped in every frame) is reported separately. Two floors
+from the capture's `truth.json` say what the frames allow: the best linear
+unbiased merge (noise model) and the photon-noise Cramér–Rao bound. Times are
 wall clock, the median of --runs runs. A benchmark, not a test: nothing asserts.
 
     hdr_peers.py --capture DIR --lightprobe BIN --out DIR [--runs 3]
@@ -236,6 +238,7 @@ def evaluate(est, truth, mask, sun):
     scale = channel_scales(est, truth, good, balanced=False)
     rel, tv = rel_errors(est, truth, mask, scale)
     dec = np.floor(np.log10(tv)).astype(int)
+    res["rel"] = rel
     res.update(scale=scale, median=float(np.median(rel)), p95=float(np.percentile(rel, 95)),
                decades={f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(rel[dec == d]))}
                         for d in np.unique(dec)})
@@ -250,6 +253,83 @@ def evaluate(est, truth, mask, sun):
                   "energy_ratio": float(se[ok].sum() / st[ok].sum()) if ok.any() else None,
                   "peak_ratio": float(se[ok].max() / st.max()) if ok.any() else None}
     return res
+
+
+def response_curve(spec):
+    """The simulator's tone curve f and its inverse (`ResponseCurve` in src/camera/sim/sensor.rs)."""
+    kind = spec["kind"]
+    if kind == "linear":
+        return (lambda x: np.clip(x, 0, 1)), (lambda y: np.clip(y, 0, 1))
+    if kind == "gamma":
+        g = spec["gamma"]
+        return (lambda x: np.clip(x, 0, 1) ** (1 / g)), (lambda y: np.clip(y, 0, 1) ** g)
+    if kind == "film":
+        g, a = spec["gamma"], spec["shoulder"]
+        fwd = lambda x: (1 + a) * np.clip(x, 0, 1) ** (1 / g) / (np.clip(x, 0, 1) ** (1 / g) + a)
+        return fwd, (lambda y: (a * np.clip(y, 0, 1) / (1 + a - np.clip(y, 0, 1))) ** g)
+    fwd = lambda x: np.where(np.clip(x, 0, 1) <= 0.0031308, 12.92 * np.clip(x, 0, 1),
+                             1.055 * np.clip(x, 0, 1) ** (1 / 2.4) - 0.055)
+    inv = lambda y: np.where(np.clip(y, 0, 1) <= 0.040449936, np.clip(y, 0, 1) / 12.92,
+                             ((np.clip(y, 0, 1) + 0.055) / 1.055) ** 2.4)
+    return fwd, inv
+
+
+def floors(truth_json, truth, mask):
+    """Per evaluated pixel and channel (the order of rel_errors), the relative standard
+    deviation of two floors, from the capture's truth.json (the same formulas as
+    `SensorParams::photon_noise_floor` and `noise_model_floor`):
+    - photon: 1/sqrt(photo-electrons over the frames that do not clip), the Cramér–Rao
+      bound of any unbiased estimate from these frames;
+    - model: the best linear unbiased merge (true curve, oracle weights from shot + read
+      + ADC and output quantisation noise at the true radiance).
+    None when the simulator had flicker or vignetting (the floors assume neither)."""
+    t = json.loads(Path(truth_json).read_text())
+    sn = t["sensor"]
+    if sn.get("vignetting", 0) != 0 or any(f["flicker"] != 1.0 for f in t["frames"]):
+        return None
+    fwd, inv = response_curve(sn["response"])
+    aperture = (2.4 / sn["f_number"]) ** 2
+    codes, adc = 2 ** sn["output_bits"] - 1, 2 ** sn["adc_bits"] - 1
+    out = {"photon": [], "model": []}
+    for c in range(3):
+        l = truth[..., c][mask]
+        electrons, info = np.zeros_like(l), np.zeros_like(l)
+        for f in t["frames"]:
+            k = f["exposure_s"] * f["transmission"] * sn["sensitivity_e"][c] * aperture
+            lam, full = l * k, 0.98 * sn["full_well_e"] / f["gain"]
+            ok = lam < full
+            z = fwd(lam / full) * codes
+            d_out = (inv(np.minimum(z + 0.5, codes) / codes) - inv(np.maximum(z - 0.5, 0) / codes)) * full
+            var = lam + sn["read_noise_e"] ** 2 + ((full / adc) ** 2 + d_out ** 2) / 12
+            electrons += np.where(ok, lam, 0)
+            info += np.where(ok, k * k / var, 0)
+        out["photon"].append(1 / np.sqrt(np.maximum(electrons, 1e-300)))
+        out["model"].append(1 / (np.sqrt(np.maximum(info, 1e-300)) * l))
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def floor_rows(fl, truth, mask):
+    """The error an estimator at each floor would have: |N(0, 1)| × s per pixel (seeded draws),
+    summarised like a tool's error, and the per-decade medians."""
+    tv = np.concatenate([truth[..., c][mask] for c in range(3)])
+    dec = np.floor(np.log10(tv)).astype(int)
+    z = np.abs(np.random.default_rng(1).standard_normal(tv.size))
+    rows = {}
+    for name, s in fl.items():
+        e = z * s
+        rows[name] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+                      "decades": {f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(e[dec == d]))}
+                                  for d in np.unique(dec)}}
+    return rows
+
+
+def efficiency(rel, s):
+    """(median, p95) of err / floor, scaled so that 1 means the floor is reached (|N(0,1)|:
+    median 0.6745, p95 1.960); below 1 is possible only for an estimate biased towards the
+    scene (a curve or filter that has learnt its flat patches)."""
+    r = rel / s
+    r = r[np.isfinite(r)]
+    return float(np.median(r) / 0.6745), float(np.percentile(r, 95) / 1.960)
 
 
 def derived_notes(timings):
@@ -273,7 +353,7 @@ def fmt_ms(s):
     return f"{s * 1000:.0f}" if s >= 0.1 else f"{s * 1000:.1f}"
 
 
-def report(timings, errors, notes, meta):
+def report(timings, errors, notes, meta, floor_summary=None):
     ref = {r[1]: r[2] for r in timings if r[0] == "lightprobe"}
     md = [f"# HDR peers: {meta['frames']} frames {meta['size']}, {meta['cores']} cores, median of {meta['runs']} runs",
           "", "| tool | step | time (ms) | peer / lightprobe |", "|---|---|---:|---:|"]
@@ -291,8 +371,9 @@ def report(timings, errors, notes, meta):
            f"Sun: {meta['sun_pixels']} pixels that lightprobe flags clipped in every frame (truth peak {meta['sun_peak']:.0f}; "
            "ratio = scaled estimate / truth; lightprobe's is a lower bound).", "",
            "| tool | median rel. err | p95 | median, balanced scale | p95, balanced | "
-           + " | ".join(f"median @ {d}" for d in decades) + " | sun median ratio | sun energy ratio | bad px (image) |",
-           "|---|---:|---:|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|"]
+           + " | ".join(f"median @ {d}" for d in decades)
+           + " | sun median ratio | sun energy ratio | bad px (image) | error / noise-model floor (median, p95) |",
+           "|---|---:|---:|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|---:|"]
     for name, e in errors.items():
         dcol = " | ".join(f"{e['decades'][d]['median']:.4f}" if d in e["decades"] else "" for d in decades)
         sun = e["sun"]
@@ -300,7 +381,13 @@ def report(timings, errors, notes, meta):
         md.append(f"| {name} | {e['median']:.4f} | {e['p95']:.4f} | {e['balanced']['median']:.4f} | "
                   f"{e['balanced']['p95']:.4f} | {dcol} | {sr(sun['median_ratio'])} | "
                   f"{sr(sun['energy_ratio'])} | {e['bad_pixels_image']} ({e['zero_pixels_image']} zero, "
-                  f"{e['nonfinite_pixels_image']} non-finite) |")
+                  f"{e['nonfinite_pixels_image']} non-finite) | "
+                  + (f"{e['efficiency']['model'][0]:.2f}, {e['efficiency']['model'][1]:.2f} |" if "efficiency" in e else "|"))
+    for name, f in (floor_summary or {}).items():
+        label = {"model": "floor: noise model (best linear unbiased merge, true curve)",
+                 "photon": "floor: photon noise (Cramér–Rao, any unbiased estimate)"}[name]
+        dcol = " | ".join(f"{f['decades'][d]['median']:.4f}" if d in f["decades"] else "" for d in decades)
+        md.append(f"| {label} | {f['median']:.4f} | {f['p95']:.4f} | | | {dcol} | | | | |")
     md += [""] + [f"- {n}" for n in notes]
     return "\n".join(md) + "\n"
 
@@ -344,6 +431,29 @@ def main():
     mask = (d2 < (0.95 * r) ** 2) & (flags & 3 == 0) & np.all(truth > 0, axis=-1)
     sun = (d2 < r * r) & (flags & 1 != 0)
     errors = {name: evaluate(read_exr(p)[0], truth, mask, sun) for name, p in outputs.items()}
+    fl = floors(args.capture / "truth.json", truth, mask) if (args.capture / "truth.json").exists() else None
+    floor_summary = None
+    if fl is None:
+        notes.append("No floors: the capture has no truth.json, or the simulator had flicker or vignetting.")
+    else:
+        floor_summary = floor_rows(fl, truth, mask)
+        for name, e in errors.items():
+            e["efficiency"] = {k: efficiency(e["rel"], v) for k, v in fl.items()}
+        lp_eff = errors["lightprobe merge"]["efficiency"]
+        notes.append(f"Floors (what an estimator that reaches them would score, from truth.json): noise model "
+                     f"(best linear unbiased merge) {floor_summary['model']['median']:.4f} / "
+                     f"{floor_summary['model']['p95']:.4f}, photon noise (Cramér–Rao) "
+                     f"{floor_summary['photon']['median']:.4f} / {floor_summary['photon']['p95']:.4f}. lightprobe's "
+                     f"error over the noise-model floor: median {lp_eff['model'][0]:.3f}, p95 {lp_eff['model'][1]:.3f}.")
+        for name, e in errors.items():
+            if e["median"] < floor_summary["photon"]["median"]:
+                notes.append(f"{name}: median {e['median']:.4f} is below the photon-noise floor's "
+                             f"{floor_summary['photon']['median']:.4f}, which no unbiased per-pixel estimate can "
+                             f"reach: its output is biased towards this scene (error over the floor by decade: "
+                             + ", ".join(f"{d} {e['decades'][d]['median'] / floor_summary['photon']['decades'][d]['median']:.2f}"
+                                         for d in e["decades"] if d in floor_summary["photon"]["decades"]) + ").")
+    for e in errors.values():
+        del e["rel"]
     notes.append(f"lightprobe flags over the whole image: {int((flags & 1 != 0).sum())} clipped, "
                  f"{int((flags & 2 != 0).sum())} dark in every frame.")
     meta = {"frames": len(frames), "size": f"{truth.shape[1]}×{truth.shape[0]}", "cores": os.cpu_count(),
@@ -351,10 +461,10 @@ def main():
             "sun_peak": float(truth[sun].max()) if sun.any() else float("nan"),
             "exposures_s": [t for _, t in frames], "capture": str(args.capture)}
     notes += derived_notes(timings)
-    md = report(timings, errors, notes, meta)
+    md = report(timings, errors, notes, meta, floor_summary)
     (args.out / "report.md").write_text(md)
     (args.out / "report.json").write_text(json.dumps(
-        {"meta": meta, "notes": notes, "errors": errors, "paired_merge": paired,
+        {"meta": meta, "notes": notes, "errors": errors, "floors": floor_summary, "paired_merge": paired,
          "timings": [{"tool": a, "step": b, "median_s": t, "runs_s": w} for a, b, t, w in timings]}, indent=1))
     print(md)
 

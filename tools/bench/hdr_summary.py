@@ -41,17 +41,33 @@ def main():
             e = err.get(n)
             cells.append("" if e is None else
                          " / ".join(f"**{pct(e[m])}**" if best[m] == n else pct(e[m]) for m in ("median", "p95")))
-        rows.append(f"| {scene} | " + " | ".join(cells) + f" | {'' if ratio is None else f'{ratio:.1f}×'} |")
+        fl = r.get("floors") or {}
+        floor = " / ".join(pct(fl["model"][m]) for m in ("median", "p95")) if "model" in fl else ""
+        eff = err[LP].get("efficiency", {}).get("model")
+        summary[scene]["floor"] = fl.get("model") and {m: fl["model"][m] for m in ("median", "p95")}
+        summary[scene]["lightprobe_over_floor"] = eff
+        below = [n for n, e in err.items() if "photon" in fl and e["median"] < fl["photon"]["median"]]
+        summary[scene]["below_photon_floor"] = below
+        rows.append(f"| {scene} | " + " | ".join(cells) + f" | {floor} | "
+                    + ("" if eff is None else f"{eff[0]:.2f} / {eff[1]:.2f}")
+                    + f" | {'' if ratio is None else f'{ratio:.1f}×'} |")
     md = [f"# HDR peers over {len(scenes)} scenes (median / p95 relative error; lowest in bold)", "",
-          "| scene | " + " | ".join(tools) + " | merge vs OpenCV Debevec |",
-          "|---|" + "---:|" * (len(tools) + 1)] + rows
+          "| scene | " + " | ".join(tools) + " | floor (noise model) | lightprobe / floor | merge vs OpenCV Debevec |",
+          "|---|" + "---:|" * (len(tools) + 3)] + rows
     wins = {m: sum(s["best"][m] == LP for s in summary.values()) for m in ("median", "p95")}
     md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes and the lowest p95 "
            f"in {wins['p95']} of {len(scenes)}."]
     if ratios:
         md.append(f"- Merge throughput against OpenCV's MergeDebevec (median of interleaved pairs per scene): "
                   f"median {statistics.median(ratios):.1f}×, range {min(ratios):.1f}–{max(ratios):.1f}× over the scenes.")
-    md.append("- Per-scene tables (timings, error per radiance decade, the sun): `SCENE/report.md`.")
+    md.append("- Floor: the error of the best linear unbiased merge of the frames (the true curve, oracle noise "
+              "weights); lightprobe / floor: its error over that floor per pixel, median / p95 (1 = every bit of the "
+              "frames' information used).")
+    for scene, v in summary.items():
+        for n in v.get("below_photon_floor", []):
+            md.append(f"- {scene}: {n}'s median is below the photon-noise (Cramér–Rao) floor, which no unbiased "
+                      f"per-pixel estimate reaches: an output biased towards this scene (see {scene}/report.md).")
+    md.append("- Per-scene tables (timings, error per radiance decade, the sun, the floors): `SCENE/report.md`.")
     (out / "report.md").write_text("\n".join(md) + "\n")
     (out / "report.json").write_text(json.dumps({"scenes": summary, "lowest": wins}, indent=1))
     print("\n".join(md))

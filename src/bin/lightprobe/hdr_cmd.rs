@@ -38,7 +38,7 @@ pub struct RecoverArgs {
     #[arg(long, value_enum, default_value_t = MethodArg::Debevec)]
     pub method: MethodArg,
     /// Smoothness λ, or `auto` (5-fold cross-validation).
-    #[arg(long, default_value = "32")]
+    #[arg(long, default_value = "1000")]
     pub lambda: String,
     /// Weights.
     #[arg(long, value_enum, default_value_t = WeightsArg::Noise)]
@@ -143,13 +143,15 @@ pub fn response(cmd: ResponseCmd) -> Result<()> {
     lightprobe::hdr::response::plot(&r, &plot)?;
     if let Some(rep) = report {
         println!(
-            "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",
+            "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}/{}/{}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",
             cmd.out.display(),
             r.codes(),
             rep.samples,
             stack.frames.len(),
             rep.elapsed.as_secs_f64() * 1e3,
-            rep.lambda,
+            rep.lambda[0],
+            rep.lambda[1],
+            rep.lambda[2],
             rep.residual_rms[0],
             rep.residual_rms[1],
             rep.residual_rms[2],

@@ -184,6 +184,71 @@ impl SensorParams {
         ((1u32 << self.output_bits) - 1) as u16
     }
 
+    /// The photon-noise floor of a radiance estimate: the smallest relative
+    /// standard deviation that any unbiased estimate of radiance `l` in
+    /// channel `c` can have from frames `(exposure_s, transmission, gain)`
+    /// of this sensor, or `None` if every frame clips.
+    ///
+    /// Frame j's photo-electron count is Poisson with mean λ_j = l·k_j
+    /// (k_j from [`Self::mean_electrons`]), whose Fisher information about l
+    /// is k_j²/λ_j = k_j/l. Read noise, ADC and output quantisation and the
+    /// response curve only process that count further, so they cannot add
+    /// information (the data-processing inequality), and the frames are
+    /// independent, so informations add: I(l) = Σ k_j / l over the frames that
+    /// do not clip (λ_j below the ADC's full scale, 0.98 W / gain). The
+    /// Cramér–Rao bound then gives var l̂ ≥ 1/I, i.e. a relative standard
+    /// deviation of 1/√(Σ λ_j): one over the square root of the photo-electrons
+    /// collected. (A frame near its clip level carries a little less than this
+    /// and one just above it a little more than nothing, so the floor holds to
+    /// within that sliver.)
+    pub fn photon_noise_floor(&self, l: f64, c: usize, frames: &[(f64, f64, f64)]) -> Option<f64> {
+        let electrons: f64 = frames
+            .iter()
+            .map(|&(t, tr, g)| (self.mean_electrons(l, c, t, tr), g))
+            .filter(|&(lambda, g)| lambda < self.adc_full_scale_e() / g)
+            .map(|(lambda, _)| lambda)
+            .sum();
+        (electrons > 0.0).then(|| 1.0 / electrons.sqrt())
+    }
+
+    /// The noise-model floor: the relative standard deviation of the best
+    /// *linear* unbiased combination of the frames' codes, i.e. an
+    /// inverse-variance merge that knows the true curve and weights each frame
+    /// by its variance at the true radiance (the oracle version of
+    /// [`crate::hdr::merge`]'s weights). In electrons, frame j contributes
+    /// var_j = λ_j + σ_r² + (Δ_adc² + Δ_out²)/12, the shot, read and
+    /// quantisation terms (Δ: the electrons one ADC step and one output code
+    /// span at λ_j, through the curve's inverse), so the estimate of l from it
+    /// has variance var_j / k_j² and the combination 1 / Σ_j k_j² / var_j over
+    /// the frames that do not clip. It is at or above
+    /// [`Self::photon_noise_floor`]; with many short 8-bit frames (a webcam
+    /// stacking frames for a long stop) read noise and quantisation put it
+    /// well above. `None` if every frame clips.
+    pub fn noise_model_floor(&self, l: f64, c: usize, frames: &[(f64, f64, f64)]) -> Option<f64> {
+        let adc_steps = ((1u32 << self.adc_bits) - 1) as f64;
+        let codes = self.max_code() as f64;
+        let info: f64 = frames
+            .iter()
+            .filter_map(|&(t, tr, g)| {
+                let k = self.mean_electrons(1.0, c, t, tr);
+                let lambda = l * k;
+                let full = self.adc_full_scale_e() / g; // electrons at x = 1
+                (lambda < full).then(|| {
+                    let z = self.response.forward(lambda / full) * codes;
+                    let span = |a: f64, b: f64| {
+                        let inv = |z: f64| self.response.inverse(z / codes);
+                        (inv(b.min(codes)) - inv(a.max(0.0))) * full
+                    };
+                    let d_out = span(z - 0.5, z + 0.5);
+                    let d_adc = full / adc_steps;
+                    let var = lambda + self.read_noise_e.powi(2) + (d_adc * d_adc + d_out * d_out) / 12.0;
+                    k * k / var
+                })
+            })
+            .sum();
+        (info > 0.0).then(|| 1.0 / (info.sqrt() * l))
+    }
+
     /// Converts one sample: mean electrons λ → an output code, drawing noise from `rng`.
     #[inline]
     pub fn sample(&self, lambda: f64, gain: f64, rng: &mut Rng) -> u16 {
@@ -231,6 +296,71 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(quiet.sample(0.0, 1.0, &mut rng), 0);
+    }
+
+    #[test]
+    fn photon_noise_floor_is_what_the_electron_counts_reach() {
+        // The efficient estimate from raw counts, l̂ = Σ e_j / Σ k_j, reaches
+        // the floor; a frame that clips adds nothing.
+        let s = SensorParams::default();
+        let (l, c) = (0.05, 1);
+        let frames = [(0.5, 1.0, 1.0), (1.0, 1.0, 1.0), (2.0, 0.5, 2.0)];
+        let floor = s.photon_noise_floor(l, c, &frames).unwrap();
+        let k: Vec<f64> = frames
+            .iter()
+            .map(|&(t, tr, _)| s.mean_electrons(1.0, c, t, tr))
+            .collect();
+        let mut rng = Rng::new(7);
+        let n = 20_000;
+        let est: Vec<f64> = (0..n)
+            .map(|_| k.iter().map(|&k| rng.poisson(l * k)).sum::<f64>() / k.iter().sum::<f64>())
+            .collect();
+        let mean = est.iter().sum::<f64>() / n as f64;
+        let sd = (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() / l;
+        assert!(
+            (sd / floor - 1.0).abs() < 0.03,
+            "Monte Carlo {sd:.5} against the floor {floor:.5}"
+        );
+        let with_clipped = [frames.as_slice(), &[(2000.0, 1.0, 1.0)]].concat();
+        assert_eq!(s.photon_noise_floor(l, c, &with_clipped), Some(floor));
+        assert_eq!(s.photon_noise_floor(1e6, c, &frames), None);
+    }
+
+    #[test]
+    fn noise_model_floor_is_what_the_oracle_merge_of_codes_reaches() {
+        // Codes drawn by the sensor itself, linearised through the true curve
+        // and combined with the floor's own inverse-variance weights.
+        let s = SensorParams::default();
+        let (l, c) = (0.0556, 1);
+        let frames = [(0.01, 1.0, 1.0), (0.1, 1.0, 1.0), (1.0, 1.0, 1.0)];
+        let floor = s.noise_model_floor(l, c, &frames).unwrap();
+        let photon = s.photon_noise_floor(l, c, &frames).unwrap();
+        assert!(floor > photon, "{floor} against {photon}");
+        let w: Vec<f64> = frames
+            .iter()
+            .map(|f| s.noise_model_floor(l, c, &[*f]).unwrap().powi(-2))
+            .collect();
+        let full = s.adc_full_scale_e();
+        let mut rng = Rng::new(11);
+        let n = 20_000;
+        let est: Vec<f64> = (0..n)
+            .map(|_| {
+                let mut acc = 0.0;
+                for (&(t, tr, g), w) in frames.iter().zip(&w) {
+                    let k = s.mean_electrons(1.0, c, t, tr);
+                    let code = s.sample(l * k, g, &mut rng) as f64;
+                    acc += w * s.response.inverse(code / 255.0) * full / g / k;
+                }
+                acc / w.iter().sum::<f64>()
+            })
+            .collect();
+        let mean = est.iter().sum::<f64>() / n as f64;
+        let sd = (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() / l;
+        assert!((mean / l - 1.0).abs() < 0.01, "unbiased: mean {mean} against {l}");
+        assert!(
+            (sd / floor - 1.0).abs() < 0.05,
+            "Monte Carlo {sd:.5} against the floor {floor:.5}"
+        );
     }
 
     #[test]
