@@ -20,6 +20,11 @@ pub fn paper_capture() -> (ExposureStack, SimTruth, tempfile::TempDir) {
 
 /// 6000 samples, noise-aware weights for the default sensor, default λ.
 fn recover_default(stack: &ExposureStack) -> (Samples, Response, debevec::RecoveryReport) {
+    recover_at(stack, Lambda::Fixed(debevec::DEFAULT_LAMBDA))
+}
+
+/// [`recover_default`] with smoothness `lambda`.
+fn recover_at(stack: &ExposureStack, lambda: Lambda) -> (Samples, Response, debevec::RecoveryReport) {
     let images = stack.load_all().unwrap();
     let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
     let samples = Samples::select(&images, &eff, 6000);
@@ -27,7 +32,7 @@ fn recover_default(stack: &ExposureStack) -> (Samples, Response, debevec::Recove
         full_well_e: 11_760.0,
         read_noise_e: 4.0,
     };
-    let (r, report) = debevec::recover(&samples, w, Lambda::Fixed(debevec::DEFAULT_LAMBDA)).unwrap();
+    let (r, report) = debevec::recover(&samples, w, lambda).unwrap();
     (samples, r, report)
 }
 
@@ -219,14 +224,7 @@ fn merge_error_is_within_10_percent_of_the_noise_model_floor() {
 #[test]
 fn lambda_auto_picks_a_curve_as_good_as_the_default() {
     let (stack, truth, _d) = paper_capture();
-    let images = stack.load_all().unwrap();
-    let eff: Vec<f64> = stack.frames.iter().map(|f| f.effective_s()).collect();
-    let samples = Samples::select(&images, &eff, 6000);
-    let w = Weighting::Noise {
-        full_well_e: 11_760.0,
-        read_noise_e: 4.0,
-    };
-    let (r, report) = debevec::recover(&samples, w, Lambda::Auto).unwrap();
+    let (samples, r, report) = recover_at(&stack, Lambda::Auto);
     let (err, _) = response_error(&r, &truth, &samples, 10, 245);
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
     let [(median, p95), _] = floor_ratios(&stack, &truth, &map);

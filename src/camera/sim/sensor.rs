@@ -298,6 +298,16 @@ mod tests {
         assert_eq!(quiet.sample(0.0, 1.0, &mut rng), 0);
     }
 
+    /// The sample mean of estimates of `l`, and their standard deviation over `l`.
+    fn mean_and_relative_sd(est: &[f64], l: f64) -> (f64, f64) {
+        let n = est.len() as f64;
+        let mean = est.iter().sum::<f64>() / n;
+        (
+            mean,
+            (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() / l,
+        )
+    }
+
     #[test]
     fn photon_noise_floor_is_what_the_electron_counts_reach() {
         // The efficient estimate from raw counts, l̂ = Σ e_j / Σ k_j, reaches
@@ -315,8 +325,7 @@ mod tests {
         let est: Vec<f64> = (0..n)
             .map(|_| k.iter().map(|&k| rng.poisson(l * k)).sum::<f64>() / k.iter().sum::<f64>())
             .collect();
-        let mean = est.iter().sum::<f64>() / n as f64;
-        let sd = (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() / l;
+        let (_, sd) = mean_and_relative_sd(&est, l);
         assert!(
             (sd / floor - 1.0).abs() < 0.03,
             "Monte Carlo {sd:.5} against the floor {floor:.5}"
@@ -354,8 +363,7 @@ mod tests {
                 acc / w.iter().sum::<f64>()
             })
             .collect();
-        let mean = est.iter().sum::<f64>() / n as f64;
-        let sd = (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() / l;
+        let (mean, sd) = mean_and_relative_sd(&est, l);
         assert!((mean / l - 1.0).abs() < 0.01, "unbiased: mean {mean} against {l}");
         assert!(
             (sd / floor - 1.0).abs() < 0.05,
