@@ -2,7 +2,9 @@
 //! the simulator's paper bracket (640×480), measured against its truth:
 //! - response samples against curve error and recovery time;
 //! - stops used against the merged map's SNR and error;
-//! - hat against noise-optimal weights.
+//! - hat against noise-optimal weights;
+//! - smoothness λ (and `auto`) against curve error, the merge's error over
+//!   the noise-model floor, and recovery time.
 //!
 //! Curve error: the largest and the mean |exp(g − g_true − c) − 1| over codes
 //! 20–245 that the samples hit at least 20 times, c the mean log offset (the
@@ -33,6 +35,9 @@ pub struct HdrBench {
     pub stops: Vec<(usize, usize, f64, f64)>,
     /// (weights, median error, p95 error, merge ms).
     pub weights: Vec<(String, f64, f64, f64)>,
+    /// (λ asked, λ chosen per channel, max curve error, merge error over the
+    /// noise-model floor: median and p95, recovery ms), at 2000 samples.
+    pub lambdas: Vec<(String, [f64; 3], f64, f64, f64, f64)>,
 }
 
 fn curve_error(r: &Response, truth: &SimTruth, s: &Samples) -> (f64, f64) {
@@ -68,6 +73,41 @@ fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q) as usize]
 }
 
+/// A floor of [`crate::camera::sim::sensor::SensorParams`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Floor {
+    /// `photon_noise_floor`: the Cramér–Rao bound of the photo-electrons.
+    Photon,
+    /// `noise_model_floor`: the best linear unbiased merge of the codes.
+    NoiseModel,
+}
+
+/// A map's error over a floor: each unflagged, fully covered ball pixel's
+/// relative error (after one scale per channel, the median ratio) divided by
+/// its floor σ at the true radiance, as (median, p95) scaled so that 1 means
+/// the floor is reached: an estimator at the floor has err/σ = |N(0, 1)|,
+/// median 0.6745 and 95th percentile 1.960. `frames`: each frame's
+/// (exposure s, ND transmission, gain) as the simulator applied them.
+pub fn error_over_floor(map: &RadianceMap, truth: &SimTruth, frames: &[(f64, f64, f64)], floor: Floor) -> (f64, f64) {
+    let idx = ball_pixels(map, truth);
+    let mut r = Vec::new();
+    for c in 0..3 {
+        let l = |i: usize| truth.radiance.radiance[i][c] as f64;
+        let idx: Vec<usize> = idx.iter().copied().filter(|&i| l(i) > 0.0).collect();
+        let scale = quantile(idx.iter().map(|&i| map.rgb[i][c] as f64 / l(i)).collect(), 0.5);
+        for &i in &idx {
+            let sigma = match floor {
+                Floor::Photon => truth.sensor.photon_noise_floor(l(i), c, frames),
+                Floor::NoiseModel => truth.sensor.noise_model_floor(l(i), c, frames),
+            };
+            if let Some(sigma) = sigma {
+                r.push((map.rgb[i][c] as f64 / scale / l(i) - 1.0).abs() / sigma);
+            }
+        }
+    }
+    (quantile(r.clone(), 0.5) / 0.6745, quantile(r, 0.95) / 1.960)
+}
+
 /// (median error, p95 error, median SNR) of a map against the truth.
 fn map_quality(map: &RadianceMap, truth: &SimTruth) -> (f64, f64, f64) {
     let idx = ball_pixels(map, truth);
@@ -91,7 +131,8 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Runs the benchmark; writes `hdr_samples.png`, `hdr_stops.png` into `plots`.
+/// Runs the benchmark; writes `hdr_samples.png`, `hdr_stops.png` and
+/// `hdr_lambda.png` into `plots`.
 pub fn run(plots: &Path) -> Result<HdrBench, Error> {
     // Removed on return, on error paths too.
     let work = crate::io::atomic::ScratchDir::create(
@@ -183,6 +224,36 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
         let (med, p95, _) = map_quality(&map, &truth);
         out.weights.push((name.into(), med, p95, elapsed));
     }
+    let frames: Vec<(f64, f64, f64)> = cap
+        .manifest
+        .frames
+        .iter()
+        .map(|f| {
+            let t = truth
+                .frame(f.seq)
+                .ok_or_else(|| Error::bad_input("<bench>", "a frame without truth"))?;
+            Ok((t.exposure.as_secs_f64(), t.transmission, t.gain))
+        })
+        .collect::<Result<_, Error>>()?;
+    let s = Samples::select(&images, &eff, 2000);
+    for (name, lambda) in [
+        ("32", Lambda::Fixed(32.0)),
+        ("320", Lambda::Fixed(320.0)),
+        ("1000 (default)", Lambda::Fixed(debevec::DEFAULT_LAMBDA)),
+        ("3200", Lambda::Fixed(3200.0)),
+        ("10000", Lambda::Fixed(1e4)),
+        ("auto", Lambda::Auto),
+    ] {
+        let t = Instant::now();
+        let (r, report) =
+            debevec::recover(&s, noise, lambda).ok_or_else(|| Error::bad_input("<bench>", "recovery failed"))?;
+        let elapsed = ms(t);
+        let map = merge_stack(&stack, &r, &MergeOptions::default())?;
+        let (median, p95) = error_over_floor(&map, &truth, &frames, Floor::NoiseModel);
+        let (worst, _) = curve_error(&r, &truth, &s);
+        out.lambdas
+            .push((name.into(), report.lambda, worst, median, p95, elapsed));
+    }
     std::fs::create_dir_all(plots).map_err(|e| Error::io("cannot create", plots, e))?;
     plot(&out, plots)?;
     Ok(out)
@@ -228,10 +299,32 @@ fn plot(b: &HdrBench, dir: &Path) -> Result<(), Error> {
         )],
         ..Plot::default()
     }
-    .write_png(&dir.join("hdr_stops.png"))
+    .write_png(&dir.join("hdr_stops.png"))?;
+    let fixed: Vec<_> = b.lambdas.iter().filter(|l| l.0 != "auto").collect();
+    Plot {
+        title: "Response smoothness: λ against curve error and the merge's error over its floor".into(),
+        x_label: "λ".into(),
+        y_label: "max curve error (fraction); merge error / floor − 1".into(),
+        x_scale: Scale::Log10,
+        y_scale: Scale::Log10,
+        series: vec![
+            Series::new(
+                "max curve error",
+                fixed.iter().map(|l| (l.1[0], l.2)).collect(),
+                palette(0),
+            ),
+            Series::new(
+                "merge / floor − 1, median",
+                fixed.iter().map(|l| (l.1[0], (l.3 - 1.0).max(1e-4))).collect(),
+                palette(1),
+            ),
+        ],
+        ..Plot::default()
+    }
+    .write_png(&dir.join("hdr_lambda.png"))
 }
 
-/// Formats the three tables.
+/// Formats the four tables.
 pub fn table(b: &HdrBench) -> String {
     let mut s = String::from("samples | max curve error | mean curve error | recovery ms\n---|---|---|---\n");
     for r in &b.samples {
@@ -244,6 +337,14 @@ pub fn table(b: &HdrBench) -> String {
     s += "\nweights | median error | p95 error | merge ms (21 frames, 640×480)\n---|---|---|---\n";
     for r in &b.weights {
         s += &format!("{} | {:.4} | {:.4} | {:.0}\n", r.0, r.1, r.2, r.3);
+    }
+    s += "\nλ (2000 samples) | chosen (R/G/B) | max curve error | merge / noise floor, median | p95 | recovery ms\n\
+          ---|---|---|---|---|---\n";
+    for r in &b.lambdas {
+        s += &format!(
+            "{} | {}/{}/{} | {:.4} | {:.3} | {:.3} | {:.0}\n",
+            r.0, r.1[0], r.1[1], r.1[2], r.2, r.3, r.4, r.5
+        );
     }
     s
 }

@@ -1,6 +1,7 @@
 //! HDR against the simulator's truth: response recovery and the merge on the
 //! paper's six stops with the default sensor profile.
 
+use lightprobe::bench::hdr::{error_over_floor, Floor};
 use lightprobe::camera::sim::sensor::SensorParams;
 use lightprobe::camera::sim::SimTruth;
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
@@ -177,26 +178,8 @@ fn truth_file(stack: &ExposureStack, truth: &SimTruth) -> (SensorParams, Vec<(f6
 /// - the photon-noise floor: the Cramér–Rao bound from the photo-electrons
 ///   alone, 1/√(electrons), lower still.
 fn floor_ratios(stack: &ExposureStack, truth: &SimTruth, map: &RadianceMap) -> [(f64, f64); 2] {
-    let (sensor, frames) = truth_file(stack, truth);
-    let rad = &truth.radiance;
-    let (mut model, mut photon) = (Vec::new(), Vec::new());
-    // radiance_errors walks channel by channel over this pixel set, in this order.
-    for c in 0..3 {
-        for i in 0..map.rgb.len() {
-            let l = rad.radiance[i][c] as f64;
-            if rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && l > 0.0 {
-                model.push(sensor.noise_model_floor(l, c, &frames).unwrap());
-                photon.push(sensor.photon_noise_floor(l, c, &frames).unwrap());
-            }
-        }
-    }
-    let errs = radiance_errors(map, truth);
-    assert_eq!(model.len(), errs.len());
-    let over = |floor: &[f64]| {
-        let r: Vec<f64> = errs.iter().zip(floor).map(|(e, s)| e.1 / s).collect();
-        (quantile(r.clone(), 0.5) / 0.6745, quantile(r, 0.95) / 1.96)
-    };
-    [over(&model), over(&photon)]
+    let (_, frames) = truth_file(stack, truth);
+    [Floor::NoiseModel, Floor::Photon].map(|f| error_over_floor(map, truth, &frames, f))
 }
 
 /// How much of the frames' information the merge, with its *recovered* curve
