@@ -222,3 +222,37 @@ fn lambda_auto_picks_a_curve_as_good_as_the_default() {
         report.lambda
     );
 }
+
+/// The variance channel is honest: each pixel's error against the truth over
+/// its own reported σ (both after the one scale per channel) is |N(0, 1)|,
+/// median 0.674 and 95th percentile 1.960, so a user can trust σ as an error
+/// bar. Over-stated σ would make these ratios small, under-stated large.
+#[test]
+fn the_variance_channel_predicts_the_error() {
+    let (stack, truth, _d) = paper_capture();
+    let (_, r, _) = recover_default(&stack);
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    let rad = &truth.radiance;
+    let mut z = Vec::new();
+    for c in 0..3 {
+        let idx: Vec<usize> = (0..map.rgb.len())
+            .filter(|&i| rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && rad.radiance[i][c] > 0.0)
+            .collect();
+        let scale = quantile(
+            idx.iter()
+                .map(|&i| map.rgb[i][c] as f64 / rad.radiance[i][c] as f64)
+                .collect(),
+            0.5,
+        );
+        for &i in &idx {
+            let err = map.rgb[i][c] as f64 - scale * rad.radiance[i][c] as f64;
+            z.push(err.abs() / (map.variance[i][c] as f64).sqrt());
+        }
+    }
+    let (median, p95) = (quantile(z.clone(), 0.5) / 0.6745, quantile(z, 0.95) / 1.960);
+    eprintln!("|error| / reported σ over |N(0,1)|: median {median:.3}, p95 {p95:.3}");
+    assert!(
+        (0.9..=1.1).contains(&median) && (0.9..=1.15).contains(&p95),
+        "median {median:.3} p95 {p95:.3}"
+    );
+}

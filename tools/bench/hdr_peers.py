@@ -454,6 +454,16 @@ def main():
                                          for d in e["decades"] if d in floor_summary["photon"]["decades"]) + ").")
     for e in errors.values():
         del e["rel"]
+    ch = OpenEXR.File(str(outputs["lightprobe merge"])).channels()
+    if "variance" in ch:
+        # The variance channel as an error bar: |scaled estimate − truth| / scaled σ is |N(0, 1)| if honest.
+        var, scale = ch["variance"].pixels.astype(np.float64), errors["lightprobe merge"]["scale"]
+        z = np.concatenate([np.abs(lp[..., c][mask] * scale[c] - truth[..., c][mask])
+                            / (np.sqrt(var[..., c][mask]) * scale[c]) for c in range(3)])
+        sigma = {"median": float(np.median(z) / 0.6745), "p95": float(np.percentile(z, 95) / 1.960)}
+        errors["lightprobe merge"]["sigma_calibration"] = sigma
+        notes.append(f"lightprobe's variance channel as an error bar: |error| / σ over |N(0, 1)|'s, median "
+                     f"{sigma['median']:.3f}, p95 {sigma['p95']:.3f} (1 = σ is honest; above 1, σ understates).")
     notes.append(f"lightprobe flags over the whole image: {int((flags & 1 != 0).sum())} clipped, "
                  f"{int((flags & 2 != 0).sum())} dark in every frame.")
     meta = {"frames": len(frames), "size": f"{truth.shape[1]}×{truth.shape[0]}", "cores": os.cpu_count(),

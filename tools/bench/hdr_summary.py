@@ -48,12 +48,15 @@ def main():
         summary[scene]["lightprobe_over_floor"] = eff
         below = [n for n, e in err.items() if "photon" in fl and e["median"] < fl["photon"]["median"]]
         summary[scene]["below_photon_floor"] = below
+        sig = err[LP].get("sigma_calibration")
+        summary[scene]["sigma_calibration"] = sig
         rows.append(f"| {scene} | " + " | ".join(cells) + f" | {floor} | "
-                    + ("" if eff is None else f"{eff[0]:.2f} / {eff[1]:.2f}")
+                    + ("" if eff is None else f"{eff[0]:.2f} / {eff[1]:.2f}") + " | "
+                    + ("" if sig is None else f"{sig['median']:.2f} / {sig['p95']:.2f}")
                     + f" | {'' if ratio is None else f'{ratio:.1f}×'} |")
     md = [f"# HDR peers over {len(scenes)} scenes (median / p95 relative error; lowest in bold)", "",
-          "| scene | " + " | ".join(tools) + " | floor (noise model) | lightprobe / floor | merge vs OpenCV Debevec |",
-          "|---|" + "---:|" * (len(tools) + 3)] + rows
+          "| scene | " + " | ".join(tools) + " | floor (noise model) | lightprobe / floor | lightprobe error / its σ | merge vs OpenCV Debevec |",
+          "|---|" + "---:|" * (len(tools) + 4)] + rows
     wins = {m: sum(s["best"][m] == LP for s in summary.values()) for m in ("median", "p95")}
     md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes and the lowest p95 "
            f"in {wins['p95']} of {len(scenes)}."]
@@ -62,7 +65,8 @@ def main():
                   f"median {statistics.median(ratios):.1f}×, range {min(ratios):.1f}–{max(ratios):.1f}× over the scenes.")
     md.append("- Floor: the error of the best linear unbiased merge of the frames (the true curve, oracle noise "
               "weights); lightprobe / floor: its error over that floor per pixel, median / p95 (1 = every bit of the "
-              "frames' information used).")
+              "frames' information used). lightprobe error / its σ: |error| over the σ of its own variance channel, "
+              "over |N(0, 1)|'s, median / p95 (1 = the variance channel is an honest error bar).")
     for scene, v in summary.items():
         for n in v.get("below_photon_floor", []):
             md.append(f"- {scene}: {n}'s median is below the photon-noise (Cramér–Rao) floor, which no unbiased "
