@@ -35,6 +35,9 @@ pub struct HdrBench {
     pub stops: Vec<(usize, usize, f64, f64)>,
     /// (weights, median error, p95 error, merge ms).
     pub weights: Vec<(String, f64, f64, f64)>,
+    /// Per weighting: (radiance at the half-decade's centre, median error) —
+    /// where in the range the two weightings differ.
+    pub weights_by_radiance: Vec<(String, Vec<(f64, f64)>)>,
     /// (λ asked, λ chosen per channel, max curve error, merge error over the
     /// noise-model floor: median and p95, recovery ms), at 2000 samples.
     pub lambdas: Vec<(String, [f64; 3], f64, f64, f64, f64)>,
@@ -127,12 +130,34 @@ fn map_quality(map: &RadianceMap, truth: &SimTruth) -> (f64, f64, f64) {
     (quantile(errs.clone(), 0.5), quantile(errs, 0.95), quantile(snr, 0.5))
 }
 
+/// Median relative error (one scale per channel, as [`map_quality`]) in
+/// half-decade bins of true radiance with at least 50 pixel-channels.
+fn error_by_radiance(map: &RadianceMap, truth: &SimTruth) -> Vec<(f64, f64)> {
+    let idx = ball_pixels(map, truth);
+    let mut bins: std::collections::BTreeMap<i64, Vec<f64>> = Default::default();
+    for c in 0..3 {
+        let l = |i: usize| truth.radiance.radiance[i][c] as f64;
+        let idx: Vec<usize> = idx.iter().copied().filter(|&i| l(i) > 0.0).collect();
+        let scale = quantile(idx.iter().map(|&i| map.rgb[i][c] as f64 / l(i)).collect(), 0.5);
+        for &i in &idx {
+            let bin = (2.0 * l(i).log10()).floor() as i64;
+            bins.entry(bin)
+                .or_default()
+                .push((map.rgb[i][c] as f64 / scale / l(i) - 1.0).abs());
+        }
+    }
+    bins.into_iter()
+        .filter(|(_, v)| v.len() >= 50)
+        .map(|(b, v)| (10f64.powf((b as f64 + 0.5) / 2.0), quantile(v, 0.5)))
+        .collect()
+}
+
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Runs the benchmark; writes `hdr_samples.png`, `hdr_stops.png` and
-/// `hdr_lambda.png` into `plots`.
+/// Runs the benchmark; writes `hdr_samples.png`, `hdr_stops.png`,
+/// `hdr_weights.png` and `hdr_lambda.png` into `plots`.
 pub fn run(plots: &Path) -> Result<HdrBench, Error> {
     // Removed on return, on error paths too.
     let work = crate::io::atomic::ScratchDir::create(
@@ -223,6 +248,8 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
         let elapsed = ms(t);
         let (med, p95, _) = map_quality(&map, &truth);
         out.weights.push((name.into(), med, p95, elapsed));
+        out.weights_by_radiance
+            .push((name.into(), error_by_radiance(&map, &truth)));
     }
     let frames: Vec<(f64, f64, f64)> = cap
         .manifest
@@ -300,6 +327,21 @@ fn plot(b: &HdrBench, dir: &Path) -> Result<(), Error> {
         ..Plot::default()
     }
     .write_png(&dir.join("hdr_stops.png"))?;
+    Plot {
+        title: "Merge weights: median error against radiance".into(),
+        x_label: "true radiance (scene units)".into(),
+        y_label: "median relative error".into(),
+        x_scale: Scale::Log10,
+        y_scale: Scale::Log10,
+        series: b
+            .weights_by_radiance
+            .iter()
+            .enumerate()
+            .map(|(k, (name, pts))| Series::new(name, pts.clone(), palette(k)))
+            .collect(),
+        ..Plot::default()
+    }
+    .write_png(&dir.join("hdr_weights.png"))?;
     let fixed: Vec<_> = b.lambdas.iter().filter(|l| l.0 != "auto").collect();
     Plot {
         title: "Response smoothness: λ against curve error and the merge's error over its floor".into(),
