@@ -380,6 +380,12 @@ pub fn table(b: &HdrBench) -> String {
     for r in &b.weights {
         s += &format!("{} | {:.4} | {:.4} | {:.0}\n", r.0, r.1, r.2, r.3);
     }
+    if let [(a, pa), (b_, pb)] = b.weights_by_radiance.as_slice() {
+        s += &format!("\nradiance | {a} median error | {b_} median error\n---|---|---\n");
+        for ((l, ea), (_, eb)) in pa.iter().zip(pb) {
+            s += &format!("{l:.3} | {ea:.4} | {eb:.4}\n");
+        }
+    }
     s += "\nλ (2000 samples) | chosen (R/G/B) | max curve error | merge / noise floor, median | p95 | recovery ms\n\
           ---|---|---|---|---|---\n";
     for r in &b.lambdas {
