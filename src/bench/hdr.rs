@@ -62,13 +62,47 @@ fn curve_error(r: &Response, truth: &SimTruth, s: &Samples) -> (f64, f64) {
     (worst, sum / n.max(1) as f64)
 }
 
-fn ball_pixels(map: &RadianceMap, truth: &SimTruth) -> Vec<usize> {
-    (0..map.rgb.len())
-        .filter(|&i| truth.radiance.ball_coverage[i] == 1.0 && map.flags[i] == 0)
-        .collect()
+/// One evaluated pixel-channel of a map against the simulator's truth.
+#[derive(Clone, Copy, Debug)]
+pub struct Scored {
+    /// Pixel index.
+    pub pixel: usize,
+    /// Channel.
+    pub channel: usize,
+    /// True radiance.
+    pub truth: f64,
+    /// The channel's scale (the median map/truth ratio).
+    pub scale: f64,
+    /// |map / scale / truth − 1|.
+    pub rel_error: f64,
 }
 
-fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
+/// The pixel-channels every HDR accuracy figure is taken over: fully
+/// covered by the ball, not flagged (clipped or dark in every frame), true
+/// radiance > 0; after one global scale per channel, the median map/truth
+/// ratio (the curve's gauge is arbitrary). Channel by channel, pixels in order.
+pub fn scored_pixels(map: &RadianceMap, truth: &SimTruth) -> Vec<Scored> {
+    let rad = &truth.radiance;
+    let mut out = Vec::new();
+    for c in 0..3 {
+        let l = |i: usize| rad.radiance[i][c] as f64;
+        let idx: Vec<usize> = (0..map.rgb.len())
+            .filter(|&i| rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && l(i) > 0.0)
+            .collect();
+        let scale = quantile(idx.iter().map(|&i| map.rgb[i][c] as f64 / l(i)).collect(), 0.5);
+        out.extend(idx.iter().map(|&i| Scored {
+            pixel: i,
+            channel: c,
+            truth: l(i),
+            scale,
+            rel_error: (map.rgb[i][c] as f64 / scale / l(i) - 1.0).abs(),
+        }));
+    }
+    out
+}
+
+/// The q-quantile (nearest rank below) of `v`; NaN if empty.
+pub fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -85,66 +119,43 @@ pub enum Floor {
     NoiseModel,
 }
 
-/// A map's error over a floor: each unflagged, fully covered ball pixel's
-/// relative error (after one scale per channel, the median ratio) divided by
+/// A map's error over a floor: each [`scored_pixels`] relative error divided by
 /// its floor σ at the true radiance, as (median, p95) scaled so that 1 means
 /// the floor is reached: an estimator at the floor has err/σ = |N(0, 1)|,
 /// median 0.6745 and 95th percentile 1.960. `frames`: each frame's
 /// (exposure s, ND transmission, gain) as the simulator applied them.
 pub fn error_over_floor(map: &RadianceMap, truth: &SimTruth, frames: &[(f64, f64, f64)], floor: Floor) -> (f64, f64) {
-    let idx = ball_pixels(map, truth);
-    let mut r = Vec::new();
-    for c in 0..3 {
-        let l = |i: usize| truth.radiance.radiance[i][c] as f64;
-        let idx: Vec<usize> = idx.iter().copied().filter(|&i| l(i) > 0.0).collect();
-        let scale = quantile(idx.iter().map(|&i| map.rgb[i][c] as f64 / l(i)).collect(), 0.5);
-        for &i in &idx {
+    let r: Vec<f64> = scored_pixels(map, truth)
+        .iter()
+        .filter_map(|p| {
             let sigma = match floor {
-                Floor::Photon => truth.sensor.photon_noise_floor(l(i), c, frames),
-                Floor::NoiseModel => truth.sensor.noise_model_floor(l(i), c, frames),
+                Floor::Photon => truth.sensor.photon_noise_floor(p.truth, p.channel, frames),
+                Floor::NoiseModel => truth.sensor.noise_model_floor(p.truth, p.channel, frames),
             };
-            if let Some(sigma) = sigma {
-                r.push((map.rgb[i][c] as f64 / scale / l(i) - 1.0).abs() / sigma);
-            }
-        }
-    }
+            sigma.map(|s| p.rel_error / s)
+        })
+        .collect();
     (quantile(r.clone(), 0.5) / 0.6745, quantile(r, 0.95) / 1.960)
 }
 
 /// (median error, p95 error, median SNR) of a map against the truth.
 fn map_quality(map: &RadianceMap, truth: &SimTruth) -> (f64, f64, f64) {
-    let idx = ball_pixels(map, truth);
-    let (mut errs, mut snr) = (Vec::new(), Vec::new());
-    for c in 0..3 {
-        let ratios: Vec<f64> = idx
-            .iter()
-            .map(|&i| map.rgb[i][c] as f64 / truth.radiance.radiance[i][c].max(1e-12) as f64)
-            .collect();
-        let scale = quantile(ratios, 0.5);
-        for &i in &idx {
-            let want = truth.radiance.radiance[i][c] as f64;
-            errs.push((map.rgb[i][c] as f64 / scale / want - 1.0).abs());
-            snr.push(map.rgb[i][c] as f64 / (map.variance[i][c] as f64).sqrt().max(1e-30));
-        }
-    }
+    let scored = scored_pixels(map, truth);
+    let errs: Vec<f64> = scored.iter().map(|p| p.rel_error).collect();
+    let snr: Vec<f64> = scored
+        .iter()
+        .map(|p| map.rgb[p.pixel][p.channel] as f64 / (map.variance[p.pixel][p.channel] as f64).sqrt().max(1e-30))
+        .collect();
     (quantile(errs.clone(), 0.5), quantile(errs, 0.95), quantile(snr, 0.5))
 }
 
-/// Median relative error (one scale per channel, as [`map_quality`]) in
-/// half-decade bins of true radiance with at least 50 pixel-channels.
+/// Median relative error ([`scored_pixels`]) in half-decade bins of true radiance with at least 50 pixel-channels.
 fn error_by_radiance(map: &RadianceMap, truth: &SimTruth) -> Vec<(f64, f64)> {
-    let idx = ball_pixels(map, truth);
     let mut bins: std::collections::BTreeMap<i64, Vec<f64>> = Default::default();
-    for c in 0..3 {
-        let l = |i: usize| truth.radiance.radiance[i][c] as f64;
-        let idx: Vec<usize> = idx.iter().copied().filter(|&i| l(i) > 0.0).collect();
-        let scale = quantile(idx.iter().map(|&i| map.rgb[i][c] as f64 / l(i)).collect(), 0.5);
-        for &i in &idx {
-            let bin = (2.0 * l(i).log10()).floor() as i64;
-            bins.entry(bin)
-                .or_default()
-                .push((map.rgb[i][c] as f64 / scale / l(i) - 1.0).abs());
-        }
+    for p in scored_pixels(map, truth) {
+        bins.entry((2.0 * p.truth.log10()).floor() as i64)
+            .or_default()
+            .push(p.rel_error);
     }
     bins.into_iter()
         .filter(|(_, v)| v.len() >= 50)

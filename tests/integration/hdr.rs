@@ -1,7 +1,7 @@
 //! HDR against the simulator's truth: response recovery and the merge on the
 //! paper's six stops with the default sensor profile.
 
-use lightprobe::bench::hdr::{error_over_floor, Floor};
+use lightprobe::bench::hdr::{error_over_floor, quantile, scored_pixels, Floor};
 use lightprobe::camera::sim::sensor::SensorParams;
 use lightprobe::camera::sim::SimTruth;
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
@@ -85,31 +85,13 @@ fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245(
     );
 }
 
-/// Relative errors of unclipped, fully covered ball pixels after one global scale per channel.
+/// (true radiance, relative error) of unclipped, fully covered ball pixels
+/// after one global scale per channel ([`scored_pixels`]).
 pub fn radiance_errors(map: &RadianceMap, truth: &SimTruth) -> Vec<(f64, f64)> {
-    let rad = &truth.radiance;
-    let mut out = Vec::new();
-    for c in 0..3 {
-        let idx: Vec<usize> = (0..map.rgb.len())
-            .filter(|&i| rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && rad.radiance[i][c] > 0.0)
-            .collect();
-        let mut ratios: Vec<f64> = idx
-            .iter()
-            .map(|&i| map.rgb[i][c] as f64 / rad.radiance[i][c] as f64)
-            .collect();
-        ratios.sort_by(f64::total_cmp);
-        let scale = ratios[ratios.len() / 2];
-        for &i in &idx {
-            let want = rad.radiance[i][c] as f64;
-            out.push((want, (map.rgb[i][c] as f64 / scale / want - 1.0).abs()));
-        }
-    }
-    out
-}
-
-fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q) as usize]
+    scored_pixels(map, truth)
+        .iter()
+        .map(|p| (p.truth, p.rel_error))
+        .collect()
 }
 
 #[test]
@@ -232,23 +214,13 @@ fn the_variance_channel_predicts_the_error() {
     let (stack, truth, _d) = paper_capture();
     let (_, r, _) = recover_default(&stack);
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
-    let rad = &truth.radiance;
-    let mut z = Vec::new();
-    for c in 0..3 {
-        let idx: Vec<usize> = (0..map.rgb.len())
-            .filter(|&i| rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && rad.radiance[i][c] > 0.0)
-            .collect();
-        let scale = quantile(
-            idx.iter()
-                .map(|&i| map.rgb[i][c] as f64 / rad.radiance[i][c] as f64)
-                .collect(),
-            0.5,
-        );
-        for &i in &idx {
-            let err = map.rgb[i][c] as f64 - scale * rad.radiance[i][c] as f64;
-            z.push(err.abs() / (map.variance[i][c] as f64).sqrt());
-        }
-    }
+    let z: Vec<f64> = scored_pixels(&map, &truth)
+        .iter()
+        .map(|p| {
+            let sigma = (map.variance[p.pixel][p.channel] as f64).sqrt() / p.scale;
+            p.rel_error * p.truth / sigma
+        })
+        .collect();
     let (median, p95) = (quantile(z.clone(), 0.5) / 0.6745, quantile(z, 0.95) / 1.960);
     eprintln!("|error| / reported σ over |N(0,1)|: median {median:.3}, p95 {p95:.3}");
     assert!(
