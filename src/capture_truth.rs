@@ -64,8 +64,10 @@ pub fn write_truth(dir: &Path, manifest: &Manifest, truth: &SimTruth) -> Result<
                 transmission: t.transmission,
                 flicker: t.flicker,
             },
-            // The simulated DSLR numbers its files itself: its frames carry
-            // what the manifest says was applied (it has no flicker).
+            // A frame the simulator has no record of under that sequence
+            // number (its log and the camera's numbering agree for the
+            // webcam and the simulated DSLR today) carries what the manifest
+            // says was applied, flagged as such.
             None => FrameTruthRecord {
                 file: f.file.clone(),
                 seq: f.seq,

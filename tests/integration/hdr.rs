@@ -126,10 +126,10 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
     }
 }
 
-/// The sensor profile and each frame's (exposure, transmission, gain), as
-/// the capture's `truth.json` records them (checked against the simulator's
-/// own record).
-fn truth_file(stack: &ExposureStack, truth: &SimTruth) -> (SensorParams, Vec<(f64, f64, f64)>) {
+/// Each frame's (exposure, transmission, gain), as the capture's
+/// `truth.json` records them (its sensor profile checked against the
+/// simulator's own).
+fn truth_frames(stack: &ExposureStack, truth: &SimTruth) -> Vec<(f64, f64, f64)> {
     let capture_dir = stack.frames[0].path.parent().and_then(|p| p.parent()).unwrap();
     let file: serde_json::Value =
         serde_json::from_slice(&std::fs::read(capture_dir.join("truth.json")).unwrap()).unwrap();
@@ -147,7 +147,7 @@ fn truth_file(stack: &ExposureStack, truth: &SimTruth) -> (SensorParams, Vec<(f6
         })
         .collect();
     assert_eq!(frames.len(), stack.frames.len(), "one truth record per frame");
-    (sensor, frames)
+    frames
 }
 
 /// The merge against the information in the frames: each pixel's error over
@@ -160,7 +160,7 @@ fn truth_file(stack: &ExposureStack, truth: &SimTruth) -> (SensorParams, Vec<(f6
 /// - the photon-noise floor: the Cramér–Rao bound from the photo-electrons
 ///   alone, 1/√(electrons), lower still.
 fn floor_ratios(stack: &ExposureStack, truth: &SimTruth, map: &RadianceMap) -> [(f64, f64); 2] {
-    let (_, frames) = truth_file(stack, truth);
+    let frames = truth_frames(stack, truth);
     [Floor::NoiseModel, Floor::Photon].map(|f| error_over_floor(map, truth, &frames, f))
 }
 

@@ -256,22 +256,20 @@ def evaluate(est, truth, mask, sun):
 
 
 def response_curve(spec):
-    """The simulator's tone curve f and its inverse (`ResponseCurve` in src/camera/sim/sensor.rs)."""
+    """The simulator's tone curve f and its inverse on [0, 1] (`ResponseCurve` in src/camera/sim/sensor.rs)."""
     kind = spec["kind"]
     if kind == "linear":
-        return (lambda x: np.clip(x, 0, 1)), (lambda y: np.clip(y, 0, 1))
-    if kind == "gamma":
+        fwd, inv = (lambda x: x), (lambda y: y)
+    elif kind == "gamma":
         g = spec["gamma"]
-        return (lambda x: np.clip(x, 0, 1) ** (1 / g)), (lambda y: np.clip(y, 0, 1) ** g)
-    if kind == "film":
+        fwd, inv = (lambda x: x ** (1 / g)), (lambda y: y ** g)
+    elif kind == "film":
         g, a = spec["gamma"], spec["shoulder"]
-        fwd = lambda x: (1 + a) * np.clip(x, 0, 1) ** (1 / g) / (np.clip(x, 0, 1) ** (1 / g) + a)
-        return fwd, (lambda y: (a * np.clip(y, 0, 1) / (1 + a - np.clip(y, 0, 1))) ** g)
-    fwd = lambda x: np.where(np.clip(x, 0, 1) <= 0.0031308, 12.92 * np.clip(x, 0, 1),
-                             1.055 * np.clip(x, 0, 1) ** (1 / 2.4) - 0.055)
-    inv = lambda y: np.where(np.clip(y, 0, 1) <= 0.040449936, np.clip(y, 0, 1) / 12.92,
-                             ((np.clip(y, 0, 1) + 0.055) / 1.055) ** 2.4)
-    return fwd, inv
+        fwd, inv = (lambda x: (1 + a) * x ** (1 / g) / (x ** (1 / g) + a)), (lambda y: (a * y / (1 + a - y)) ** g)
+    else:
+        fwd = lambda x: np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
+        inv = lambda y: np.where(y <= 0.040449936, y / 12.92, ((y + 0.055) / 1.055) ** 2.4)
+    return (lambda x: fwd(np.clip(x, 0, 1))), (lambda y: inv(np.clip(y, 0, 1)))
 
 
 def floors(truth_json, truth, mask):
@@ -323,13 +321,18 @@ def floor_rows(fl, truth, mask):
     return rows
 
 
-def efficiency(rel, s):
-    """(median, p95) of err / floor, scaled so that 1 means the floor is reached (|N(0,1)|:
-    median 0.6745, p95 1.960); below 1 is possible only for an estimate biased towards the
-    scene (a curve or filter that has learnt its flat patches)."""
-    r = rel / s
+def over_half_normal(r):
+    """(median, p95) of |error| / σ ratios over |N(0, 1)|'s (0.6745, 1.960): 1 where the
+    errors are exactly as large as σ says."""
     r = r[np.isfinite(r)]
     return float(np.median(r) / 0.6745), float(np.percentile(r, 95) / 1.960)
+
+
+def efficiency(rel, s):
+    """(median, p95) of err / floor, 1 when the floor is reached; below 1 is possible only
+    for an estimate biased towards the scene (a curve or filter that has learnt its flat
+    patches)."""
+    return over_half_normal(rel / s)
 
 
 def derived_notes(timings):
@@ -460,7 +463,7 @@ def main():
         var, scale = ch["variance"].pixels.astype(np.float64), errors["lightprobe merge"]["scale"]
         z = np.concatenate([np.abs(lp[..., c][mask] * scale[c] - truth[..., c][mask])
                             / (np.sqrt(var[..., c][mask]) * scale[c]) for c in range(3)])
-        sigma = {"median": float(np.median(z) / 0.6745), "p95": float(np.percentile(z, 95) / 1.960)}
+        sigma = dict(zip(("median", "p95"), over_half_normal(z)))
         errors["lightprobe merge"]["sigma_calibration"] = sigma
         notes.append(f"lightprobe's variance channel as an error bar: |error| / σ over |N(0, 1)|'s, median "
                      f"{sigma['median']:.3f}, p95 {sigma['p95']:.3f} (1 = σ is honest; above 1, σ understates).")

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use lightprobe::hdr::debevec::{Lambda, Weighting};
+use lightprobe::hdr::debevec::{self, Lambda, Weighting};
 use lightprobe::hdr::merge::{MergeOptions, MergeWeighting};
 use lightprobe::hdr::pipeline::{recover_response, stack_to_radiance, Method, RecoverOptions};
 use lightprobe::hdr::stack::ExposureStack;
@@ -38,7 +38,7 @@ pub struct RecoverArgs {
     #[arg(long, value_enum, default_value_t = MethodArg::Debevec)]
     pub method: MethodArg,
     /// Smoothness λ, or `auto` (5-fold cross-validation).
-    #[arg(long, default_value = "1000")]
+    #[arg(long, default_value_t = debevec::DEFAULT_LAMBDA.to_string())]
     pub lambda: String,
     /// Weights.
     #[arg(long, value_enum, default_value_t = WeightsArg::Noise)]

@@ -202,13 +202,25 @@ impl SensorParams {
     /// and one just above it a little more than nothing, so the floor holds to
     /// within that sliver.)
     pub fn photon_noise_floor(&self, l: f64, c: usize, frames: &[(f64, f64, f64)]) -> Option<f64> {
-        let electrons: f64 = frames
-            .iter()
-            .map(|&(t, tr, g)| (self.mean_electrons(l, c, t, tr), g))
-            .filter(|&(lambda, g)| lambda < self.adc_full_scale_e() / g)
-            .map(|(lambda, _)| lambda)
-            .sum();
+        let electrons: f64 = self.unclipped(l, c, frames).map(|(_, lambda, _)| lambda).sum();
         (electrons > 0.0).then(|| 1.0 / electrons.sqrt())
+    }
+
+    /// The frames `(exposure_s, transmission, gain)` in which radiance `l`
+    /// does not clip (λ below the ADC's full scale, 0.98 W / gain), as
+    /// (k = electrons per unit radiance, λ = l·k, electrons at full scale).
+    /// The floors below sum over these.
+    fn unclipped<'a>(
+        &'a self,
+        l: f64,
+        c: usize,
+        frames: &'a [(f64, f64, f64)],
+    ) -> impl Iterator<Item = (f64, f64, f64)> + 'a {
+        frames.iter().filter_map(move |&(t, tr, g)| {
+            let k = self.mean_electrons(1.0, c, t, tr);
+            let full = self.adc_full_scale_e() / g;
+            (l * k < full).then_some((k, l * k, full))
+        })
     }
 
     /// The noise-model floor: the relative standard deviation of the best
@@ -227,23 +239,16 @@ impl SensorParams {
     pub fn noise_model_floor(&self, l: f64, c: usize, frames: &[(f64, f64, f64)]) -> Option<f64> {
         let adc_steps = ((1u32 << self.adc_bits) - 1) as f64;
         let codes = self.max_code() as f64;
-        let info: f64 = frames
-            .iter()
-            .filter_map(|&(t, tr, g)| {
-                let k = self.mean_electrons(1.0, c, t, tr);
-                let lambda = l * k;
-                let full = self.adc_full_scale_e() / g; // electrons at x = 1
-                (lambda < full).then(|| {
-                    let z = self.response.forward(lambda / full) * codes;
-                    let span = |a: f64, b: f64| {
-                        let inv = |z: f64| self.response.inverse(z / codes);
-                        (inv(b.min(codes)) - inv(a.max(0.0))) * full
-                    };
-                    let d_out = span(z - 0.5, z + 0.5);
-                    let d_adc = full / adc_steps;
-                    let var = lambda + self.read_noise_e.powi(2) + (d_adc * d_adc + d_out * d_out) / 12.0;
-                    k * k / var
-                })
+        let info: f64 = self
+            .unclipped(l, c, frames)
+            .map(|(k, lambda, full)| {
+                // Electrons at (fractional) output code z, through the curve's inverse.
+                let electrons = |z: f64| self.response.inverse(z / codes) * full;
+                let z = self.response.forward(lambda / full) * codes;
+                let d_out = electrons((z + 0.5).min(codes)) - electrons((z - 0.5).max(0.0));
+                let d_adc = full / adc_steps;
+                let var = lambda + self.read_noise_e.powi(2) + (d_adc * d_adc + d_out * d_out) / 12.0;
+                k * k / var
             })
             .sum();
         (info > 0.0).then(|| 1.0 / (info.sqrt() * l))
