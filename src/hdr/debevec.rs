@@ -86,6 +86,15 @@ pub struct RecoveryReport {
     pub lambda: [f64; 3],
     /// Codes moved by the monotone projection, per channel.
     pub monotone_fixes: [usize; 3],
+    /// The scale: a curve is fixed only up to a factor on exposure, pinned
+    /// by g(z_mid) = 0 in each channel, so the map's unit is linearised DN
+    /// per second with the middle code at z_mid DN ([`super::UNITS`]). This
+    /// is the ln factor that pinning took off the solver's curve, per
+    /// channel (0 where the solve already pinned it).
+    pub scale_ln: [f64; 3],
+    /// Exposure range the curve spans from code 1 to the code below full
+    /// scale, in stops (log₂), per channel.
+    pub span_stops: [f64; 3],
     /// Samples used.
     pub samples: usize,
     /// Time the solve took (samples already drawn).
@@ -403,6 +412,8 @@ pub fn recover_with(
         condition: [0.0; 3],
         lambda: [0.0; 3],
         monotone_fixes: [0; 3],
+        scale_ln: [0.0; 3],
+        span_stops: [0.0; 3],
         samples: s.len(),
         elapsed: std::time::Duration::ZERO,
     };
@@ -485,9 +496,17 @@ pub fn recover_with(
         bits: s.bits,
         log_exposure: s.expand(curves),
     };
-    r.normalise();
+    report.scale_ln = r.normalise();
+    report.span_stops = r.span_stops();
     report.elapsed = started.elapsed();
     Some((r, report))
+}
+
+/// The weighted RMS data residual (ln units) of the per-bin curve `g` in
+/// channel `c` over every sample, with data weights `w`: what
+/// [`RecoveryReport::residual_rms`] holds, for a curve from any method.
+pub(super) fn data_residual(s: &Samples, c: usize, g: &[f64], w: &[f64]) -> f64 {
+    residual(s, c, g, w, &|_| true, &[])
 }
 
 #[cfg(test)]

@@ -256,7 +256,7 @@ impl Merger {
             valid,
             flags,
             meta: RadianceMeta {
-                units: "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)".into(),
+                units: super::UNITS.into(),
                 exposures_s: exposures,
                 camera_id: camera_id.into(),
             },

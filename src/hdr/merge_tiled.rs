@@ -138,7 +138,7 @@ pub fn merge_images(
         );
     tracing::debug!(fold = ?started.elapsed(), frames = images.len(), "in-cache merge");
     map.meta = RadianceMeta {
-        units: "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)".into(),
+        units: super::UNITS.into(),
         exposures_s: frames.iter().map(|f| f.effective_s()).collect(),
         camera_id: camera_id.into(),
     };

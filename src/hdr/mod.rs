@@ -28,3 +28,10 @@ pub mod stack;
 
 pub use radiance::{RadianceMap, FLAG_CLIPPED, FLAG_DARK};
 pub use response::Response;
+
+/// The radiance maps' unit. Each channel's curve is pinned at g(z_mid) = 0
+/// and the merge scales exposures by z_mid, so the middle code reads as z_mid
+/// DN: linearised camera DN per second of effective exposure (time × gain ×
+/// ND transmission). Relative, not photometric: an absolute unit needs a
+/// reference of known luminance in the scene.
+pub const UNITS: &str = "camera DN per second at gain 1 (linearised; g(z_mid) = ln z_mid)";

@@ -5,7 +5,7 @@ use super::merge::{fits_in_memory, merge_stack, MergeOptions};
 use super::merge_tiled::merge_images;
 use super::radiance::RadianceMap;
 use super::response::Response;
-use super::samples::Samples;
+use super::samples::{SampleSource, Samples};
 use super::stack::ExposureStack;
 use crate::error::Error;
 use crate::io::png::RgbImage;
@@ -50,13 +50,50 @@ impl Default for RecoverOptions {
     }
 }
 
-/// Loads every frame (checking sizes and depths agree) and recovers the
-/// response. Recovery needs every frame at once; the merge does not.
+/// Loads the frames (checking sizes and depths agree) and recovers the
+/// response. A stack that fits the in-cache budget is decoded at once, in
+/// parallel; a bigger one is decoded one frame at a time into a
+/// [`SampleSource`], so recovery, like the merge, needs O(pixels) memory.
 pub fn recover_response(
     stack: &ExposureStack,
     opts: &RecoverOptions,
 ) -> Result<(Response, Option<RecoveryReport>), Error> {
-    recover_from_images(&stack.load_all()?, stack, opts)
+    let first = stack.load(0, None)?;
+    if fits_in_memory(&first, stack.frames.len()) {
+        return recover_from_images(&stack.load_rest(first)?, stack, opts);
+    }
+    recover_streaming(stack, first, opts)
+}
+
+/// [`recover_response`] one frame at a time, from an already decoded frame 0.
+fn recover_streaming(
+    stack: &ExposureStack,
+    first: RgbImage,
+    opts: &RecoverOptions,
+) -> Result<(Response, Option<RecoveryReport>), Error> {
+    let Some(eff) = recoverable(stack, opts)? else {
+        return Ok((Response::linear(first.bit_depth), None));
+    };
+    let mut source = SampleSource::new(&eff);
+    let t = std::time::Instant::now();
+    let like = RgbImage {
+        pixels: Vec::new(),
+        ..first
+    };
+    source.push(first);
+    // Selection's own time, without the decoding.
+    let mut selection = t.elapsed();
+    for i in 1..stack.frames.len() {
+        let im = stack.load_like(i, &like)?;
+        let t = std::time::Instant::now();
+        source.push(im);
+        selection += t.elapsed();
+    }
+    let t = std::time::Instant::now();
+    let samples = source
+        .select(opts.samples)
+        .ok_or_else(|| Error::bad_input("<recovery>", "internal: a frame was not sampled; please report this"))?;
+    solve(&samples, selection + t.elapsed(), stack, opts)
 }
 
 /// Recovers the response from the stack's already decoded frames.
@@ -66,10 +103,21 @@ pub fn recover_from_images(
     opts: &RecoverOptions,
 ) -> Result<(Response, Option<RecoveryReport>), Error> {
     let bits = images.first().map_or(8, |im| im.bit_depth);
-    if let Method::Linear = opts.method {
+    let Some(eff) = recoverable(stack, opts)? else {
         return Ok((Response::linear(bits), None));
+    };
+    let t = std::time::Instant::now();
+    let samples = Samples::select(images, &eff, opts.samples);
+    solve(&samples, t.elapsed(), stack, opts)
+}
+
+/// The frames' effective exposures if the method needs a solve (`None` for
+/// `linear`), or why the stack cannot determine a response.
+fn recoverable(stack: &ExposureStack, opts: &RecoverOptions) -> Result<Option<Vec<f64>>, Error> {
+    if let Method::Linear = opts.method {
+        return Ok(None);
     }
-    if images.len() < 2 {
+    if stack.frames.len() < 2 {
         return Err(Error::bad_input(
             &stack.frames[0].path,
             "one frame cannot determine a response: give two or more exposures, or use --method linear / --response CSV",
@@ -82,9 +130,17 @@ pub fn recover_from_images(
             "every frame has the same exposure: the response is unobservable (use --method linear or --response CSV)",
         ));
     }
-    let t = std::time::Instant::now();
-    let samples = Samples::select(images, &eff, opts.samples);
-    let selection = t.elapsed();
+    Ok(Some(eff))
+}
+
+/// Solves for the response from drawn samples; `selection` is the time the
+/// drawing took (added to the report's).
+fn solve(
+    samples: &Samples,
+    selection: std::time::Duration,
+    stack: &ExposureStack,
+    opts: &RecoverOptions,
+) -> Result<(Response, Option<RecoveryReport>), Error> {
     let unusable = || {
         Error::bad_input(
             &stack.frames[0].path,
@@ -93,12 +149,16 @@ pub fn recover_from_images(
     };
     match opts.method {
         Method::Debevec { weighting, lambda } => {
-            let (r, mut rep) = debevec::recover(&samples, weighting, lambda).ok_or_else(unusable)?;
+            let (r, mut rep) = debevec::recover(samples, weighting, lambda).ok_or_else(unusable)?;
             rep.elapsed += selection;
             Ok((r, Some(rep)))
         }
-        Method::Robertson(iters) => Ok((super::robertson::recover(&samples, iters).ok_or_else(unusable)?, None)),
-        Method::Linear => unreachable!("handled above"),
+        Method::Robertson(iters) => {
+            let (r, mut rep) = super::robertson::recover(samples, iters).ok_or_else(unusable)?;
+            rep.elapsed += selection;
+            Ok((r, Some(rep)))
+        }
+        Method::Linear => Ok((Response::linear(samples.bits), None)),
     }
 }
 
@@ -114,15 +174,20 @@ pub fn stack_to_radiance(
     let (map, response, report) = match response {
         Some(r) => (merge_stack(stack, &r, merge)?, r, None),
         None => {
-            let images = stack.load_all()?;
-            let (r, report) = recover_from_images(&images, stack, recover)?;
-            let map = if fits_in_memory(&images[0], images.len()) {
-                merge_images(&images, &stack.frames, &r, merge, &stack.camera_id)?
+            let first = stack.load(0, None)?;
+            if fits_in_memory(&first, stack.frames.len()) {
+                let images = stack.load_rest(first)?;
+                let (r, report) = recover_from_images(&images, stack, recover)?;
+                (
+                    merge_images(&images, &stack.frames, &r, merge, &stack.camera_id)?,
+                    r,
+                    report,
+                )
             } else {
-                drop(images);
-                merge_stack(stack, &r, merge)?
-            };
-            (map, r, report)
+                // Too big to hold decoded: sampled, then merged, one frame at a time.
+                let (r, report) = recover_streaming(stack, first, recover)?;
+                (merge_stack(stack, &r, merge)?, r, report)
+            }
         }
     };
     if let Some((i, what)) = map.audit() {

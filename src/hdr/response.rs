@@ -61,6 +61,13 @@ impl Response {
         shifts
     }
 
+    /// Exposure range from code 1 to the code below full scale, in stops,
+    /// per channel: log₂ e^(g(n−2) − g(1)).
+    pub fn span_stops(&self) -> [f64; 3] {
+        let n = self.codes();
+        std::array::from_fn(|c| (self.log_exposure[c][n - 2] - self.log_exposure[c][1]) / std::f64::consts::LN_2)
+    }
+
     /// Relative linear exposure of code `z` in channel `c`: exp(g(z)).
     pub fn exposure(&self, c: usize, z: u16) -> f64 {
         self.log_exposure[c][(z as usize).min(self.codes() - 1)].exp()

@@ -10,12 +10,25 @@
 //! then x is normalised so that x(z_mid) = 1. Codes never observed are filled
 //! by log-linear interpolation, and the curve is made monotone.
 
-use super::debevec::hat;
+use super::debevec::{data_residual, hat, RecoveryReport};
 use super::response::{make_monotone, Response};
 use super::samples::Samples;
 
-/// Recovers a response by `iterations` rounds of Robertson's method.
-pub fn recover(s: &Samples, iterations: usize) -> Option<Response> {
+/// Recovers a response by `iterations` rounds of Robertson's method. The
+/// report has the data residual (hat-weighted, as Debevec's) but no
+/// condition number or λ: the method is an iteration, not one linear solve.
+pub fn recover(s: &Samples, iterations: usize) -> Option<(Response, RecoveryReport)> {
+    let started = std::time::Instant::now();
+    let mut report = RecoveryReport {
+        residual_rms: [0.0; 3],
+        condition: [f64::NAN; 3],
+        lambda: [0.0; 3],
+        monotone_fixes: [0; 3],
+        scale_ln: [0.0; 3],
+        span_stops: [0.0; 3],
+        samples: s.len(),
+        elapsed: std::time::Duration::ZERO,
+    };
     let n = s.bins;
     let mid = n / 2;
     let t: Vec<f64> = s.log_t.iter().map(|l| l.exp()).collect();
@@ -61,15 +74,20 @@ pub fn recover(s: &Samples, iterations: usize) -> Option<Response> {
         let counts = s.code_counts(c);
         let mut g: Vec<f64> = x.iter().map(|v| v.max(1e-12).ln()).collect();
         fill_unobserved(&mut g, &counts);
+        let before = g.clone();
         make_monotone(&mut g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
+        report.monotone_fixes[c] = before.iter().zip(&g).filter(|(a, b)| (*a - *b).abs() > 1e-12).count();
+        report.residual_rms[c] = data_residual(s, c, &g, &w);
         curves[c] = g;
     }
     let mut r = Response {
         bits: s.bits,
         log_exposure: s.expand(curves),
     };
-    r.normalise();
-    Some(r)
+    report.scale_ln = r.normalise();
+    report.span_stops = r.span_stops();
+    report.elapsed = started.elapsed();
+    Some((r, report))
 }
 
 /// Interpolates g over codes with no observation (linearly in ln x between

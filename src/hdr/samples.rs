@@ -35,122 +35,208 @@ pub struct Samples {
     /// in fixed point (× [`SUB`]).
     codes: Vec<u16>,
     frames: usize,
+    /// Image coordinates (x, y) of each sample.
+    pixels: Vec<(u32, u32)>,
 }
 
 const BINS: usize = 32;
 /// Fixed-point steps per bin in the stored codes (1024 bins × 16 fit u16).
 const SUB: usize = 16;
 
+/// Candidates on a grid of about this many pixels: plenty for a few thousand
+/// samples, and it keeps selection fast on big frames.
+const GRID_PIXELS: f64 = 300_000.0;
+
+/// The grid step for a `w`×`h` frame.
+fn grid_step(w: usize, h: usize) -> usize {
+    ((w * h) as f64 / GRID_PIXELS).sqrt().floor().max(1.0) as usize
+}
+
+/// A frame's codes on the candidate grid (raster order, RGB).
+fn grid_codes(im: &RgbImage, step: usize) -> Vec<u16> {
+    let (w, h) = (im.width as usize, im.height as usize);
+    let mut out = Vec::with_capacity((w.div_ceil(step)) * (h.div_ceil(step)) * 3);
+    for y in (0..h).step_by(step) {
+        for x in (0..w).step_by(step) {
+            out.extend_from_slice(&im.pixels[(y * w + x) * 3..][..3]);
+        }
+    }
+    out
+}
+
+/// What selection keeps of a stack decoded one frame at a time: each frame's
+/// codes on the candidate grid, and the middle frame whole for the edge
+/// test — O(pixels), not O(pixels × frames), so a stack too big to hold
+/// decoded (nine 24-megapixel frames are 1.3 GB as u16) is sampled as it is
+/// read. [`SampleSource::select`] gives exactly what [`Samples::select`]
+/// gives on the same frames held at once.
+pub struct SampleSource {
+    effective_s: Vec<f64>,
+    grids: Vec<Vec<u16>>,
+    mid: Option<RgbImage>,
+}
+
+impl SampleSource {
+    /// A source for frames with effective exposures `effective_s`, all of
+    /// one size and depth (the caller checks), each [pushed](Self::push) in
+    /// order.
+    pub fn new(effective_s: &[f64]) -> SampleSource {
+        SampleSource {
+            effective_s: effective_s.to_vec(),
+            grids: Vec::with_capacity(effective_s.len()),
+            mid: None,
+        }
+    }
+
+    /// Takes what selection needs of the next frame and drops the rest.
+    pub fn push(&mut self, image: RgbImage) {
+        self.grids.push(grid_codes(
+            &image,
+            grid_step(image.width as usize, image.height as usize),
+        ));
+        if self.grids.len() == self.effective_s.len() / 2 + 1 {
+            self.mid = Some(image);
+        }
+    }
+
+    /// Draws `count` samples; `None` until every frame has been pushed.
+    pub fn select(&self, count: usize) -> Option<Samples> {
+        let mid = self
+            .mid
+            .as_ref()
+            .filter(|_| self.grids.len() == self.effective_s.len())?;
+        let grids: Vec<&[u16]> = self.grids.iter().map(Vec::as_slice).collect();
+        Some(select_from(&grids, mid, &self.effective_s, count))
+    }
+}
+
 impl Samples {
     /// Samples from in-memory frames with effective exposures `effective_s`.
     pub fn select(images: &[RgbImage], effective_s: &[f64], count: usize) -> Samples {
         let first = &images[0];
-        let (w, h) = (first.width as usize, first.height as usize);
-        let bits = first.bit_depth;
-        let bins = (1usize << bits).min(1024);
-        let shift = bits as u32 - bins.trailing_zeros();
-        let full = ((1u32 << bits) - 1) as i64;
-        let mid = &images[images.len() / 2];
-        let edge = |p: usize| -> bool {
-            let (x, y) = (p % w, p / w);
-            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
-                return true;
-            }
-            let at = |q: usize, c: usize| mid.pixels[q * 3 + c] as i64;
-            [p - 1, p + 1, p - w, p + w]
-                .iter()
-                .any(|&q| (0..3).any(|c| (at(q, c) - at(p, c)).abs() * 25 > full))
-        };
-        // Frames grouped by distinct effective exposure; the first of each
-        // group stands for it when strata are drawn.
-        let mut groups: Vec<Vec<usize>> = Vec::new();
-        for (j, t) in effective_s.iter().enumerate() {
-            match groups.iter_mut().find(|g| (effective_s[g[0]] / t - 1.0).abs() < 1e-6) {
-                Some(g) => g.push(j),
-                None => groups.push(vec![j]),
-            }
+        let step = grid_step(first.width as usize, first.height as usize);
+        let grids: Vec<Vec<u16>> = images.par_iter().map(|im| grid_codes(im, step)).collect();
+        let grids: Vec<&[u16]> = grids.iter().map(Vec::as_slice).collect();
+        select_from(&grids, &images[images.len() / 2], effective_s, count)
+    }
+}
+
+/// Selection over the frames' candidate grids; `mid`, the middle frame
+/// whole, decides which grid points sit on an edge.
+fn select_from(grids: &[&[u16]], mid: &RgbImage, effective_s: &[f64], count: usize) -> Samples {
+    let (w, h) = (mid.width as usize, mid.height as usize);
+    let step = grid_step(w, h);
+    let gw = w.div_ceil(step);
+    let points = grids[0].len() / 3;
+    let bits = mid.bit_depth;
+    let bins = (1usize << bits).min(1024);
+    let shift = bits as u32 - bins.trailing_zeros();
+    let full = ((1u32 << bits) - 1) as i64;
+    // Grid point g is pixel (x, y) = (g mod gw, g div gw) × step.
+    let edge = |g: usize| -> bool {
+        let (x, y) = ((g % gw) * step, (g / gw) * step);
+        if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+            return true;
         }
-        let reps: Vec<usize> = groups.iter().map(|g| g[0]).collect();
-        // One frame's strata per task: this is most of the selection's time.
-        let strata: Vec<Vec<Vec<u32>>> = reps
-            .par_iter()
-            .map(|&j| {
-                // Strata per channel: a scene's blue (say) may reach codes
-                // its green never does.
-                let mut st: Vec<Vec<u32>> = vec![Vec::new(); 3 * BINS];
-                // Candidates on a grid of about 300 000 pixels: plenty for a few
-                // thousand samples, and it keeps selection fast on big frames.
-                let step = ((w * h) as f64 / 300_000.0).sqrt().floor().max(1.0) as usize;
-                for p in (0..h)
-                    .step_by(step)
-                    .flat_map(|y| (0..w).step_by(step).map(move |x| y * w + x))
-                {
-                    for c in 0..3 {
-                        let z = images[j].pixels[p * 3 + c] as usize;
-                        st[c * BINS + ((z * BINS) >> bits)].push(p as u32);
-                    }
-                }
-                st
-            })
-            .collect();
-        let nonempty = strata.iter().flatten().filter(|s| !s.is_empty()).count().max(1);
-        let per = count.div_ceil(nonempty).max(1);
-        let mut taken = vec![false; w * h];
-        let mut chosen = Vec::with_capacity(count);
-        for s in strata.iter().flatten() {
-            // Evenly spaced picks; each slides forward within its slot to the
-            // first pixel that is neither taken nor on an edge (edges are only
-            // tested where a pick lands), or keeps an edge pixel if the slot
-            // has nothing better.
-            let take = per.min(s.len());
-            for t in 0..take {
-                let (a, b) = (
-                    t * s.len() / take,
-                    ((t + 1) * s.len() / take).max(t * s.len() / take + 1),
-                );
-                let slot = &s[a..b.min(s.len())];
-                let pick = slot
-                    .iter()
-                    .map(|&p| p as usize)
-                    .find(|&p| !taken[p] && !edge(p))
-                    .or_else(|| slot.iter().map(|&p| p as usize).find(|&p| !taken[p]));
-                if let Some(p) = pick {
-                    taken[p] = true;
-                    chosen.push(p);
-                }
-            }
-        }
-        // One observation per sample and distinct exposure: repeated frames
-        // are averaged (the rounded mean code). Kept apart, k frames at one
-        // exposure would tie g at the codes their noise spreads over — a pull
-        // towards a flat curve — and the noise bias of the conditional mean
-        // near black (∝ σ²) falls k-fold with the average.
-        let frames = groups.len();
-        let mut codes = Vec::with_capacity(chosen.len() * frames * 3);
-        for &p in &chosen {
-            for g in &groups {
-                for c in 0..3 {
-                    let sum: u32 = g.iter().map(|&j| images[j].pixels[p * 3 + c] as u32).sum();
-                    let k = g.len() as u32;
-                    // Fixed point with SUB steps a bin: mean code / 2^shift.
-                    let fixed = ((sum as u64 * SUB as u64) << 1) / ((k as u64) << shift);
-                    codes.push(fixed.div_ceil(2) as u16);
-                }
-            }
-        }
-        Samples {
-            bits,
-            bins,
-            log_t: groups.iter().map(|g| effective_s[g[0]].ln()).collect(),
-            repeats: groups.iter().map(Vec::len).collect(),
-            codes,
-            frames,
+        let p = y * w + x;
+        let at = |q: usize, c: usize| mid.pixels[q * 3 + c] as i64;
+        [p - 1, p + 1, p - w, p + w]
+            .iter()
+            .any(|&q| (0..3).any(|c| (at(q, c) - at(p, c)).abs() * 25 > full))
+    };
+    // Frames grouped by distinct effective exposure; the first of each
+    // group stands for it when strata are drawn.
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (j, t) in effective_s.iter().enumerate() {
+        match groups.iter_mut().find(|g| (effective_s[g[0]] / t - 1.0).abs() < 1e-6) {
+            Some(g) => g.push(j),
+            None => groups.push(vec![j]),
         }
     }
+    let reps: Vec<usize> = groups.iter().map(|g| g[0]).collect();
+    // One frame's strata per task: this is most of the selection's time.
+    let strata: Vec<Vec<Vec<u32>>> = reps
+        .par_iter()
+        .map(|&j| {
+            // Strata per channel: a scene's blue (say) may reach codes
+            // its green never does.
+            let mut st: Vec<Vec<u32>> = vec![Vec::new(); 3 * BINS];
+            for (g, px) in grids[j].chunks_exact(3).enumerate() {
+                for (c, &z) in px.iter().enumerate() {
+                    st[c * BINS + ((z as usize * BINS) >> bits)].push(g as u32);
+                }
+            }
+            st
+        })
+        .collect();
+    let nonempty = strata.iter().flatten().filter(|s| !s.is_empty()).count().max(1);
+    let per = count.div_ceil(nonempty).max(1);
+    let mut taken = vec![false; points];
+    let mut chosen = Vec::with_capacity(count);
+    for s in strata.iter().flatten() {
+        // Evenly spaced picks; each slides forward within its slot to the
+        // first point that is neither taken nor on an edge (edges are only
+        // tested where a pick lands), or keeps an edge point if the slot
+        // has nothing better.
+        let take = per.min(s.len());
+        for t in 0..take {
+            let (a, b) = (
+                t * s.len() / take,
+                ((t + 1) * s.len() / take).max(t * s.len() / take + 1),
+            );
+            let slot = &s[a..b.min(s.len())];
+            let pick = slot
+                .iter()
+                .map(|&g| g as usize)
+                .find(|&g| !taken[g] && !edge(g))
+                .or_else(|| slot.iter().map(|&g| g as usize).find(|&g| !taken[g]));
+            if let Some(g) = pick {
+                taken[g] = true;
+                chosen.push(g);
+            }
+        }
+    }
+    // One observation per sample and distinct exposure: repeated frames
+    // are averaged (the rounded mean code). Kept apart, k frames at one
+    // exposure would tie g at the codes their noise spreads over — a pull
+    // towards a flat curve — and the noise bias of the conditional mean
+    // near black (∝ σ²) falls k-fold with the average.
+    let frames = groups.len();
+    let mut codes = Vec::with_capacity(chosen.len() * frames * 3);
+    for &p in &chosen {
+        for g in &groups {
+            for c in 0..3 {
+                let sum: u32 = g.iter().map(|&j| grids[j][p * 3 + c] as u32).sum();
+                let k = g.len() as u32;
+                // Fixed point with SUB steps a bin: mean code / 2^shift.
+                let fixed = ((sum as u64 * SUB as u64) << 1) / ((k as u64) << shift);
+                codes.push(fixed.div_ceil(2) as u16);
+            }
+        }
+    }
+    Samples {
+        bits,
+        bins,
+        log_t: groups.iter().map(|g| effective_s[g[0]].ln()).collect(),
+        repeats: groups.iter().map(Vec::len).collect(),
+        codes,
+        frames,
+        pixels: chosen
+            .iter()
+            .map(|&g| (((g % gw) * step) as u32, ((g / gw) * step) as u32))
+            .collect(),
+    }
+}
 
+impl Samples {
     /// Number of samples.
     pub fn len(&self) -> usize {
         self.codes.len() / (self.frames * 3).max(1)
+    }
+
+    /// Image coordinates (x, y) of sample `i`.
+    pub fn pixel(&self, i: usize) -> (u32, u32) {
+        self.pixels[i]
     }
 
     /// Whether there are none.
@@ -206,3 +292,7 @@ impl Samples {
         })
     }
 }
+
+#[cfg(test)]
+#[path = "samples_tests.rs"]
+mod tests;

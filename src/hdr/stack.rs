@@ -193,16 +193,28 @@ impl ExposureStack {
         let mut images = Vec::with_capacity(self.frames.len());
         images.push(first);
         for (i, im) in rest.into_iter().enumerate() {
-            let im = im?;
-            if im.bit_depth != bits {
-                return Err(Error::bad_input(
-                    &self.frames[i + 1].path,
-                    "bit depth differs from the first frame",
-                ));
-            }
-            images.push(im);
+            images.push(self.same_depth(i + 1, im?, bits)?);
         }
         Ok(images)
+    }
+
+    /// Loads frame `i`, checking its size and bit depth against `first`'s.
+    pub fn load_like(&self, i: usize, first: &RgbImage) -> Result<RgbImage, Error> {
+        let im = self.load(i, Some((first.width, first.height)))?;
+        self.same_depth(i, im, first.bit_depth)
+    }
+
+    fn same_depth(&self, i: usize, im: RgbImage, bits: u8) -> Result<RgbImage, Error> {
+        if im.bit_depth != bits {
+            return Err(Error::bad_input(
+                &self.frames[i].path,
+                format!(
+                    "is {}-bit but the first frame is {bits}-bit: every frame of a stack must have the same depth",
+                    im.bit_depth
+                ),
+            ));
+        }
+        Ok(im)
     }
 }
 

@@ -239,7 +239,7 @@ def evaluate(est, truth, mask, sun):
     rel, tv = rel_errors(est, truth, mask, scale)
     dec = np.floor(np.log10(tv)).astype(int)
     res["rel"] = rel
-    res.update(scale=scale, median=float(np.median(rel)), p95=float(np.percentile(rel, 95)),
+    res.update(scale=scale, median=float(np.median(rel)), p95=float(np.percentile(rel, 95)), mean=float(np.mean(rel)),
                decades={f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(rel[dec == d]))}
                         for d in np.unique(dec)})
     scale_b = channel_scales(est, truth, good, balanced=True)
@@ -315,7 +315,7 @@ def floor_rows(fl, truth, mask):
     rows = {}
     for name, s in fl.items():
         e = z * s
-        rows[name] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+        rows[name] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "mean": float(np.mean(e)),
                       "decades": {f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(e[dec == d]))}
                                   for d in np.unique(dec)}}
     return rows
@@ -373,15 +373,15 @@ def report(timings, errors, notes, meta, floor_summary=None):
            "sun use it), or the decade-balanced one (geometric mean of per-decade median ratios). "
            f"Sun: {meta['sun_pixels']} pixels that lightprobe flags clipped in every frame (truth peak {meta['sun_peak']:.0f}; "
            "ratio = scaled estimate / truth; lightprobe's is a lower bound).", "",
-           "| tool | median rel. err | p95 | median, balanced scale | p95, balanced | "
+           "| tool | median rel. err | p95 | mean | median, balanced scale | p95, balanced | "
            + " | ".join(f"median @ {d}" for d in decades)
            + " | sun median ratio | sun energy ratio | bad px (image) | error / noise-model floor (median, p95) |",
-           "|---|---:|---:|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|---:|"]
+           "|---|---:|---:|---:|---:|---:|" + "---:|" * len(decades) + "---:|---:|---:|---:|"]
     for name, e in errors.items():
         dcol = " | ".join(f"{e['decades'][d]['median']:.4f}" if d in e["decades"] else "" for d in decades)
         sun = e["sun"]
         sr = lambda v: "n/a" if v is None else f"{v:.3g}"
-        md.append(f"| {name} | {e['median']:.4f} | {e['p95']:.4f} | {e['balanced']['median']:.4f} | "
+        md.append(f"| {name} | {e['median']:.4f} | {e['p95']:.4f} | {e['mean']:.4f} | {e['balanced']['median']:.4f} | "
                   f"{e['balanced']['p95']:.4f} | {dcol} | {sr(sun['median_ratio'])} | "
                   f"{sr(sun['energy_ratio'])} | {e['bad_pixels_image']} ({e['zero_pixels_image']} zero, "
                   f"{e['nonfinite_pixels_image']} non-finite) | "
@@ -390,7 +390,7 @@ def report(timings, errors, notes, meta, floor_summary=None):
         label = {"model": "floor: noise model (best linear unbiased merge, true curve)",
                  "photon": "floor: photon noise (Cramér–Rao, any unbiased estimate)"}[name]
         dcol = " | ".join(f"{f['decades'][d]['median']:.4f}" if d in f["decades"] else "" for d in decades)
-        md.append(f"| {label} | {f['median']:.4f} | {f['p95']:.4f} | | | {dcol} | | | | |")
+        md.append(f"| {label} | {f['median']:.4f} | {f['p95']:.4f} | {f['mean']:.4f} | | | {dcol} | | | | |")
     md += [""] + [f"- {n}" for n in notes]
     return "\n".join(md) + "\n"
 

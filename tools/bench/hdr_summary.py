@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 LP = "lightprobe merge"
+METRICS = ("median", "p95", "mean")
 LP_FOLD = "in-process merge (frames decoded; fold + output allocation)"
 
 
@@ -33,18 +34,21 @@ def main():
         ratio = paired if paired else (cv / fold if fold and cv else None)
         if ratio:
             ratios.append(ratio)
-        best = {m: min(err, key=lambda n: err[n][m]) for m in ("median", "p95")}
-        summary[scene] = {"best": best, "merge_ratio": ratio,
-                          "errors": {n: {"median": e["median"], "p95": e["p95"]} for n, e in err.items()}}
+        best = {m: min(err, key=lambda n: err[n][m]) for m in METRICS}
+        # The peers the issue names (OpenCV Debevec, Luminance HDR), without the extra OpenCV Robertson.
+        named = [n for n in err if not ("OpenCV" in n and "Robertson" in n)]
+        best_named = {m: min(named, key=lambda n: err[n][m]) for m in METRICS}
+        summary[scene] = {"best": best, "best_named": best_named, "merge_ratio": ratio,
+                          "errors": {n: {m: e[m] for m in METRICS} for n, e in err.items()}}
         cells = []
         for n in tools:
             e = err.get(n)
             cells.append("" if e is None else
-                         " / ".join(f"**{pct(e[m])}**" if best[m] == n else pct(e[m]) for m in ("median", "p95")))
+                         " / ".join(f"**{pct(e[m])}**" if best[m] == n else pct(e[m]) for m in METRICS))
         fl = r.get("floors") or {}
-        floor = " / ".join(pct(fl["model"][m]) for m in ("median", "p95")) if "model" in fl else ""
+        floor = " / ".join(pct(fl["model"][m]) for m in METRICS if m in fl["model"]) if "model" in fl else ""
         eff = err[LP].get("efficiency", {}).get("model")
-        summary[scene]["floor"] = fl.get("model") and {m: fl["model"][m] for m in ("median", "p95")}
+        summary[scene]["floor"] = fl.get("model") and {m: fl["model"][m] for m in METRICS if m in fl["model"]}
         summary[scene]["lightprobe_over_floor"] = eff
         below = [n for n, e in err.items() if "photon" in fl and e["median"] < fl["photon"]["median"]]
         summary[scene]["below_photon_floor"] = below
@@ -54,12 +58,15 @@ def main():
                     + ("" if eff is None else f"{eff[0]:.2f} / {eff[1]:.2f}") + " | "
                     + ("" if sig is None else f"{sig['median']:.2f} / {sig['p95']:.2f}")
                     + f" | {'' if ratio is None else f'{ratio:.1f}×'} |")
-    md = [f"# HDR peers over {len(scenes)} scenes (median / p95 relative error; lowest in bold)", "",
+    md = [f"# HDR peers over {len(scenes)} scenes (median / p95 / mean relative error; lowest in bold)", "",
           "| scene | " + " | ".join(tools) + " | floor (noise model) | lightprobe / floor | lightprobe error / its σ | merge vs OpenCV Debevec |",
           "|---|" + "---:|" * (len(tools) + 4)] + rows
-    wins = {m: sum(s["best"][m] == LP for s in summary.values()) for m in ("median", "p95")}
-    md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes and the lowest p95 "
-           f"in {wins['p95']} of {len(scenes)}."]
+    wins = {m: sum(s["best"][m] == LP for s in summary.values()) for m in METRICS}
+    named = {m: sum(s["best_named"][m] == LP for s in summary.values()) for m in METRICS}
+    md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes, the lowest p95 "
+           f"in {wins['p95']} and the lowest mean in {wins['mean']}.",
+           f"- Against the peers issue 3 names (OpenCV Debevec, Luminance HDR; OpenCV Robertson is an extra): lowest "
+           f"median in {named['median']} of {len(scenes)}, p95 in {named['p95']}, mean in {named['mean']}."]
     if ratios:
         md.append(f"- Merge throughput against OpenCV's MergeDebevec (median of interleaved pairs per scene): "
                   f"median {statistics.median(ratios):.1f}×, range {min(ratios):.1f}–{max(ratios):.1f}× over the scenes.")
@@ -73,7 +80,7 @@ def main():
                       f"per-pixel estimate reaches: an output biased towards this scene (see {scene}/report.md).")
     md.append("- Per-scene tables (timings, error per radiance decade, the sun, the floors): `SCENE/report.md`.")
     (out / "report.md").write_text("\n".join(md) + "\n")
-    (out / "report.json").write_text(json.dumps({"scenes": summary, "lowest": wins}, indent=1))
+    (out / "report.json").write_text(json.dumps({"scenes": summary, "lowest": wins, "lowest_of_named": named}, indent=1))
     print("\n".join(md))
 
 

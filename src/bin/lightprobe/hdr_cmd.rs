@@ -142,22 +142,23 @@ pub fn response(cmd: ResponseCmd) -> Result<()> {
     let plot = cmd.plot.unwrap_or_else(|| cmd.out.with_extension("png"));
     lightprobe::hdr::response::plot(&r, &plot)?;
     if let Some(rep) = report {
+        let mid = r.codes() / 2;
         println!(
-            "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}/{}/{}, residual (ln) {:.4}/{:.4}/{:.4}, condition {:.1e}/{:.1e}/{:.1e}",
+            "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}, residual (ln) {}, condition {}",
             cmd.out.display(),
             r.codes(),
             rep.samples,
             stack.frames.len(),
             rep.elapsed.as_secs_f64() * 1e3,
-            rep.lambda[0],
-            rep.lambda[1],
-            rep.lambda[2],
-            rep.residual_rms[0],
-            rep.residual_rms[1],
-            rep.residual_rms[2],
-            rep.condition[0],
-            rep.condition[1],
-            rep.condition[2]
+            triple(rep.lambda, |v| format!("{v}")),
+            triple(rep.residual_rms, |v| format!("{v:.4}")),
+            triple(rep.condition, |v| if v.is_finite() { format!("{v:.1e}") } else { "n/a".into() }),
+        );
+        println!(
+            "scale: g({mid}) = 0 in each channel, so radiance is linearised DN/s with code {mid} = {mid} DN (shift taken off, ln: {}); codes 1–{} span {} stops",
+            triple(rep.scale_ln, |v| format!("{v:.4}")),
+            r.codes() - 2,
+            triple(rep.span_stops, |v| format!("{v:.2}")),
         );
     } else {
         println!("{}: {} codes", cmd.out.display(), r.codes());
@@ -223,4 +224,9 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
         stack.frames.len()
     );
     Ok(())
+}
+
+/// Formats a per-channel triple as `r/g/b`.
+fn triple(v: [f64; 3], f: impl Fn(f64) -> String) -> String {
+    v.map(f).join("/")
 }
