@@ -20,7 +20,7 @@ pub enum Method {
         /// Smoothness.
         lambda: Lambda,
     },
-    /// Robertson et al., this many iterations.
+    /// Robertson et al., at most this many rounds (it stops on convergence).
     Robertson(usize),
     /// A linear response (RAW, or a known linear camera).
     Linear,

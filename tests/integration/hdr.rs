@@ -83,6 +83,14 @@ fn recovered_response_is_within_2_percent_of_the_simulator_over_codes_10_to_245(
         r.log_exposure.iter().all(|g| g.windows(2).all(|w| w[0] <= w[1])),
         "monotone"
     );
+    // The solve itself is monotone here (the projection had nothing to do),
+    // and its data residual is the sensor noise's size (measured 0.007 ln).
+    assert_eq!(report.monotone_fixes, [0; 3], "{report:?}");
+    assert!(
+        report.residual_rms.iter().all(|v| (0.002..0.02).contains(v)),
+        "{report:?}"
+    );
+    assert_eq!(report.scale_ln, [0.0; 3], "the solve pins g(z_mid) = 0 itself");
 }
 
 /// (true radiance, relative error) of unclipped, fully covered ball pixels

@@ -16,30 +16,43 @@ use lightprobe::hdr::stack::ExposureStack;
 use lightprobe::hdr::{RadianceMap, Response, FLAG_CLIPPED, FLAG_DARK};
 use lightprobe::io::png::write_frame_png;
 
-const W: u32 = 160;
-const H: u32 = 80;
+pub(crate) const W: u32 = 160;
+pub(crate) const H: u32 = 80;
 
 /// Radiance spanning `decades` decades from `from`, every pixel a distinct
 /// value (raster order), so every code is exercised.
-fn ramp_from(from: f64, decades: f64) -> Vec<f64> {
+pub(crate) fn ramp_from(from: f64, decades: f64) -> Vec<f64> {
     (0..W * H)
         .map(|p| 10f64.powf(from + decades * (p as f64 + 0.5) / (W * H) as f64))
         .collect()
 }
 
-fn ramp(decades: f64) -> Vec<f64> {
+pub(crate) fn ramp(decades: f64) -> Vec<f64> {
     ramp_from(-3.0, decades)
 }
 
-fn gamma(x: f64) -> f64 {
+pub(crate) fn gamma(x: f64) -> f64 {
     x.clamp(0.0, 1.0).powf(1.0 / 2.2)
 }
 
 /// Writes one PNG per time and an exposure list; returns the list's path.
-fn write_stack(dir: &Path, radiance: &[f64], times: &[f64], bits: u8, curve: fn(f64) -> f64) -> PathBuf {
+pub(crate) fn write_stack(dir: &Path, radiance: &[f64], times: &[f64], bits: u8, curve: fn(f64) -> f64) -> PathBuf {
+    let lines: Vec<(f64, String)> = times.iter().map(|t| (*t, format!("{t:e}"))).collect();
+    write_stack_as(dir, radiance, &lines, bits, curve)
+}
+
+/// [`write_stack`] with each frame's effective exposure and the list fields
+/// that give it (`SECONDS [gain=G] [nd=T]`).
+pub(crate) fn write_stack_as(
+    dir: &Path,
+    radiance: &[f64],
+    frames: &[(f64, String)],
+    bits: u8,
+    curve: fn(f64) -> f64,
+) -> PathBuf {
     let max = ((1u32 << bits) - 1) as f64;
     let mut list = String::from("# synthetic stack\n");
-    for (j, t) in times.iter().enumerate() {
+    for (j, (t, fields)) in frames.iter().enumerate() {
         let pixels = radiance
             .iter()
             .flat_map(|l| [(curve(l * t) * max).round() as u16; 3])
@@ -55,19 +68,19 @@ fn write_stack(dir: &Path, radiance: &[f64], times: &[f64], bits: u8, curve: fn(
         };
         let name = format!("f{j}.png");
         write_frame_png(&dir.join(&name), &f).unwrap();
-        list += &format!("{name} {t:e}\n");
+        list += &format!("{name} {fields}\n");
     }
     let p = dir.join("list.txt");
     std::fs::write(&p, list).unwrap();
     p
 }
 
-fn true_response(bits: u8, curve_inv: fn(f64) -> f64) -> Response {
+pub(crate) fn true_response(bits: u8, curve_inv: fn(f64) -> f64) -> Response {
     Response::from_inverse(bits, curve_inv)
 }
 
 /// Median relative error of unflagged pixels against `truth` after one global scale.
-fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
+pub(crate) fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
     let idx: Vec<usize> = (0..truth.len()).filter(|&i| map.flags[i] == 0).collect();
     assert!(!idx.is_empty());
     let mut r: Vec<f64> = idx.iter().map(|&i| map.rgb[i][1] as f64 / truth[i]).collect();
@@ -81,28 +94,62 @@ fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
     e[e.len() / 2]
 }
 
-fn clean(map: &RadianceMap) {
+pub(crate) fn clean(map: &RadianceMap) {
     assert!(map.audit().is_none(), "{:?}", map.audit());
     for (i, p) in map.rgb.iter().enumerate() {
         assert!(p.iter().all(|v| *v > 0.0), "pixel {i} = {p:?}: never 0");
     }
 }
 
+/// Nine times from 1/8000 s to 30 s with unequal ratios (equal ones leave
+/// the curve a periodic ambiguity that only the prior resolves).
+fn extreme_times() -> Vec<f64> {
+    let t: Vec<f64> = [0.0, 0.9, 2.1, 2.9, 4.2, 5.0, 6.1, 7.1, 8.0]
+        .iter()
+        .map(|k| (1.0 / 8000.0) * (240_000f64).powf(k / 8.0))
+        .collect();
+    assert!((t[0] - 1.0 / 8000.0).abs() < 1e-12 && (t[8] - 30.0).abs() < 1e-9);
+    t
+}
+
+/// Recovery settings for these noise-free frames: the noise model says so
+/// (the default sensor's noise would make the bias correction over-correct
+/// near black).
+fn noise_free() -> RecoverOptions {
+    RecoverOptions {
+        method: Method::Debevec {
+            weighting: Weighting::Noise {
+                full_well_e: 1e9,
+                read_noise_e: 0.0,
+            },
+            lambda: Lambda::Fixed(debevec::DEFAULT_LAMBDA),
+        },
+        ..RecoverOptions::default()
+    }
+}
+
+/// Worst |g − g_true| (ln) over codes 10–245 against the gamma-2.2 truth, green.
+fn worst_code(r: &Response) -> f64 {
+    let t = true_response(8, |y| y.powf(2.2));
+    (10..=245)
+        .map(|z| (r.log_exposure[1][z] - t.log_exposure[1][z]).abs())
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn exposure_times_from_1_8000_s_to_30_s() {
     let d = tempfile::tempdir().unwrap();
-    let times: Vec<f64> = (0..9)
-        .map(|k| (1.0 / 8000.0) * (240_000f64).powf(k as f64 / 8.0))
-        .collect();
-    assert!((times[8] - 30.0).abs() < 1e-9);
+    let times = extreme_times();
     let l = ramp(8.0);
     let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 8, gamma)).unwrap();
-    let (r, _) = recover_response(&stack, &RecoverOptions::default()).unwrap();
+    let (r, _) = recover_response(&stack, &noise_free()).unwrap();
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
     clean(&map);
     let known = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
+    // Measured: 0.27% with the true curve and with the recovered one (worst code 0.21%).
     assert!(median_error(&known, &l) < 0.01, "{}", median_error(&known, &l));
-    assert!(median_error(&map, &l) < 0.05, "{}", median_error(&map, &l));
+    assert!(median_error(&map, &l) < 0.01, "{}", median_error(&map, &l));
+    assert!(worst_code(&r) < 0.01, "worst code {}", worst_code(&r));
 }
 
 #[test]
@@ -112,11 +159,14 @@ fn dynamic_range_of_1e7_with_a_clipped_sun() {
     for p in 0..20 {
         l[(H / 2 * W + p) as usize] = 1e9; // the sun: clipped even at 1/8000 s
     }
-    let times: Vec<f64> = (0..9)
-        .map(|k| (1.0 / 8000.0) * (240_000f64).powf(k as f64 / 8.0))
-        .collect();
-    let stack = ExposureStack::read(&write_stack(d.path(), &l, &times, 8, gamma)).unwrap();
-    let map = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
+    let stack = ExposureStack::read(&write_stack(d.path(), &l, &extreme_times(), 8, gamma)).unwrap();
+    let (r, _) = recover_response(&stack, &noise_free()).unwrap();
+    let known = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
+    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+    // Measured: 0.34% with the true curve, 0.35% recovered (worst code 0.35%).
+    assert!(median_error(&known, &l) < 0.01, "{}", median_error(&known, &l));
+    assert!(median_error(&map, &l) < 0.01, "{}", median_error(&map, &l));
+    assert!(worst_code(&r) < 0.01, "worst code {}", worst_code(&r));
     clean(&map);
     let vals: Vec<f32> = (0..map.rgb.len())
         .filter(|&i| map.flags[i] == 0)
@@ -147,7 +197,11 @@ fn a_single_frame_needs_a_known_response_and_then_merges() {
     assert!(e.contains("one frame") && e.contains("--response"), "{e}");
     let map = merge_stack(&stack, &true_response(8, |y| y.powf(2.2)), &MergeOptions::default()).unwrap();
     clean(&map);
-    assert!(map.valid.iter().all(|&v| v <= 1));
+    // One frame: a measured pixel used it, a bounded one did not.
+    for (i, (&v, &f)) in map.valid.iter().zip(&map.flags).enumerate() {
+        assert_eq!(v, if f == 0 { 1 } else { 0 }, "pixel {i}: valid {v}, flags {f}");
+    }
+    assert!(map.flags.iter().filter(|&&f| f == 0).count() > (W * H / 2) as usize);
 }
 
 #[test]
@@ -168,6 +222,7 @@ fn two_frames_with_the_same_time_average_and_halve_the_variance() {
     );
     clean(&m2);
     let i = (H / 2 * W + W / 2) as usize;
+    assert_eq!((m1.valid[i], m2.valid[i]), (1, 2));
     assert!((m1.rgb[i][1] - m2.rgb[i][1]).abs() <= 1e-6 * m1.rgb[i][1]);
     assert!(
         (m2.variance[i][1] / m1.variance[i][1] - 0.5).abs() < 1e-3,
@@ -200,6 +255,16 @@ fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
     clean(&map);
     assert!(map.flags.iter().all(|f| f & FLAG_DARK != 0));
+    assert!(map.valid.iter().all(|&v| v == 0));
+    // The bound is the dark level at the longest exposure: x_dark / 0.1, with
+    // the dark code round(0.01 · 255) = 3.
+    let x_dark = 128.0 * r.exposure(1, 3);
+    assert!(
+        (map.rgb[0][1] as f64 / (x_dark / 0.1) - 1.0).abs() < 1e-5,
+        "{} vs {}",
+        map.rgb[0][1],
+        x_dark / 0.1
+    );
     let e = recover_response(&stack, &RecoverOptions::default())
         .unwrap_err()
         .to_string();
@@ -246,14 +311,20 @@ fn mismatched_sizes_and_corrupt_pngs_are_clear_errors() {
 }
 
 #[test]
-fn lambda_zero_and_a_million_give_finite_monotone_curves() {
+fn lambda_zero_and_a_million_give_finite_monotone_accurate_curves() {
     let d = tempfile::tempdir().unwrap();
-    let times = [0.001, 0.004, 0.016, 0.064, 0.256];
+    let times = [1.0 / 200.0, 1.0 / 100.0, 1.0 / 30.0, 0.5, 1.0, 2.0];
     let stack = ExposureStack::read(&write_stack(d.path(), &ramp(5.0), &times, 8, gamma)).unwrap();
     let images: Vec<_> = (0..times.len()).map(|i| stack.load(i, None).unwrap()).collect();
     let s = Samples::select(&images, &times, 2000);
     for lam in [0.0, 1e6] {
         let (r, rep) = debevec::recover(&s, Weighting::Hat, Lambda::Fixed(lam)).unwrap();
+        // λ = 0 keeps a vanishing coupling (1e-6) so that codes no sample hit
+        // are interpolated; it fits the rounding (measured 1.9%, 13 codes
+        // projected to monotone). λ = 1e6 forces the prior's null space, which
+        // holds a gamma (a line in ln z): measured 0.42%.
+        let limit = if lam == 0.0 { 0.03 } else { 0.01 };
+        assert!(worst_code(&r) < limit, "λ = {lam}: worst code {}", worst_code(&r));
         for g in &r.log_exposure {
             assert!(g.iter().all(|v| v.is_finite()), "λ = {lam}");
             assert!(g.windows(2).all(|w| w[0] <= w[1]), "λ = {lam}: not monotone");

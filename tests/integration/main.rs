@@ -11,6 +11,7 @@ mod colour;
 mod common;
 mod files;
 mod hdr;
+mod hdr_cli;
 mod hdr_extremes;
 mod hdr_memory;
 #[cfg(feature = "gpu")]

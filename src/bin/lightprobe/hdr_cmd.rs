@@ -80,7 +80,7 @@ impl RecoverArgs {
         };
         let method = match self.method {
             MethodArg::Debevec => Method::Debevec { weighting, lambda },
-            MethodArg::Robertson => Method::Robertson(10),
+            MethodArg::Robertson => Method::Robertson(lightprobe::hdr::robertson::MAX_ROUNDS),
             MethodArg::Linear => Method::Linear,
         };
         Ok(RecoverOptions {
