@@ -161,10 +161,11 @@ fn ticks_are_round_and_labels_short() {
     assert_eq!(palette(0), palette(10));
 }
 
-/// Writes `/tmp/plot-example.png` for a human to look at.
+/// Log–log axes with a dashed series, and a small plot: each draws every
+/// series in its colour at the requested size. `LIGHTPROBE_PLOT_EXAMPLES=DIR`
+/// keeps the images there for a person to look at.
 #[test]
-#[ignore]
-fn example_image() {
+fn log_axes_dashed_and_small_plots_draw_every_series() {
     let times: [f64; 8] = [0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0];
     let err = |k: f64| times.iter().map(|&t| (t, k / t.sqrt() + 0.002)).collect();
     let plot = Plot {
@@ -183,14 +184,23 @@ fn example_image() {
         ],
         ..Plot::default()
     };
-    plot.write_png(Path::new("/tmp/plot-example.png")).unwrap();
-    two_series()
-        .write_png(Path::new("/tmp/plot-example-linear.png"))
-        .unwrap();
     let small = Plot {
         width: 240,
         height: 180,
         ..two_series()
     };
-    small.write_png(Path::new("/tmp/plot-example-small.png")).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = std::env::var_os("LIGHTPROBE_PLOT_EXAMPLES").map_or(tmp.path().to_path_buf(), Into::into);
+    for (name, p, colours) in [
+        ("plot-example.png", &plot, &[0, 1, 2][..]),
+        ("plot-example-small.png", &small, &[2, 3][..]),
+    ] {
+        let path = dir.join(name);
+        p.write_png(&path).unwrap();
+        let img = read_png(&path).unwrap();
+        assert_eq!((img.width, img.height), (p.width, p.height), "{name}");
+        for &c in colours {
+            assert!(has_rgb(&img, palette(c)), "{name}: series colour {c} missing");
+        }
+    }
 }

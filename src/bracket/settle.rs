@@ -190,7 +190,7 @@ impl SettleCheck<'_> {
             }
         }
         if let Some(lin) = self.linearizer {
-            if let Some(measured) = pixel_ratio(lin, &prev.stats, window.last().unwrap_or(&window[0])) {
+            if let Some(measured) = pixel_ratio(lin, &prev.stats, window.last().unwrap_or(&window[0]), ratio) {
                 let tol = if flicker { 0.40 } else { 0.15 };
                 if (measured / ratio - 1.0).abs() > tol {
                     return Err(format!(
@@ -204,22 +204,37 @@ impl SettleCheck<'_> {
     }
 }
 
-/// Median ratio lin(b)/lin(a) over samples well exposed (25–90% of full
-/// scale) in both. The floor is high because a camera's tone curve lifts
-/// read noise far above black (with γ = 2.2, 4 e⁻ of read noise in a 12k e⁻
-/// well reads as code ≈ 17 of 255). `None` if fewer than 50 such samples:
-/// then the ratio is unobservable and not checked.
-pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats) -> Option<f64> {
-    if a.samples.len() != b.samples.len() {
+/// Median ratio lin(b)/lin(a) over the samples that the frame expected to
+/// be brighter (b when `expected` ≥ 1) shows well exposed, 25–90% of full
+/// scale, and the other shows above black and below full scale.
+///
+/// The window is on one frame only. On both noisy codes at once it keeps
+/// the pixels whose noise pulls the ratio in: at the paper's 15× step (1/30
+/// → 1/2 s) a tone curve leaves only a few codes that can sit in the window
+/// in both frames, and with a sensor of 3000 e⁻ and 8 e⁻ read noise a true
+/// 15.0 read 12.4. The dim frame's linearised code is its signal plus
+/// zero-median noise (the curve's inverse undoes the tone curve's lift of
+/// read noise), so each pixel's ratio has the true ratio as its median, and
+/// so has their mixture. The window's floor is high because the tone curve
+/// lifts read noise far above black in code (with γ = 2.2, 4 e⁻ of read
+/// noise in a 12k e⁻ well reads as code ≈ 17 of 255). A stale frame, whose
+/// ratio is 1, reads as 1 and fails. `None` if fewer than 50 such samples: then the
+/// ratio is unobservable and not checked.
+pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats, expected: f64) -> Option<f64> {
+    if a.samples.len() != b.samples.len() || !(expected.is_finite() && expected > 0.0) {
         return None;
     }
-    let (lo, hi) = ((0.25 * a.max_code as f64) as u16, (0.90 * a.max_code as f64) as u16);
+    let max = a.max_code;
+    let (lo, hi) = ((0.25 * max as f64) as u16, (0.90 * max as f64) as u16);
     let ratios: Vec<f64> = a
         .samples
         .iter()
         .zip(&b.samples)
         .enumerate()
-        .filter(|(_, (&x, &y))| (lo..=hi).contains(&x) && (lo..=hi).contains(&y))
+        .filter(|(_, (&x, &y))| {
+            let (bright, dim) = if expected >= 1.0 { (y, x) } else { (x, y) };
+            (lo..=hi).contains(&bright) && dim > 0 && dim < max
+        })
         .filter_map(|(i, (&x, &y))| {
             let t = &lin.table[i % 3];
             let (lx, ly) = (*t.get(x as usize)?, *t.get(y as usize)?);
@@ -292,6 +307,31 @@ mod tests {
             effective_s: 0.5,
         };
         assert!(c.check(&vec![stats(254.0); 3], 1.0, 1.0, Some(&prev)).is_ok());
+    }
+
+    #[test]
+    fn pixel_ratio_is_unbiased_for_a_noisy_sensor_at_a_15x_step() {
+        // A γ = 2.2 camera with 3000 e⁻ at full scale and 8 e⁻ read noise,
+        // 1/30 s → 1/2 s over a scene spanning three decades.
+        let lin = Linearizer::from_fn(8, |y| y.powf(2.2));
+        let mut rng = crate::rng::Rng::new(7);
+        let mut draw = |x: f64| {
+            let e = (x * 3000.0 + 8.0 * rng.normal() + (x * 3000.0).sqrt() * rng.normal()).max(0.0);
+            ((e / 3000.0).min(1.0).powf(1.0 / 2.2) * 255.0).round() as u16
+        };
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for k in 0..30_000 {
+            let x = 10f64.powf(-3.0 + 3.0 * (k / 3) as f64 / 10_000.0) / 15.0;
+            a.push(draw(x));
+            b.push(draw(15.0 * x));
+        }
+        let frame = |samples: Vec<u16>| FrameStats { samples, ..stats(0.0) };
+        let (fa, fb) = (frame(a), frame(b));
+        let r = pixel_ratio(&lin, &fa, &fb, 15.0).expect("enough samples");
+        assert!((r / 15.0 - 1.0).abs() < 0.05, "measured {r:.2} for 15");
+        // A stale frame (the exposure not yet changed) still reads as ≈ 1.
+        let stale = pixel_ratio(&lin, &fa, &fa.clone(), 15.0).expect("enough samples");
+        assert!((stale - 1.0).abs() < 0.05, "stale frame read {stale:.2}");
     }
 
     #[test]

@@ -351,3 +351,31 @@ fn dslr_bracket_records_the_exif_exposure_not_the_plan() {
             .collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn a_noisy_sensor_settles_at_the_papers_15x_step() {
+    // 3000 e⁻ at full scale and 8 e⁻ read noise (a quarter of the default
+    // well, twice its read noise), one frame per stop: the settle check's
+    // brightness ratio at 1/30 → 1/2 s once read 12.4 for 15.0 and refused
+    // every retry.
+    let dir = tempfile::tempdir().unwrap();
+    let text = include_str!("../../tools/bench/six-stops.toml")
+        .replace("full_well_e = 12000", "full_well_e = 3000")
+        .replace("read_noise_e = 4", "read_noise_e = 8")
+        .replace("width = 1280", "width = 640")
+        .replace("height = 960", "height = 480");
+    let cfg = lightprobe::config::Config::parse(&text, std::path::Path::new("noisy.toml")).unwrap();
+    let (s, truth) = crate::common::capture(&cfg, dir.path()).unwrap();
+    assert_eq!(s.manifest.frames.len(), 6);
+    for f in &s.manifest.frames {
+        let t = truth.frame(f.seq).expect("frame in truth log");
+        assert!(
+            (t.exposure.as_secs_f64() - f.exposure_s).abs() < 1e-9,
+            "stop {}: frame {} kept with exposure {:?}, recorded {}",
+            f.stop_label,
+            f.seq,
+            t.exposure,
+            f.exposure_s
+        );
+    }
+}

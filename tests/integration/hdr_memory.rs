@@ -1,7 +1,8 @@
 //! Merge memory: nine 6000×4000 frames must merge in under 1.5 GB RSS
 //! (issue 3 §7). Slow (it writes ~0.5 GB of PNGs), so ignored by default:
-//! `cargo test --test integration -- --ignored nine_24_megapixel`. Measured:
-//! 1129 MiB peak (accumulators reused for the map, EXR written streaming).
+//! `cargo test --release --test integration -- --ignored nine_24_megapixel`.
+//! Both runs, with `--response` and recovering the response first, stream
+//! the frames (measured peaks in the README).
 
 use std::process::Command;
 use std::time::Duration;
@@ -50,26 +51,30 @@ fn nine_24_megapixel_frames_merge_in_under_1_5_gb() {
     Response::from_inverse(8, |y| y.powf(2.2))
         .write_csv(&d.path().join("r.csv"))
         .unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
-        .args(["merge", "--list"])
-        .arg(d.path().join("list.txt"))
-        .arg("--response")
-        .arg(d.path().join("r.csv"))
-        .arg("--out")
-        .arg(d.path().join("out.exr"))
-        .spawn()
-        .unwrap();
-    let mut peak = 0;
-    let status = loop {
-        if let Some(kib) = peak_rss_kib(child.id()) {
-            peak = peak.max(kib);
+    // With a known response (the merge alone), and recovering it first: both
+    // stream the frames, one in memory at a time.
+    for recover in [false, true] {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_lightprobe"));
+        cmd.args(["merge", "--list"])
+            .arg(d.path().join("list.txt"))
+            .arg("--out")
+            .arg(d.path().join("out.exr"));
+        if !recover {
+            cmd.arg("--response").arg(d.path().join("r.csv"));
         }
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    assert!(status.success());
-    eprintln!("peak RSS {:.0} MiB", peak as f64 / 1024.0);
-    assert!(peak < 1536 * 1024, "peak RSS {} MiB", peak / 1024);
+        let mut child = cmd.spawn().unwrap();
+        let mut peak = 0;
+        let status = loop {
+            if let Some(kib) = peak_rss_kib(child.id()) {
+                peak = peak.max(kib);
+            }
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert!(status.success(), "recover: {recover}");
+        eprintln!("recover: {recover}: peak RSS {:.0} MiB", peak as f64 / 1024.0);
+        assert!(peak < 1536 * 1024, "recover: {recover}: peak RSS {} MiB", peak / 1024);
+    }
 }
