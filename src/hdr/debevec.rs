@@ -101,6 +101,23 @@ pub struct RecoveryReport {
     pub elapsed: std::time::Duration,
 }
 
+impl RecoveryReport {
+    /// An empty report for `samples` samples, to be filled per channel (a
+    /// condition number of NaN: none computed).
+    pub fn new(samples: usize) -> RecoveryReport {
+        RecoveryReport {
+            residual_rms: [0.0; 3],
+            condition: [f64::NAN; 3],
+            lambda: [0.0; 3],
+            monotone_fixes: [0; 3],
+            scale_ln: [0.0; 3],
+            span_stops: [0.0; 3],
+            samples,
+            elapsed: std::time::Duration::ZERO,
+        }
+    }
+}
+
 /// Debevec's hat weight for `z` of `n` codes (0 at both ends).
 pub fn hat(z: usize, n: usize) -> f64 {
     let zmax = (n - 1) as f64;
@@ -407,16 +424,7 @@ pub fn recover_with(
     let started = std::time::Instant::now();
     let n = s.bins;
     let mut curves: [Vec<f64>; 3] = Default::default();
-    let mut report = RecoveryReport {
-        residual_rms: [0.0; 3],
-        condition: [0.0; 3],
-        lambda: [0.0; 3],
-        monotone_fixes: [0; 3],
-        scale_ln: [0.0; 3],
-        span_stops: [0.0; 3],
-        samples: s.len(),
-        elapsed: std::time::Duration::ZERO,
-    };
+    let mut report = RecoveryReport::new(s.len());
     // Channels are independent: solve them in parallel.
     let per_channel: Vec<Option<ChannelFit>> = (0..3usize)
         .into_par_iter()

@@ -35,16 +35,7 @@ pub const MAX_ROUNDS: usize = 1000;
 /// condition number or λ: the method is an iteration, not one linear solve.
 pub fn recover(s: &Samples, iterations: usize) -> Option<(Response, RecoveryReport)> {
     let started = std::time::Instant::now();
-    let mut report = RecoveryReport {
-        residual_rms: [0.0; 3],
-        condition: [f64::NAN; 3],
-        lambda: [0.0; 3],
-        monotone_fixes: [0; 3],
-        scale_ln: [0.0; 3],
-        span_stops: [0.0; 3],
-        samples: s.len(),
-        elapsed: std::time::Duration::ZERO,
-    };
+    let mut report = RecoveryReport::new(s.len());
     let n = s.bins;
     let t: Vec<f64> = s.log_t.iter().map(|l| l.exp()).collect();
     let w: Vec<f64> = (0..n).map(|z| hat(z, n)).collect();

@@ -242,13 +242,14 @@ fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds
     clean(&map);
     assert!(map.flags.iter().all(|f| f & FLAG_CLIPPED != 0));
     // The bound is the saturation level at the shortest exposure: x_clip / 0.01.
-    let x_clip = 128.0 * r.exposure(1, 250);
-    assert!(
-        (map.rgb[0][1] as f64 / (x_clip / 0.01) - 1.0).abs() < 1e-5,
-        "{} vs {}",
-        map.rgb[0][1],
-        x_clip / 0.01
-    );
+    let bound_is = |map: &RadianceMap, want: f64| {
+        assert!(
+            (map.rgb[0][1] as f64 / want - 1.0).abs() < 1e-5,
+            "{} vs {want}",
+            map.rgb[0][1]
+        );
+    };
+    bound_is(&map, 128.0 * r.exposure(1, 250) / 0.01);
     let d = tempfile::tempdir().unwrap();
     let black = vec![0.0; (W * H) as usize];
     let stack = ExposureStack::read(&write_stack(d.path(), &black, &[0.01, 0.1], 8, gamma)).unwrap();
@@ -258,13 +259,7 @@ fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds
     assert!(map.valid.iter().all(|&v| v == 0));
     // The bound is the dark level at the longest exposure: x_dark / 0.1, with
     // the dark code round(0.01 · 255) = 3.
-    let x_dark = 128.0 * r.exposure(1, 3);
-    assert!(
-        (map.rgb[0][1] as f64 / (x_dark / 0.1) - 1.0).abs() < 1e-5,
-        "{} vs {}",
-        map.rgb[0][1],
-        x_dark / 0.1
-    );
+    bound_is(&map, 128.0 * r.exposure(1, 3) / 0.1);
     let e = recover_response(&stack, &RecoverOptions::default())
         .unwrap_err()
         .to_string();
