@@ -354,57 +354,11 @@ fn residual(s: &Samples, c: usize, g: &[f64], w: &[f64], subset: &dyn Fn(usize) 
     }
 }
 
-/// λ values `--lambda auto` tries.
-const LAMBDA_GRID: [f64; 11] = [0.01, 0.1, 1.0, 10.0, 100.0, 300.0, 1000.0, 3000.0, 1e4, 3e4, 1e5];
-
-/// Width of the radiance bands that make the cross-validation folds, in ln E.
-const FOLD_BAND: f64 = 0.1;
-
 /// One channel's result: curve, residual, condition, λ, monotone fixes.
 type ChannelFit = (Vec<f64>, f64, f64, f64, usize);
 
 /// Default λ.
 pub const DEFAULT_LAMBDA: f64 = 1000.0;
-
-/// `--lambda auto`: the λ of [`LAMBDA_GRID`] whose curve best predicts the
-/// held-out samples' data (5-fold cross-validation of the data residual),
-/// with the same free polynomial as the final solve.
-///
-/// The folds are bands of radiance, not samples dealt in turn. A scene's
-/// flat patches put many samples at one radiance, so they hit the same codes
-/// in every frame with the same noise; dealt in turn, a patch sits in every
-/// fold, and a curve that bends code by code to fit that patch's noise also
-/// "predicts" its held-out pixels — the residual then prefers λ → 0 (on the
-/// simulator's six stops it chose 0.03, a curve 10% off). Banding the
-/// samples by ln E (from a first solve at [`DEFAULT_LAMBDA`]) in [`FOLD_BAND`]
-/// steps, fold = band mod 5, holds each patch out whole, so its codes must be
-/// predicted from other radiances: what a curve is for.
-fn choose_lambda(s: &Samples, c: usize, w: &[f64], free: &[Vec<f64>]) -> f64 {
-    let extra = Extra { free, offset: &[] };
-    let Some(first) = solve(s, c, w, DEFAULT_LAMBDA, &|_| true, false, extra) else {
-        return DEFAULT_LAMBDA;
-    };
-    let fold: Vec<Option<usize>> = (0..s.len())
-        .map(|i| {
-            let terms = sample_terms(s, i, c, &first.g, w, &[]);
-            (terms.len() >= 2).then(|| ((weighted_mean(&terms) / FOLD_BAND).floor() as i64).rem_euclid(5) as usize)
-        })
-        .collect();
-    let mut best = (f64::INFINITY, DEFAULT_LAMBDA);
-    for &lam in &LAMBDA_GRID {
-        let mut err = 0.0;
-        for k in 0..5 {
-            let Some(fit) = solve(s, c, w, lam, &|i| fold[i].is_some_and(|f| f != k), false, extra) else {
-                continue;
-            };
-            err += residual(s, c, &fit.g, w, &|i| fold[i] == Some(k), &[]);
-        }
-        if err < best.0 {
-            best = (err, lam);
-        }
-    }
-    best.1
-}
 
 /// Recovers the response from samples (Debevec–Malik only). Returns `None`
 /// if the samples carry no usable pair (every pixel clipped or black in all
@@ -440,7 +394,7 @@ pub fn recover_with(
                 super::prior::free_basis(n, &|z| f64::from(counts[z]) >= super::prior::MIN_SUPPORT && w[z] > 0.0);
             let lam = match lambda {
                 Lambda::Fixed(l) => l,
-                Lambda::Auto => choose_lambda(s, c, &w, &free),
+                Lambda::Auto => cv::choose_lambda(s, c, &w, &free),
             };
             let mut fit = solve(
                 s,
@@ -516,6 +470,9 @@ pub fn recover_with(
 pub(super) fn data_residual(s: &Samples, c: usize, g: &[f64], w: &[f64]) -> f64 {
     residual(s, c, g, w, &|_| true, &[])
 }
+
+#[path = "debevec_cv.rs"]
+mod cv;
 
 #[cfg(test)]
 #[path = "debevec_tests.rs"]
