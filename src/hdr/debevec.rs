@@ -31,8 +31,8 @@
 //!   the observations' own exposure density and taken off each observation,
 //!   then the curve is solved again.
 //!
-//! Together, with noise weights: 1.4% (blue, code 60; red 0.6%, green
-//! 0.5%). An observation may sit between codes (the average of repeated
+//! Together, with noise weights: 1.4% at λ = 32 (blue, code 60; red 0.6%,
+//! green 0.5%), and 1.03% at the default λ = 1000. An observation may sit between codes (the average of repeated
 //! frames, see [`super::samples`]); its row then interpolates g linearly
 //! between the two.
 //!
