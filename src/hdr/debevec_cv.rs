@@ -7,6 +7,10 @@ use crate::hdr::samples::Samples;
 /// λ values `--lambda auto` tries.
 const LAMBDA_GRID: [f64; 11] = [0.01, 0.1, 1.0, 10.0, 100.0, 300.0, 1000.0, 3000.0, 1e4, 3e4, 1e5];
 
+/// Where `--lambda auto` goes on to, in turn, while the last λ tried is
+/// the best (at 1e7 the curve is all but the prior's free polynomial).
+const LAMBDA_BEYOND: [f64; 4] = [3e5, 1e6, 3e6, 1e7];
+
 /// Width of the radiance bands that make the cross-validation folds, in ln E.
 const FOLD_BAND: f64 = 0.1;
 
@@ -34,8 +38,7 @@ pub(super) fn choose_lambda(s: &Samples, c: usize, w: &[f64], free: &[Vec<f64>])
             (terms.len() >= 2).then(|| ((weighted_mean(&terms) / FOLD_BAND).floor() as i64).rem_euclid(5) as usize)
         })
         .collect();
-    let mut best = (f64::INFINITY, DEFAULT_LAMBDA);
-    for &lam in &LAMBDA_GRID {
+    let cv_error = |lam: f64| -> f64 {
         let mut err = 0.0;
         for k in 0..5 {
             let Some(fit) = solve(s, c, w, lam, &|i| fold[i].is_some_and(|f| f != k), false, extra) else {
@@ -43,9 +46,27 @@ pub(super) fn choose_lambda(s: &Samples, c: usize, w: &[f64], free: &[Vec<f64>])
             };
             err += residual(s, c, &fit.g, w, &|i| fold[i] == Some(k), &[]);
         }
+        err
+    };
+    let mut best = (f64::INFINITY, DEFAULT_LAMBDA);
+    for &lam in &LAMBDA_GRID {
+        let err = cv_error(lam);
         if err < best.0 {
             best = (err, lam);
         }
+    }
+    // The optimum may lie past the grid's top: go on while the held-out
+    // error still falls.
+    let mut top = LAMBDA_GRID[LAMBDA_GRID.len() - 1];
+    for &lam in &LAMBDA_BEYOND {
+        if best.1 != top {
+            break;
+        }
+        let err = cv_error(lam);
+        if err < best.0 {
+            best = (err, lam);
+        }
+        top = lam;
     }
     best.1
 }
