@@ -135,6 +135,12 @@ pub fn error_over_floor(map: &RadianceMap, truth: &SimTruth, frames: &[(f64, f64
             sigma.map(|s| p.rel_error / s)
         })
         .collect();
+    over_half_normal(r)
+}
+
+/// (median, p95) of ratios `r` over |N(0, 1)|'s (0.6745, 1.960): 1 where
+/// each ratio is an error over its true σ.
+pub fn over_half_normal(r: Vec<f64>) -> (f64, f64) {
     (quantile(r.clone(), 0.5) / 0.6745, quantile(r, 0.95) / 1.960)
 }
 

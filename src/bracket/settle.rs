@@ -218,8 +218,8 @@ impl SettleCheck<'_> {
 /// so has their mixture. The window's floor is high because the tone curve
 /// lifts read noise far above black in code (with γ = 2.2, 4 e⁻ of read
 /// noise in a 12k e⁻ well reads as code ≈ 17 of 255). A stale frame, whose
-/// ratio is 1, reads as 1 and fails. `None` if fewer than 50 such samples: then the
-/// ratio is unobservable and not checked.
+/// ratio is 1, reads as 1 and fails. `None` if fewer than 50 such samples:
+/// then the ratio is unobservable and not checked.
 pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats, expected: f64) -> Option<f64> {
     if a.samples.len() != b.samples.len() || !(expected.is_finite() && expected > 0.0) {
         return None;

@@ -32,9 +32,9 @@
 //!   then the curve is solved again.
 //!
 //! Together, with noise weights: 1.4% at λ = 32 (blue, code 60; red 0.6%,
-//! green 0.5%), and 1.03% at the default λ = 1000. An observation may sit between codes (the average of repeated
-//! frames, see [`super::samples`]); its row then interpolates g linearly
-//! between the two.
+//! green 0.5%), and 1.03% at the default λ = 1000. An observation may sit
+//! between codes (the average of repeated frames, see [`super::samples`]);
+//! its row then interpolates g linearly between the two.
 //!
 //! λ' = λ · (N·P / n) so that λ means the same whatever the sample count,
 //! and w̄ is the mean data weight (Debevec weights the smoothness by w(z)
@@ -46,7 +46,7 @@
 
 use rayon::prelude::*;
 
-use super::response::{make_monotone, Response};
+use super::response::{make_monotone_by_counts, Response};
 use super::samples::Samples;
 use crate::linalg::{cholesky, cholesky_solve, condition_estimate};
 
@@ -436,13 +436,7 @@ pub fn recover_with(
             if refine {
                 fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
             }
-            let before = fit.g.clone();
-            make_monotone(&mut fit.g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
-            let fixes = before
-                .iter()
-                .zip(&fit.g)
-                .filter(|(a, b)| (*a - *b).abs() > 1e-12)
-                .count();
+            let fixes = make_monotone_by_counts(&mut fit.g, &counts);
             Some((fit.g, fit.residual, fit.condition, lam, fixes))
         })
         .collect();

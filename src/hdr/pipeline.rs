@@ -76,15 +76,12 @@ fn recover_streaming(
     };
     let mut source = SampleSource::new(&eff);
     let t = std::time::Instant::now();
-    let like = RgbImage {
-        pixels: Vec::new(),
-        ..first
-    };
+    let (size, bits) = ((first.width, first.height), first.bit_depth);
     source.push(first);
     // Selection's own time, without the decoding.
     let mut selection = t.elapsed();
     for i in 1..stack.frames.len() {
-        let im = stack.load_like(i, &like)?;
+        let im = stack.load_like(i, size, bits)?;
         let t = std::time::Instant::now();
         source.push(im);
         selection += t.elapsed();

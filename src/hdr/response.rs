@@ -173,6 +173,19 @@ pub fn plot(r: &Response, path: &Path) -> Result<(), Error> {
     .write_png(path)
 }
 
+/// [`make_monotone`] for a recovered per-bin curve, each bin weighted by how
+/// often the samples hit it (+0.1, so an unobserved bin still counts a
+/// little); returns how many bins it moved (the reports' `monotone_fixes`).
+pub fn make_monotone_by_counts(g: &mut [f64], counts: &[u32]) -> usize {
+    let before = g.to_vec();
+    make_monotone(g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
+    before
+        .iter()
+        .zip(g.iter())
+        .filter(|(a, b)| (*a - *b).abs() > 1e-12)
+        .count()
+}
+
 /// Pool-adjacent-violators: the closest non-decreasing sequence (weighted
 /// least squares), so a recovered curve is monotone.
 pub fn make_monotone(g: &mut [f64], w: &[f64]) {

@@ -20,7 +20,7 @@
 use rayon::prelude::*;
 
 use super::debevec::{data_residual, hat, RecoveryReport};
-use super::response::{make_monotone, Response};
+use super::response::{make_monotone_by_counts, Response};
 use super::samples::Samples;
 
 /// Largest change of ln x at an observed code that still counts as progress.
@@ -117,9 +117,7 @@ fn channel(s: &Samples, c: usize, t: &[f64], w: &[f64], iterations: usize) -> Op
     let counts = s.code_counts(c);
     let mut g: Vec<f64> = x.iter().map(|v| v.max(1e-12).ln()).collect();
     fill_unobserved(&mut g, &counts);
-    let before = g.clone();
-    make_monotone(&mut g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
-    let fixes = before.iter().zip(&g).filter(|(a, b)| (*a - *b).abs() > 1e-12).count();
+    let fixes = make_monotone_by_counts(&mut g, &counts);
     let residual = data_residual(s, c, &g, w);
     Some((g, fixes, residual))
 }

@@ -188,23 +188,19 @@ impl ExposureStack {
         let (size, bits) = ((first.width, first.height), first.bit_depth);
         let rest: Vec<Result<RgbImage, Error>> = (1..self.frames.len())
             .into_par_iter()
-            .map(|i| self.load(i, Some(size)))
+            .map(|i| self.load_like(i, size, bits))
             .collect();
         let mut images = Vec::with_capacity(self.frames.len());
         images.push(first);
-        for (i, im) in rest.into_iter().enumerate() {
-            images.push(self.same_depth(i + 1, im?, bits)?);
+        for im in rest {
+            images.push(im?);
         }
         Ok(images)
     }
 
-    /// Loads frame `i`, checking its size and bit depth against `first`'s.
-    pub fn load_like(&self, i: usize, first: &RgbImage) -> Result<RgbImage, Error> {
-        let im = self.load(i, Some((first.width, first.height)))?;
-        self.same_depth(i, im, first.bit_depth)
-    }
-
-    fn same_depth(&self, i: usize, im: RgbImage, bits: u8) -> Result<RgbImage, Error> {
+    /// Loads frame `i`, checking it has the first frame's `size` and `bits`.
+    pub fn load_like(&self, i: usize, size: (u32, u32), bits: u8) -> Result<RgbImage, Error> {
+        let im = self.load(i, Some(size))?;
         if im.bit_depth != bits {
             return Err(Error::bad_input(
                 &self.frames[i].path,

@@ -1,7 +1,7 @@
 //! HDR against the simulator's truth: response recovery and the merge on the
 //! paper's six stops with the default sensor profile.
 
-use lightprobe::bench::hdr::{error_over_floor, quantile, scored_pixels, Floor};
+use lightprobe::bench::hdr::{error_over_floor, over_half_normal, quantile, scored_pixels, Floor};
 use lightprobe::camera::sim::sensor::SensorParams;
 use lightprobe::camera::sim::SimTruth;
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
@@ -229,7 +229,7 @@ fn the_variance_channel_predicts_the_error() {
             p.rel_error * p.truth / sigma
         })
         .collect();
-    let (median, p95) = (quantile(z.clone(), 0.5) / 0.6745, quantile(z, 0.95) / 1.960);
+    let (median, p95) = over_half_normal(z);
     eprintln!("|error| / reported σ over |N(0,1)|: median {median:.3}, p95 {p95:.3}");
     assert!(
         (0.9..=1.1).contains(&median) && (0.9..=1.15).contains(&p95),

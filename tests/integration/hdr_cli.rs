@@ -11,7 +11,7 @@ use lightprobe::hdr::Response;
 use lightprobe::io::exr::read_radiance_exr;
 use lightprobe::io::png::read_png;
 
-use super::hdr_extremes::{clean, gamma, ramp, true_response, write_stack, write_stack_as};
+use super::hdr_extremes::{clean, gamma, ramp, true_response, worst_code, write_stack, write_stack_as};
 
 fn lightprobe(args: &[&str], dir: &Path) -> Output {
     Command::new(env!("CARGO_BIN_EXE_lightprobe"))
@@ -19,15 +19,6 @@ fn lightprobe(args: &[&str], dir: &Path) -> Output {
         .current_dir(dir)
         .output()
         .unwrap()
-}
-
-/// Worst |g − g_true| (ln, both pinned at code 128) over codes 10–245, all channels.
-fn worst_code_error(r: &Response) -> f64 {
-    let t = true_response(8, |y| y.powf(2.2));
-    (0..3)
-        .flat_map(|c| (10..=245).map(move |z| (c, z)))
-        .map(|(c, z)| (r.log_exposure[c][z] - t.log_exposure[c][z]).abs())
-        .fold(0.0, f64::max)
 }
 
 /// The three `/`-separated numbers after `key` in the report line.
@@ -66,7 +57,7 @@ fn response_cli_recovers_the_curve_with_each_method_and_reports_the_fit() {
             String::from_utf8_lossy(&out.stderr)
         );
         let r = Response::read_csv(&d.path().join("r.csv")).unwrap();
-        let e = worst_code_error(&r);
+        let e = worst_code(&r);
         assert!(e < worst, "{args:?}: worst code {e:.4} ≥ {worst}");
         // Noise-free frames: the data residual is the codes' rounding (measured 0.006–0.02 in ln).
         let residual = triple_after(&text, "residual (ln) ");

@@ -128,11 +128,13 @@ fn noise_free() -> RecoverOptions {
     }
 }
 
-/// Worst |g − g_true| (ln) over codes 10–245 against the gamma-2.2 truth, green.
-fn worst_code(r: &Response) -> f64 {
+/// Worst |g − g_true| (ln, both pinned at code 128) over codes 10–245
+/// against the gamma-2.2 truth, over the channels.
+pub(crate) fn worst_code(r: &Response) -> f64 {
     let t = true_response(8, |y| y.powf(2.2));
-    (10..=245)
-        .map(|z| (r.log_exposure[1][z] - t.log_exposure[1][z]).abs())
+    (0..3)
+        .flat_map(|c| (10..=245).map(move |z| (c, z)))
+        .map(|(c, z)| (r.log_exposure[c][z] - t.log_exposure[c][z]).abs())
         .fold(0.0, f64::max)
 }
 

@@ -228,6 +228,11 @@ def rel_errors(est, truth, mask, scale):
     return np.concatenate(rel), np.concatenate(tv)
 
 
+def decade_medians(e, dec):
+    """Count and median of errors `e` per decade `dec` of true radiance, keyed "1eD"."""
+    return {f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(e[dec == d]))} for d in np.unique(dec)}
+
+
 def evaluate(est, truth, mask, sun):
     """Errors after one global scale per channel, over `mask`; the sun over `sun`."""
     bad = ~np.all(np.isfinite(est) & (est > 0), axis=-1)
@@ -240,8 +245,7 @@ def evaluate(est, truth, mask, sun):
     dec = np.floor(np.log10(tv)).astype(int)
     res["rel"] = rel
     res.update(scale=scale, median=float(np.median(rel)), p95=float(np.percentile(rel, 95)), mean=float(np.mean(rel)),
-               decades={f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(rel[dec == d]))}
-                        for d in np.unique(dec)})
+               decades=decade_medians(rel, dec))
     scale_b = channel_scales(est, truth, good, balanced=True)
     rel_b, _ = rel_errors(est, truth, mask, scale_b)
     res["balanced"] = {"scale": scale_b, "median": float(np.median(rel_b)), "p95": float(np.percentile(rel_b, 95))}
@@ -316,8 +320,7 @@ def floor_rows(fl, truth, mask):
     for name, s in fl.items():
         e = z * s
         rows[name] = {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "mean": float(np.mean(e)),
-                      "decades": {f"1e{d}": {"n": int((dec == d).sum()), "median": float(np.median(e[dec == d]))}
-                                  for d in np.unique(dec)}}
+                      "decades": decade_medians(e, dec)}
     return rows
 
 

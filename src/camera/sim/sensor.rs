@@ -363,7 +363,7 @@ mod tests {
                 for (&(t, tr, g), w) in frames.iter().zip(&w) {
                     let k = s.mean_electrons(1.0, c, t, tr);
                     let code = s.sample(l * k, g, &mut rng) as f64;
-                    acc += w * s.response.inverse(code / 255.0) * full / g / k;
+                    acc += w * s.response.inverse(code / s.max_code() as f64) * full / g / k;
                 }
                 acc / w.iter().sum::<f64>()
             })
