@@ -251,6 +251,59 @@ pub fn rotation_angle_between(a: &DMat3, b: &DMat3) -> f64 {
     rvec_from_rotation(&(a.transpose() * *b)).length()
 }
 
+/// A circle in camera pixels (OpenCV convention): the image of the mirror
+/// ball's outline, detected or given, and the one form every stage passes.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Circle {
+    /// Centre x, pixels (OpenCV convention).
+    pub cx: f64,
+    /// Centre y.
+    pub cy: f64,
+    /// Radius, pixels.
+    pub radius: f64,
+    /// How well the circle fits the outline it came from: the largest
+    /// distance of an outline point from it (pixels). Non-zero off axis,
+    /// where perspective makes the outline an ellipse; 0 for a circle given
+    /// by hand.
+    pub max_deviation: f64,
+}
+
+/// Algebraic (Kåsa) circle fit: minimises Σ(x² + y² + Dx + Ey + F)².
+pub fn fit_circle(pts: &[DVec2]) -> Circle {
+    let n = pts.len().max(1) as f64;
+    let mean = pts.iter().fold(DVec2::ZERO, |a, p| a + *p) / n;
+    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for p in pts {
+        let (u, v) = (p.x - mean.x, p.y - mean.y);
+        suu += u * u;
+        svv += v * v;
+        suv += u * v;
+        suuu += u * u * u;
+        svvv += v * v * v;
+        suvv += u * v * v;
+        svuu += v * u * u;
+    }
+    let (b1, b2) = (0.5 * (suuu + suvv), 0.5 * (svvv + svuu));
+    let det = suu * svv - suv * suv;
+    let (uc, vc) = if det.abs() > 1e-12 {
+        ((b1 * svv - b2 * suv) / det, (suu * b2 - suv * b1) / det)
+    } else {
+        (0.0, 0.0)
+    };
+    let radius = (uc * uc + vc * vc + (suu + svv) / n).sqrt();
+    let centre = mean + DVec2::new(uc, vc);
+    let max_deviation = pts
+        .iter()
+        .map(|p| ((*p - centre).length() - radius).abs())
+        .fold(0.0, f64::max);
+    Circle {
+        cx: centre.x,
+        cy: centre.y,
+        radius,
+        max_deviation,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

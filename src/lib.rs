@@ -35,23 +35,19 @@
 // Index loops mirror the maths they implement (Σ over z, c, j).
 #![allow(clippy::needless_range_loop)]
 
+pub mod api;
 pub mod bench;
 pub mod bracket;
 pub mod calib;
 pub mod camera;
 pub mod capture;
-pub mod capture_placement;
-#[cfg(feature = "gpu")]
-pub mod capture_preview;
-pub mod capture_probe;
-pub mod capture_rig;
-pub mod capture_truth;
 pub mod config;
 pub mod envmap;
 pub mod error;
 pub mod geom;
 pub mod hdr;
 pub mod illum;
+pub mod image;
 pub mod io;
 pub mod linalg;
 pub mod manifest;
@@ -61,6 +57,7 @@ pub mod render;
 pub mod rng;
 pub mod service;
 pub mod shutter;
+pub mod stats;
 #[cfg(feature = "opencv")]
 pub mod track;
 pub mod units;

@@ -5,7 +5,7 @@
 //! `frames` list (file, applied exposure, gain, ND transmission).
 
 use std::path::Path;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::SystemTime;
 
 use serde::{Deserialize, Serialize};
 
@@ -85,11 +85,22 @@ impl FrameRecord {
     }
 }
 
+/// The frame a probe's pose is given in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProbeFrame {
+    /// The world frame (the rig's pose from the config).
+    #[default]
+    World,
+    /// The frame of the ArUco marker found in the capture's frames.
+    Marker,
+}
+
 /// Where the probe was.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProbePose {
     /// `world` or `marker`.
-    pub frame: String,
+    pub frame: ProbeFrame,
     /// Ball centre, metres.
     pub position_m: [f64; 3],
     /// Yaw, pitch, roll, degrees.
@@ -193,32 +204,16 @@ impl Manifest {
     }
 }
 
-/// UTC calendar fields of a system time: (year, month, day, hour, minute, second).
-pub fn utc_fields(t: SystemTime) -> (i64, i64, i64, i64, i64, i64) {
-    let secs = t.duration_since(UNIX_EPOCH).unwrap_or(Duration::ZERO).as_secs() as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil-from-days (H. Hinnant, "chrono-Compatible Low-Level Date Algorithms").
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + (m <= 2) as i64;
-    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
-}
-
 /// Formats a system time as ISO 8601 UTC (`2026-12-13T07:52:24Z`).
 pub fn iso8601(t: SystemTime) -> String {
-    let (y, m, d, h, mi, s) = utc_fields(t);
+    let (y, m, d, h, mi, s) = crate::units::utc_fields(t);
     format!("{y:04}-{m:02}-{d:02}T{h:02}:{mi:02}:{s:02}Z")
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::{Duration, UNIX_EPOCH};
 
     #[test]
     fn iso8601_known_dates() {

@@ -572,5 +572,4 @@ impl Plot {
 }
 
 #[cfg(test)]
-#[path = "plot_tests.rs"]
 mod tests;

@@ -16,8 +16,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use lightprobe::camera::v4l2::{PixelFormat, V4l2Camera, V4l2Options};
-use lightprobe::camera::{Camera, Frame};
+use lightprobe::camera::Camera;
 use lightprobe::error::CameraError;
+use lightprobe::image::Frame;
 
 /// Frames discarded after a control write and a [`Camera::drain`]: the frame
 /// being rendered when the write came may still show the old value.

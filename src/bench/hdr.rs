@@ -23,7 +23,8 @@ use crate::hdr::debevec::{self, Lambda, Weighting};
 use crate::hdr::merge::{merge_stack, MergeOptions, MergeWeighting};
 use crate::hdr::samples::Samples;
 use crate::hdr::stack::ExposureStack;
-use crate::hdr::{RadianceMap, Response};
+use crate::hdr::Response;
+use crate::image::RadianceMap;
 use crate::plot::{palette, Plot, Scale, Series};
 
 /// The measured trade.

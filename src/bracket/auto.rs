@@ -17,13 +17,49 @@
 
 use std::time::Duration;
 
+use serde::{Deserialize, Serialize};
+
 use super::execute::ExecOptions;
 use super::plan::RequestedStop;
 use super::settle::frame_stats_strided;
 use crate::camera::Camera;
-use crate::config::AutoLimits;
 use crate::error::Error;
 use crate::units::{fmt_exposure, nd_transmission};
+
+/// Limits for `--auto`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AutoLimits {
+    /// Most stops in the final plan.
+    pub max_stops: u32,
+    /// Total exposure-time budget, seconds.
+    pub time_budget_s: f64,
+    /// Step between candidate stops, in EV (factor 2^step).
+    pub step_ev: f64,
+    /// Code at or above which a pixel counts as clipped (fraction of max).
+    pub clip_level: f64,
+    /// The darkest `dark_percentile` % of ball pixels must sit above this
+    /// code (fraction of max), the noise floor.
+    pub noise_floor: f64,
+    /// Percentile for the dark check.
+    pub dark_percentile: f64,
+    /// ND optical density `--auto` may add when the shortest stop still clips.
+    pub nd_od: Option<f64>,
+}
+
+impl Default for AutoLimits {
+    fn default() -> Self {
+        AutoLimits {
+            max_stops: 9,
+            time_budget_s: 30.0,
+            step_ev: 2.0,
+            clip_level: 0.98,
+            noise_floor: 0.06,
+            dark_percentile: 1.0,
+            nd_od: None,
+        }
+    }
+}
 
 /// The derived plan and why.
 #[derive(Clone, Debug, Default)]

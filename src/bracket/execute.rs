@@ -22,8 +22,9 @@ use std::time::{Duration, Instant};
 
 use super::plan::{Plan, Stop};
 use super::settle::{frame_stats, FrameStats, Previous, Roi, SettleCheck};
-use crate::camera::{Camera, Frame};
+use crate::camera::Camera;
 use crate::error::Error;
+use crate::image::Frame;
 use crate::units::{fmt_exposure, nd_transmission};
 
 /// Executor settings.

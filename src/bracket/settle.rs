@@ -17,7 +17,8 @@
 //!    scale) in both, is within
 //!    15% (40% under flicker) of the expected ratio of effective exposures.
 
-use crate::camera::Frame;
+use crate::image::Frame;
+use crate::stats::high_median;
 
 /// Subsampling stride for statistics (every `STRIDE`-th pixel in x and y).
 pub const STRIDE: u32 = 4;
@@ -136,14 +137,6 @@ pub struct SettleCheck<'a> {
     pub linearizer: Option<&'a Linearizer>,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 impl SettleCheck<'_> {
     /// Checks a window; `Err` says what failed, in words for the operator.
     pub fn check(
@@ -155,7 +148,7 @@ impl SettleCheck<'_> {
     ) -> Result<(), String> {
         let flicker = self.mains_hz > 0.0 && exposure_s < 1.0 / (2.0 * self.mains_hz);
         let means: Vec<f64> = window.iter().map(|s| s.mean).collect();
-        let med = median(means.clone());
+        let med = high_median(&mut means.clone()).unwrap_or(f64::NAN);
         let tol = if flicker { 0.40 } else { 0.03 } * med + 1.0;
         if let Some(bad) = means.iter().find(|m| (*m - med).abs() > tol) {
             return Err(format!(
@@ -226,7 +219,7 @@ pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats, expected: f
     }
     let max = a.max_code;
     let (lo, hi) = ((0.25 * max as f64) as u16, (0.90 * max as f64) as u16);
-    let ratios: Vec<f64> = a
+    let mut ratios: Vec<f64> = a
         .samples
         .iter()
         .zip(&b.samples)
@@ -241,7 +234,7 @@ pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats, expected: f
             (lx > 0.0).then(|| ly / lx)
         })
         .collect();
-    (ratios.len() >= 50).then(|| median(ratios))
+    (ratios.len() >= 50).then(|| high_median(&mut ratios).unwrap_or(f64::NAN))
 }
 
 #[cfg(test)]

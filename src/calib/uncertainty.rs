@@ -79,10 +79,6 @@ impl Covariance {
     pub fn stdev(&self, i: usize) -> f64 {
         self.matrix[i * self.names.len() + i].sqrt()
     }
-    /// The 1σ of the named parameter, if estimated.
-    pub fn stdev_of(&self, name: &str) -> Option<f64> {
-        self.names.iter().position(|n| n == name).map(|i| self.stdev(i))
-    }
 }
 
 fn jac_intrinsics(layout: &Layout, p: &[f64], w: u32, h: u32, pts: &[DVec3]) -> Vec<Vec<f64>> {

@@ -17,7 +17,7 @@
 //! Nothing here panics on device data: odd widths, short buffers and corrupt
 //! JPEGs are [`CameraError::BadData`].
 //!
-//! [`Frame::pixels`]: crate::camera::Frame::pixels
+//! [`Frame::pixels`]: crate::image::Frame::pixels
 
 use std::borrow::Cow;
 

@@ -34,7 +34,7 @@
 //! (the body decides the format), then the first frame's format.
 //!
 //! The simulated body (device side for tests and the simulator) is
-//! [`sim::SimDslrBody`], in `src/camera/dslr_sim.rs`.
+//! [`sim::SimDslrBody`], in `src/camera/dslr/sim.rs`.
 
 use std::collections::HashSet;
 use std::ffi::OsString;
@@ -43,12 +43,12 @@ use std::time::{Duration, Instant, SystemTime};
 
 use tracing::{debug, info, warn};
 
-use super::{Camera, CameraInfo, CameraLimits, Frame};
+use super::{Camera, CameraInfo, CameraLimits};
 use crate::error::CameraError;
+use crate::image::Frame;
 use crate::shutter::Shutter;
 use crate::units::fmt_exposure;
 
-#[path = "dslr_sim.rs"]
 pub mod sim;
 
 /// Who times the exposure.
@@ -425,5 +425,4 @@ impl Camera for DslrCamera {
 }
 
 #[cfg(test)]
-#[path = "dslr_tests.rs"]
 mod tests;

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::camera::dslr::DslrMode;
 use crate::shutter::Line;
 
 /// V4L2 options.
@@ -47,7 +48,7 @@ pub struct DslrSection {
     /// Folder the tether software writes frames into.
     pub watch_dir: PathBuf,
     /// `bulb` (the daemon times the exposure) or `body` (the body does).
-    pub mode: String,
+    pub mode: DslrMode,
     /// Seconds to wait for a frame to arrive after firing.
     pub timeout_s: f64,
     /// Bulb timing jitter of the body (simulator; also bounds bulb accuracy), ms.
@@ -58,7 +59,7 @@ impl Default for DslrSection {
     fn default() -> Self {
         DslrSection {
             watch_dir: "incoming".into(),
-            mode: "bulb".into(),
+            mode: DslrMode::Bulb,
             timeout_s: 30.0,
             bulb_jitter_ms: 2.0,
         }
@@ -74,7 +75,7 @@ pub struct ShutterSection {
     /// Baud rate (protocol wiring).
     pub baud: u32,
     /// `protocol` (microcontroller: FOCUS / FIRE ms / RELEASE) or `rts-dtr`.
-    pub wiring: String,
+    pub wiring: ShutterWiring,
     /// Half-press before firing, ms.
     pub focus_lead_ms: u64,
     /// Press length for a body-timed shot, ms.
@@ -95,7 +96,7 @@ impl Default for ShutterSection {
         ShutterSection {
             port: "sim".into(),
             baud: 115_200,
-            wiring: "protocol".into(),
+            wiring: ShutterWiring::Protocol,
             focus_lead_ms: 300,
             press_ms: 100,
             shutter_line: Line::Rts,
@@ -106,16 +107,35 @@ impl Default for ShutterSection {
     }
 }
 
+/// How the shutter cable is wired.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShutterWiring {
+    /// A microcontroller trigger speaking FOCUS / FIRE ms / RELEASE.
+    #[default]
+    Protocol,
+    /// Optocouplers straight on the RTS/DTR lines (the open glitch fires).
+    RtsDtr,
+}
+
+/// Who changes the ND filter.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FilterKind {
+    /// No filter changer on a V4L2 or DSLR rig (the simulated camera fits
+    /// its own).
+    #[default]
+    None,
+    /// The operator fits it when asked on the terminal.
+    Prompt,
+    /// The simulated camera's own filter (as `none` on a rig).
+    Sim,
+}
+
 /// ND filter changer.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FilterSection {
     /// `none`, `prompt` (ask the operator) or `sim`.
-    pub kind: String,
-}
-
-impl Default for FilterSection {
-    fn default() -> Self {
-        FilterSection { kind: "none".into() }
-    }
+    pub kind: FilterKind,
 }

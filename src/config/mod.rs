@@ -8,12 +8,14 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::bracket::auto::AutoLimits;
 use crate::camera::sim::SimParams;
 use crate::error::ConfigError;
+pub use crate::manifest::ProbeFrame;
 use crate::units::parse_exposure;
 
 mod hardware;
-pub use hardware::{DslrSection, FilterSection, ShutterSection, V4l2Section};
+pub use hardware::{DslrMode, DslrSection, FilterKind, FilterSection, ShutterSection, ShutterWiring, V4l2Section};
 mod service;
 pub use service::{CameraUsb, ServiceSection};
 
@@ -152,47 +154,12 @@ pub struct NdStop {
     pub od: f64,
 }
 
-/// Limits for `--auto`.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct AutoLimits {
-    /// Most stops in the final plan.
-    pub max_stops: u32,
-    /// Total exposure-time budget, seconds.
-    pub time_budget_s: f64,
-    /// Step between candidate stops, in EV (factor 2^step).
-    pub step_ev: f64,
-    /// Code at or above which a pixel counts as clipped (fraction of max).
-    pub clip_level: f64,
-    /// The darkest `dark_percentile` % of ball pixels must sit above this
-    /// code (fraction of max), the noise floor.
-    pub noise_floor: f64,
-    /// Percentile for the dark check.
-    pub dark_percentile: f64,
-    /// ND optical density `--auto` may add when the shortest stop still clips.
-    pub nd_od: Option<f64>,
-}
-
-impl Default for AutoLimits {
-    fn default() -> Self {
-        AutoLimits {
-            max_stops: 9,
-            time_budget_s: 30.0,
-            step_ev: 2.0,
-            clip_level: 0.98,
-            noise_floor: 0.06,
-            dark_percentile: 1.0,
-            nd_od: None,
-        }
-    }
-}
-
 /// Probe placement, recorded in the manifest (later from the marker pose).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ProbeSection {
     /// Frame the pose is given in: `world` or `marker`.
-    pub frame: String,
+    pub frame: ProbeFrame,
     /// Ball centre position, metres.
     pub position_m: [f64; 3],
     /// Orientation of the rig: yaw, pitch, roll in degrees.
@@ -238,7 +205,7 @@ impl Default for MarkerSection {
 impl Default for ProbeSection {
     fn default() -> Self {
         ProbeSection {
-            frame: "world".into(),
+            frame: ProbeFrame::World,
             position_m: [0.0; 3],
             orientation_deg: [0.0; 3],
             ball_diameter_m: 0.1,
@@ -274,9 +241,24 @@ impl Default for OutputSection {
 impl Config {
     /// Parses TOML text. `path` is used in messages and for relative paths.
     pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
-        let mut cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+        // serde_path_to_error names the dotted key of a bad value
+        // (`shutter.wiring: unknown variant …`), which toml's own message
+        // gives only as a line.
+        let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Syntax {
             path: path.to_path_buf(),
             message: e.to_string().trim().replace('\n', " "),
+        })?;
+        let mut cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let message = e.into_inner().to_string().trim().replace('\n', " ");
+            ConfigError::Syntax {
+                path: path.to_path_buf(),
+                message: if key == "." {
+                    message
+                } else {
+                    format!("key `{key}`: {message}")
+                },
+            }
         })?;
         cfg.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         cfg.validate()?;
@@ -372,30 +354,6 @@ impl Config {
         }
         if !(self.probe.marker.side_m > 0.0 && self.probe.marker.side_m < 10.0) {
             return Err(ConfigError::invalid("probe.marker.side_m", "must be in (0, 10) metres"));
-        }
-        if !["world", "marker"].contains(&self.probe.frame.as_str()) {
-            return Err(ConfigError::invalid(
-                "probe.frame",
-                format!("{:?} must be \"world\" or \"marker\"", self.probe.frame),
-            ));
-        }
-        if !["bulb", "body"].contains(&self.dslr.mode.as_str()) {
-            return Err(ConfigError::invalid(
-                "dslr.mode",
-                format!("{:?} must be \"bulb\" or \"body\"", self.dslr.mode),
-            ));
-        }
-        if !["protocol", "rts-dtr"].contains(&self.shutter.wiring.as_str()) {
-            return Err(ConfigError::invalid(
-                "shutter.wiring",
-                format!("{:?} must be \"protocol\" or \"rts-dtr\"", self.shutter.wiring),
-            ));
-        }
-        if !["none", "prompt", "sim"].contains(&self.filter.kind.as_str()) {
-            return Err(ConfigError::invalid(
-                "filter.kind",
-                format!("{:?} must be none, prompt or sim", self.filter.kind),
-            ));
         }
         if self.camera.backend == Backend::Sim {
             self.sim.validate()?;

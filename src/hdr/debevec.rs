@@ -364,17 +364,6 @@ pub const DEFAULT_LAMBDA: f64 = 1000.0;
 /// if the samples carry no usable pair (every pixel clipped or black in all
 /// but one frame).
 pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport)> {
-    recover_with(s, weighting, lambda, false)
-}
-
-/// [`recover`], optionally followed by the forward-regression refinement of
-/// [`super::refine`] (less biased near black, noisier elsewhere).
-pub fn recover_with(
-    s: &Samples,
-    weighting: Weighting,
-    lambda: Lambda,
-    refine: bool,
-) -> Option<(Response, RecoveryReport)> {
     let started = std::time::Instant::now();
     let n = s.bins;
     let mut curves: [Vec<f64>; 3] = Default::default();
@@ -433,9 +422,6 @@ pub fn recover_with(
                     )?;
                 }
             }
-            if refine {
-                fit.g = super::refine::forward_refine(s, c, &fit.g, &w);
-            }
             let fixes = make_monotone_by_counts(&mut fit.g, &counts);
             Some((fit.g, fit.residual, fit.condition, lam, fixes))
         })
@@ -465,9 +451,7 @@ pub(super) fn data_residual(s: &Samples, c: usize, g: &[f64], w: &[f64]) -> f64 
     residual(s, c, g, w, &|_| true, &[])
 }
 
-#[path = "debevec_cv.rs"]
 mod cv;
 
 #[cfg(test)]
-#[path = "debevec_tests.rs"]
 mod tests;

@@ -24,11 +24,11 @@
 
 use rayon::prelude::*;
 
-use super::radiance::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK};
 use super::response::Response;
 use super::stack::{ExposureStack, StackFrame};
 use crate::error::Error;
-use crate::io::png::RgbImage;
+use crate::image::RgbImage;
+use crate::image::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK};
 
 /// Per-frame weights.
 #[derive(Clone, Copy, Debug, PartialEq)]

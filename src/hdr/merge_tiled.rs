@@ -10,11 +10,11 @@
 use rayon::prelude::*;
 
 use super::merge::{code_limits, finalize, frame_tables, MergeOptions, MergeWeighting, Tables};
-use super::radiance::{RadianceMap, RadianceMeta};
 use super::response::Response;
 use super::stack::StackFrame;
 use crate::error::Error;
-use crate::io::png::RgbImage;
+use crate::image::RgbImage;
+use crate::image::{RadianceMap, RadianceMeta};
 
 /// Merges decoded frames (all the same size and depth as the response).
 pub fn merge_images(

@@ -19,14 +19,11 @@ pub mod merge;
 pub mod merge_tiled;
 pub mod pipeline;
 pub mod prior;
-pub mod radiance;
-pub mod refine;
 pub mod response;
 pub mod robertson;
 pub mod samples;
 pub mod stack;
 
-pub use radiance::{RadianceMap, FLAG_CLIPPED, FLAG_DARK};
 pub use response::Response;
 
 /// The radiance maps' unit. Each channel's curve is pinned at g(z_mid) = 0

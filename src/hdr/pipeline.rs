@@ -3,12 +3,12 @@
 use super::debevec::{self, Lambda, RecoveryReport, Weighting};
 use super::merge::{fits_in_memory, merge_stack, MergeOptions};
 use super::merge_tiled::merge_images;
-use super::radiance::RadianceMap;
 use super::response::Response;
 use super::samples::{SampleSource, Samples};
 use super::stack::ExposureStack;
 use crate::error::Error;
-use crate::io::png::RgbImage;
+use crate::image::RadianceMap;
+use crate::image::RgbImage;
 
 /// Response-recovery methods.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 
-use crate::io::png::RgbImage;
+use crate::image::RgbImage;
 
 /// Codes of the selected pixels, binned, per frame and channel.
 #[derive(Clone, Debug)]
@@ -294,5 +294,4 @@ impl Samples {
 }
 
 #[cfg(test)]
-#[path = "samples_tests.rs"]
 mod tests;

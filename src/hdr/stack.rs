@@ -10,7 +10,8 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::Error;
-use crate::io::png::{read_png, RgbImage};
+use crate::image::RgbImage;
+use crate::io::png::read_png;
 use crate::manifest::Manifest;
 
 /// One frame of a stack.

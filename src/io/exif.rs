@@ -27,8 +27,8 @@
 use std::path::Path;
 use std::time::{Duration, SystemTime};
 
-use crate::camera::ReportedExposure;
 use crate::error::Error;
+use crate::image::ReportedExposure;
 
 const ASCII: u16 = 2;
 const SHORT: u16 = 3;
@@ -95,7 +95,7 @@ fn gcd(mut a: u128, mut b: u128) -> u128 {
 
 /// `DateTimeOriginal` and `SubSecTimeOriginal` (milliseconds) for `t`, in UTC.
 pub fn exif_datetime(t: SystemTime) -> (String, String) {
-    let (year, month, day, h, m, s) = crate::manifest::utc_fields(t);
+    let (year, month, day, h, m, s) = crate::units::utc_fields(t);
     let millis = t
         .duration_since(SystemTime::UNIX_EPOCH)
         .unwrap_or_default()
@@ -317,5 +317,4 @@ pub fn read_exposure_from_bytes(bytes: &[u8], path: &Path) -> Result<ReportedExp
 }
 
 #[cfg(test)]
-#[path = "exif_tests.rs"]
 mod tests;

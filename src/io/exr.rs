@@ -5,9 +5,9 @@
 //!   [`RadianceMap`] with the crate's HDR channel layout (DESIGN.md,
 //!   "HDR EXR channels"): `R`, `G`, `B` (radiance), `variance.R`,
 //!   `variance.G`, `variance.B`, `valid` (frames used) and `flags`
-//!   ([`FLAG_CLIPPED`](crate::hdr::radiance::FLAG_CLIPPED) = 1: clipped in
+//!   ([`FLAG_CLIPPED`](crate::image::FLAG_CLIPPED) = 1: clipped in
 //!   every frame, the value is a lower bound;
-//!   [`FLAG_DARK`](crate::hdr::radiance::FLAG_DARK) = 2: dark in every frame,
+//!   [`FLAG_DARK`](crate::image::FLAG_DARK) = 2: dark in every frame,
 //!   an upper bound), PIZ-compressed, written atomically. Text attributes
 //!   [`ATTR_UNITS`], [`ATTR_EXPOSURES`] (comma-separated effective exposures in
 //!   seconds), [`ATTR_CAMERA`] and [`ATTR_COLOUR`] record the metadata.
@@ -36,7 +36,7 @@ use exr::prelude::{
 pub use super::exr_compression::ExrCompression;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
-use crate::hdr::radiance::{RadianceMap, RadianceMeta};
+use crate::image::{RadianceMap, RadianceMeta};
 
 /// Text attribute: the radiance unit ([`RadianceMeta::units`]).
 pub const ATTR_UNITS: &str = "lightprobe.units";
@@ -461,5 +461,4 @@ fn exr_error(path: &Path, compression: Option<Compression>, e: exr::error::Error
 }
 
 #[cfg(test)]
-#[path = "exr_tests.rs"]
 mod tests;

@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use crate::camera::Frame;
 use crate::error::Error;
+use crate::image::{Frame, RgbImage};
 use crate::io::atomic::write_atomic_with;
 
 /// Encodes `frame` as PNG bytes.
@@ -61,19 +61,6 @@ pub fn encode_8bit(width: u32, height: u32, channels: u8, data: &[u8]) -> Result
 pub fn write_frame_png(path: &Path, frame: &Frame) -> Result<(), Error> {
     let bytes = encode_frame(frame)?;
     write_atomic_with(path, |w| std::io::Write::write_all(w, &bytes))
-}
-
-/// An image read back from disk: RGB samples and their bit depth (8 or 16).
-#[derive(Debug, Clone)]
-pub struct RgbImage {
-    /// Width.
-    pub width: u32,
-    /// Height.
-    pub height: u32,
-    /// 8 or 16.
-    pub bit_depth: u8,
-    /// RGB interleaved samples.
-    pub pixels: Vec<u16>,
 }
 
 /// Reads an 8- or 16-bit PNG (grey, RGB or RGBA) as RGB.

@@ -25,7 +25,7 @@ use std::path::Path;
 use rayon::prelude::*;
 
 use crate::error::Error;
-use crate::hdr::radiance::{RadianceMap, RadianceMeta};
+use crate::image::{RadianceMap, RadianceMeta};
 
 /// Largest width or height accepted on read (a guard against corrupt headers).
 const MAX_DIM: usize = 1 << 17;
@@ -322,5 +322,4 @@ fn rle_encode(data: &[u8], out: &mut Vec<u8>) {
 }
 
 #[cfg(test)]
-#[path = "rgbe_tests.rs"]
 mod tests;

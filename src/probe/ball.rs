@@ -54,13 +54,14 @@
 //!
 //! Off the optical axis a sphere's outline is an ellipse (perspective); the
 //! fitted circle is then the least-squares circle and
-//! [`BallCircle::max_deviation`] reports how far the rim points lie from it.
+//! [`Circle::max_deviation`] reports how far the rim points lie from it.
 
 use glam::DVec2;
 
-use crate::camera::sim::scene::{fit_circle, BallCircle};
 use crate::error::Error;
 use crate::geom::CameraModel;
+use crate::geom::{fit_circle, Circle};
+use crate::stats::high_median;
 
 const WHAT: &str = "<ball image>";
 /// Rays cast from the centre estimate, per pass.
@@ -324,14 +325,9 @@ fn geometric_fit(pts: &[DVec2], init: (DVec2, f64)) -> (DVec2, f64) {
     (c, r)
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, f64::total_cmp).1
-}
-
 /// Stage 4: Kåsa, then Gauss–Newton with 3·MAD outlier rejection. Returns the
 /// circle and the inlier count.
-fn robust_fit(pts: &[DVec2]) -> Option<(BallCircle, usize)> {
+fn robust_fit(pts: &[DVec2]) -> Option<(Circle, usize)> {
     if pts.len() < 8 {
         return None;
     }
@@ -341,8 +337,8 @@ fn robust_fit(pts: &[DVec2]) -> Option<(BallCircle, usize)> {
     for _ in 0..10 {
         let res: Vec<f64> = pts.iter().map(|p| (*p - fit.0).length() - fit.1).collect();
         let kept: Vec<f64> = res.iter().zip(&inliers).filter(|(_, i)| **i).map(|(r, _)| *r).collect();
-        let med = median(&mut kept.clone());
-        let mad = median(&mut kept.iter().map(|r| (r - med).abs()).collect::<Vec<_>>());
+        let med = high_median(&mut kept.clone()).unwrap_or(f64::NAN);
+        let mad = high_median(&mut kept.iter().map(|r| (r - med).abs()).collect::<Vec<_>>()).unwrap_or(f64::NAN);
         let thr = (3.0 * 1.4826 * mad).max(0.05);
         let next: Vec<bool> = res.iter().map(|r| (r - med).abs() <= thr).collect();
         let sel: Vec<DVec2> = pts.iter().zip(&next).filter(|(_, i)| **i).map(|(p, _)| *p).collect();
@@ -360,7 +356,7 @@ fn robust_fit(pts: &[DVec2]) -> Option<(BallCircle, usize)> {
         .iter()
         .map(|p| ((**p - fit.0).length() - fit.1).abs())
         .fold(0.0, f64::max);
-    let circle = BallCircle {
+    let circle = Circle {
         cx: fit.0.x,
         cy: fit.0.y,
         radius: fit.1,
@@ -378,7 +374,7 @@ fn robust_fit(pts: &[DVec2]) -> Option<(BallCircle, usize)> {
 ///
 /// Errors ([`Error::BadInput`]) when the image is malformed, or when no
 /// circular rim is found (too few rays agree on one circle).
-pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<BallCircle>) -> Result<BallCircle, Error> {
+pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circle>) -> Result<Circle, Error> {
     check_image(img, width, height)?;
     if width < 16 || height < 16 {
         return Err(Error::bad_input(
@@ -468,8 +464,8 @@ pub struct Crop {
 
 impl Crop {
     /// `c` (full-image pixels) in the crop's pixel coordinates.
-    pub fn circle_to_crop(&self, c: &BallCircle) -> BallCircle {
-        BallCircle {
+    pub fn circle_to_crop(&self, c: &Circle) -> Circle {
+        Circle {
             cx: c.cx - self.x0 as f64,
             cy: c.cy - self.y0 as f64,
             ..*c
@@ -477,8 +473,8 @@ impl Crop {
     }
 
     /// `c` (crop pixels) in the full image's pixel coordinates.
-    pub fn circle_to_image(&self, c: &BallCircle) -> BallCircle {
-        BallCircle {
+    pub fn circle_to_image(&self, c: &Circle) -> Circle {
+        Circle {
             cx: c.cx + self.x0 as f64,
             cy: c.cy + self.y0 as f64,
             ..*c
@@ -502,7 +498,7 @@ impl Crop {
 /// Cuts the square around `circle` plus `margin_px` out of the image,
 /// clipped to the image. Errors when the image is malformed or the square
 /// misses the image.
-pub fn crop(img: &[[f32; 3]], width: u32, height: u32, circle: &BallCircle, margin_px: f64) -> Result<Crop, Error> {
+pub fn crop(img: &[[f32; 3]], width: u32, height: u32, circle: &Circle, margin_px: f64) -> Result<Crop, Error> {
     check_image(img, width, height)?;
     let half = circle.radius + margin_px.max(0.0);
     if !(half.is_finite() && circle.cx.is_finite() && circle.cy.is_finite()) {
@@ -533,5 +529,4 @@ pub fn crop(img: &[[f32; 3]], width: u32, height: u32, circle: &BallCircle, marg
 }
 
 #[cfg(test)]
-#[path = "ball_tests.rs"]
 mod tests;

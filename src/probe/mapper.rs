@@ -8,9 +8,9 @@ use std::f64::consts::{PI, TAU};
 use glam::{DVec2, DVec3};
 
 use super::unwrap::Projection;
-use crate::camera::sim::scene::BallCircle;
 use crate::error::Error;
 use crate::geom::CameraModel;
+use crate::geom::Circle;
 
 const WHAT: &str = "<unwrap>";
 /// Pixels within this distance of the rim are not used (they mix ball and
@@ -152,7 +152,7 @@ pub(crate) fn min_singular(a: DVec2, b: DVec2) -> f64 {
 }
 
 /// The silhouette cone of `circle` through `camera`: (axis, sin α).
-fn silhouette_cone(camera: &CameraModel, circle: &BallCircle) -> Option<(DVec3, f64)> {
+fn silhouette_cone(camera: &CameraModel, circle: &Circle) -> Option<(DVec3, f64)> {
     let rays: Vec<DVec3> = (0..90)
         .map(|i| {
             let a = i as f64 * TAU / 90.0;
@@ -187,7 +187,7 @@ impl<'a> Mapper<'a> {
     /// The mapping for a `width × height` image of the ball `circle` under
     /// `projection`. Errors on a camera model of another size, non-positive
     /// sizes, or a ball too small to unwrap.
-    pub(crate) fn new(width: u32, height: u32, circle: &BallCircle, projection: &'a Projection) -> Result<Self, Error> {
+    pub(crate) fn new(width: u32, height: u32, circle: &Circle, projection: &'a Projection) -> Result<Self, Error> {
         let max = DVec2::new(width as f64 - 1.0, height as f64 - 1.0);
         let geom = match projection {
             Projection::Orthographic => Geometry::Ortho {

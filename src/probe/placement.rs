@@ -15,9 +15,8 @@ use glam::DVec3;
 
 use super::mapper::Mapper;
 use super::unwrap::Projection;
-use crate::camera::sim::scene::BallCircle;
 use crate::error::Error;
-use crate::geom::{CameraModel, Rigid};
+use crate::geom::{CameraModel, Circle, Rigid};
 
 /// A probe's placement.
 #[derive(Clone, Debug, PartialEq)]
@@ -30,7 +29,7 @@ pub struct Placement {
 
 /// The ball's centre in the camera frame (metres), from its image circle
 /// through `camera`, for a ball of radius `radius_m`.
-pub fn ball_centre_cam(circle: &BallCircle, camera: &CameraModel, radius_m: f64) -> Result<DVec3, Error> {
+pub fn ball_centre_cam(circle: &Circle, camera: &CameraModel, radius_m: f64) -> Result<DVec3, Error> {
     let projection = Projection::Perspective {
         camera: camera.clone(),
         ball_radius_m: radius_m,

@@ -35,10 +35,10 @@ use glam::{DVec2, DVec3};
 
 use super::mapper::Mapper;
 use super::unwrap::Projection;
-use crate::camera::sim::scene::BallCircle;
 use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
 use crate::error::Error;
 use crate::geom::CameraModel;
+use crate::geom::Circle;
 
 /// Ball pixels beyond this fraction of the radius are not paired.
 pub const MAX_RIM: f64 = 0.98;
@@ -163,7 +163,7 @@ pub fn measure(
     img: &[[f32; 3]],
     width: u32,
     height: u32,
-    circle: &BallCircle,
+    circle: &Circle,
     projection: &Projection,
     flags: Option<&[u8]>,
 ) -> Result<Reflectance, Error> {
@@ -251,7 +251,7 @@ mod tests {
     use crate::envmap::{Environment, ProceduralSky};
     use crate::geom::CameraModel;
 
-    fn shot(env: &Environment, rho: [f64; 3]) -> (Vec<[f32; 3]>, BallCircle, Projection) {
+    fn shot(env: &Environment, rho: [f64; 3]) -> (Vec<[f32; 3]>, Circle, Projection) {
         // A 100 px ball in a 512 px frame: background on every side.
         let cam = CameraModel::ideal(512, 512, 500.0);
         let ball = BallParams {

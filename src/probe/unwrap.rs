@@ -68,10 +68,9 @@ use rayon::prelude::*;
 use super::ball::check_image;
 pub use super::mapper::RIM_MARGIN_PX;
 use super::mapper::{min_singular, Mapper};
-use crate::camera::sim::scene::BallCircle;
 use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
 use crate::error::Error;
-use crate::geom::{CameraModel, Rigid};
+use crate::geom::{CameraModel, Circle, Rigid};
 
 const WHAT: &str = "<unwrap>";
 /// Target spacing of a texel's sub-samples in the image (pixels).
@@ -153,7 +152,7 @@ fn bilinear(img: &[[f32; 3]], w: usize, h: usize, q: DVec2) -> [f64; 3] {
     })
 }
 
-fn check_options(opts: &UnwrapOptions, circle: &BallCircle) -> Result<(), Error> {
+fn check_options(opts: &UnwrapOptions, circle: &Circle) -> Result<(), Error> {
     let bad = |d: String| Err(Error::bad_input(WHAT, d));
     if opts.width < 4 || !opts.width.is_multiple_of(2) || opts.width > 32768 {
         return bad(format!("lat-long width {} must be even and in 4..=32768", opts.width));
@@ -195,7 +194,7 @@ pub fn unwrap(
     img: &[[f32; 3]],
     width: u32,
     height: u32,
-    circle: &BallCircle,
+    circle: &Circle,
     opts: &UnwrapOptions,
 ) -> Result<Unwrapped, Error> {
     check_image(img, width, height)?;
@@ -376,5 +375,4 @@ fn fill_masked(data: &mut [[f32; 3]], masked: &[bool], w: usize, h: usize) {
 }
 
 #[cfg(test)]
-#[path = "unwrap_tests.rs"]
 mod tests;

@@ -17,10 +17,9 @@ use glam::{DMat3, DVec3};
 use super::mesh::Mesh;
 use super::shade::Object;
 use super::shadow::Catcher;
-use crate::camera::sim::scene::BallCircle;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
-use crate::geom::{rotation_from_rvec, CameraModel, Rigid};
+use crate::geom::{rotation_from_rvec, CameraModel, Circle, Rigid};
 use crate::hdr::Response;
 use crate::illum::lights::{median_cut, read_lights_in, Light};
 use crate::manifest::Manifest;
@@ -44,7 +43,7 @@ pub struct CaptureScene {
     /// The ball's radius, metres.
     pub ball_radius_m: f64,
     /// The probe frame: `world` (the simulator's or the rig's) or `marker`.
-    pub frame: String,
+    pub frame: crate::manifest::ProbeFrame,
     /// The ball's centre in the probe frame (`probe.position_m`), metres.
     pub ball_world: DVec3,
     /// The ball's circle in the image (cx, cy, r), pixels.
@@ -83,7 +82,7 @@ impl CaptureScene {
             .probe
             .ball_circle
             .ok_or_else(|| Error::bad_input(dir, "the manifest has no ball circle"))?;
-        let circle = BallCircle {
+        let circle = Circle {
             cx,
             cy,
             radius: r,
@@ -109,7 +108,7 @@ impl CaptureScene {
         Ok(CaptureScene {
             ball_px: Some([cx, cy, r]),
             ball_world: DVec3::from_array(m.probe.position_m),
-            frame: m.probe.frame.clone(),
+            frame: m.probe.frame,
             lights,
             dir: dir.to_path_buf(),
             exposure_s: best.effective_exposure_s(),

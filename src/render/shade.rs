@@ -203,11 +203,6 @@ impl<'g> Renderer<'g> {
         Ok(r)
     }
 
-    /// Replaces probe 0's diffuse map (a new capture): the next frame uses it.
-    pub fn set_diffuse(&mut self, diffuse: &LatLongMap) -> Result<(), Error> {
-        refill(self.gpu, &mut self.probes[0].0, "diffuse", diffuse)
-    }
-
     /// Sets probe 0's glossy map (`glossy_s<EXP>.exr`: radiance prefiltered
     /// with a normalised Phong lobe, by reflection direction) that objects
     /// with a `specular` weight reflect.
@@ -452,5 +447,4 @@ fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> 
     Ok(())
 }
 
-#[path = "shade_frame.rs"]
 mod frame;

@@ -402,5 +402,4 @@ pub fn sim_shutter(
 }
 
 #[cfg(test)]
-#[path = "sim_tests.rs"]
 mod tests;

@@ -14,7 +14,7 @@ use lightprobe::calib::uncertainty::{
 use lightprobe::calib::{calibrate, Board, CalibOptions, Layout, LensModel, Warning};
 use lightprobe::geom::{CameraModel, Distortion, Rigid};
 
-use crate::common::shared_data;
+use crate::common::test_data;
 
 fn board() -> Board {
     Board::parse("chessboard:9x6:0.025").unwrap()
@@ -285,7 +285,7 @@ fn our_projection_agrees_with_opencv_project_points_to_1e_6_px() {
 }
 
 fn real_views(detector: Detector, half_window: Option<u32>) -> (Vec<ViewObs>, Vec<String>) {
-    let dir = shared_data("calib/opencv-left");
+    let dir = test_data("valid/calib/opencv-left");
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .unwrap()
         .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))

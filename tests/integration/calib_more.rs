@@ -13,7 +13,7 @@ use lightprobe::calib::{calibrate, Board, CalibOptions, LensModel};
 use lightprobe::geom::{rotation_angle_between, Rigid};
 use lightprobe::track::{jitter, marker_texture, MarkerTracker};
 
-use crate::common::shared_data;
+use crate::common::test_data;
 
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
@@ -181,7 +181,7 @@ fn cli_calibrates_opencv_samples_and_writes_files_opencv_reads() {
     use opencv::prelude::*;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("camera.yml");
-    let glob = shared_data("calib/opencv-left").join("left*.jpg");
+    let glob = test_data("valid/calib/opencv-left").join("left*.jpg");
     let o = lightprobe()
         .args([
             "calibrate",

@@ -84,7 +84,7 @@ fn capture_writes_six_stops_whose_exposures_match_the_truth() {
     let rel = lightprobe::io::exr::read_latlong(&s.dir.join("env_reliability.exr")).unwrap();
     let sky = lightprobe::envmap::Environment::Procedural(lightprobe::envmap::ProceduralSky::default())
         .to_latlong(env.width, env.height, 2);
-    let ds = |m: &lightprobe::envmap::LatLongMap| lightprobe::illum::reference::downsample(m, 16);
+    let ds = |m: &lightprobe::envmap::LatLongMap| lightprobe::envmap::downsample(m, 16);
     let (e, t, r) = (ds(&env), ds(&sky), ds(&rel));
     let peak = t.peak();
     let mut ratios: Vec<(usize, f64)> = (0..e.data.len())
@@ -255,7 +255,7 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
         .args(["render", "--capture"])
         .arg(&s.dir)
         .arg("--mesh")
-        .arg(crate::common::shared_data("meshes/bunny.obj"))
+        .arg(crate::common::test_data("valid/meshes/bunny.obj"))
         .args(["--frames", "3", "--out"])
         .arg(&out)
         .output()
@@ -411,8 +411,8 @@ fn capture_writes_a_preview_that_matches_its_best_frame_with_an_object_added() {
         .args(["render", "--capture"])
         .arg(&s.dir)
         .arg("--mesh")
-        .arg(crate::common::shared_data(
-            "meshes/invalid/IndexOutOfRange/IndexOutOfRange.gltf",
+        .arg(crate::common::test_data(
+            "invalid/meshes/IndexOutOfRange/IndexOutOfRange.gltf",
         ))
         .output()
         .unwrap();

@@ -59,14 +59,15 @@ fn merge(into: &mut toml::Table, from: toml::Table) {
     }
 }
 
-/// Path of the shared data folder; panics with a pointer to its README if absent.
-pub fn shared_data(rel: &str) -> std::path::PathBuf {
+/// A file of the repository's own test data (`tests/data/`, provenance in
+/// its README); panics with the path if it is absent.
+pub fn test_data(rel: &str) -> std::path::PathBuf {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
+        .join("tests/data")
         .join(rel);
     assert!(
         p.exists(),
-        "shared test data missing: {} (see ../shared/data/README.md)",
+        "test data missing: {} (see tests/data/README.md)",
         p.display()
     );
     p

@@ -8,7 +8,8 @@ use lightprobe::hdr::debevec::{self, Lambda, Weighting};
 use lightprobe::hdr::merge::{merge_stack, MergeOptions};
 use lightprobe::hdr::samples::Samples;
 use lightprobe::hdr::stack::ExposureStack;
-use lightprobe::hdr::{RadianceMap, Response, FLAG_CLIPPED};
+use lightprobe::hdr::Response;
+use lightprobe::image::{RadianceMap, FLAG_CLIPPED};
 
 /// Captures the paper's stops at 640×480 and returns (stack, truth, folder guard).
 pub fn paper_capture() -> (ExposureStack, SimTruth, tempfile::TempDir) {

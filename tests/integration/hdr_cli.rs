@@ -1,5 +1,5 @@
-//! `lightprobe response` and `lightprobe merge` end to end (issue 3 §1, §2,
-//! §4): every recovery method through the CLI against a known curve, the
+//! `lightprobe response` and `lightprobe merge` end to end:
+//! every recovery method through the CLI against a known curve, the
 //! printed residual, conditioning and scale, the plot, and gain and ND
 //! entering the merge as effective exposure — value and noise model.
 

@@ -1,4 +1,4 @@
-//! HDR at the extremes (issue 3 §6): exposure range, dynamic range, thin and
+//! HDR at the extremes: exposure range, dynamic range, thin and
 //! degenerate stacks, bad input, regularisation, 16-bit input. Stacks are
 //! synthetic and noise-free, rendered through a known curve, so the truth is
 //! exact.
@@ -7,13 +7,14 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use lightprobe::camera::Frame;
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
 use lightprobe::hdr::merge::{merge_stack, MergeOptions};
 use lightprobe::hdr::pipeline::{recover_response, Method, RecoverOptions};
 use lightprobe::hdr::samples::Samples;
 use lightprobe::hdr::stack::ExposureStack;
-use lightprobe::hdr::{RadianceMap, Response, FLAG_CLIPPED, FLAG_DARK};
+use lightprobe::hdr::Response;
+use lightprobe::image::Frame;
+use lightprobe::image::{RadianceMap, FLAG_CLIPPED, FLAG_DARK};
 use lightprobe::io::png::write_frame_png;
 
 pub(crate) const W: u32 = 160;

@@ -1,5 +1,5 @@
 //! Merge memory: nine 6000×4000 frames must merge in under 1.5 GB RSS
-//! (issue 3 §7). Slow (it writes ~0.5 GB of PNGs), so ignored by default:
+//! (the memory target). Slow (it writes ~0.5 GB of PNGs), so ignored by default:
 //! `cargo test --release --test integration -- --ignored nine_24_megapixel`.
 //! Both runs, with `--response` and recovering the response first, stream
 //! the frames (measured peaks in the README).
@@ -7,8 +7,8 @@
 use std::process::Command;
 use std::time::Duration;
 
-use lightprobe::camera::Frame;
 use lightprobe::hdr::Response;
+use lightprobe::image::Frame;
 use lightprobe::io::png::write_frame_png;
 
 fn peak_rss_kib(pid: u32) -> Option<u64> {

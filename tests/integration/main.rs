@@ -1,6 +1,6 @@
 //! lightprobe's integration tests: one binary (so OpenCV and wgpu link once).
-//! Each test gets its own temporary folder. Shared real data is read from
-//! `../shared/data` (see its README).
+//! Each test gets its own temporary folder. Real data is read from the
+//! repository's own `tests/data/` (provenance in its README), nothing outside.
 
 mod bracket;
 mod calib;
@@ -14,9 +14,11 @@ mod hdr;
 mod hdr_cli;
 mod hdr_extremes;
 mod hdr_memory;
+mod house;
 #[cfg(feature = "gpu")]
 mod hmd;
 mod illum;
+mod layering;
 mod mesh;
 #[cfg(feature = "gpu")]
 mod place;

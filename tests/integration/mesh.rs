@@ -2,18 +2,18 @@
 
 use lightprobe::render::mesh::Mesh;
 
-use crate::common::shared_data;
+use crate::common::test_data;
 
 #[test]
 fn the_shared_meshes_load_with_normals_and_textures() {
-    let bunny = Mesh::load(&shared_data("meshes/bunny.obj")).unwrap();
+    let bunny = Mesh::load(&test_data("valid/meshes/bunny.obj")).unwrap();
     assert_eq!(bunny.indices.len() / 3, 69_666);
     assert_eq!(bunny.normals.len(), bunny.positions.len());
     assert!(bunny
         .normals
         .iter()
         .all(|n| (glam::Vec3::from(*n).length() - 1.0).abs() < 1e-4));
-    let boxed = Mesh::load(&shared_data("meshes/valid/BoxTextured/BoxTextured.gltf")).unwrap();
+    let boxed = Mesh::load(&test_data("valid/meshes/BoxTextured/BoxTextured.gltf")).unwrap();
     assert_eq!(boxed.indices.len(), 36);
     assert!(
         boxed.albedo_texture.as_ref().is_some_and(|t| t.exists()),
@@ -21,7 +21,7 @@ fn the_shared_meshes_load_with_normals_and_textures() {
         boxed.albedo_texture
     );
     // Windows separators in map_Kd are accepted.
-    let dir = shared_data("meshes/valid/spider");
+    let dir = test_data("valid/meshes/spider");
     let obj = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -32,14 +32,14 @@ fn the_shared_meshes_load_with_normals_and_textures() {
     let tex = spider.albedo_texture.clone().expect("the spider names a texture");
     assert!(tex.exists(), "{tex:?}");
     for edge in ["box_longline.obj", "number_formats.obj"] {
-        let m = Mesh::load(&shared_data(&format!("meshes/edge/{edge}"))).unwrap();
+        let m = Mesh::load(&test_data(&format!("valid/meshes/edge/{edge}"))).unwrap();
         assert!(!m.indices.is_empty(), "{edge}");
     }
 }
 
 #[test]
 fn broken_meshes_are_clear_errors() {
-    let root = shared_data("meshes/invalid");
+    let root = test_data("invalid/meshes");
     let mut files = Vec::new();
     for d in std::fs::read_dir(&root).unwrap() {
         for f in std::fs::read_dir(d.unwrap().path()).unwrap() {

@@ -7,7 +7,7 @@ use std::process::Command;
 use lightprobe::camera::sim::scene::{rig_pose, BallParams, Scene};
 use lightprobe::envmap::{Environment, ProceduralSky};
 use lightprobe::geom::{CameraModel, Rigid};
-use lightprobe::hdr::radiance::RadianceMap;
+use lightprobe::image::RadianceMap;
 use lightprobe::io::exr::{write_radiance_exr, Precision};
 
 fn write(dir: &Path, name: &str, cam: &CameraModel, ball: &BallParams, env: &Environment, pose: Rigid) -> PathBuf {

@@ -5,7 +5,8 @@ use std::time::Duration;
 
 use lightprobe::camera::sim::sensor::ResponseCurve;
 use lightprobe::camera::sim::SimCamera;
-use lightprobe::camera::{Camera, Frame};
+use lightprobe::camera::Camera;
+use lightprobe::image::Frame;
 use lightprobe::CameraError;
 
 use crate::common::small_camera;
@@ -209,10 +210,10 @@ fn ball_truth_matches_the_rendered_image() {
 }
 
 #[test]
-fn reflects_a_real_latlong_map_from_shared_data() {
+fn reflects_a_real_latlong_map_from_test_data() {
     use lightprobe::camera::sim::scene::rig_pose;
     use lightprobe::envmap::Environment;
-    let map = lightprobe::io::exr::read_latlong(&crate::common::shared_data("envmaps/sunset.exr")).unwrap();
+    let map = lightprobe::io::exr::read_latlong(&crate::common::test_data("valid/envmaps/sunset.exr")).unwrap();
     let env = Environment::LatLong(map);
     let cam = SimCamera::new(crate::common::small_params(), &env).unwrap();
     let t = cam.truth();

@@ -565,7 +565,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--lightprobe", type=Path)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--real", type=Path, default=Path("../shared/data/calib/opencv-left"))
+    ap.add_argument("--real", type=Path, default=Path("tests/data/valid/calib/opencv-left"))
     ap.add_argument("--sim", type=Path, help="the folder `lightprobe bench calib --out` wrote")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--lightprobe-error", metavar="WHY", help="lightprobe is unavailable (e.g. its build failed): "

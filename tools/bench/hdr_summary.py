@@ -35,7 +35,7 @@ def main():
         if ratio:
             ratios.append(ratio)
         best = {m: min(err, key=lambda n: err[n][m]) for m in METRICS}
-        # The peers the issue names (OpenCV Debevec, Luminance HDR), without the extra OpenCV Robertson.
+        # The named peers (OpenCV Debevec, Luminance HDR), without the extra OpenCV Robertson.
         named = [n for n in err if not ("OpenCV" in n and "Robertson" in n)]
         best_named = {m: min(named, key=lambda n: err[n][m]) for m in METRICS}
         summary[scene] = {"best": best, "best_named": best_named, "merge_ratio": ratio,
@@ -65,7 +65,7 @@ def main():
     named = {m: sum(s["best_named"][m] == LP for s in summary.values()) for m in METRICS}
     md += ["", f"- lightprobe has the lowest median in {wins['median']} of {len(scenes)} scenes, the lowest p95 "
            f"in {wins['p95']} and the lowest mean in {wins['mean']}.",
-           f"- Against the peers issue 3 names (OpenCV Debevec, Luminance HDR; OpenCV Robertson is an extra): lowest "
+           f"- Against the named peers (OpenCV Debevec, Luminance HDR; OpenCV Robertson is an extra): lowest "
            f"median in {named['median']} of {len(scenes)}, p95 in {named['p95']}, mean in {named['mean']}."]
     if ratios:
         md.append(f"- Merge throughput against OpenCV's MergeDebevec (median of interleaved pairs per scene): "

@@ -104,13 +104,13 @@ fn options(model: &str, fix_aspect: bool, keep_outliers: bool) -> Result<CalibOp
     })
 }
 
-/// The live frames of `--config`'s camera ([`lightprobe::calib::job::live_source`]).
+/// The live frames of `--config`'s camera ([`lightprobe::capture::calibrate::live_board_source`]).
 fn live_source(
     config: Option<&Path>,
     board: &Board,
 ) -> Result<Box<dyn FnMut() -> lightprobe::error::Result<lightprobe::calib::render::Gray8>>> {
     let cfg = crate::load_config(config)?;
-    Ok(lightprobe::calib::job::live_source(&cfg, board)?)
+    Ok(lightprobe::capture::calibrate::live_board_source(&cfg, board)?)
 }
 
 /// Runs `lightprobe calibrate`.

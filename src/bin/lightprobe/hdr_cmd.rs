@@ -209,12 +209,12 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
     let clipped = map
         .flags
         .iter()
-        .filter(|f| **f & lightprobe::hdr::FLAG_CLIPPED != 0)
+        .filter(|f| **f & lightprobe::image::FLAG_CLIPPED != 0)
         .count();
     let dark = map
         .flags
         .iter()
-        .filter(|f| **f & lightprobe::hdr::FLAG_DARK != 0)
+        .filter(|f| **f & lightprobe::image::FLAG_DARK != 0)
         .count();
     println!(
         "{}: {}×{} from {} frames; {clipped} pixels clipped in every frame (lower bounds), {dark} dark in every frame (upper bounds)",

@@ -183,10 +183,10 @@ pub struct UnwrapCmd {
 }
 
 /// The `--circle`-style argument, or the detected ball.
-fn ball_circle(arg: &[f64], r: &lightprobe::hdr::RadianceMap) -> Result<lightprobe::camera::sim::scene::BallCircle> {
+fn ball_circle(arg: &[f64], r: &lightprobe::image::RadianceMap) -> Result<lightprobe::geom::Circle> {
     Ok(match arg {
         [] => lightprobe::probe::ball::detect_ball(&r.rgb, r.width, r.height, None)?,
-        [cx, cy, radius] => lightprobe::camera::sim::scene::BallCircle {
+        [cx, cy, radius] => lightprobe::geom::Circle {
             cx: *cx,
             cy: *cy,
             radius: *radius,

@@ -24,10 +24,11 @@ use std::time::Duration;
 
 use rayon::prelude::*;
 
-use crate::camera::{Camera, CameraInfo, CameraLimits, Frame};
+use crate::camera::{Camera, CameraInfo, CameraLimits};
 use crate::envmap::{Environment, ProceduralSky};
 use crate::error::{CameraError, ConfigError};
 use crate::geom::CameraModel;
+use crate::image::Frame;
 use crate::rng::Rng;
 use crate::units::{nd_transmission, quantize_100us};
 
@@ -36,8 +37,9 @@ pub mod scene;
 pub mod sensor;
 pub mod usb;
 
+use crate::geom::Circle;
 pub use params::{SimParams, SimProfile};
-use scene::{BallCircle, RadianceImage, Scene};
+use scene::{RadianceImage, Scene};
 use sensor::SensorParams;
 
 /// What one frame really had (the simulator's record).
@@ -65,7 +67,7 @@ pub struct SimTruth {
     /// Sensor parameters, including the response curve.
     pub sensor: SensorParams,
     /// The ball's circle in the image.
-    pub ball: BallCircle,
+    pub ball: Circle,
     /// The lens.
     pub camera: CameraModel,
     /// The camera's pose in the world (the rig's yaw and pitch).

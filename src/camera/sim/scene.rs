@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::envmap::Environment;
-use crate::geom::{CameraModel, Rigid};
+use crate::geom::{fit_circle, CameraModel, Circle, Rigid};
 
 /// Ball and rig geometry.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -46,20 +46,6 @@ impl Default for BallParams {
             camera_body_radiance: [0.02, 0.02, 0.02],
         }
     }
-}
-
-/// The ball's outline in the image, fitted to projected silhouette points.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct BallCircle {
-    /// Centre x, pixels (OpenCV convention).
-    pub cx: f64,
-    /// Centre y.
-    pub cy: f64,
-    /// Radius, pixels.
-    pub radius: f64,
-    /// Largest distance of a silhouette point from the fitted circle (pixels):
-    /// non-zero off axis, where perspective makes the outline an ellipse.
-    pub max_deviation: f64,
 }
 
 /// Per-pixel scene radiance, the simulator's ground truth.
@@ -206,7 +192,7 @@ impl Scene<'_> {
 
     /// The ball's outline: the circle of tangency of the viewing cone,
     /// projected through the lens, with a least-squares circle fitted to it.
-    pub fn ball_circle(&self) -> BallCircle {
+    pub fn ball_circle(&self) -> Circle {
         let c = self.ball_center_cam();
         let r = self.ball.radius_m;
         let d2 = c.length_squared();
@@ -222,42 +208,6 @@ impl Scene<'_> {
             })
             .collect();
         fit_circle(&pts)
-    }
-}
-
-/// Algebraic (Kåsa) circle fit: minimises Σ(x² + y² + Dx + Ey + F)².
-pub fn fit_circle(pts: &[DVec2]) -> BallCircle {
-    let n = pts.len().max(1) as f64;
-    let mean = pts.iter().fold(DVec2::ZERO, |a, p| a + *p) / n;
-    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for p in pts {
-        let (u, v) = (p.x - mean.x, p.y - mean.y);
-        suu += u * u;
-        svv += v * v;
-        suv += u * v;
-        suuu += u * u * u;
-        svvv += v * v * v;
-        suvv += u * v * v;
-        svuu += v * u * u;
-    }
-    let (b1, b2) = (0.5 * (suuu + suvv), 0.5 * (svvv + svuu));
-    let det = suu * svv - suv * suv;
-    let (uc, vc) = if det.abs() > 1e-12 {
-        ((b1 * svv - b2 * suv) / det, (suu * b2 - suv * b1) / det)
-    } else {
-        (0.0, 0.0)
-    };
-    let radius = (uc * uc + vc * vc + (suu + svv) / n).sqrt();
-    let centre = mean + DVec2::new(uc, vc);
-    let max_deviation = pts
-        .iter()
-        .map(|p| ((*p - centre).length() - radius).abs())
-        .fold(0.0, f64::max);
-    BallCircle {
-        cx: centre.x,
-        cy: centre.y,
-        radius,
-        max_deviation,
     }
 }
 

@@ -9,7 +9,7 @@
 //!
 //! This file holds the control ids and descriptions and the value checks; the
 //! write plans and limits ([`plan_exposure`], [`plan_gain`], [`plan_setup`],
-//! [`limits`]) are in `controls_plan.rs`, re-exported here.
+//! [`limits`]) are in `controls/plan.rs`, re-exported here.
 //!
 //! Sources: the V4L2 camera-control reference (`V4L2_CID_EXPOSURE_AUTO`,
 //! `V4L2_CID_EXPOSURE_ABSOLUTE` in 100 µs units, `V4L2_CID_EXPOSURE_AUTO_PRIORITY`,
@@ -30,7 +30,6 @@ use v4l::v4l_sys as sys;
 use crate::error::CameraError;
 use crate::units::duration_from_v4l2_units;
 
-#[path = "controls_plan.rs"]
 mod plan;
 
 pub use self::plan::*;
@@ -248,5 +247,4 @@ pub fn check_value(camera: &str, desc: &ControlDesc, value: i64, shown: &str) ->
 }
 
 #[cfg(test)]
-#[path = "controls_tests.rs"]
 mod tests;

@@ -31,7 +31,7 @@
 //! Files: this one holds [`V4l2Camera`] and its [`Camera`] impl;
 //! `options.rs` the [`V4l2Options`] and [`PixelFormat`]; `device.rs` the open
 //! device (resolve, open, `v4l` calls, errno mapping); `seq.rs` the sequence
-//! number tracker; `controls.rs` and `controls_plan.rs` the pure control
+//! number tracker; `controls.rs` and `controls/plan.rs` the pure control
 //! mapping ([`controls`]).
 
 use std::io;
@@ -55,8 +55,9 @@ use self::controls::{self as vc, ControlDesc};
 use self::device::{Dev, POLLIN};
 use self::seq::SeqTracker;
 use super::convert;
-use super::{Camera, CameraInfo, Frame, NdChanger};
+use super::{Camera, CameraInfo, NdChanger};
 use crate::error::CameraError;
+use crate::image::Frame;
 
 /// A V4L2 capture device streaming through mmap buffers.
 pub struct V4l2Camera {

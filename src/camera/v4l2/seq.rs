@@ -3,7 +3,7 @@
 //!
 //! In: the raw sequence number of each dequeued buffer, and a note when the
 //! stream was restarted (STREAMOFF/STREAMON numbers from 0 again). Out: a
-//! monotonic [`crate::camera::Frame::seq`], the gap before it (logged as
+//! monotonic [`crate::image::Frame::seq`], the gap before it (logged as
 //! dropped frames) and the running total. No I/O.
 //!
 //! Sources: the V4L2 UAPI (`struct v4l2_buffer`: `sequence` is a 32-bit
