@@ -4,7 +4,19 @@
 //!   control value.
 //! - [`ConfigError`]: the operator's configuration — edit the named key.
 //! - [`Error`]: everything a pipeline stage can return, wrapping the two above
-//!   plus I/O (disk), bad input files and capture failures.
+//!   plus what the user can act on:
+//!   - [`Error::Io`]: the disk (free space, permissions);
+//!   - [`Error::BadInput`]: an input *file* that is corrupt or of the wrong
+//!     kind (re-export it, pick another);
+//!   - [`Error::Invalid`]: a value, option or argument the stage cannot use
+//!     (change it);
+//!   - [`Error::NotSupported`]: this build or this device cannot do it (use
+//!     another build, backend or option);
+//!   - [`Error::Gpu`]: the GPU or its driver (check the Vulkan driver);
+//!   - `Error::OpenCv` (feature `opencv`): OpenCV refused, with its error
+//!     kept as the source;
+//!   - [`Error::Encode`]: an encoder could not write an output format;
+//!   - [`Error::NotSettled`], [`Error::Cancelled`]: what happened to a job.
 //!
 //! Every message names the cause and, where there is one, the fix.
 
@@ -167,6 +179,47 @@ pub enum Error {
         /// What is wrong with it and how to fix it.
         detail: String,
     },
+    /// A value, option or argument the stage cannot use: what it is and
+    /// what to use instead.
+    #[error("{what}: {detail}")]
+    Invalid {
+        /// The option, argument or quantity (`--at`, `the probes`, `the stack`).
+        what: String,
+        /// What is wrong and the fix.
+        detail: String,
+    },
+    /// This build, backend or device cannot do it.
+    #[error("{what} is not supported: {fix}")]
+    NotSupported {
+        /// What was asked.
+        what: String,
+        /// What to do instead.
+        fix: String,
+    },
+    /// The GPU or its driver failed.
+    #[error("GPU: {detail} (check the Vulkan driver: Mesa's lavapipe is `apt-get install mesa-vulkan-drivers`)")]
+    Gpu {
+        /// What failed.
+        detail: String,
+    },
+    /// OpenCV refused; its error is kept.
+    #[cfg(feature = "opencv")]
+    #[error("OpenCV {context}: {}", source.message)]
+    OpenCv {
+        /// What we asked OpenCV to do.
+        context: String,
+        /// OpenCV's error.
+        #[source]
+        source: opencv::Error,
+    },
+    /// An encoder could not write an output format.
+    #[error("{format} encoder: {detail}")]
+    Encode {
+        /// The format (`PNG`, `JPEG`, `TOML`).
+        format: &'static str,
+        /// The encoder's message.
+        detail: String,
+    },
     /// The job was cancelled.
     #[error("cancelled")]
     Cancelled,
@@ -187,6 +240,29 @@ impl Error {
         Error::BadInput {
             path: path.into(),
             detail: detail.into(),
+        }
+    }
+
+    /// A value, option or argument the stage cannot use.
+    pub fn invalid(what: impl Into<String>, detail: impl Into<String>) -> Self {
+        Error::Invalid {
+            what: what.into(),
+            detail: detail.into(),
+        }
+    }
+
+    /// The GPU or its driver failed.
+    pub fn gpu(detail: impl std::fmt::Display) -> Self {
+        Error::Gpu {
+            detail: detail.to_string(),
+        }
+    }
+
+    /// An encoder failed.
+    pub fn encode(format: &'static str, detail: impl std::fmt::Display) -> Self {
+        Error::Encode {
+            format,
+            detail: detail.to_string(),
         }
     }
 }

@@ -184,10 +184,10 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
     let mut cfg = Config::default();
     (cfg.sim.width, cfg.sim.height, cfg.sim.lens.fx, cfg.sim.lens.fy) = (640, 480, 550.0, 550.0);
     let opened = open_camera(&cfg)?;
-    let truth = opened
-        .truth
-        .clone()
-        .ok_or_else(|| Error::bad_input("<bench>", "needs the simulator"))?;
+    let truth = opened.truth.clone().ok_or_else(|| Error::NotSupported {
+        what: "the HDR benchmark on this camera".into(),
+        fix: "it needs the simulated camera (camera.backend = \"sim\")".into(),
+    })?;
     let cap = run_capture(
         &cfg,
         opened,
@@ -217,14 +217,14 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
             times.push(ms(t));
             result = r.map(|(r, _)| (r, s));
         }
-        let (r, s) = result.ok_or_else(|| Error::bad_input("<bench>", "recovery failed"))?;
+        let (r, s) = result.ok_or_else(|| Error::invalid("the benchmark's stack", "response recovery failed"))?;
         let (worst, mean) = curve_error(&r, &truth, &s);
         out.samples.push((n, worst, mean, quantile(times, 0.5)));
         if n == 4000 {
             best = Some(r);
         }
     }
-    let r = best.ok_or_else(|| Error::bad_input("<bench>", "no curve"))?;
+    let r = best.ok_or_else(|| Error::invalid("the benchmark's stack", "no curve"))?;
     // Subsets of the paper's stops, by stop index.
     for stops in [
         vec![2usize],
@@ -276,7 +276,7 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
         .map(|f| {
             let t = truth
                 .frame(f.seq)
-                .ok_or_else(|| Error::bad_input("<bench>", "a frame without truth"))?;
+                .ok_or_else(|| Error::invalid("the benchmark's stack", "a frame without truth"))?;
             Ok((t.exposure.as_secs_f64(), t.transmission, t.gain))
         })
         .collect::<Result<_, Error>>()?;
@@ -290,8 +290,8 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
         ("auto", Lambda::Auto),
     ] {
         let t = Instant::now();
-        let (r, report) =
-            debevec::recover(&s, noise, lambda).ok_or_else(|| Error::bad_input("<bench>", "recovery failed"))?;
+        let (r, report) = debevec::recover(&s, noise, lambda)
+            .ok_or_else(|| Error::invalid("the benchmark's stack", "response recovery failed"))?;
         let elapsed = ms(t);
         let map = merge_stack(&stack, &r, &MergeOptions::default())?;
         let (median, p95) = error_over_floor(&map, &truth, &frames, Floor::NoiseModel);

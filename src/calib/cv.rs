@@ -12,7 +12,10 @@ use crate::geom::{CameraModel, Distortion, Rigid};
 
 /// An OpenCV error, with what we were doing.
 pub fn cv_err(context: &str) -> impl Fn(opencv::Error) -> Error + '_ {
-    move |e| Error::bad_input(format!("<opencv {context}>"), e.message)
+    move |source| Error::OpenCv {
+        context: context.to_string(),
+        source,
+    }
 }
 
 /// A `CV_8UC1` Mat holding a copy of `img`.

@@ -287,8 +287,12 @@ pub fn charuco_texture(board: &Board, px_per_square: u32) -> Result<ImageTarget,
     b.draw(size, &mut img, margin, 1)
         .map_err(cv_err("CharucoBoard::draw"))?;
     let gray = gray_from_mat(&img)?;
-    let det = detect(&gray, board, Detector::Auto)?
-        .ok_or_else(|| Error::bad_input("<charuco>", "OpenCV did not find its own drawn ChArUco board"))?;
+    let det = detect(&gray, board, Detector::Auto)?.ok_or_else(|| {
+        Error::invalid(
+            "the ChArUco board",
+            "OpenCV did not find its own drawn board; check the board spec",
+        )
+    })?;
     let obj = board.object_points();
     // Fit px = a·X + c (and likewise y) by least squares over the detected ids.
     let fit = |get_o: &dyn Fn(usize) -> f64, get_p: &dyn Fn(usize) -> f64| {

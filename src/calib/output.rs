@@ -297,7 +297,7 @@ impl Profile {
 
     /// As TOML text.
     pub fn to_toml(&self) -> Result<String, Error> {
-        toml::to_string(self).map_err(|e| Error::bad_input("<profile>", e.to_string()))
+        toml::to_string(self).map_err(|e| Error::encode("TOML", e))
     }
 }
 

@@ -105,7 +105,12 @@ pub fn select(
     let best = scores
         .iter()
         .min_by(|x, y| mean(&x.2).total_cmp(&mean(&y.2)))
-        .ok_or_else(|| Error::bad_input("<calibration>", "no lens model could be fitted to these views"))?
+        .ok_or_else(|| {
+            Error::invalid(
+                "the views",
+                "no lens model could be fitted to them: add views that cover the image",
+            )
+        })?
         .2
         .clone();
     let best_rms = mean(&best).sqrt();

@@ -160,7 +160,7 @@ pub fn solve_pose(model: &CameraModel, object: &[DVec3], image: &[DVec2]) -> Res
     )
     .map_err(cv_err("solvePnP"))?;
     if !ok {
-        return Err(Error::bad_input("<pose>", "solvePnP found no pose for these corners"));
+        return Err(Error::invalid("the corners", "solvePnP found no pose for them"));
     }
     let init = rigid(&rvec, &tvec)?;
     Ok(refine_pose(model, object, image, init))

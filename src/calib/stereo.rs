@@ -63,7 +63,10 @@ pub fn stereo_calibrate(
     .map_err(cv_err("TermCriteria"))?;
     let fisheye = matches!(left.distortion, Distortion::Fisheye4 { .. });
     if fisheye != matches!(right.distortion, Distortion::Fisheye4 { .. }) {
-        return Err(Error::bad_input("<stereo>", "both eyes must use fisheye4, or neither"));
+        return Err(Error::invalid(
+            "the lens models",
+            "both eyes must use fisheye4, or neither",
+        ));
     }
     let cv_rms = if fisheye {
         calib3d::fisheye_stereo_calibrate(

@@ -338,6 +338,6 @@ fn stream(
         fold += t.elapsed();
     }
     tracing::debug!(?load, ?fold, frames = stack.frames.len(), "merge timing");
-    let m = merger.ok_or_else(|| Error::bad_input("<stack>", "no frames"))?;
+    let m = merger.ok_or_else(|| Error::invalid("the stack", "no frames"))?;
     Ok(m.finish(&stack.camera_id))
 }

@@ -24,7 +24,7 @@ pub fn merge_images(
     opts: &MergeOptions,
     camera_id: &str,
 ) -> Result<RadianceMap, Error> {
-    let first = images.first().ok_or_else(|| Error::bad_input("<stack>", "no frames"))?;
+    let first = images.first().ok_or_else(|| Error::invalid("the stack", "no frames"))?;
     let (w, h) = (first.width, first.height);
     let codes = response.codes();
     for (im, f) in images.iter().zip(frames) {

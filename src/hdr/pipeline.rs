@@ -89,7 +89,7 @@ fn recover_streaming(
     let t = std::time::Instant::now();
     let samples = source
         .select(opts.samples)
-        .ok_or_else(|| Error::bad_input("<recovery>", "internal: a frame was not sampled; please report this"))?;
+        .ok_or_else(|| Error::invalid("the recovery", "internal: a frame was not sampled; please report this"))?;
     solve(&samples, selection + t.elapsed(), stack, opts)
 }
 

@@ -212,11 +212,11 @@ pub fn build_exif(rec: &ExifRecord) -> Vec<u8> {
 /// dropping any Exif APP1 the JPEG already had.
 pub fn embed_in_jpeg(jpeg: &[u8], tiff: &[u8]) -> Result<Vec<u8>, Error> {
     if jpeg.len() < 4 || jpeg[..2] != [0xFF, 0xD8] {
-        return Err(Error::bad_input("<jpeg>", "not a JPEG (no SOI marker)"));
+        return Err(Error::encode("JPEG", "the image to tag is not a JPEG (no SOI marker)"));
     }
     let len = 2 + 6 + tiff.len();
     let seg_len = u16::try_from(len)
-        .map_err(|_| Error::bad_input("<jpeg>", format!("EXIF blob of {len} bytes exceeds one APP1 segment")))?;
+        .map_err(|_| Error::encode("JPEG", format!("EXIF blob of {len} bytes exceeds one APP1 segment")))?;
     let mut out = Vec::with_capacity(jpeg.len() + len + 2);
     out.extend_from_slice(&[0xFF, 0xD8, 0xFF, 0xE1]);
     out.extend_from_slice(&seg_len.to_be_bytes());
@@ -249,7 +249,7 @@ pub fn encode_png_with_exif(
     rgb: &[u16],
     tiff: &[u8],
 ) -> Result<Vec<u8>, Error> {
-    let bad = |d: String| Error::bad_input("<png>", d);
+    let bad = |d: String| Error::encode("PNG", d);
     if rgb.len() != 3 * width as usize * height as usize {
         return Err(bad(format!("{} samples for a {width}×{height} RGB image", rgb.len())));
     }

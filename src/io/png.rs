@@ -23,11 +23,8 @@ pub fn encode_frame(frame: &Frame) -> Result<Vec<u8>, Error> {
             let shift = 16 - frame.bit_depth.min(16) as u32;
             frame.pixels.iter().flat_map(|&v| (v << shift).to_be_bytes()).collect()
         };
-        let mut w = enc
-            .write_header()
-            .map_err(|e| Error::bad_input("<frame>", format!("PNG encoder: {e}")))?;
-        w.write_image_data(&data)
-            .map_err(|e| Error::bad_input("<frame>", format!("PNG encoder: {e}")))?;
+        let mut w = enc.write_header().map_err(|e| Error::encode("PNG", e))?;
+        w.write_image_data(&data).map_err(|e| Error::encode("PNG", e))?;
     }
     Ok(out)
 }
@@ -46,7 +43,7 @@ pub fn encode_8bit(width: u32, height: u32, channels: u8, data: &[u8]) -> Result
             ))
         }
     };
-    let err = |e: png::EncodingError| Error::bad_input("<png>", format!("PNG encoder: {e}"));
+    let err = |e: png::EncodingError| Error::encode("PNG", e);
     let mut out = Vec::new();
     let mut enc = png::Encoder::new(&mut out, width, height);
     enc.set_color(color);

@@ -88,8 +88,8 @@ fn log_axes_skip_zero_and_negative_points() {
 #[test]
 fn empty_input_is_a_clear_error() {
     let bad = |plot: &Plot, want: &str| match plot.to_png() {
-        Err(e @ Error::BadInput { .. }) => assert!(e.to_string().contains(want), "{e}"),
-        other => panic!("expected BadInput, got {other:?}"),
+        Err(e @ Error::Invalid { .. }) => assert!(e.to_string().contains(want), "{e}"),
+        other => panic!("expected Invalid, got {other:?}"),
     };
     bad(&Plot::default(), "no series");
     let mut plot = two_series();
@@ -136,7 +136,7 @@ fn odd_shapes_and_sizes_draw_or_fail_cleanly() {
         .to_png()
         {
             Ok(png) => assert!(png.starts_with(b"\x89PNG")),
-            Err(e @ Error::BadInput { .. }) => assert!(e.to_string().contains("too small"), "{e}"),
+            Err(e @ Error::Invalid { .. }) => assert!(e.to_string().contains("too small"), "{e}"),
             Err(e) => panic!("{w}×{h}: {e}"),
         }
     }

@@ -36,7 +36,12 @@ pub fn ball_centre_cam(circle: &Circle, camera: &CameraModel, radius_m: f64) -> 
     };
     Mapper::new(camera.width, camera.height, circle, &projection)?
         .ball_centre()
-        .ok_or_else(|| Error::bad_input("<placement>", "the ball's centre needs the perspective projection"))
+        .ok_or_else(|| {
+            Error::invalid(
+                "the projection",
+                "the ball's centre needs the perspective projection (give the camera model)",
+            )
+        })
 }
 
 /// The placement in the frame of a marker whose pose is `cam_from_marker`.

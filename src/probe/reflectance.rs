@@ -129,7 +129,7 @@ fn cap_power(s: &[(DVec3, f64, [f32; 3])], cap: f64) -> Result<([f64; 3], usize)
         .iter()
         .filter(|p| p.2.iter().all(|v| v.is_finite()))
         .max_by(|a, b| lum(&a.2).total_cmp(&lum(&b.2)))
-        .ok_or_else(|| Error::bad_input("<reflectance>", "no finite pixel"))?
+        .ok_or_else(|| Error::invalid("the reflectance measurement", "no finite pixel"))?
         .0;
     let (c_in, c_out) = (cap.cos(), (1.5 * cap).cos());
     let mut ring: [Vec<f32>; 3] = Default::default();

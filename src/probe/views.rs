@@ -26,7 +26,7 @@ use crate::error::Error;
 pub fn merge_views(views: &[&Unwrapped]) -> Result<Unwrapped, Error> {
     let first = views
         .first()
-        .ok_or_else(|| Error::bad_input("<views>", "no views to merge"))?;
+        .ok_or_else(|| Error::invalid("the views", "none to merge"))?;
     let (w, h) = (first.map.width, first.map.height);
     if let Some(v) = views.iter().find(|v| (v.map.width, v.map.height) != (w, h)) {
         return Err(Error::bad_input(

@@ -84,7 +84,7 @@ impl Cache {
             return Ok(());
         }
         if skin.rgb.len() != (skin.width * skin.height) as usize || skin.rgb.is_empty() {
-            return Err(Error::bad_input("<render>", "a skin texture's size and data disagree"));
+            return Err(Error::invalid("the skin texture", "its size and data disagree"));
         }
         let tex = gpu.device.create_texture(&texture_desc(
             "skin",

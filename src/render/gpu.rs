@@ -61,7 +61,7 @@ impl Gpu {
             },
             ..Default::default()
         }))
-        .map_err(|e| Error::bad_input("<gpu>", format!("the adapter {} refused a device: {e}", info.name)))?;
+        .map_err(|e| Error::gpu(format!("the adapter {} refused a device: {e}", info.name)))?;
         Ok(Gpu {
             device,
             queue,
@@ -225,13 +225,13 @@ pub(crate) fn map_read(gpu: &Gpu, enc: wgpu::CommandEncoder, buf: &wgpu::Buffer)
     });
     gpu.device
         .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| Error::bad_input("<gpu>", format!("the GPU did not finish: {e}")))?;
+        .map_err(|e| Error::gpu(format!("the GPU did not finish: {e}")))?;
     rx.recv()
-        .map_err(|_| Error::bad_input("<gpu>", "the read-back was dropped"))?
-        .map_err(|e| Error::bad_input("<gpu>", format!("cannot read the frame back: {e}")))?;
+        .map_err(|_| Error::gpu("the read-back was dropped"))?
+        .map_err(|e| Error::gpu(format!("cannot read the frame back: {e}")))?;
     let bytes = slice
         .get_mapped_range()
-        .map_err(|e| Error::bad_input("<gpu>", format!("cannot map the frame: {e}")))?
+        .map_err(|e| Error::gpu(format!("cannot map the frame: {e}")))?
         .to_vec();
     buf.unmap();
     Ok(bytes)

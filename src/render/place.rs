@@ -22,7 +22,7 @@ pub fn upright(mesh: &Mesh, size: f64, cam_from_world: &Rigid, at: DVec3, up: DV
     let y = up
         .try_normalize()
         .filter(|_| up.is_finite())
-        .ok_or_else(|| Error::bad_input("<place>", "the up direction must be a finite, non-zero vector"))?;
+        .ok_or_else(|| Error::invalid("the up direction", "must be a finite, non-zero vector"))?;
     if !(at.is_finite() && size.is_finite() && size > 0.0) {
         return Err(Error::bad_input(
             "<place>",
@@ -35,7 +35,10 @@ pub fn upright(mesh: &Mesh, size: f64, cam_from_world: &Rigid, at: DVec3, up: DV
     let (lo, hi) = mesh.bounds();
     let diag = (hi - lo).length() as f64;
     if !(diag.is_finite() && diag > 0.0) {
-        return Err(Error::bad_input("<place>", "the mesh has no extent"));
+        return Err(Error::invalid(
+            "the mesh",
+            "it has no extent (all its vertices coincide)",
+        ));
     }
     let scale = size / diag;
     let base = DVec3::new((lo.x + hi.x) as f64 / 2.0, lo.y as f64, (lo.z + hi.z) as f64 / 2.0);

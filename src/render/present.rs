@@ -33,7 +33,7 @@ impl Presenter {
             .copied()
             .find(|f| !f.is_srgb())
             .or_else(|| caps.formats.first().copied())
-            .ok_or_else(|| Error::bad_input("<view>", "the window's surface offers no format on this adapter"))?;
+            .ok_or_else(|| Error::gpu("the window's surface offers no format on this adapter"))?;
         let config = wgpu::SurfaceConfiguration {
             usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
             format,
@@ -108,7 +108,10 @@ impl Presenter {
     pub fn present(&mut self, gpu: &Gpu, rgb: &[u8]) -> Result<(), Error> {
         let (w, h) = (self.frame.width(), self.frame.height());
         if rgb.len() != (w * h * 3) as usize {
-            return Err(Error::bad_input("<view>", "the frame's size changed"));
+            return Err(Error::invalid(
+                "the frame",
+                "its size changed while presenting; keep one size per window",
+            ));
         }
         let rgba: Vec<u8> = rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
         gpu.queue.write_texture(

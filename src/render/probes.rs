@@ -89,7 +89,7 @@ impl ProbeSet {
     /// A set of at least one probe, whose maps are all finite.
     pub fn new(probes: Vec<Probe>, mode: ProbeMode) -> Result<ProbeSet, Error> {
         if probes.is_empty() {
-            return Err(Error::bad_input("<probes>", "no probes: give at least one capture"));
+            return Err(Error::invalid("the probes", "none given: give at least one capture"));
         }
         for p in &probes {
             if !p.position.is_finite() {

@@ -36,10 +36,12 @@ pub fn linearise(codes: &[[u16; 3]], response: &Response, exposure_s: f64) -> Re
         .map(|p| {
             let look = |c: usize| {
                 let z = p[c] as usize;
-                table
-                    .get(z)
-                    .map(|row| row[c])
-                    .ok_or_else(|| Error::bad_input("<video>", format!("code {z} is beyond the response's {n} codes")))
+                table.get(z).map(|row| row[c]).ok_or_else(|| {
+                    Error::invalid(
+                        "the video frame",
+                        format!("code {z} is beyond the response's {n} codes"),
+                    )
+                })
             };
             Ok([look(0)?, look(1)?, look(2)?])
         })

@@ -204,7 +204,7 @@ impl SimDslrBody {
                     let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, quality.clamp(1, 100))
                         .encode(&px, frame.width, frame.height, image::ExtendedColorType::Rgb8);
                     let bytes = enc
-                        .map_err(|e| Error::bad_input("<sim jpeg>", format!("JPEG encoder: {e}")))
+                        .map_err(|e| Error::encode("JPEG", e))
                         .and_then(|()| exif::embed_in_jpeg(&jpeg, &tiff));
                     ("jpg", bytes)
                 }
