@@ -4,8 +4,29 @@
 //! augmented reality, after Agusanto et al., *Photorealistic rendering for
 //! augmented reality using environment illumination* (ISMAR 2003).
 //!
-//! Data flows `camera → bracket → hdr → probe → illum → render`; a module only
-//! uses the modules upstream of it.
+//! Data flows `camera → bracket → hdr → probe → illum → render`, with `calib`
+//! and `track` feeding `probe` and `render`.
+//!
+//! ## The stage order
+//! A module uses only the modules before it in this list; nothing uses a
+//! module after it. `tests/integration/layering.rs` enforces the order (it
+//! fails on an import against it) and that no stage but `camera` itself
+//! imports the simulator (`camera::sim`) outside its tests: the pipeline
+//! never reads the simulator's truth.
+//!
+//! 1. **The ground:** [`error`], [`units`], [`rng`], [`linalg`], [`stats`],
+//!    [`geom`], [`image`], [`envmap`], and [`api`] (the daemon's protocol
+//!    types, shared by the server, its client and the renderer).
+//! 2. **Files and records:** [`io`], [`plot`], [`manifest`].
+//! 3. **The stages:** [`shutter`], [`camera`], [`bracket`], [`hdr`],
+//!    [`calib`], `track` (feature `opencv`), [`probe`], [`illum`], [`render`].
+//! 4. [`config`]: the configuration file, which describes every stage.
+//! 5. [`capture`]: one capture job, from opening the camera to the capture
+//!    folder (orchestration).
+//! 6. [`bench`]: the speed-against-accuracy benchmarks, built on the stages
+//!    and on `capture` (the tests use them too).
+//! 7. [`service`]: the daemon. The binary (`src/bin/lightprobe/`) parses
+//!    arguments and prints; it builds nothing.
 //!
 //! ## Conventions (followed everywhere in this crate)
 //! - **Radiance** is linear, scene-referred `f32`. Unless an absolute

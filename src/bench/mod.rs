@@ -1,8 +1,13 @@
 //! `lightprobe bench [STAGE]`: speed-against-accuracy measurements, printed
-//! as tables. Benchmarks, not tests: nothing here asserts a time.
+//! as tables and written as `report.md` (stamped with the commit, see
+//! [`report`]) beside their PNG plots. Benchmarks, not tests: nothing here
+//! asserts a time.
+//!
+//! This is its own layer, above the stages and `capture`: no stage uses it.
 
 pub mod bracket;
 #[cfg(feature = "opencv")]
 pub mod calib;
 pub mod hdr;
 pub mod illum;
+pub mod report;

@@ -32,6 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stamp import stamp  # noqa: E402
+
 REAL_REF_FX = 535.9
 MRCAL_PY = "/usr/bin/python3"  # mrcal's own interpreter (Debian python3-mrcal)
 
@@ -577,7 +580,7 @@ def main():
     meta = {"cores": os.cpu_count(), "runs": args.runs, "opencv": cv2.__version__,
             "opencv_threads": cv2.getNumThreads(),
             "mrcal": mrcal_version() if shutil.which("mrcal-calibrate-cameras") else None}
-    md = [f"# Calibration peers: {meta['cores']} cores, median of {args.runs} runs", "",
+    md = [f"# Calibration peers: {meta['cores']} cores, median of {args.runs} runs", "", stamp(), "",
           f"OpenCV {meta['opencv']} (Python, {meta['opencv_threads']} threads); "
           f"mrcal {meta['mrcal'] or 'not installed'}. Model: pinhole + k1 k2 p1 p2 k3. RMS is per corner "
           "(OpenCV's convention; mrcal's own figure is per coordinate, about 1/√2 of it, and is in the notes). "

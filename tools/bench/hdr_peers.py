@@ -28,6 +28,9 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stamp import stamp  # noqa: E402
+
 LP_FULL = "merge (CLI: load + recover + merge + EXR)"
 LP_RESP = "response (CLI: load + recover + CSV/plot)"
 LP_HDR = "merge --response to .hdr (CLI: load + merge + RGBE)"
@@ -362,7 +365,7 @@ def fmt_ms(s):
 def report(timings, errors, notes, meta, floor_summary=None):
     ref = {r[1]: r[2] for r in timings if r[0] == "lightprobe"}
     md = [f"# HDR peers: {meta['frames']} frames {meta['size']}, {meta['cores']} cores, median of {meta['runs']} runs",
-          "", "| tool | step | time (ms) | peer / lightprobe |", "|---|---|---:|---:|"]
+          "", stamp(), "", "| tool | step | time (ms) | peer / lightprobe |", "|---|---|---:|---:|"]
     for tool, step, t, _ in timings:
         ratio = ""
         if tool != "lightprobe" and "calibrate" in step and "full" not in step:

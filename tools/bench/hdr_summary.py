@@ -10,6 +10,9 @@ import statistics
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stamp import stamp  # noqa: E402
+
 LP = "lightprobe merge"
 METRICS = ("median", "p95", "mean")
 LP_FOLD = "in-process merge (frames decoded; fold + output allocation)"
@@ -58,7 +61,7 @@ def main():
                     + ("" if eff is None else f"{eff[0]:.2f} / {eff[1]:.2f}") + " | "
                     + ("" if sig is None else f"{sig['median']:.2f} / {sig['p95']:.2f}")
                     + f" | {'' if ratio is None else f'{ratio:.1f}×'} |")
-    md = [f"# HDR peers over {len(scenes)} scenes (median / p95 / mean relative error; lowest in bold)", "",
+    md = [f"# HDR peers over {len(scenes)} scenes (median / p95 / mean relative error; lowest in bold)", "", stamp(), "",
           "| scene | " + " | ".join(tools) + " | floor (noise model) | lightprobe / floor | lightprobe error / its σ | merge vs OpenCV Debevec |",
           "|---|" + "---:|" * (len(tools) + 4)] + rows
     wins = {m: sum(s["best"][m] == LP for s in summary.values()) for m in METRICS}

@@ -53,6 +53,9 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stamp import stamp  # noqa: E402
+
 K0 = 0.5 / math.sqrt(math.pi)
 K1 = math.sqrt(3.0 / (4.0 * math.pi))
 K2 = math.sqrt(15.0 / (4.0 * math.pi))
@@ -232,7 +235,7 @@ def main():
         version = pkg.stdout.strip()
     (out / "report.json").write_text(json.dumps({"rows": rows, "cmgen": cmgen, "cmgen_version": version,
                                                  "skipped": skip, "frame": CMGEN_FRAME.tolist()}, indent=2))
-    md = ["# SH9 irradiance: lightprobe against cmgen", ""]
+    md = ["# SH9 irradiance: lightprobe against cmgen", "", stamp(), ""]
     md.append(f"{len(maps)} maps from {a.maps}; reference: lightprobe's brute force on 64×32 normals "
               "(`diffuse_reference.exr`, E/π). Times: whole CLI, wall clock, median of "
               f"{a.runs} runs; lightprobe's includes its own brute-force nrmse check and writing every diffuse format.")

@@ -128,6 +128,9 @@ enum BenchStage {
         /// Frame width (height is 3/4 of it).
         #[arg(long, default_value_t = 1280)]
         width: u32,
+        /// Folder for report.md.
+        #[arg(long, default_value = "target/bench-bracket")]
+        out: PathBuf,
     },
     /// Calibration: detectors against corner error and time, views against parameter error.
     #[cfg(feature = "opencv")]
@@ -138,8 +141,8 @@ enum BenchStage {
     },
     /// Response samples against curve error and time, stops against SNR, hat against noise-optimal weights.
     Hdr {
-        /// Folder for the PNG plots.
-        #[arg(long, default_value = "target/bench")]
+        /// Folder for the PNG plots and report.md.
+        #[arg(long, default_value = "target/bench-hdr-stage")]
         plots: PathBuf,
     },
     /// Illumination on the shared maps: SH order against irradiance error and projection time, glossy cube size.
@@ -148,6 +151,15 @@ enum BenchStage {
         #[arg(long, default_value = "target/bench-illum")]
         out: PathBuf,
     },
+}
+
+/// Prints a benchmark's table and writes it as `dir/report.md`, stamped
+/// with the commit.
+fn report(dir: &Path, title: &str, table: &str) -> Result<(), lightprobe::Error> {
+    print!("{table}");
+    let path = lightprobe::bench::report::write_report(dir, title, table)?;
+    eprintln!("report: {}", path.display());
+    Ok(())
 }
 
 pub(crate) fn load_config(path: Option<&Path>) -> Result<Config> {
@@ -285,12 +297,14 @@ fn main() -> ExitCode {
         Command::Bench {
             stage: BenchStage::Hdr { plots },
         } => lightprobe::bench::hdr::run(&plots)
-            .map(|b| print!("{}", lightprobe::bench::hdr::table(&b)))
+            .map(|b| lightprobe::bench::hdr::table(&b))
+            .and_then(|t| report(&plots, "lightprobe bench hdr", &t))
             .map_err(Into::into),
         Command::Bench {
             stage: BenchStage::Illum { out },
         } => lightprobe::bench::illum::run(&out)
-            .map(|b| print!("{}", lightprobe::bench::illum::table(&b)))
+            .map(|b| lightprobe::bench::illum::table(&b))
+            .and_then(|t| report(&out, "lightprobe bench illum", &t))
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
@@ -308,16 +322,18 @@ fn main() -> ExitCode {
         Command::Bench {
             stage: BenchStage::Calib { out },
         } => lightprobe::bench::calib::run(&out)
-            .map(|b| print!("{}", lightprobe::bench::calib::table(&b)))
+            .map(|b| lightprobe::bench::calib::table(&b))
+            .and_then(|t| report(&out, "lightprobe bench calib", &t))
             .map_err(Into::into),
         #[cfg(feature = "opencv")]
         Command::Calibrate(cmd) => calib_cmd::calibrate(cmd),
         #[cfg(feature = "opencv")]
         Command::Stereo(cmd) => calib_cmd::stereo(cmd),
         Command::Bench {
-            stage: BenchStage::Bracket { realtime, width },
+            stage: BenchStage::Bracket { realtime, width, out },
         } => lightprobe::bench::bracket::run(realtime, width, width * 3 / 4)
-            .map(|rows| print!("{}", lightprobe::bench::bracket::table(&rows)))
+            .map(|rows| lightprobe::bench::bracket::table(&rows))
+            .and_then(|t| report(&out, "lightprobe bench bracket", &t))
             .map_err(Into::into),
     };
     match result {
