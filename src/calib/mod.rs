@@ -129,8 +129,8 @@ pub fn calibrate(
     use crate::error::Error;
     let views: Vec<ViewObs> = views.into_iter().filter(|v| v.object.len() >= 6).collect();
     if views.len() < MIN_VIEWS_TO_SOLVE {
-        return Err(Error::bad_input(
-            "<calibration>",
+        return Err(Error::invalid(
+            "the calibration",
             format!(
                 "only {} views with a detected board; at least {MIN_VIEWS_TO_SOLVE} are needed (10+ recommended): \
                  check the --board size (inner corners) and that the whole board is visible",

@@ -71,8 +71,8 @@ pub fn select(
     fix_aspect: bool,
 ) -> Result<Selection, Error> {
     if views.len() < 6 {
-        return Err(Error::bad_input(
-            "<calibration>",
+        return Err(Error::invalid(
+            "the calibration",
             format!(
                 "model selection needs at least 6 views, got {}; pass --model or add views",
                 views.len()

@@ -129,8 +129,8 @@ pub fn fit(views: &[ViewObs], width: u32, height: u32, lens: LensModel, fix_aspe
 /// be planar (z = 0) with at least 4 points.
 pub fn solve_pose(model: &CameraModel, object: &[DVec3], image: &[DVec2]) -> Result<Rigid, Error> {
     if object.len() < 4 || object.len() != image.len() {
-        return Err(Error::bad_input(
-            "<pose>",
+        return Err(Error::invalid(
+            "the pose",
             "a pose needs at least 4 point correspondences",
         ));
     }

@@ -33,8 +33,8 @@ pub fn stereo_calibrate(
     left_poses: &[Rigid],
 ) -> Result<Stereo, Error> {
     if pairs.len() < 3 {
-        return Err(Error::bad_input(
-            "<stereo>",
+        return Err(Error::invalid(
+            "the stereo calibration",
             format!("stereo needs at least 3 views seen by both eyes, got {}", pairs.len()),
         ));
     }

@@ -145,8 +145,8 @@ pub fn intrinsics_covariance(
     let n_obs: usize = views.iter().map(|v| v.object.len()).sum();
     let n_params = n + 6 * views.len();
     if 2 * n_obs <= n_params {
-        return Err(Error::bad_input(
-            "<calibration>",
+        return Err(Error::invalid(
+            "the calibration",
             format!(
                 "{} corners in {} views cannot determine {n_params} parameters; add views",
                 n_obs,
@@ -216,8 +216,8 @@ pub fn intrinsics_covariance(
     let dof = 2 * n_obs - n_params;
     let sigma2 = ssr / dof as f64;
     let inv = spd_inverse(&schur, n).ok_or_else(|| {
-        Error::bad_input(
-            "<calibration>",
+        Error::invalid(
+            "the calibration",
             "the intrinsics are not observable from these views (singular normal matrix): \
              tilt the board, and cover the image",
         )

@@ -151,8 +151,8 @@ fn preview(
 
 #[cfg(not(feature = "gpu"))]
 fn preview(_: &Path, _: &RadianceMap, _: &Manifest, _: &UnwrapOptions, _: &Circle, _: &Config) -> Result<(), Error> {
-    Err(Error::bad_input(
-        "<preview>",
-        "lightprobe was built without the gpu feature",
-    ))
+    Err(Error::NotSupported {
+        what: "the preview render".into(),
+        fix: "build lightprobe with the gpu feature (the default)".into(),
+    })
 }

@@ -188,8 +188,8 @@ pub fn stack_to_radiance(
         }
     };
     if let Some((i, what)) = map.audit() {
-        return Err(Error::bad_input(
-            "<merge>",
+        return Err(Error::invalid(
+            "the merge",
             format!("internal: pixel {i} has {what}; please report this"),
         ));
     }

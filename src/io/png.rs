@@ -37,8 +37,8 @@ pub fn encode_8bit(width: u32, height: u32, channels: u8, data: &[u8]) -> Result
         1 => png::ColorType::Grayscale,
         3 => png::ColorType::Rgb,
         n => {
-            return Err(Error::bad_input(
-                "<png>",
+            return Err(Error::invalid(
+                "the PNG image",
                 format!("{n} channels: only 1 (grey) or 3 (RGB)"),
             ))
         }

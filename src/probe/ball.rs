@@ -63,7 +63,7 @@ use crate::geom::CameraModel;
 use crate::geom::{fit_circle, Circle};
 use crate::stats::high_median;
 
-const WHAT: &str = "<ball image>";
+const WHAT: &str = "the ball image";
 /// Rays cast from the centre estimate, per pass.
 const RAYS: usize = 360;
 /// Sampling step along a ray (pixels).
@@ -81,16 +81,16 @@ fn luminance(p: [f32; 3]) -> f32 {
 /// Checks that `img` is a `width × height` image of finite, non-negative values.
 pub(crate) fn check_image(img: &[[f32; 3]], width: u32, height: u32) -> Result<(), Error> {
     if width == 0 || height == 0 {
-        return Err(Error::bad_input(WHAT, format!("empty image ({width}×{height})")));
+        return Err(Error::invalid(WHAT, format!("empty image ({width}×{height})")));
     }
     if img.len() != width as usize * height as usize {
-        return Err(Error::bad_input(
+        return Err(Error::invalid(
             WHAT,
             format!("{} pixels given for a {width}×{height} image", img.len()),
         ));
     }
     if let Some(k) = img.iter().position(|p| p.iter().any(|v| !v.is_finite() || *v < 0.0)) {
-        return Err(Error::bad_input(
+        return Err(Error::invalid(
             WHAT,
             format!(
                 "pixel ({}, {}) is {:?}: radiance must be finite and non-negative",
@@ -377,7 +377,7 @@ fn robust_fit(pts: &[DVec2]) -> Option<(Circle, usize)> {
 pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circle>) -> Result<Circle, Error> {
     check_image(img, width, height)?;
     if width < 16 || height < 16 {
-        return Err(Error::bad_input(
+        return Err(Error::invalid(
             WHAT,
             format!("{width}×{height} is too small to hold a ball"),
         ));
@@ -386,7 +386,7 @@ pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circl
     let (mut centre, mut radius, mut band) = match hint {
         Some(h) => {
             if !(h.radius > 2.0 && h.cx.is_finite() && h.cy.is_finite() && h.radius <= (width + height) as f64) {
-                return Err(Error::bad_input(
+                return Err(Error::invalid(
                     WHAT,
                     format!("hint circle {h:?} is not a usable circle"),
                 ));
@@ -395,7 +395,7 @@ pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circl
         }
         None => {
             let (c, r) = coarse_search(&pl).ok_or_else(|| {
-                Error::bad_input(
+                Error::invalid(
                     WHAT,
                     "no ball found: the image has no circular edge (is the ball in view and in focus?)",
                 )
@@ -414,7 +414,7 @@ pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circl
             })
             .collect();
         let (circle, inliers) = robust_fit(&pts).ok_or_else(|| {
-            Error::bad_input(
+            Error::invalid(
                 WHAT,
                 format!(
                     "no ball rim found near centre ({:.1}, {:.1}), radius {radius:.1} px: only {} of {RAYS} rays found an edge",
@@ -425,7 +425,7 @@ pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circl
             )
         })?;
         if inliers < RAYS / 4 || !(circle.radius >= 2.0 && circle.radius <= (width + height) as f64) {
-            return Err(Error::bad_input(
+            return Err(Error::invalid(
                 WHAT,
                 format!(
                     "no consistent ball rim: {inliers} of {RAYS} rays agree on a circle at ({:.1}, {:.1}) r = {:.1} px \
@@ -444,7 +444,7 @@ pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circl
             break;
         }
     }
-    best.ok_or_else(|| Error::bad_input(WHAT, "no ball found"))
+    best.ok_or_else(|| Error::invalid(WHAT, "no ball found"))
 }
 
 /// A rectangular cut-out of an image, with its offset in the full image.
@@ -502,14 +502,14 @@ pub fn crop(img: &[[f32; 3]], width: u32, height: u32, circle: &Circle, margin_p
     check_image(img, width, height)?;
     let half = circle.radius + margin_px.max(0.0);
     if !(half.is_finite() && circle.cx.is_finite() && circle.cy.is_finite()) {
-        return Err(Error::bad_input(WHAT, format!("cannot crop around {circle:?}")));
+        return Err(Error::invalid(WHAT, format!("cannot crop around {circle:?}")));
     }
     let x0 = (circle.cx - half).floor().max(0.0);
     let y0 = (circle.cy - half).floor().max(0.0);
     let x1 = (circle.cx + half).ceil().min(width as f64 - 1.0);
     let y1 = (circle.cy + half).ceil().min(height as f64 - 1.0);
     if x1 < x0 || y1 < y0 {
-        return Err(Error::bad_input(
+        return Err(Error::invalid(
             WHAT,
             format!("the circle {circle:?} lies outside the {width}×{height} image"),
         ));

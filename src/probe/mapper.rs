@@ -12,7 +12,7 @@ use crate::error::Error;
 use crate::geom::CameraModel;
 use crate::geom::Circle;
 
-const WHAT: &str = "<unwrap>";
+const WHAT: &str = "the unwrap";
 /// Pixels within this distance of the rim are not used (they mix ball and
 /// background, and the bilinear read reaches one pixel further).
 pub const RIM_MARGIN_PX: f64 = 1.5;
@@ -196,7 +196,7 @@ impl<'a> Mapper<'a> {
             },
             Projection::Perspective { camera, ball_radius_m } => {
                 if camera.width != width || camera.height != height {
-                    return Err(Error::bad_input(
+                    return Err(Error::invalid(
                         WHAT,
                         format!(
                             "the camera model is {}×{} but the image is {width}×{height}; \
@@ -206,17 +206,17 @@ impl<'a> Mapper<'a> {
                     ));
                 }
                 if !(ball_radius_m.is_finite() && *ball_radius_m > 0.0 && camera.fx > 0.0 && camera.fy > 0.0) {
-                    return Err(Error::bad_input(
+                    return Err(Error::invalid(
                         WHAT,
                         format!("ball radius {ball_radius_m} m and focal lengths must be positive"),
                     ));
                 }
                 let (axis, k) = silhouette_cone(camera, circle)
-                    .ok_or_else(|| Error::bad_input(WHAT, format!("circle {circle:?} gives no silhouette cone")))?;
+                    .ok_or_else(|| Error::invalid(WHAT, format!("circle {circle:?} gives no silhouette cone")))?;
                 let alpha = k.asin();
                 let limit = alpha - RIM_MARGIN_PX / (0.5 * (camera.fx + camera.fy));
                 if limit <= 0.0 {
-                    return Err(Error::bad_input(WHAT, "the ball is too small in the image to unwrap"));
+                    return Err(Error::invalid(WHAT, "the ball is too small in the image to unwrap"));
                 }
                 Geometry::Persp {
                     camera,

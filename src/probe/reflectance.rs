@@ -74,16 +74,16 @@ pub fn from_source(
     let (w, h) = (camera.width as usize, camera.height as usize);
     super::ball::check_image(direct, camera.width, camera.height)?;
     if !(cap_deg > 0.0 && cap_deg < 45.0) {
-        return Err(Error::bad_input(
-            "<reflectance>",
+        return Err(Error::invalid(
+            "the reflectance measurement",
             format!("cap {cap_deg}° must be in (0, 45)"),
         ));
     }
     if flags.is_some_and(|f| f.iter().any(|v| *v != 0)) {
         // A clipped source has only a lower bound: its power is unknown.
         let n = flags.map_or(0, |f| f.iter().filter(|v| **v != 0).count());
-        return Err(Error::bad_input(
-            "<reflectance>",
+        return Err(Error::invalid(
+            "the reflectance measurement",
             format!("{n} pixels of the direct view are clipped or dark in every frame: add a shorter stop or ND"),
         ));
     }
@@ -140,8 +140,8 @@ fn cap_power(s: &[(DVec3, f64, [f32; 3])], cap: f64) -> Result<([f64; 3], usize)
         (0..3).for_each(|c| ring[c].push(p.2[c]));
     }
     if ring[0].len() < 8 {
-        return Err(Error::bad_input(
-            "<reflectance>",
+        return Err(Error::invalid(
+            "the reflectance measurement",
             "the source is too close to the edge of the view: there is no surround to measure",
         ));
     }
@@ -169,8 +169,8 @@ pub fn measure(
 ) -> Result<Reflectance, Error> {
     super::ball::check_image(img, width, height)?;
     let Projection::Perspective { camera, .. } = projection else {
-        return Err(Error::bad_input(
-            "<reflectance>",
+        return Err(Error::invalid(
+            "the reflectance measurement",
             "measuring the reflectance needs the perspective projection (a calibrated camera): \
              the orthographic model has no direct view of what the ball reflects",
         ));
@@ -209,8 +209,8 @@ pub fn measure(
         }
     }
     if pairs.len() < 16 {
-        return Err(Error::bad_input(
-            "<reflectance>",
+        return Err(Error::invalid(
+            "the reflectance measurement",
             format!(
                 "only {} background pixels are both seen directly and reflected near the ball's rim \
                  ({seen} usable background pixels, {reflected} reflected within {MAX_RIM} of the radius, \

@@ -72,7 +72,7 @@ use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
 use crate::error::Error;
 use crate::geom::{CameraModel, Circle, Rigid};
 
-const WHAT: &str = "<unwrap>";
+const WHAT: &str = "the unwrap";
 /// Target spacing of a texel's sub-samples in the image (pixels).
 const SPACING_PX: f64 = 0.75;
 /// Most sub-samples per texel axis.
@@ -153,7 +153,7 @@ fn bilinear(img: &[[f32; 3]], w: usize, h: usize, q: DVec2) -> [f64; 3] {
 }
 
 fn check_options(opts: &UnwrapOptions, circle: &Circle) -> Result<(), Error> {
-    let bad = |d: String| Err(Error::bad_input(WHAT, d));
+    let bad = |d: String| Err(Error::invalid(WHAT, d));
     if opts.width < 4 || !opts.width.is_multiple_of(2) || opts.width > 32768 {
         return bad(format!("lat-long width {} must be even and in 4..=32768", opts.width));
     }
@@ -210,7 +210,7 @@ pub fn unwrap(
         f64::INFINITY
     };
     let s_ref = geom.rate(-back).filter(|s| *s > 0.0).ok_or_else(|| {
-        Error::bad_input(
+        Error::invalid(
             WHAT,
             "the ball's centre pixel is unusable (is the circle inside the image?)",
         )
@@ -279,7 +279,7 @@ pub fn unwrap(
     let reliability: Vec<f32> = texels.iter().map(|t| t.1).collect();
     let masked: Vec<bool> = texels.iter().map(|t| t.2).collect();
     if masked.iter().all(|m| *m) {
-        return Err(Error::bad_input(
+        return Err(Error::invalid(
             WHAT,
             "no texel maps onto the ball (check the circle and the blind spot)",
         ));

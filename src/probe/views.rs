@@ -29,8 +29,8 @@ pub fn merge_views(views: &[&Unwrapped]) -> Result<Unwrapped, Error> {
         .ok_or_else(|| Error::invalid("the views", "none to merge"))?;
     let (w, h) = (first.map.width, first.map.height);
     if let Some(v) = views.iter().find(|v| (v.map.width, v.map.height) != (w, h)) {
-        return Err(Error::bad_input(
-            "<views>",
+        return Err(Error::invalid(
+            "the views",
             format!(
                 "views differ in size ({}×{} against {w}×{h}): unwrap them at one width",
                 v.map.width, v.map.height

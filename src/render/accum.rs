@@ -32,8 +32,8 @@ impl Accumulator {
         let bytes = w as u64 * h as u64 * 16;
         let limit = d.limits().max_storage_buffer_binding_size;
         if bytes > limit || bytes > d.limits().max_buffer_size {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 format!("accumulating {w}×{h} needs {bytes} bytes, more than this device's {limit}: render fewer pixels or one sample"),
             ));
         }

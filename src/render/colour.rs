@@ -44,8 +44,8 @@ impl ColourTransfer {
     /// Fits the transfer from matched patches (see the module).
     pub fn fit(probe: &[[f64; 3]], hmd: &[[f64; 3]]) -> Result<ColourTransfer, Error> {
         if probe.len() != hmd.len() || probe.is_empty() {
-            return Err(Error::bad_input(
-                "<colour>",
+            return Err(Error::invalid(
+                "the colour transfer",
                 format!(
                     "{} probe patches against {} HMD patches: give the same patches from both",
                     probe.len(),
@@ -54,8 +54,8 @@ impl ColourTransfer {
             ));
         }
         if probe.iter().chain(hmd).flatten().any(|v| !(v.is_finite() && *v >= 0.0)) {
-            return Err(Error::bad_input(
-                "<colour>",
+            return Err(Error::invalid(
+                "the colour transfer",
                 "patch values must be finite and non-negative",
             ));
         }
@@ -84,8 +84,8 @@ impl ColourTransfer {
             }
         };
         if !m.is_finite() || luma(m * DVec3::ONE) <= 0.0 {
-            return Err(Error::bad_input(
-                "<colour>",
+            return Err(Error::invalid(
+                "the colour transfer",
                 "the patches give no usable fit: photograph a lit grey card or colour chart with both cameras",
             ));
         }

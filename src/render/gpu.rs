@@ -39,13 +39,10 @@ impl Gpu {
             apply_limit_buckets: false,
         }))
         .map_err(|e| {
-            Error::bad_input(
-                "<gpu>",
-                format!(
-                    "no graphics adapter ({e}): install a Vulkan driver — on a machine without a GPU, \
+            Error::gpu(format!(
+                "no graphics adapter ({e}): install a Vulkan driver — on a machine without a GPU, \
                      Mesa's lavapipe (`apt install mesa-vulkan-drivers`, done by tools/setup)"
-                ),
-            )
+            ))
         })?;
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {

@@ -24,8 +24,8 @@ pub fn upright(mesh: &Mesh, size: f64, cam_from_world: &Rigid, at: DVec3, up: DV
         .filter(|_| up.is_finite())
         .ok_or_else(|| Error::invalid("the up direction", "must be a finite, non-zero vector"))?;
     if !(at.is_finite() && size.is_finite() && size > 0.0) {
-        return Err(Error::bad_input(
-            "<place>",
+        return Err(Error::invalid(
+            "the placement",
             "the position must be finite and the size positive",
         ));
     }

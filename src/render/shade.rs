@@ -144,8 +144,8 @@ impl<'g> Renderer<'g> {
     pub fn new(gpu: &'g Gpu, camera: &CameraModel, diffuse: &LatLongMap) -> Result<Self, Error> {
         let (w, h) = (camera.width, camera.height);
         if w == 0 || h == 0 || w > 8192 || h > 8192 {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 format!("{w}×{h} is not a renderable size"),
             ));
         }
@@ -217,14 +217,14 @@ impl<'g> Renderer<'g> {
     /// glossy maps).
     pub fn set_glossy_paraboloid(&mut self, slot: usize, image: &LatLongMap) -> Result<(), Error> {
         if slot >= self.probes.len() {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 format!("no probe {slot}: set its maps first"),
             ));
         }
         if image.width != 2 * image.height || image.height == 0 {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 format!(
                     "a dual paraboloid is 2N × N (front | back); this image is {}×{}",
                     image.width, image.height
@@ -242,8 +242,8 @@ impl<'g> Renderer<'g> {
     /// first).
     pub fn set_probe(&mut self, slot: usize, diffuse: &LatLongMap, glossy: Option<&LatLongMap>) -> Result<(), Error> {
         if slot > self.probes.len() {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 format!("probe {slot} set before probe {}", self.probes.len()),
             ));
         }
@@ -277,8 +277,8 @@ impl<'g> Renderer<'g> {
     /// blend needs a device that blends f32 targets.
     pub fn set_blend(&mut self, blend: Blend) -> Result<(), Error> {
         if blend == Blend::Paper && self.pipes.paper.is_none() {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 "the paper's blend needs a device that blends f32 targets (FLOAT32_BLENDABLE); use the default",
             ));
         }
@@ -327,8 +327,8 @@ impl<'g> Renderer<'g> {
     pub fn set_background(&mut self, background: &[[f32; 3]]) -> Result<(), Error> {
         let (w, h) = (self.camera.width, self.camera.height);
         if background.len() != (w * h) as usize {
-            return Err(Error::bad_input(
-                "<render>",
+            return Err(Error::invalid(
+                "the render",
                 format!("the background has {} pixels, the camera {w}×{h}", background.len()),
             ));
         }
@@ -435,8 +435,8 @@ impl<'g> Renderer<'g> {
 /// changes (a new capture may have another resolution).
 fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> Result<(), Error> {
     if map.data.len() != (map.width * map.height) as usize || map.width == 0 {
-        return Err(Error::bad_input(
-            "<render>",
+        return Err(Error::invalid(
+            "the render",
             format!("the {label} map's size and data disagree"),
         ));
     }

@@ -169,8 +169,8 @@ impl Shadows {
                 && c.radius > 0.0
                 && mask_ok)
             {
-                return Err(Error::bad_input(
-                    "<render>",
+                return Err(Error::invalid(
+                    "the render",
                     "the shadow catcher needs a finite point, a unit normal, a positive radius and a finite mask",
                 ));
             }

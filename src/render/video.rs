@@ -21,8 +21,8 @@ use crate::hdr::Response;
 /// effective exposure `exposure_s`.
 pub fn linearise(codes: &[[u16; 3]], response: &Response, exposure_s: f64) -> Result<Vec<[f32; 3]>, Error> {
     if !(exposure_s.is_finite() && exposure_s > 0.0) {
-        return Err(Error::bad_input(
-            "<video>",
+        return Err(Error::invalid(
+            "the video frame",
             format!("exposure {exposure_s} s must be positive"),
         ));
     }
@@ -58,8 +58,8 @@ pub fn is_distorted(camera: &CameraModel) -> bool {
 pub fn undistort(camera: &CameraModel, frame: &[[f32; 3]]) -> Result<Vec<[f32; 3]>, Error> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     if frame.len() != w * h {
-        return Err(Error::bad_input(
-            "<video>",
+        return Err(Error::invalid(
+            "the video frame",
             format!("the frame has {} pixels, the camera {w}×{h}", frame.len()),
         ));
     }

@@ -23,8 +23,8 @@ impl Renderer<'_> {
         let mut slots = Vec::with_capacity(objects.len());
         for o in objects {
             if o.probe >= self.probes.len() {
-                return Err(Error::bad_input(
-                    "<render>",
+                return Err(Error::invalid(
+                    "the render",
                     format!("an object uses probe {} of {}", o.probe, self.probes.len()),
                 ));
             }
