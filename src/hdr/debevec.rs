@@ -75,6 +75,16 @@ pub enum Lambda {
     Auto,
 }
 
+/// As the command line writes it: the number, or `auto`.
+impl std::fmt::Display for Lambda {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Lambda::Fixed(l) => write!(f, "{l}"),
+            Lambda::Auto => f.write_str("auto"),
+        }
+    }
+}
+
 /// What recovery reports besides the curve.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecoveryReport {

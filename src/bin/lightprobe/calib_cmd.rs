@@ -24,8 +24,8 @@ pub struct CalibrateCmd {
     #[arg(long)]
     out: PathBuf,
     /// Lens model: auto (cross-validated), pinhole2, pinhole5, rational8, fisheye4.
-    #[arg(long, default_value = "auto")]
-    model: String,
+    #[arg(long, default_value = "auto", value_parser = parse_model)]
+    model: ModelChoice,
     /// Hold fx = fy (OpenCV's CALIB_FIX_ASPECT_RATIO).
     #[arg(long)]
     fix_aspect: bool,
@@ -92,13 +92,22 @@ fn wildcard(pat: &str, name: &str) -> bool {
     m[p.len()][n.len()]
 }
 
-fn options(model: &str, fix_aspect: bool, keep_outliers: bool) -> Result<CalibOptions> {
+/// `--model`: a lens model, or `auto` (chosen by cross-validation).
+#[derive(Clone, Copy, Debug)]
+pub struct ModelChoice(Option<LensModel>);
+
+fn parse_model(s: &str) -> std::result::Result<ModelChoice, String> {
+    if s == "auto" {
+        return Ok(ModelChoice(None));
+    }
+    LensModel::parse(s)
+        .map(|m| ModelChoice(Some(m)))
+        .map_err(|e| e.to_string())
+}
+
+fn options(model: ModelChoice, fix_aspect: bool, keep_outliers: bool) -> Result<CalibOptions> {
     Ok(CalibOptions {
-        lens: if model == "auto" {
-            None
-        } else {
-            Some(LensModel::parse(model)?)
-        },
+        lens: model.0,
         fix_aspect,
         reject_outliers: !keep_outliers,
     })
@@ -117,7 +126,7 @@ fn live_source(
 pub fn calibrate(cmd: CalibrateCmd) -> Result<()> {
     let board = Board::parse(&cmd.board)?;
     let detector = Detector::parse(&cmd.detector)?;
-    let opts = options(&cmd.model, cmd.fix_aspect, cmd.keep_outliers)?;
+    let opts = options(cmd.model, cmd.fix_aspect, cmd.keep_outliers)?;
     let (inputs, size, source): (Vec<Input>, (u32, u32), String) = if cmd.live {
         let mut next = live_source(cmd.config.as_deref(), &board)?;
         let bar = crate::progress_bar();
@@ -202,9 +211,9 @@ pub struct StereoCmd {
     /// Output folder: left/camera.yml, right/camera.yml, stereo.yml.
     #[arg(long)]
     out: PathBuf,
-    /// Lens model for both eyes.
-    #[arg(long, default_value = "auto")]
-    model: String,
+    /// Lens model for both eyes: auto, pinhole2, pinhole5, rational8, fisheye4.
+    #[arg(long, default_value = "auto", value_parser = parse_model)]
+    model: ModelChoice,
 }
 
 /// Runs `lightprobe stereo`.
@@ -218,7 +227,7 @@ pub fn stereo(cmd: StereoCmd) -> Result<()> {
             r.len()
         );
     }
-    let opts = options(&cmd.model, false, false)?;
+    let opts = options(cmd.model, false, false)?;
     let (li, ls) = detect_images(&l, &board, Detector::Auto, None)?;
     let (ri, rs) = detect_images(&r, &board, Detector::Auto, None)?;
     let left = run(&li, ls, &board, &opts, &cmd.out.join("left/camera.yml"), &cmd.left)?;

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use lightprobe::hdr::debevec::{self, Lambda, Weighting};
 use lightprobe::hdr::merge::{MergeOptions, MergeWeighting};
@@ -37,9 +37,9 @@ pub struct RecoverArgs {
     /// Response-recovery method.
     #[arg(long, value_enum, default_value_t = MethodArg::Debevec)]
     pub method: MethodArg,
-    /// Smoothness λ, or `auto` (5-fold cross-validation).
-    #[arg(long, default_value_t = debevec::DEFAULT_LAMBDA.to_string())]
-    pub lambda: String,
+    /// Smoothness λ (a number ≥ 0), or `auto` (5-fold cross-validation).
+    #[arg(long, default_value_t = Lambda::Fixed(debevec::DEFAULT_LAMBDA), value_parser = parse_lambda)]
+    pub lambda: Lambda,
     /// Weights.
     #[arg(long, value_enum, default_value_t = WeightsArg::Noise)]
     pub weights: WeightsArg,
@@ -54,23 +54,24 @@ pub struct RecoverArgs {
     pub read_noise_e: f64,
 }
 
+/// `--lambda`: a finite number ≥ 0, or `auto`.
+fn parse_lambda(s: &str) -> std::result::Result<Lambda, String> {
+    if s == "auto" {
+        return Ok(Lambda::Auto);
+    }
+    let l: f64 = s.parse().map_err(|e| format!("{s:?}: a number or `auto` ({e})"))?;
+    if !(l.is_finite() && l >= 0.0) {
+        return Err(format!("{l} must be a finite number ≥ 0"));
+    }
+    Ok(Lambda::Fixed(l))
+}
+
 impl RecoverArgs {
     fn options(&self) -> Result<RecoverOptions> {
         if !(self.full_well_e > 0.0 && self.read_noise_e >= 0.0) {
             bail!("--full-well-e must be positive and --read-noise-e non-negative");
         }
-        let lambda = if self.lambda == "auto" {
-            Lambda::Auto
-        } else {
-            let l: f64 = self
-                .lambda
-                .parse()
-                .with_context(|| format!("--lambda {:?}: a number or `auto`", self.lambda))?;
-            if !(l.is_finite() && l >= 0.0) {
-                bail!("--lambda {l} must be a finite number ≥ 0");
-            }
-            Lambda::Fixed(l)
-        };
+        let lambda = self.lambda;
         let weighting = match self.weights {
             WeightsArg::Hat => Weighting::Hat,
             WeightsArg::Noise => Weighting::Noise {

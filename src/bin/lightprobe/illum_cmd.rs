@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
+use clap::ValueEnum;
 use lightprobe::illum::budget::DEFAULT_BUDGET;
 use lightprobe::illum::formats::CubeMap;
 use lightprobe::illum::lights::extract_dominant;
@@ -13,6 +14,19 @@ use lightprobe::io::exr::read_latlong;
 use lightprobe::io::exr_map::write_map_exr;
 
 /// Comma-separated Phong exponents; the empty string is none.
+/// The environment map's layout for `unwrap --format`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EnvFormat {
+    /// Equirectangular (the canonical form).
+    Latlong,
+    /// A horizontal cube cross.
+    Cube,
+    /// Dual paraboloid (front | back).
+    Paraboloid,
+    /// Angular (light-probe) map.
+    Angular,
+}
+
 #[derive(Clone, Debug)]
 pub struct Exponents(pub Vec<f64>);
 
@@ -142,9 +156,9 @@ pub struct UnwrapCmd {
     /// Output environment map (.exr).
     #[arg(long)]
     out: PathBuf,
-    /// Output format: latlong, cube, paraboloid, angular.
-    #[arg(long, default_value = "latlong")]
-    format: String,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = EnvFormat::Latlong)]
+    format: EnvFormat,
     /// Ball circle in pixels, `CX,CY,R` (default: detected).
     #[arg(long, value_delimiter = ',')]
     circle: Vec<f64>,
@@ -264,12 +278,11 @@ pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
         u = lightprobe::probe::views::merge_views(&[&u, &u2])?;
     }
     let size = cmd.width / 4;
-    let img = match cmd.format.as_str() {
-        "latlong" => u.map.clone(),
-        "cube" => CubeMap::from_latlong(&u.map, size)?.cross(),
-        "paraboloid" => DualParaboloid::from_latlong(&u.map, size)?.to_image(),
-        "angular" => DiscMap::from_latlong(&u.map, DiscProjection::Angular, size)?.to_image(),
-        f => anyhow::bail!("unknown --format {f:?}; use latlong, cube, paraboloid or angular"),
+    let img = match cmd.format {
+        EnvFormat::Latlong => u.map.clone(),
+        EnvFormat::Cube => CubeMap::from_latlong(&u.map, size)?.cross(),
+        EnvFormat::Paraboloid => DualParaboloid::from_latlong(&u.map, size)?.to_image(),
+        EnvFormat::Angular => DiscMap::from_latlong(&u.map, DiscProjection::Angular, size)?.to_image(),
     };
     write_map_exr(
         &cmd.out,
@@ -278,6 +291,8 @@ pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
             "environment radiance unwrapped from {}, {}",
             cmd.ball.display(),
             cmd.format
+                .to_possible_value()
+                .map_or_else(String::new, |v| v.get_name().to_string())
         ),
     )?;
     let masked = u.masked.iter().filter(|m| **m).count();
