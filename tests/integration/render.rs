@@ -326,7 +326,7 @@ fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
     }
     // The shared textured box: its logo shows (the covered pixels vary), and
     // the texture's sRGB is decoded to linear.
-    let path = crate::common::shared_data("meshes/valid/BoxTextured/BoxTextured.gltf");
+    let path = crate::common::test_data("valid/meshes/BoxTextured/BoxTextured.gltf");
     let boxed = Mesh::load(&path).unwrap();
     let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
     assert!(tex.rgb.iter().all(|p| p.iter().all(|v| (0.0..=1.0).contains(v))));
@@ -381,7 +381,7 @@ fn golden_scene_matches_by_ssim() {
     use lightprobe::render::mesh::Image;
     let (gpu, cam, sphere, pose) = setup();
     let sky = map_of(|d| (0.6 + 0.4 * d.y.max(-0.5)) as f32);
-    let path = crate::common::shared_data("meshes/valid/BoxTextured/BoxTextured.gltf");
+    let path = crate::common::test_data("valid/meshes/BoxTextured/BoxTextured.gltf");
     let boxed = Mesh::load(&path).unwrap();
     let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
     let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
@@ -451,7 +451,7 @@ fn the_papers_blended_passes_equal_the_fused_pass_in_f32() {
     use lightprobe::render::mesh::Image;
     use lightprobe::render::shade::Blend;
     let (gpu, cam, sphere, pose) = setup();
-    let path = crate::common::shared_data("meshes/valid/BoxTextured/BoxTextured.gltf");
+    let path = crate::common::test_data("valid/meshes/BoxTextured/BoxTextured.gltf");
     let boxed = Mesh::load(&path).unwrap();
     let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
     let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
@@ -535,4 +535,137 @@ fn a_dual_paraboloid_glossy_map_reflects_like_its_lat_long() {
     };
     assert!(r.set_glossy_paraboloid(0, &square).is_err());
     assert!(r.set_glossy_paraboloid(5, &para).is_err());
+}
+
+/// The option values a session refuses, each a typed error naming its flag.
+fn refused_flag(r: Result<lightprobe::render::session::Session<'_>, lightprobe::Error>) -> String {
+    match r {
+        Err(lightprobe::Error::BadInput { path, detail }) => {
+            let flag = path.display().to_string();
+            println!("refused: {flag}: {detail}");
+            assert!(!detail.is_empty());
+            flag
+        }
+        Err(e) => panic!("not a bad option value: {e}"),
+        Ok(_) => panic!("accepted"),
+    }
+}
+
+#[test]
+fn a_session_built_through_the_library_renders_the_object_like_the_command() {
+    use lightprobe::render::session::{GlossyFormat, LiveFeed, Model, Session, SessionOptions};
+    let dir = tempfile::tempdir().unwrap();
+    let (s, _) = crate::common::capture(&crate::common::small_config(""), dir.path()).unwrap();
+    let preview = lightprobe::io::png::read_png(&s.dir.join("preview.png")).unwrap();
+    let gpu = Gpu::headless().expect("a Vulkan adapter (lavapipe: mesa-vulkan-drivers)");
+    // The bunny, three frames: what `render --mesh bunny.obj --frames 3` does.
+    let bunny = crate::common::test_data("valid/meshes/bunny.obj");
+    let mut opts = SessionOptions::new(&s.dir);
+    opts.mesh = Some(bunny.clone());
+    let model = Model::load(opts.mesh.as_deref()).unwrap();
+    assert_eq!(model.triangles(), 69666);
+    let mut session = Session::new(&opts, &gpu, &model).unwrap();
+    assert_eq!(session.size(), (preview.width, preview.height));
+    let run = session.run(3).unwrap();
+    assert_eq!((run.times_ms.len(), run.latency_ms.len()), (3, 3));
+    let covered = run.image.iter().filter(|p| p[3] == 1.0).count();
+    let out = dir.path().join("library.png");
+    session.write_png(&run.image, &out).unwrap();
+    let img = lightprobe::io::png::read_png(&out).unwrap();
+    let differs = img.pixels.iter().zip(&preview.pixels).filter(|(a, b)| a != b).count();
+    println!(
+        "library session: {covered} covered pixels, {differs} channel values differ from the preview; passes {}; probes {:?}",
+        session.passes, session.chosen
+    );
+    assert!(covered > 500 && differs > 1000, "{covered} {differs}");
+    assert!(session.passes.contains("objects"), "{}", session.passes);
+    assert_eq!(session.chosen.len(), 1);
+    assert!(
+        session.chosen[0].0 == 0 && session.chosen[0].1.starts_with("capture-"),
+        "{:?}",
+        session.chosen
+    );
+    assert!(!session.is_live() && session.swaps.is_empty());
+    // The command line on the same capture writes the same image.
+    let cli = dir.path().join("cli.png");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["render", "--capture"])
+        .arg(&s.dir)
+        .arg("--mesh")
+        .arg(&bunny)
+        .args(["--frames", "3", "--out"])
+        .arg(&cli)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cli = lightprobe::io::png::read_png(&cli).unwrap();
+    let off = cli
+        .pixels
+        .iter()
+        .zip(&img.pixels)
+        .filter(|(a, b)| a.abs_diff(**b) > 1)
+        .count();
+    assert!(
+        off == 0 && cli.pixels.len() == img.pixels.len(),
+        "{off} channel values differ from the command's"
+    );
+    // Values that need the scene to judge are refused, naming the flag.
+    let sphere = Model::load(None).unwrap();
+    let with = |f: &dyn Fn(&mut SessionOptions)| {
+        let mut o = SessionOptions::new(&s.dir);
+        f(&mut o);
+        o
+    };
+    let cases: Vec<(&str, SessionOptions)> = vec![
+        ("--size", with(&|o| o.size = Some(-1.0))),
+        ("--at", with(&|o| o.at = Some(vec![0.0, 0.0]))),
+        (
+            "--glossy-format",
+            with(&|o| {
+                o.specular = 0.5;
+                o.glossy_format = GlossyFormat::Paraboloid;
+                o.feed = Some(LiveFeed::Watch(std::path::PathBuf::from("captures")));
+            }),
+        ),
+    ];
+    for (flag, o) in &cases {
+        assert_eq!(refused_flag(Session::new(o, &gpu, &sphere)), *flag);
+    }
+    let missing = dir.path().join("no-such-probe");
+    let flag = refused_flag(Session::new(
+        &with(&|o| o.probes = vec![missing.clone()]),
+        &gpu,
+        &sphere,
+    ));
+    assert_eq!(flag, format!("--probe {}", missing.display()));
+}
+
+#[test]
+fn a_bad_session_option_is_a_typed_error_naming_the_flag() {
+    use lightprobe::render::session::{Model, Session, SessionOptions};
+    let gpu = Gpu::headless().expect("a Vulkan adapter (lavapipe: mesa-vulkan-drivers)");
+    let model = Model::load(None).unwrap();
+    // Checked before anything is loaded: the capture need not exist.
+    let with = |f: &dyn Fn(&mut SessionOptions)| {
+        let mut o = SessionOptions::new("no-such-capture");
+        f(&mut o);
+        o
+    };
+    let cases: Vec<(&str, SessionOptions)> = vec![
+        ("--samples", with(&|o| o.samples = 0)),
+        ("--samples", with(&|o| o.samples = 2000)),
+        ("--albedo", with(&|o| o.albedo = 1.5)),
+        ("--specular", with(&|o| o.specular = f32::NAN)),
+        ("--move", with(&|o| o.motion = Some(vec![0.1, 0.0]))),
+    ];
+    for (flag, o) in &cases {
+        assert_eq!(refused_flag(Session::new(o, &gpu, &model)), *flag);
+        let e = o.validate().unwrap_err().to_string();
+        assert!(e.starts_with(flag) && e.contains("must"), "{e}");
+    }
+    // A good set of options gets as far as the missing capture.
+    match Session::new(&with(&|_| {}), &gpu, &model) {
+        Err(e) => assert!(e.to_string().contains("no-such-capture"), "{e}"),
+        Ok(_) => panic!("a missing capture loaded"),
+    }
 }

@@ -3,14 +3,110 @@
 //! latency, the passes and the probe each frame used).
 
 use std::path::PathBuf;
-use std::time::Instant;
+use std::str::FromStr;
 
 use anyhow::Result;
-use clap::Args;
+use clap::{Args, ValueEnum};
 
+use lightprobe::render::capture_scene::ShadowMode;
 use lightprobe::render::gpu::Gpu;
+use lightprobe::render::probes::ProbeMode;
+use lightprobe::render::session::{GlossyFormat, HmdChoice, LiveFeed, Model, Session, SessionOptions, UpAxis};
+use lightprobe::render::shade::Blend;
 
-use crate::render_session::{load_mesh, stats, Session};
+use crate::render_session::{probe_report, stats, swap_report};
+
+// The choices' values. Plain comments, not doc comments: clap would list
+// doc comments in `--help` (the flags' own help describes the values).
+
+/// `--probe-mode`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ProbeModeArg {
+    // The nearest probe.
+    Nearest,
+    // The two nearest, weighted by distance.
+    Blend,
+}
+
+impl From<ProbeModeArg> for ProbeMode {
+    fn from(a: ProbeModeArg) -> ProbeMode {
+        match a {
+            ProbeModeArg::Nearest => ProbeMode::Nearest,
+            ProbeModeArg::Blend => ProbeMode::Blend,
+        }
+    }
+}
+
+/// `--up`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum UpArg {
+    X,
+    Y,
+    Z,
+}
+
+impl From<UpArg> for UpAxis {
+    fn from(a: UpArg) -> UpAxis {
+        match a {
+            UpArg::X => UpAxis::X,
+            UpArg::Y => UpAxis::Y,
+            UpArg::Z => UpAxis::Z,
+        }
+    }
+}
+
+/// `--glossy-format`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum GlossyFormatArg {
+    // glossy_s<EXP>.exr
+    #[value(name = "latlong")]
+    LatLong,
+    // glossy_s<EXP>_paraboloid.exr
+    Paraboloid,
+}
+
+impl From<GlossyFormatArg> for GlossyFormat {
+    fn from(a: GlossyFormatArg) -> GlossyFormat {
+        match a {
+            GlossyFormatArg::LatLong => GlossyFormat::LatLong,
+            GlossyFormatArg::Paraboloid => GlossyFormat::Paraboloid,
+        }
+    }
+}
+
+/// `--shadows`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ShadowsArg {
+    Auto,
+    On,
+    Off,
+}
+
+impl From<ShadowsArg> for ShadowMode {
+    fn from(a: ShadowsArg) -> ShadowMode {
+        match a {
+            ShadowsArg::Auto => ShadowMode::Auto,
+            ShadowsArg::On => ShadowMode::On,
+            ShadowsArg::Off => ShadowMode::Off,
+        }
+    }
+}
+
+/// `--blend`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum BlendArg {
+    Physical,
+    Paper,
+}
+
+impl From<BlendArg> for Blend {
+    fn from(a: BlendArg) -> Blend {
+        match a {
+            BlendArg::Physical => Blend::Physical,
+            BlendArg::Paper => Blend::Paper,
+        }
+    }
+}
 
 /// Arguments of `lightprobe render`.
 #[derive(Args)]
@@ -22,8 +118,8 @@ pub struct RenderCmd {
     #[arg(long = "probe")]
     pub probes: Vec<PathBuf>,
     /// With several probes: `nearest`, or `blend` the two nearest.
-    #[arg(long, default_value = "blend", value_parser = ["nearest", "blend"])]
-    pub probe_mode: String,
+    #[arg(long, value_enum, default_value = "blend")]
+    pub probe_mode: ProbeModeArg,
     /// Move the object by DX,DY,DZ metres (probe frame) over the frames.
     #[arg(long = "move", value_delimiter = ',', allow_negative_numbers = true)]
     pub motion: Option<Vec<f64>>,
@@ -34,8 +130,8 @@ pub struct RenderCmd {
     pub at: Option<Vec<f64>>,
     /// The probe frame's up axis for `--at`: x, y or z (default: z in a
     /// marker's frame — the marker lies flat, z out of it — else y).
-    #[arg(long, value_parser = ["x", "y", "z"])]
-    pub up: Option<String>,
+    #[arg(long, value_enum)]
+    pub up: Option<UpArg>,
     /// Mesh (.obj, .gltf, .glb); default: a sphere.
     #[arg(long)]
     pub mesh: Option<PathBuf>,
@@ -54,18 +150,18 @@ pub struct RenderCmd {
     pub glossy_exponent: f64,
     /// The glossy map's layout: `latlong` (`glossy_s<EXP>.exr`) or
     /// `paraboloid` (the dual paraboloid, `glossy_s<EXP>_paraboloid.exr`).
-    #[arg(long, default_value = "latlong", value_parser = ["latlong", "paraboloid"])]
-    pub glossy_format: String,
+    #[arg(long, value_enum, default_value = "latlong")]
+    pub glossy_format: GlossyFormatArg,
     /// Soft shadows on the ground under the object: `auto` from the
     /// capture's dominant lights (none: no shadows), `on` also from
     /// median-cut lights of env.exr when it has none, `off`.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "on", "off"])]
-    pub shadows: String,
+    #[arg(long, value_enum, default_value = "auto")]
+    pub shadows: ShadowsArg,
     /// How the passes combine: `physical` (one fused pass in f32), or
     /// `paper` (skin, then diffuse blended with DST_COLOR,
     /// ONE_MINUS_SRC_ALPHA, then glossy with ONE, ONE).
-    #[arg(long, default_value = "physical", value_parser = ["physical", "paper"])]
-    pub blend: String,
+    #[arg(long, value_enum, default_value = "physical")]
+    pub blend: BlendArg,
     /// Accumulation antialiasing: jittered samples averaged per frame.
     #[arg(long, default_value_t = 1)]
     pub samples: u32,
@@ -76,8 +172,8 @@ pub struct RenderCmd {
     /// Stereo for a head-mounted display, side by side and pre-distorted
     /// for its lens: an HMD profile (TOML), or `sim` — the built-in lens and
     /// IPD with both eyes the capture camera cropped to 1280×720.
-    #[arg(long)]
-    pub hmd: Option<String>,
+    #[arg(long, value_parser = HmdChoice::from_str)]
+    pub hmd: Option<HmdChoice>,
     /// The probe → HMD camera radiance transfer (`lightprobe colour`):
     /// probe maps and lights are carried into the video's units.
     #[arg(long)]
@@ -96,31 +192,49 @@ pub struct RenderCmd {
     pub out: PathBuf,
 }
 
+impl RenderCmd {
+    /// The session these arguments describe (the library checks the values).
+    pub fn options(&self) -> SessionOptions {
+        SessionOptions {
+            capture: self.capture.clone(),
+            probes: self.probes.clone(),
+            probe_mode: self.probe_mode.into(),
+            motion: self.motion.clone(),
+            at: self.at.clone(),
+            up: self.up.map(Into::into),
+            mesh: self.mesh.clone(),
+            size: self.size,
+            albedo: self.albedo,
+            specular: self.specular,
+            glossy_exponent: self.glossy_exponent,
+            glossy_format: self.glossy_format.into(),
+            shadows: self.shadows.into(),
+            blend: self.blend.into(),
+            samples: self.samples,
+            hmd: self.hmd.clone(),
+            colour: self.colour.clone(),
+            feed: match (&self.watch, &self.subscribe) {
+                (Some(d), _) => Some(LiveFeed::Watch(d.clone())),
+                (None, Some(socket)) => Some(LiveFeed::Subscribe(socket.clone())),
+                (None, None) => None,
+            },
+        }
+    }
+}
+
 /// Runs `lightprobe render`.
 pub fn render(cmd: RenderCmd) -> Result<()> {
     let frames = cmd.frames.unwrap_or(1);
     anyhow::ensure!((1..=10_000).contains(&frames), "--frames must be 1 to 10000");
-    let (mesh, texture) = load_mesh(&cmd)?;
+    let opts = cmd.options();
+    let model = Model::load(opts.mesh.as_deref())?;
     let gpu = Gpu::headless()?;
-    let mut s = Session::new(&cmd, &gpu, &mesh, texture.as_ref())?;
-    let (mut times, mut latency) = (Vec::new(), Vec::new());
-    let mut img = Vec::new();
-    for f in 0..frames {
-        // The video frame's timestamp: when it reaches the renderer.
-        let stamp = Instant::now();
-        let t = if frames > 1 {
-            f as f64 / (frames - 1) as f64
-        } else {
-            0.0
-        };
-        img = s.frame(f, t)?;
-        times.push(stamp.elapsed().as_secs_f64() * 1e3);
-        latency.push(stamp.elapsed().as_secs_f64() * 1e3);
-    }
+    let mut s = Session::new(&opts, &gpu, &model)?;
+    let run = s.run(frames)?;
+    s.write_png(&run.image, &cmd.out)?;
     let (w, h) = s.size();
-    let png = lightprobe::io::png::encode_8bit(w, h, 3, &s.scene.encode(&img))?;
-    lightprobe::io::atomic::write_atomic(&cmd.out, &png)?;
-    let swaps = s.swap_report(&times);
+    let (mut times, mut latency) = (run.times_ms, run.latency_ms);
+    let swaps = swap_report(&s, &times);
     let (median, p95) = stats(&mut times);
     let (lat_median, lat_p95) = stats(&mut latency);
     println!(
@@ -133,9 +247,9 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
         1e3 / median,
         s.passes,
         s.setup_ms,
-        mesh.indices.len() / 3,
+        model.triangles(),
         s.lights,
-        s.probe_report(),
+        probe_report(&s),
         swaps,
         cmd.out.display()
     );

@@ -15,9 +15,10 @@ use winit::window::{Window, WindowId};
 
 use lightprobe::render::gpu::Gpu;
 use lightprobe::render::present::Presenter;
+use lightprobe::render::session::{Model, Session};
 
 use crate::render_cmd::RenderCmd;
-use crate::render_session::{load_mesh, stats, Session};
+use crate::render_session::{probe_report, stats, swap_report};
 
 /// Frames per swing of `--move` in the window.
 const SWING: u32 = 240;
@@ -82,7 +83,8 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
             "--frames must be at least 1 (leave it out to run until the window closes)"
         );
     }
-    let (mesh, texture) = load_mesh(&cmd)?;
+    let opts = cmd.options();
+    let model = Model::load(opts.mesh.as_deref())?;
     let event_loop = EventLoop::new()
         .context("cannot open a window: no X11 display (set DISPLAY; without a screen, run under `xvfb-run -a`)")?;
     let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
@@ -105,7 +107,7 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
         .create_surface(window.clone())
         .context("cannot draw into the window")?;
     let gpu = Gpu::with(&instance, Some(&surface))?;
-    let mut session = Session::new(&cmd, &gpu, &mesh, texture.as_ref())?;
+    let mut session = Session::new(&opts, &gpu, &model)?;
     let (w, h) = session.size();
     let size = window
         .request_inner_size(PhysicalSize::new(w, h))
@@ -128,7 +130,7 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
     }
     anyhow::ensure!(!app.times.is_empty(), "the window closed before a frame was shown");
     let shown = app.shown;
-    let swaps = app.session.swap_report(&app.times);
+    let swaps = swap_report(app.session, &app.times);
     let (median, p95) = stats(&mut app.times);
     let (lat, lat95) = stats(&mut app.latency);
     drop(app);
@@ -140,7 +142,7 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
         gpu.name,
         1e3 / median,
         session.passes,
-        session.probe_report(),
+        probe_report(&session),
         swaps
     );
     Ok(())
