@@ -57,16 +57,8 @@ impl Target for ImageTarget {
     }
 }
 
-/// An 8-bit greyscale image, row-major.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Gray8 {
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// `width × height` samples.
-    pub pixels: Vec<u8>,
-}
+/// An 8-bit greyscale image (the board views OpenCV detects in).
+pub type Gray8 = crate::image::Image<u8>;
 
 /// Grey from RGB exactly as OpenCV's `IMREAD_GRAYSCALE` / `cvtColor`
 /// computes it: BT.601 weights in 14-bit fixed point, rounded.
