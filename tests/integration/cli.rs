@@ -17,6 +17,11 @@ fn quick_start_capture_on_the_default_simulator() {
     assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("21 frames in 6 stops"), "{stdout}");
+    // Its log goes to a pipe here, so it carries no colour codes (a journal
+    // or a log file shows them as garbage), but it does carry the warnings.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("WARN"), "{stderr}");
+    assert!(!stderr.contains('\u{1b}'), "colour codes in a piped log: {stderr:?}");
     let folder = std::fs::read_dir(dir.path()).unwrap().next().unwrap().unwrap().path();
     let m = lightprobe::manifest::Manifest::read(&folder.join("manifest.json")).unwrap();
     let per_stop: Vec<f64> = (0..6)
