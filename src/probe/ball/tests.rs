@@ -1,6 +1,7 @@
 use super::*;
 use crate::camera::sim::scene::{rig_pose, BallParams, Scene};
 use crate::envmap::{Environment, ProceduralSky};
+use crate::geom::CameraModel;
 
 fn lens(w: u32, h: u32, f: f64) -> CameraModel {
     CameraModel::ideal(w, h, f)
