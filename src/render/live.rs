@@ -11,6 +11,7 @@ use std::time::Duration;
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 use glam::DVec3;
 
+use crate::api::{Call, Event, Request};
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::illum::lights::{read_lights_in, Light};
@@ -121,35 +122,37 @@ pub fn watch(
 }
 
 /// Subscribes to a `lightprobe serve` daemon at `socket` from a thread and
-/// sends each capture its `illumination` events announce, loaded from the
-/// capture folder the event names (the pipeline's own feed). The thread
-/// ends when the daemon closes the connection or the receiver is dropped.
+/// sends each capture its [`Event::Illumination`] events announce, loaded
+/// from the capture folder the event names (the pipeline's own feed). The
+/// thread ends when the daemon closes the connection or the receiver is
+/// dropped.
 pub fn subscribe(socket: PathBuf, glossy_exponent: Option<f64>) -> Result<Receiver<Illumination>, Error> {
     use std::io::{BufRead, BufReader, Write};
     let mut stream = std::os::unix::net::UnixStream::connect(&socket)
         .map_err(|e| Error::io("cannot reach the daemon (is `lightprobe serve` running?)", &socket, e))?;
+    let mut request = serde_json::to_vec(&Call::from(Request::Subscribe))
+        .map_err(|e| Error::bad_input(&socket, format!("cannot write the subscribe request: {e}")))?;
+    request.push(b'\n');
     stream
-        .write_all(b"{\"cmd\":\"subscribe\"}\n")
+        .write_all(&request)
         .map_err(|e| Error::io("cannot subscribe", &socket, e))?;
     let (tx, rx) = channel(2);
     std::thread::spawn(move || {
         let reader = BufReader::new(stream);
         for line in reader.lines() {
             let Ok(line) = line else { return };
-            let Ok(event) = serde_json::from_str::<serde_json::Value>(&line) else {
+            // The subscribe reply, and events this feed does not know (a
+            // newer daemon's), are not illumination: skipped.
+            let Ok(Event::Illumination { dir, .. }) = serde_json::from_str::<Event>(&line) else {
                 continue;
             };
-            if event["event"] != "illumination" {
-                continue;
-            }
-            let Some(dir) = event["dir"].as_str() else { continue };
-            match Illumination::load(Path::new(dir), glossy_exponent) {
+            match Illumination::load(&dir, glossy_exponent) {
                 Ok(ill) => {
                     if tx.send(ill).is_err() {
                         return;
                     }
                 }
-                Err(e) => tracing::warn!("skipping {dir}: {e}"),
+                Err(e) => tracing::warn!("skipping {}: {e}", dir.display()),
             }
         }
     });

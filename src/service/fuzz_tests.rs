@@ -2,12 +2,13 @@
 //! parser and the config loader get random bytes and mutations of valid
 //! inputs — bit flips, truncations, splices, duplicated and deleted runs,
 //! and hostile values — and must answer `Ok` or a message, never panic or
-//! hang. Deterministic seeds, so a failure reproduces; 20 000 requests and
-//! 3 000 configs per run (under a second or two).
+//! hang; a `req` the parser reads is always the line's own. Deterministic
+//! seeds, so a failure reproduces; 30 000 requests and 3 000 configs per
+//! run (under a second or two).
 
 use std::path::Path;
 
-use super::proto::parse;
+use super::proto::{parse, parse_call};
 use crate::config::Config;
 use crate::rng::Rng;
 
@@ -86,6 +87,39 @@ fn the_request_parser_never_panics() {
     let deep = format!("{}{}", "[".repeat(100_000), "]".repeat(100_000));
     assert!(parse(deep.as_bytes(), 1 << 20).is_err());
     assert!(ok > 100 && err > 10_000, "{ok} parsed, {err} refused");
+}
+
+#[test]
+fn a_req_that_is_echoed_is_the_one_sent() {
+    let seeds: [&[u8]; 4] = [
+        br#"{"cmd":"status","req":"a-1"}"#,
+        br#"{"req":17,"cmd":"capture","stops":["1/200","1/30"]}"#,
+        br#"{"cmd":"get","id":"capture-1","req":-2.5e3}"#,
+        br#"{"cmd":"fly","req":"\u00e9"}"#,
+    ];
+    let dict: [&[u8]; 8] = [b"\"", b"{", b"}", b",\"req\":", b"null", b"true", b"1e999", b"[1]"];
+    let mut rng = Rng::new(13);
+    let mut echoed = 0;
+    for k in 0..10_000 {
+        let input = mutate(&mut rng, seeds[k % seeds.len()], &dict);
+        let req = match parse_call(&input, 4096) {
+            Ok(call) => call.req,
+            Err(refused) => {
+                assert!(!refused.message.is_empty());
+                refused.req
+            }
+        };
+        let Some(req) = req else { continue };
+        // Whatever was read must be the input's own "req", a string or a number.
+        // (The parser trims Unicode whitespace, as `str::trim` does.)
+        let text = std::str::from_utf8(&input).expect("a req comes only from UTF-8");
+        let sent: serde_json::Value = serde_json::from_str(text.trim()).expect("a req comes only from JSON");
+        let back = serde_json::to_value(&req).unwrap();
+        assert!(back.is_string() || back.is_number(), "{back}");
+        assert_eq!(sent["req"], back, "{}", String::from_utf8_lossy(&input));
+        echoed += 1;
+    }
+    assert!(echoed > 500, "{echoed}");
 }
 
 #[test]

@@ -1,17 +1,26 @@
-//! The daemon: `lightprobe serve`.
+//! The daemon: `lightprobe serve`. Its protocol's types are [`crate::api`]'s.
 //!
-//! - [`proto`]: the NDJSON request format and its parser;
-//! - [`server`]: the socket, the connections and the capture worker;
+//! - [`proto`]: the wire: request lines parsed into [`crate::api::Call`]s,
+//!   replies and events written as lines;
+//! - [`server`]: the daemon's shared state, its start and stop, the event
+//!   feed;
+//! - `connection`: the socket and one thread per client;
+//! - `replies`: the answer to each request;
+//! - `jobs`: the capture and processing threads;
 //! - [`captures`]: `list` and `get`;
 //! - [`devices`]: the camera's USB watch, reconnect and hung-camera reset;
 //! - [`journal`]: crash recovery of the captures folder.
 
 pub mod captures;
+mod connection;
 pub mod devices;
+mod jobs;
 pub mod journal;
 pub mod proto;
+mod replies;
 pub mod server;
 
 #[cfg(test)]
-#[path = "fuzz_tests.rs"]
 mod fuzz_tests;
+#[cfg(test)]
+mod proto_tests;

@@ -1,91 +1,104 @@
-//! The API: newline-delimited JSON over a Unix socket. One request per
-//! line, one reply per line; `subscribe` turns the connection into an event
-//! stream. Every reply has `"ok"`; a failure has `"error"` (the cause and the
-//! fix) and the connection stays open.
+//! The wire: newline-delimited JSON over a Unix socket, in the types of
+//! [`crate::api`]. One request per line, one reply per line; `subscribe`
+//! turns the connection into an event stream. Every reply has `"ok"`; a
+//! failure has `"error"` (the cause and the fix) and the connection stays
+//! open. A request may carry `"req"` (a string or a number), which its
+//! reply echoes — error replies included, once the line is a JSON object
+//! with a readable `"req"`.
+//!
+//! What the daemon writes, verbatim (keys sorted):
 //!
 //! ```text
 //! → {"cmd":"status"}
-//! ← {"ok":true,"state":"idle","queued":0,"running":null,"captures":3,...}
-//! → {"cmd":"capture","auto":false,"stops":["1/200","1/30","1/2"]}
-//! ← {"ok":true,"job":"job-4","queued":0}
+//! ← {"camera":null,"done":0,"failed":0,"ok":true,"processing":[],"queued":[],"running":null,"state":"idle","uptime_s":0.5,"version":"0.1.0"}
+//! → {"cmd":"capture","auto":false,"stops":["1/200","1/30","1/2"],"req":"a1"}
+//! ← {"ahead":0,"job":"job-1","ok":true,"req":"a1"}
+//! → {"cmd":"cancel","id":"job-9","req":2}
+//! ← {"error":"no such job running or queued (status lists them)","ok":false,"req":2}
 //! → {"cmd":"nope"}
-//! ← {"ok":false,"error":"unknown command \"nope\": use status, capture, calibrate, list, get, cancel or subscribe"}
+//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, cancel or subscribe","ok":false}
 //! ```
 
-use serde::Deserialize;
+use serde::Serialize;
+use serde_json::Value;
 
-/// A request.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(tag = "cmd", rename_all = "lowercase", deny_unknown_fields)]
-pub enum Request {
-    /// The daemon's state: idle or capturing, the queue, counts.
-    Status,
-    /// Queue a capture; `stops` (exposures as in the config, e.g. "1/200")
-    /// and `auto` override the config's plan for this job.
-    Capture {
-        /// Derive the stops by metering.
-        #[serde(default)]
-        auto: Option<bool>,
-        /// The stops, in the config's syntax.
-        #[serde(default)]
-        stops: Option<Vec<String>>,
-    },
-    /// Calibrate the camera live (queued like a capture; the camera is
-    /// the capture thread's): `board` as `lightprobe calibrate --board`,
-    /// `views` distinct views (default 20). Writes `calibration-<job>/
-    /// camera.yml` in the captures folder.
-    Calibrate {
-        /// `chessboard:COLSxROWS:SQUARE_M` or `charuco:…`.
-        board: String,
-        /// Views to collect.
-        #[serde(default)]
-        views: Option<usize>,
-    },
-    /// The captures on disk: complete and failed.
-    List,
-    /// One capture's manifest.
-    Get {
-        /// Its folder name, as `list` gives it.
-        id: String,
-    },
-    /// Cancel a job: the running one, or a queued one by id.
-    Cancel {
-        /// The job; none: the running one.
-        #[serde(default)]
-        id: Option<String>,
-    },
-    /// Stream events (progress, captures, new illumination) on this
-    /// connection from now on.
-    Subscribe,
-}
+use crate::api::{Answer, Call, Reply, Req, Request};
 
 /// The commands, for messages.
 pub const COMMANDS: &str = "status, capture, calibrate, list, get, cancel or subscribe";
 
-/// Parses one request line (without its newline). Errors name the cause
-/// and the fix; nothing here panics on any input.
-pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
+/// A refused request line: why, and the `req` to echo when the line got far
+/// enough to have one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refusal {
+    /// The request's `"req"`, if it could be read.
+    pub req: Option<Req>,
+    /// The cause and the fix.
+    pub message: String,
+}
+
+impl Refusal {
+    /// The error reply.
+    pub fn reply(self) -> Reply {
+        Reply::to(self.req, Answer::Error { error: self.message })
+    }
+}
+
+/// Parses one request line (without its newline) into the request and its
+/// `req`. Errors name the cause and the fix; nothing here panics on any
+/// input.
+pub fn parse_call(line: &[u8], limit: usize) -> Result<Call, Refusal> {
+    let refuse = |req: &Option<Req>, message: String| Refusal {
+        req: req.clone(),
+        message,
+    };
     if line.len() > limit {
-        return Err(format!(
-            "request of {} bytes is over the {limit}-byte limit (service.max_request_bytes)",
-            line.len()
+        return Err(refuse(
+            &None,
+            format!(
+                "request of {} bytes is over the {limit}-byte limit (service.max_request_bytes)",
+                line.len()
+            ),
         ));
     }
-    let text = std::str::from_utf8(line).map_err(|_| "the request is not UTF-8 text".to_string())?;
-    let value: serde_json::Value = serde_json::from_str(text.trim())
-        .map_err(|e| format!("malformed JSON ({e}): send one object per line, e.g. {{\"cmd\":\"status\"}}"))?;
-    let cmd = match value.get("cmd") {
-        Some(serde_json::Value::String(c)) => c.clone(),
-        Some(_) => return Err("\"cmd\" must be a string".into()),
-        None if value.is_object() => return Err(format!("no \"cmd\": use {COMMANDS}")),
-        None => return Err("a request is a JSON object, e.g. {\"cmd\":\"status\"}".into()),
+    let text = std::str::from_utf8(line).map_err(|_| refuse(&None, "the request is not UTF-8 text".into()))?;
+    let value: Value = serde_json::from_str(text.trim()).map_err(|e| {
+        refuse(
+            &None,
+            format!("malformed JSON ({e}): send one object per line, e.g. {{\"cmd\":\"status\"}}"),
+        )
+    })?;
+    let Value::Object(mut object) = value else {
+        return Err(refuse(
+            &None,
+            "a request is a JSON object, e.g. {\"cmd\":\"status\"}".into(),
+        ));
+    };
+    let req =
+        Req::take(&mut object).map_err(|e| refuse(&None, format!("\"req\" must be a string or a number ({e})")))?;
+    let cmd = match object.get("cmd") {
+        Some(Value::String(c)) => c.clone(),
+        Some(_) => return Err(refuse(&req, "\"cmd\" must be a string".into())),
+        None => return Err(refuse(&req, format!("no \"cmd\": use {COMMANDS}"))),
     };
     let known = ["status", "capture", "calibrate", "list", "get", "cancel", "subscribe"];
     if !known.contains(&cmd.as_str()) {
-        return Err(format!("unknown command {cmd:?}: use {COMMANDS}"));
+        return Err(refuse(&req, format!("unknown command {cmd:?}: use {COMMANDS}")));
     }
-    let req: Request = serde_json::from_value(value).map_err(|e| format!("bad {cmd:?} request: {e}"))?;
-    if let Request::Capture { stops: Some(stops), .. } = &req {
+    let request: Request =
+        serde_json::from_value(Value::Object(object)).map_err(|e| refuse(&req, format!("bad {cmd:?} request: {e}")))?;
+    check(&request).map_err(|m| refuse(&req, m))?;
+    Ok(Call { req, request })
+}
+
+/// [`parse_call`] for the request alone.
+pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
+    parse_call(line, limit).map(|c| c.request).map_err(|r| r.message)
+}
+
+/// What serde cannot check: the stops parse, the view count, the board.
+fn check(request: &Request) -> Result<(), String> {
+    if let Request::Capture { stops: Some(stops), .. } = request {
         if stops.is_empty() || stops.len() > 64 {
             return Err("capture: stops must list 1 to 64 exposures".into());
         }
@@ -93,7 +106,7 @@ pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
             crate::units::parse_exposure(s).map_err(|m| format!("capture: stops[{i}] {s:?}: {m}"))?;
         }
     }
-    if let Request::Calibrate { board, views } = &req {
+    if let Request::Calibrate { board, views } = request {
         if views.is_some_and(|v| !(4..=200).contains(&v)) {
             return Err("calibrate: views must be 4 to 200".into());
         }
@@ -102,10 +115,25 @@ pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
         #[cfg(not(feature = "opencv"))]
         let _ = board;
     }
-    Ok(req)
+    Ok(())
 }
 
-/// `{"ok":false,"error":...}`.
-pub fn error(message: &str) -> serde_json::Value {
-    serde_json::json!({ "ok": false, "error": message })
+/// A reply or an event as one line (without its newline), as the daemon
+/// has always written them: through [`serde_json::Value`], whose map keeps
+/// keys sorted.
+pub fn line(message: &impl Serialize) -> Result<String, serde_json::Error> {
+    serde_json::to_value(message).map(|v| v.to_string())
+}
+
+/// A reply's line; a reply that cannot be serialised (it cannot happen
+/// with the api's types) becomes an error reply, so the client is answered.
+pub fn reply_line(reply: &Reply) -> String {
+    line(reply).unwrap_or_else(|e| {
+        tracing::error!("cannot serialise a reply: {e}");
+        let error = Reply::to(
+            reply.req.clone(),
+            Answer::error(format!("the reply could not be written: {e}")),
+        );
+        line(&error).unwrap_or_else(|_| r#"{"error":"the reply could not be written","ok":false}"#.into())
+    })
 }

@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use lightprobe::api::{Answer, CaptureState, Event, JobEvent, JobStatus, Progress, Reply, Req};
+use lightprobe::service::proto;
 use serde_json::{json, Value};
 
 /// Where the daemon runs.
@@ -121,10 +123,23 @@ impl Client {
     pub(super) fn send(&mut self, v: Value) -> Value {
         self.send_raw(v.to_string().as_bytes())
     }
+    /// The next line the daemon writes, which must be a [`Reply`] or an
+    /// [`Event`] that the api's types write back whole ([`same_json`]).
     pub(super) fn next(&mut self) -> Value {
+        let line = self.next_line();
+        let v: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"));
+        if v.get("ok").is_some() {
+            same_json::<Reply>(&line);
+        } else {
+            same_json::<Event>(&line);
+        }
+        v
+    }
+    /// The next line as written.
+    fn next_line(&mut self) -> String {
         let mut line = String::new();
         self.reader.read_line(&mut line).unwrap();
-        serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line:?}"))
+        line
     }
     /// Events until the job's final one.
     pub(super) fn until_done(&mut self, job: &str) -> Vec<Value> {
@@ -508,4 +523,309 @@ fn the_renderer_feed_subscribes_to_the_daemons_new_illumination() {
     // No daemon: a clear error.
     let err = lightprobe::render::live::subscribe(dir.path().join("none.sock"), None).unwrap_err();
     assert!(err.to_string().contains("lightprobe serve"), "{err}");
+}
+
+/// A line the daemon wrote, parsed as `T`, which must write it back whole:
+/// the same keys and values, and the same bytes but for the last digit of
+/// a float (serde_json's default float parsing may be one ULP off).
+fn same_json<T: serde::de::DeserializeOwned + serde::Serialize>(line: &str) -> T {
+    let typed: T = serde_json::from_str(line).unwrap_or_else(|e| panic!("not in the protocol ({e}): {line:?}"));
+    let raw: Value = serde_json::from_str(line).unwrap();
+    assert_eq!(
+        serde_json::to_value(&typed).unwrap(),
+        raw,
+        "the api's types write it back otherwise"
+    );
+    let again = proto::line(&typed).unwrap();
+    let skeleton = |s: &str| s.split(|c: char| c.is_ascii_digit()).collect::<String>();
+    assert_eq!(skeleton(&again), skeleton(line.trim_end()), "{again}\n{line}");
+    typed
+}
+
+impl Client {
+    /// Sends `request` and reads the reply through the api's type.
+    fn typed(&mut self, request: Value) -> Reply {
+        self.writer.write_all(format!("{request}\n").as_bytes()).unwrap();
+        same_json(&self.next_line())
+    }
+    /// The next event, through the api's type.
+    fn next_event(&mut self) -> Event {
+        same_json(&self.next_line())
+    }
+    /// Typed events until the job's final one.
+    fn typed_until_done(&mut self, job: &str) -> Vec<Event> {
+        let mut seen = Vec::new();
+        loop {
+            let e = self.next_event();
+            let last = matches!(&e, Event::Job(j) if j.id == job && j.status.is_final());
+            seen.push(e);
+            if last {
+                return seen;
+            }
+        }
+    }
+}
+
+#[test]
+fn every_reply_echoes_the_requests_req_and_has_none_without_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let mut events = d.client();
+    let r = events.send(json!({"cmd": "subscribe", "req": "sub"}));
+    assert_eq!(
+        (r["subscribed"].as_bool(), &r["req"]),
+        (Some(true), &json!("sub")),
+        "{r}"
+    );
+    let mut c = d.client();
+    // Capture and cancel: a short capture, then a long one cancelled while
+    // it waits behind it (or runs).
+    let a = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"], "req": "cap-1"}));
+    assert_eq!((a["ok"].as_bool(), &a["req"]), (Some(true), &json!("cap-1")), "{a}");
+    let b = c.send(json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]}));
+    assert!(b["job"].is_string() && b.get("req").is_none(), "{b}");
+    let x = c.send(json!({"cmd": "cancel", "id": b["job"], "req": 7}));
+    assert_eq!(
+        (x["cancelled"].as_str(), &x["req"]),
+        (b["job"].as_str(), &json!(7)),
+        "{x}"
+    );
+    let x = c.send(json!({"cmd": "calibrate", "board": "chessboard:9x6:0.025", "views": 4, "req": [1]}));
+    assert!(x["ok"] == false && x.get("req").is_none(), "an array is no req: {x}");
+    let mut seen = events.until_done(a["job"].as_str().unwrap());
+    assert_eq!(seen.last().unwrap()["status"], "done");
+    // The capture thread takes the cancelled job while the first is processed.
+    let b_cancelled = |seen: &[Value]| seen.iter().any(|e| e["id"] == b["job"] && e["status"] == "cancelled");
+    if !b_cancelled(&seen) {
+        seen.extend(events.until_done(b["job"].as_str().unwrap()));
+    }
+    assert!(b_cancelled(&seen), "{seen:?}");
+    let name = c.send(json!({"cmd": "list"}))["captures"][0]["id"].clone();
+    assert!(name.is_string(), "{name}");
+    let reqs = [
+        None,
+        Some(json!("r-1")),
+        Some(json!("")),
+        Some(json!("ü \" \n")),
+        Some(json!(0)),
+        Some(json!(-3)),
+        Some(json!(2.5)),
+        Some(json!(u64::MAX)),
+    ];
+    for req in &reqs {
+        let kinds = [
+            (json!({"cmd": "status"}), true),
+            (json!({"cmd": "list"}), true),
+            (json!({"cmd": "get", "id": name}), true),
+            (json!({"cmd": "get", "id": "capture-none"}), false),
+            // Nothing runs.
+            (json!({"cmd": "cancel"}), false),
+            // A known command with a bad field, or a bad value.
+            (json!({"cmd": "capture", "iso": 100}), false),
+            (json!({"cmd": "capture", "stops": ["fast"]}), false),
+            (json!({"cmd": "get"}), false),
+            // An unknown command, and none.
+            (json!({"cmd": "fly"}), false),
+            (json!({}), false),
+        ];
+        for (mut request, ok) in kinds {
+            if let Some(r) = req {
+                request["req"] = r.clone();
+            }
+            let reply = c.send(request.clone());
+            assert_eq!(reply["ok"], ok, "{request} → {reply}");
+            assert_eq!(reply.get("req"), req.as_ref(), "{request} → {reply}");
+        }
+    }
+    // Nothing to echo from a line that is no JSON object, or whose req is
+    // neither a string nor a number.
+    for raw in [&b"{not json"[..], br#"[{"req":1}]"#, br#"{"cmd":"status","req":true}"#] {
+        let reply = c.send_raw(raw);
+        assert!(reply["ok"] == false && reply.get("req").is_none(), "{reply}");
+    }
+    let typed = c.typed(json!({"cmd": "status", "req": 12}));
+    assert_eq!(typed.req, Some(Req::from(12u64)));
+    assert!(matches!(typed.answer, Answer::Status(_)), "{typed:?}");
+}
+
+#[test]
+fn what_the_daemon_writes_parses_as_the_apis_replies_and_events() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let mut events = d.client();
+    let mut c = d.client();
+    let r = events.typed(json!({"cmd": "subscribe"}));
+    assert_eq!(r.answer, Answer::Subscribed { subscribed: true });
+    match c.typed(json!({"cmd": "status"})).answer {
+        Answer::Status(s) => {
+            assert_eq!((s.running, s.queued.len(), s.done), (None, 0, 0));
+            assert_eq!(s.version, env!("CARGO_PKG_VERSION"));
+        }
+        other => panic!("{other:?}"),
+    }
+    let job = match c
+        .typed(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}))
+        .answer
+    {
+        Answer::Queued { job, ahead: 0 } => job,
+        other => panic!("{other:?}"),
+    };
+    let seen = events.typed_until_done(&job);
+    let status = |s| {
+        seen.iter()
+            .any(|e| matches!(e, Event::Job(j) if j.id == job && j.status == s))
+    };
+    assert!(status(JobStatus::Queued) && status(JobStatus::Started), "{seen:?}");
+    assert!(
+        seen.iter().any(|e| matches!(
+            e,
+            Event::Job(JobEvent {
+                status: JobStatus::Processing,
+                capture: Some(_),
+                ..
+            })
+        )),
+        "{seen:?}"
+    );
+    let stops: Vec<usize> = seen
+        .iter()
+        .filter_map(|e| match e {
+            Event::Progress {
+                progress: Progress::Stop { stop, stops: 3, .. },
+                ..
+            } => Some(*stop),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(stops, [0, 1, 2], "{seen:?}");
+    let Some(Event::Illumination { capture, diffuse, .. }) =
+        seen.iter().find(|e| matches!(e, Event::Illumination { .. }))
+    else {
+        panic!("no illumination: {seen:?}")
+    };
+    assert!(diffuse.exists(), "{diffuse:?}");
+    match seen.last() {
+        Some(Event::Job(JobEvent {
+            status: JobStatus::Done,
+            capture: Some(done),
+            ..
+        })) => assert_eq!(done, capture),
+        other => panic!("{other:?}"),
+    }
+    match c.typed(json!({"cmd": "list"})).answer {
+        Answer::List { captures } => {
+            assert_eq!(captures.len(), 1, "{captures:?}");
+            let e = &captures[0];
+            assert_eq!(
+                (&e.id, e.status, e.error.as_deref()),
+                (capture, CaptureState::Complete, None)
+            );
+            assert!(e.frames > Some(0) && e.created_utc.is_some(), "{e:?}");
+        }
+        other => panic!("{other:?}"),
+    }
+    match c.typed(json!({"cmd": "get", "id": capture})).answer {
+        Answer::Get { capture: got, manifest } => {
+            assert_eq!(&got, capture);
+            assert_eq!(manifest["status"], "complete");
+        }
+        other => panic!("{other:?}"),
+    }
+    // A long capture: the status shows its progress, then it is cancelled.
+    let long = json!({"cmd": "capture", "stops": ["1/200", "1/100", "1/30", "1/2", "1", "2"]});
+    let Answer::Queued { job, .. } = c.typed(long).answer else {
+        panic!("not queued")
+    };
+    while !matches!(events.next_event(), Event::Progress { id, .. } if id == job) {}
+    match c.typed(json!({"cmd": "status"})).answer {
+        Answer::Status(s) => {
+            let running = s.running.expect("a running job");
+            assert_eq!(running.id, job);
+            assert!(matches!(running.progress, Some(Event::Progress { .. })), "{running:?}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(
+        c.typed(json!({"cmd": "cancel", "id": job, "req": "x"})),
+        Reply::to(Some(Req::from("x")), Answer::Cancelled { cancelled: job.clone() })
+    );
+    match events.typed_until_done(&job).pop() {
+        Some(Event::Job(JobEvent {
+            status: JobStatus::Cancelled,
+            error: Some(_),
+            ..
+        })) => {}
+        other => panic!("{other:?}"),
+    }
+    let refused = c.typed(json!({"cmd": "cancel"}));
+    assert!(
+        !refused.ok() && matches!(refused.answer, Answer::Error { .. }),
+        "{refused:?}"
+    );
+}
+
+#[test]
+fn ctl_sends_typed_requests_and_reads_typed_replies() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = Daemon::start(dir.path(), "");
+    let ctl = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+            .args(["ctl", "--socket"])
+            .arg(&d.socket)
+            .args(args)
+            .output()
+            .unwrap();
+        let lines: Vec<String> = String::from_utf8_lossy(&o.stdout).lines().map(str::to_string).collect();
+        (
+            o.status.success(),
+            lines,
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let reply = |line: &str| serde_json::from_str::<Reply>(line).unwrap_or_else(|e| panic!("{e}: {line}"));
+    let (ok, out, err) = ctl(&["status"]);
+    assert!(
+        ok && matches!(reply(&out[0]).answer, Answer::Status(_)),
+        "{out:?} {err}"
+    );
+    let (ok, out, err) = ctl(&["capture", "--stops", "1/200,1/30,1/2", "--wait"]);
+    assert!(ok, "{out:?} {err}");
+    let Answer::Queued { job, .. } = reply(&out[0]).answer else {
+        panic!("{out:?}")
+    };
+    let printed: Vec<Event> = out[1..].iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(
+        printed.iter().any(|e| matches!(e, Event::Illumination { .. })),
+        "{out:?}"
+    );
+    assert!(
+        printed.iter().all(|e| e.job_id().is_none_or(|id| id == job)),
+        "only its own job's events: {out:?}"
+    );
+    assert!(
+        matches!(printed.last(), Some(Event::Job(j)) if j.status == JobStatus::Done),
+        "{out:?}"
+    );
+    let (ok, out, _) = ctl(&["raw", r#"{"cmd": "list", "req": "from-ctl"}"#]);
+    let listed = reply(&out[0]);
+    assert!(ok && listed.req == Some(Req::from("from-ctl")), "{out:?}");
+    assert!(
+        matches!(listed.answer, Answer::List { captures } if captures.len() == 1),
+        "{out:?}"
+    );
+    let (ok, out, _) = ctl(&["subscribe", "--count", "0"]);
+    assert!(
+        ok && reply(&out[0]).answer == Answer::Subscribed { subscribed: true },
+        "{out:?}"
+    );
+    // Refusals: a reply with "ok": false, and a non-zero exit.
+    for args in [
+        &["get", "capture-none"][..],
+        &["cancel"],
+        &["cancel", "job-99"],
+        &["raw", "{not json"],
+    ] {
+        let (ok, out, err) = ctl(args);
+        assert!(!ok && !reply(&out[0]).ok(), "{args:?}: {out:?} {err}");
+    }
 }

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
+use lightprobe::api::{Answer, Call, Event, JobEvent, JobStatus, Reply, Request};
 use lightprobe::service::server::Service;
 
 /// Arguments of `lightprobe serve`.
@@ -137,39 +138,46 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
     })?;
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream);
-    let (request, events, wait_job) = match &cmd.what {
-        Ctl::Status => (json!({"cmd": "status"}), None, false),
-        Ctl::Capture { auto, stops, wait } => {
-            let mut r = json!({"cmd": "capture", "auto": auto});
-            if let Some(s) = stops {
-                r["stops"] = json!(s);
-            }
-            (r, None, *wait)
+    let request = match &cmd.what {
+        Ctl::Status => Request::Status,
+        Ctl::Capture { auto, stops, .. } => Request::Capture {
+            auto: Some(*auto),
+            stops: stops.clone(),
+        },
+        Ctl::List => Request::List,
+        Ctl::Get { id } => Request::Get { id: id.clone() },
+        Ctl::Cancel { id } => Request::Cancel { id: id.clone() },
+        Ctl::Subscribe { .. } => Request::Subscribe,
+        Ctl::Raw { json } => {
+            // Sent as typed (compacted to one line when it is JSON): the
+            // daemon is the judge of what it accepts.
+            let line = serde_json::from_str::<serde_json::Value>(json).map_or_else(|_| json.clone(), |v| v.to_string());
+            return exchange(&mut writer, &mut reader, &line, None);
         }
-        Ctl::List => (json!({"cmd": "list"}), None, false),
-        Ctl::Get { id } => (json!({"cmd": "get", "id": id}), None, false),
-        Ctl::Cancel { id } => (json!({"cmd": "cancel", "id": id}), None, false),
-        Ctl::Subscribe { count } => (json!({"cmd": "subscribe"}), Some(count.unwrap_or(usize::MAX)), false),
-        Ctl::Raw { json } => (
-            serde_json::from_str(json).unwrap_or(serde_json::Value::String(json.clone())),
-            None,
-            false,
-        ),
     };
-    // A raw request that is not JSON is sent as typed (the daemon answers).
-    let line = match (&cmd.what, &request) {
-        (Ctl::Raw { json }, serde_json::Value::String(_)) => json.clone(),
-        _ => request.to_string(),
-    };
-    if wait_job {
+    let line = serde_json::to_string(&Call::from(request))?;
+    match cmd.what {
         // Subscribe first on a second connection, so no event is missed.
-        return capture_and_wait(&socket, &line);
+        Ctl::Capture { wait: true, .. } => capture_and_wait(&socket, &line),
+        Ctl::Subscribe { count } => exchange(&mut writer, &mut reader, &line, Some(count.unwrap_or(usize::MAX))),
+        _ => exchange(&mut writer, &mut reader, &line, None),
     }
+}
+
+/// Sends one request line and prints the reply; then, after `subscribe`,
+/// `events` event lines. An error reply (or one that is not a reply) is
+/// an error.
+fn exchange(
+    writer: &mut UnixStream,
+    reader: &mut BufReader<UnixStream>,
+    line: &str,
+    events: Option<usize>,
+) -> Result<()> {
     writeln!(writer, "{line}")?;
     let mut reply = String::new();
     reader.read_line(&mut reply)?;
     println!("{}", reply.trim_end());
-    let ok = serde_json::from_str::<serde_json::Value>(&reply).is_ok_and(|v| v["ok"] == true);
+    let ok = serde_json::from_str::<Reply>(&reply).is_ok_and(|r| r.ok());
     anyhow::ensure!(ok, "the daemon refused the request");
     if let Some(n) = events {
         for line in reader.lines().take(n) {
@@ -182,7 +190,7 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
 fn capture_and_wait(socket: &std::path::Path, request: &str) -> Result<()> {
     let events = UnixStream::connect(socket)?;
     let mut ev_writer = events.try_clone()?;
-    writeln!(ev_writer, "{}", json!({"cmd": "subscribe"}))?;
+    writeln!(ev_writer, "{}", serde_json::to_string(&Call::from(Request::Subscribe))?)?;
     let mut ev = BufReader::new(events);
     let mut first = String::new();
     ev.read_line(&mut first)?;
@@ -191,19 +199,31 @@ fn capture_and_wait(socket: &std::path::Path, request: &str) -> Result<()> {
     let mut reply = String::new();
     BufReader::new(s.try_clone()?).read_line(&mut reply)?;
     println!("{}", reply.trim_end());
-    let v: serde_json::Value = serde_json::from_str(&reply)?;
-    anyhow::ensure!(v["ok"] == true, "the daemon refused the capture");
-    let job = v["job"].as_str().unwrap_or_default().to_string();
+    let reply: Reply = serde_json::from_str(&reply).context("the daemon's reply is not a reply")?;
+    let job = match reply.answer {
+        Answer::Queued { job, .. } => job,
+        Answer::Error { error } => anyhow::bail!("the daemon refused the capture: {error}"),
+        other => anyhow::bail!("the daemon answered a capture with {other:?}"),
+    };
     for line in ev.lines() {
         let line = line?;
-        let e: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
-        if e["id"] == job.as_str() || e["event"] == "illumination" {
+        // An event this client does not know (a newer daemon's) is skipped.
+        let Ok(event) = serde_json::from_str::<Event>(&line) else {
+            continue;
+        };
+        if event.job_id() == Some(job.as_str()) || matches!(event, Event::Illumination { .. }) {
             println!("{line}");
         }
-        if e["id"] == job.as_str() && e["event"] == "job" {
-            match e["status"].as_str() {
-                Some("done") => return Ok(()),
-                Some("failed") | Some("cancelled") => anyhow::bail!("the capture did not complete: {}", e["error"]),
+        if let Event::Job(JobEvent { id, status, error, .. }) = &event {
+            if *id != job {
+                continue;
+            }
+            match status {
+                JobStatus::Done => return Ok(()),
+                JobStatus::Failed | JobStatus::Cancelled => anyhow::bail!(
+                    "the capture did not complete: {}",
+                    error.as_deref().unwrap_or("cancelled before it started")
+                ),
                 _ => {}
             }
         }

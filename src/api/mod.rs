@@ -1,0 +1,36 @@
+//! The daemon's protocol types (ground level: every layer may use them).
+//!
+//! `lightprobe serve` speaks newline-delimited JSON over a Unix socket. A
+//! client writes one [`Call`] per line — a [`Request`] (tagged by `"cmd"`)
+//! and, optionally, a correlation value [`Req`] under `"req"` — and reads one
+//! [`Reply`] per line: `"ok"`, the `"req"` echoed, and the [`Answer`]'s
+//! fields. After `subscribe` the connection streams [`Event`]s (tagged by
+//! `"event"`), one per line, until it closes.
+//!
+//! These types are the protocol: the daemon (`service`) builds them and
+//! serialises them, `lightprobe ctl` sends [`Request`]s and parses
+//! [`Reply`]s and [`Event`]s, and the renderer's feed
+//! (`render::live::subscribe`) parses [`Event::Illumination`].
+//!
+//! ```text
+//! → {"cmd":"capture","stops":["1/200","1/30","1/2"],"req":7}
+//! ← {"ahead":0,"job":"job-1","ok":true,"req":7}
+//! → {"cmd":"subscribe"}
+//! ← {"ok":true,"subscribed":true}
+//! ← {"event":"job","id":"job-1","status":"started"}
+//! ```
+//!
+//! Key order carries no meaning (the daemon writes keys sorted); a client
+//! must accept keys it does not know, so fields may be added to a reply or
+//! an event without breaking it.
+
+mod event;
+mod reply;
+mod request;
+
+#[cfg(test)]
+mod tests;
+
+pub use event::{CalibrationResult, DeviceState, Event, JobEvent, JobStatus, Progress};
+pub use reply::{Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, Reply, Running};
+pub use request::{Call, Req, Request};

@@ -1,0 +1,216 @@
+//! What the daemon answers: one [`Reply`] per request, `"ok"` and the
+//! echoed `"req"` beside the [`Answer`]'s own fields.
+
+use serde::de::{Deserializer, Error as _};
+use serde::{Deserialize, Serialize, Serializer};
+use serde_json::Value;
+
+use super::event::Event;
+use super::request::Req;
+
+/// The reply to one request: `{"ok":true,"req":…,<the answer's fields>}`.
+/// `"ok"` is `false` exactly for [`Answer::Error`]; `"req"` is there when
+/// the request carried one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reply {
+    /// The request's `"req"`, echoed.
+    pub req: Option<Req>,
+    /// What the daemon says.
+    pub answer: Answer,
+}
+
+impl Reply {
+    /// A reply to a request that carried `req`.
+    pub fn to(req: Option<Req>, answer: Answer) -> Reply {
+        Reply { req, answer }
+    }
+
+    /// Whether the request was done (`"ok"` on the wire).
+    pub fn ok(&self) -> bool {
+        !matches!(self.answer, Answer::Error { .. })
+    }
+}
+
+/// The body of a [`Reply`], one variant per kind of answer. On the wire the
+/// variant is known by its fields (replies have no tag).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Answer {
+    /// To `status` (boxed: it is by far the largest answer).
+    Status(Box<DaemonStatus>),
+    /// To `capture` and `calibrate`: the job is queued.
+    Queued {
+        /// The job's id (`job-N`).
+        job: String,
+        /// Jobs before it: queued, running or being processed.
+        ahead: usize,
+    },
+    /// To `list`: every finished capture, oldest first.
+    List {
+        /// The captures.
+        captures: Vec<CaptureEntry>,
+    },
+    /// To `get`: one capture's manifest.
+    Get {
+        /// The capture's folder name, as asked.
+        capture: String,
+        /// Its `manifest.json`, as written.
+        manifest: Value,
+    },
+    /// To `cancel`: the job whose cancel flag is now set.
+    Cancelled {
+        /// Its id.
+        cancelled: String,
+    },
+    /// To `subscribe`: events follow on this connection.
+    Subscribed {
+        /// Always `true`.
+        subscribed: bool,
+    },
+    /// Any refused request (`"ok":false`): the cause and the fix.
+    Error {
+        /// What went wrong, and what to do.
+        error: String,
+    },
+}
+
+impl Answer {
+    /// An error answer.
+    pub fn error(message: impl Into<String>) -> Answer {
+        Answer::Error { error: message.into() }
+    }
+}
+
+/// The `status` answer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DaemonStatus {
+    /// What the daemon is doing.
+    pub state: DaemonState,
+    /// The job on the camera, if any (`null` when none).
+    pub running: Option<Running>,
+    /// Jobs whose bracket is shot and being (or waiting to be) processed.
+    pub processing: Vec<String>,
+    /// Jobs waiting for the camera, in order.
+    pub queued: Vec<String>,
+    /// Jobs finished since start.
+    pub done: u64,
+    /// Jobs failed (or cancelled while running) since start.
+    pub failed: u64,
+    /// The camera's USB device, when it is watched (`null` when not).
+    pub camera: Option<CameraStatus>,
+    /// Seconds since the daemon started.
+    pub uptime_s: f64,
+    /// The daemon's version.
+    pub version: String,
+}
+
+/// What the daemon is doing, for `status`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DaemonState {
+    /// A job has the camera.
+    Capturing,
+    /// No job has the camera; a shot bracket is being processed.
+    Processing,
+    /// Nothing runs.
+    Idle,
+}
+
+/// The job that has the camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Running {
+    /// Its id.
+    pub id: String,
+    /// Its latest [`Event::Progress`] (`null` before the first).
+    pub progress: Option<Event>,
+}
+
+/// The camera's USB device as the daemon's watch sees it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraStatus {
+    /// The `VID:PID` watched.
+    pub usb: String,
+    /// Whether it is on the bus.
+    pub present: bool,
+    /// Where it is (`VID:PID (bus B address A)`), while present.
+    pub device: Option<String>,
+    /// Times it appeared (the first listing counts).
+    pub arrivals: u64,
+    /// Times it left the bus.
+    pub removals: u64,
+    /// Port resets the daemon made.
+    pub resets: u64,
+    /// Why the bus cannot be listed, if it cannot.
+    pub error: Option<String>,
+}
+
+/// One finished capture, as `list` gives it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CaptureEntry {
+    /// Its folder name (what `get` takes).
+    pub id: String,
+    /// Complete or failed.
+    pub status: CaptureState,
+    /// When it started, ISO 8601 UTC (absent without a readable manifest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub created_utc: Option<String>,
+    /// Frames in its manifest (absent without a readable manifest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<usize>,
+    /// A failed capture's error (`null` for a complete one).
+    pub error: Option<String>,
+}
+
+/// A finished capture's status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CaptureState {
+    /// Every frame and the manifest were written.
+    Complete,
+    /// It failed, or was interrupted (`<name>.failed`).
+    Failed,
+}
+
+impl Serialize for Reply {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Wire<'a> {
+            ok: bool,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            req: Option<&'a Req>,
+            #[serde(flatten)]
+            answer: &'a Answer,
+        }
+        Wire {
+            ok: self.ok(),
+            req: self.req.as_ref(),
+            answer: &self.answer,
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Reply {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Reply, D::Error> {
+        #[derive(Deserialize)]
+        struct Wire {
+            ok: bool,
+            #[serde(default)]
+            req: Option<Req>,
+            #[serde(flatten)]
+            answer: Answer,
+        }
+        let w = Wire::deserialize(d)?;
+        let reply = Reply {
+            req: w.req,
+            answer: w.answer,
+        };
+        if reply.ok() != w.ok {
+            return Err(D::Error::custom(format!(
+                "\"ok\":{} disagrees with the reply's fields",
+                w.ok
+            )));
+        }
+        Ok(reply)
+    }
+}

@@ -1,0 +1,348 @@
+//! Every request, reply and event through serde and back, and the wire
+//! shapes that clients rely on.
+
+use serde_json::{json, Value};
+
+use super::*;
+
+fn round_trip<T>(v: &T) -> T
+where
+    T: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let line = serde_json::to_string(v).unwrap();
+    assert!(!line.contains('\n'), "one line: {line}");
+    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"))
+}
+
+fn progress() -> Event {
+    Event::Progress {
+        id: "job-1".into(),
+        progress: Progress::Stop {
+            stop: 1,
+            stops: 3,
+            label: "1/30 s".into(),
+        },
+    }
+}
+
+fn camera() -> CameraStatus {
+    CameraStatus {
+        usb: "046d:082d".into(),
+        present: true,
+        device: Some("046d:082d (bus 1 address 2)".into()),
+        arrivals: 1,
+        removals: 0,
+        resets: 0,
+        error: None,
+    }
+}
+
+/// One of every event variant, and of every optional part.
+fn every_event() -> Vec<Event> {
+    let job = |status, capture: Option<&str>, error: Option<&str>, reason: Option<&str>| {
+        Event::Job(JobEvent {
+            capture: capture.map(Into::into),
+            error: error.map(Into::into),
+            reason: reason.map(Into::into),
+            ..JobEvent::new("job-2", status)
+        })
+    };
+    vec![
+        job(JobStatus::Queued, None, None, None),
+        job(JobStatus::Started, None, None, None),
+        job(JobStatus::Waiting, None, None, Some("camera not on the USB bus")),
+        job(JobStatus::Retrying, None, None, Some("the camera left the USB bus")),
+        job(
+            JobStatus::Processing,
+            Some("capture-20261213T081158Z-sim-1"),
+            None,
+            None,
+        ),
+        job(JobStatus::Done, Some("capture-20261213T081158Z-sim-1"), None, None),
+        job(JobStatus::Done, None, None, None),
+        job(JobStatus::Failed, None, Some("the camera disconnected"), None),
+        job(JobStatus::Cancelled, None, Some("cancelled"), None),
+        job(JobStatus::Cancelled, None, None, None),
+        progress(),
+        Event::Progress {
+            id: "job-3".into(),
+            progress: Progress::Views { views: 4, of: 20 },
+        },
+        Event::Illumination {
+            capture: "capture-1".into(),
+            dir: "/var/lib/lightprobe/capture-1".into(),
+            position_m: [0.0, 1.25, -2.5],
+            diffuse: "/var/lib/lightprobe/capture-1/diffuse.exr".into(),
+        },
+        Event::Calibration {
+            id: "job-3".into(),
+            result: CalibrationResult {
+                dir: "/caps/calibration-job-3".into(),
+                fx: 273.8,
+                fy: 273.9,
+                cx: 160.2,
+                cy: 119.7,
+                rms_px: 0.15,
+                views: 8,
+            },
+        },
+        Event::Device {
+            device: "camera".into(),
+            state: DeviceState::Removed,
+            usb: "046d:082d (bus 1 address 2)".into(),
+        },
+        Event::Device {
+            device: "camera".into(),
+            state: DeviceState::Arrived,
+            usb: "046d:082d (bus 1 address 3)".into(),
+        },
+        Event::Device {
+            device: "camera".into(),
+            state: DeviceState::Reset,
+            usb: "046d:082d (bus 1 address 3)".into(),
+        },
+        Event::Stopping,
+    ]
+}
+
+/// One of every answer, and of every optional part.
+fn every_answer() -> Vec<Answer> {
+    let status = |running, camera| {
+        Answer::Status(Box::new(DaemonStatus {
+            state: DaemonState::Capturing,
+            running,
+            processing: vec!["job-1".into()],
+            queued: vec!["job-3".into(), "job-4".into()],
+            done: 7,
+            failed: 1,
+            camera,
+            uptime_s: 12.5,
+            version: "0.1.0".into(),
+        }))
+    };
+    vec![
+        status(None, None),
+        status(
+            Some(Running {
+                id: "job-2".into(),
+                progress: None,
+            }),
+            Some(camera()),
+        ),
+        status(
+            Some(Running {
+                id: "job-2".into(),
+                progress: Some(progress()),
+            }),
+            Some(CameraStatus {
+                present: false,
+                device: None,
+                error: Some("libusb: no permission".into()),
+                ..camera()
+            }),
+        ),
+        Answer::Queued {
+            job: "job-4".into(),
+            ahead: 2,
+        },
+        Answer::List { captures: vec![] },
+        Answer::List {
+            captures: vec![
+                CaptureEntry {
+                    id: "capture-1".into(),
+                    status: CaptureState::Complete,
+                    created_utc: Some("2026-12-13T08:11:58Z".into()),
+                    frames: Some(5),
+                    error: None,
+                },
+                CaptureEntry {
+                    id: "capture-2.failed".into(),
+                    status: CaptureState::Failed,
+                    created_utc: None,
+                    frames: None,
+                    error: Some("interrupted".into()),
+                },
+            ],
+        },
+        Answer::Get {
+            capture: "capture-1".into(),
+            manifest: json!({"status": "complete", "frames": [{"exposure_s": 0.005}]}),
+        },
+        Answer::Cancelled {
+            cancelled: "job-2".into(),
+        },
+        Answer::Subscribed { subscribed: true },
+        Answer::error("no such job running or queued (status lists them)"),
+    ]
+}
+
+fn reqs() -> Vec<Option<Req>> {
+    vec![
+        None,
+        Some(Req::from("a1")),
+        Some(Req::from("")),
+        Some(Req::from(7u64)),
+        Some(Req::from(-3i64)),
+        Some(Req::Number(serde_json::Number::from_f64(2.5).unwrap())),
+        Some(Req::from(u64::MAX)),
+    ]
+}
+
+#[test]
+fn every_event_survives_a_round_trip() {
+    for e in every_event() {
+        assert_eq!(round_trip(&e), e);
+        // A subscriber may also read it as plain JSON: one object, tagged.
+        let v = serde_json::to_value(&e).unwrap();
+        assert!(v["event"].is_string(), "{v}");
+    }
+}
+
+#[test]
+fn every_reply_survives_a_round_trip_with_and_without_req() {
+    for answer in every_answer() {
+        for req in reqs() {
+            let reply = Reply::to(req.clone(), answer.clone());
+            assert_eq!(round_trip(&reply), reply);
+            let v = serde_json::to_value(&reply).unwrap();
+            assert_eq!(v["ok"], !matches!(answer, Answer::Error { .. }), "{v}");
+            match &req {
+                None => assert!(v.get("req").is_none(), "{v}"),
+                Some(r) => assert_eq!(v["req"], serde_json::to_value(r).unwrap(), "{v}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn every_request_survives_a_round_trip_as_a_call() {
+    let requests = [
+        Request::Status,
+        Request::Capture {
+            auto: None,
+            stops: None,
+        },
+        Request::Capture {
+            auto: Some(true),
+            stops: Some(vec!["1/200".into(), "1/30".into()]),
+        },
+        Request::Calibrate {
+            board: "chessboard:9x6:0.025".into(),
+            views: Some(8),
+        },
+        Request::Calibrate {
+            board: "chessboard:9x6:0.025".into(),
+            views: None,
+        },
+        Request::List,
+        Request::Get { id: "capture-1".into() },
+        Request::Cancel { id: None },
+        Request::Cancel {
+            id: Some("job-2".into()),
+        },
+        Request::Subscribe,
+    ];
+    for request in requests {
+        assert_eq!(round_trip(&request), request);
+        for req in reqs() {
+            let call = Call {
+                req: req.clone(),
+                request: request.clone(),
+            };
+            assert_eq!(round_trip(&call), call);
+            let v = serde_json::to_value(&call).unwrap();
+            assert!(v["cmd"].is_string(), "{v}");
+            assert_eq!(v.get("req").is_some(), req.is_some(), "{v}");
+        }
+    }
+}
+
+#[test]
+fn the_wire_shapes_clients_read() {
+    fn v<T: serde::Serialize>(x: &T) -> Value {
+        serde_json::to_value(x).unwrap()
+    }
+    assert_eq!(
+        v(&Reply::to(
+            None,
+            Answer::Queued {
+                job: "job-1".into(),
+                ahead: 0
+            }
+        )),
+        json!({"ok": true, "job": "job-1", "ahead": 0})
+    );
+    assert_eq!(
+        v(&Reply::to(Some("x".into()), Answer::error("nope"))),
+        json!({"ok": false, "req": "x", "error": "nope"})
+    );
+    assert_eq!(
+        v(&Reply::to(None, Answer::Subscribed { subscribed: true })),
+        json!({"ok": true, "subscribed": true})
+    );
+    assert_eq!(
+        v(&progress()),
+        json!({"event": "progress", "id": "job-1", "stop": 1, "stops": 3, "label": "1/30 s"})
+    );
+    assert_eq!(v(&Event::Stopping), json!({"event": "stopping"}));
+    assert_eq!(
+        v(&Call {
+            req: Some(9u64.into()),
+            request: Request::Cancel { id: None }
+        }),
+        json!({"cmd": "cancel", "req": 9})
+    );
+}
+
+#[test]
+fn a_call_takes_req_as_a_string_or_a_number_and_refuses_other_unknown_fields() {
+    let call: Call = serde_json::from_str(r#"{"cmd":"get","id":"c","req":"r-1"}"#).unwrap();
+    assert_eq!(call.req, Some(Req::from("r-1")));
+    assert_eq!(call.request, Request::Get { id: "c".into() });
+    let call: Call = serde_json::from_str(r#"{"req":12,"cmd":"status"}"#).unwrap();
+    assert_eq!(call.req, Some(Req::from(12u64)));
+    let call: Call = serde_json::from_str(r#"{"cmd":"status","req":null}"#).unwrap();
+    assert_eq!(call.req, None);
+    for bad in [
+        r#"{"cmd":"status","req":true}"#,
+        r#"{"cmd":"status","req":{"a":1}}"#,
+        r#"{"cmd":"status","req":[1]}"#,
+    ] {
+        let e = serde_json::from_str::<Call>(bad).unwrap_err().to_string();
+        assert!(e.contains("a string or a number"), "{bad}: {e}");
+    }
+    for bad in [
+        r#"{"cmd":"get","id":"c","iso":100}"#,
+        r#"{"cmd":"capture","req":1,"iso":100}"#,
+        r#"{"cmd":"cancel","id":"job-1","rid":1}"#,
+    ] {
+        let e = serde_json::from_str::<Call>(bad).unwrap_err().to_string();
+        assert!(e.contains("unknown field"), "{bad}: {e}");
+    }
+    // A bare request has no `req`: there it is an unknown field.
+    let e = serde_json::from_str::<Request>(r#"{"cmd":"capture","req":1}"#).unwrap_err();
+    assert!(e.to_string().contains("unknown field `req`"), "{e}");
+}
+
+#[test]
+fn a_reply_whose_ok_disagrees_with_its_fields_is_refused() {
+    for bad in [
+        json!({"ok": true, "error": "x"}),
+        json!({"ok": false, "job": "job-1", "ahead": 0}),
+        json!({"job": "job-1", "ahead": 0}),
+        json!({"ok": true, "what": 1}),
+    ] {
+        assert!(serde_json::from_value::<Reply>(bad.clone()).is_err(), "{bad}");
+    }
+    // Fields a newer daemon adds are ignored.
+    let r: Reply = serde_json::from_value(json!({"ok": true, "job": "job-1", "ahead": 0, "eta_s": 3})).unwrap();
+    assert_eq!(
+        r.answer,
+        Answer::Queued {
+            job: "job-1".into(),
+            ahead: 0
+        }
+    );
+    let e: Value = serde_json::to_value(&every_event()[0]).unwrap();
+    assert!(serde_json::from_value::<Reply>(e).is_err(), "an event is no reply");
+}

@@ -1,0 +1,271 @@
+//! The job runner: the capture thread, which owns the camera while a job
+//! runs (a capture's bracket, or a live calibration), and the processing
+//! thread, which turns each shot bracket into a capture (HDR →
+//! illumination → preview). Each job's [`Event`]s are published from here.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use crossbeam_channel::{bounded, Receiver};
+
+use super::devices::{run_recovering, Recovery};
+use super::server::{lock, Service};
+use crate::api::{CalibrationResult, Event, JobEvent, JobStatus, Progress};
+use crate::capture::{open_camera, process_shot, shoot_bracket, CaptureOptions, Shot};
+use crate::config::Backend;
+use crate::error::Error;
+
+/// A queued job.
+pub(super) struct Job {
+    pub(super) id: String,
+    pub(super) kind: Kind,
+    pub(super) cancel: Arc<AtomicBool>,
+}
+
+/// What a job does.
+pub(super) enum Kind {
+    Capture {
+        auto: Option<bool>,
+        stops: Option<Vec<String>>,
+    },
+    Calibrate {
+        board: String,
+        views: usize,
+    },
+}
+
+impl Service {
+    /// Runs a job's attempt with the USB recovery ([`run_recovering`]).
+    fn recovering<T>(&self, job: &Job, attempt: impl FnMut() -> Result<T, Error>) -> Result<T, Error> {
+        let node = (self.cfg.camera.backend == Backend::V4l2).then(|| self.cfg.resolve(&self.cfg.v4l2.device));
+        let publish = |v| self.publish_json(v);
+        let r = Recovery {
+            watch: self.watch.as_deref(),
+            wait: self.cfg.service.reconnect_wait(),
+            node: node.as_deref(),
+            cancel: &job.cancel,
+            job: &job.id,
+            publish: &publish,
+        };
+        run_recovering(&r, attempt)
+    }
+
+    /// The capture thread: owns the camera while a job runs. A capture's
+    /// bracket is then handed to the processing thread through a rendezvous
+    /// channel: the next job's bracket is shot while the last is processed,
+    /// and a processing stage that falls behind holds the camera back.
+    pub(super) fn work(&self, rx: Receiver<Job>) {
+        let (to_process, shots) = bounded::<(Job, Shot)>(0);
+        let me = self.clone();
+        let processing = std::thread::Builder::new()
+            .name("process".into())
+            .spawn(move || me.process(shots));
+        if let Err(e) = processing {
+            tracing::error!("cannot start the processing thread: {e}");
+            return;
+        }
+        for job in rx {
+            lock(&self.state).queued.retain(|(id, _)| *id != job.id);
+            if job.cancel.load(Ordering::SeqCst) {
+                self.publish(Event::Job(JobEvent::new(&job.id, JobStatus::Cancelled)));
+                continue;
+            }
+            lock(&self.state).running = Some((job.id.clone(), job.cancel.clone(), None));
+            self.publish(Event::Job(JobEvent::new(&job.id, JobStatus::Started)));
+            match &job.kind {
+                Kind::Capture { .. } => match self.recovering(&job, || self.shoot(&job)) {
+                    Ok(shot) => {
+                        let mut st = lock(&self.state);
+                        st.running = None;
+                        st.processing.push((job.id.clone(), job.cancel.clone()));
+                        drop(st);
+                        if let Err(e) = to_process.send((job, shot)) {
+                            let (job, shot) = e.into_inner();
+                            let gone = Error::bad_input(self.captures(), "the processing thread is gone");
+                            self.finish(&job, Err(shot.fail(gone)));
+                        }
+                    }
+                    Err(e) => self.finish(&job, Err(e)),
+                },
+                Kind::Calibrate { board, views } => {
+                    let r = self
+                        .recovering(&job, || self.calibrate(&job, board, *views))
+                        .map(|result| {
+                            self.publish(Event::Calibration {
+                                id: job.id.clone(),
+                                result,
+                            });
+                            None
+                        });
+                    self.finish(&job, r);
+                }
+            }
+        }
+    }
+
+    /// The processing thread: HDR → illumination → preview for each shot
+    /// bracket, then the capture's final events.
+    fn process(&self, shots: Receiver<(Job, Shot)>) {
+        for (job, shot) in shots {
+            self.publish(Event::Job(JobEvent {
+                capture: Some(shot.name().to_string()),
+                ..JobEvent::new(&job.id, JobStatus::Processing)
+            }));
+            let r = if job.cancel.load(Ordering::SeqCst) {
+                Err(shot.fail(Error::Cancelled))
+            } else {
+                process_shot(&self.cfg, shot).map(|s| Some((s.dir, s.manifest.probe.position_m)))
+            };
+            self.finish(&job, r);
+        }
+    }
+
+    /// Counts a finished job and publishes its final events.
+    fn finish(&self, job: &Job, result: Result<Option<(PathBuf, [f64; 3])>, Error>) {
+        let mut st = lock(&self.state);
+        if st.running.as_ref().is_some_and(|r| r.0 == job.id) {
+            st.running = None;
+        }
+        st.processing.retain(|p| p.0 != job.id);
+        match result {
+            Ok(None) => {
+                st.done += 1;
+                drop(st);
+                self.publish(Event::Job(JobEvent::new(&job.id, JobStatus::Done)));
+            }
+            Ok(Some((dir, position))) => {
+                st.done += 1;
+                drop(st);
+                let name = dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                self.publish(Event::Illumination {
+                    capture: name.clone(),
+                    diffuse: dir.join("diffuse.exr"),
+                    dir,
+                    position_m: position,
+                });
+                self.publish(Event::Job(JobEvent {
+                    capture: Some(name),
+                    ..JobEvent::new(&job.id, JobStatus::Done)
+                }));
+            }
+            Err(e) => {
+                st.failed += 1;
+                drop(st);
+                let cancelled = job.cancel.load(Ordering::SeqCst);
+                let status = if cancelled {
+                    JobStatus::Cancelled
+                } else {
+                    JobStatus::Failed
+                };
+                self.publish(Event::Job(JobEvent {
+                    error: Some(e.to_string()),
+                    ..JobEvent::new(&job.id, status)
+                }));
+            }
+        }
+    }
+
+    /// A live calibration on the capture thread: camera.yml and the
+    /// intrinsics, in `calibration-<job>/`.
+    #[cfg(feature = "opencv")]
+    fn calibrate(&self, job: &Job, board: &str, views: usize) -> Result<CalibrationResult, Error> {
+        use crate::calib::job::{collect_live, run};
+        use crate::capture::calibrate::live_board_source as live_source;
+        let board = crate::calib::Board::parse(board)?;
+        let mut next = live_source(&self.cfg, &board)?;
+        let cancel = job.cancel.clone();
+        let mut frames = move || {
+            if cancel.load(Ordering::SeqCst) {
+                return Err(Error::bad_input("<calibrate>", "cancelled"));
+            }
+            next()
+        };
+        let id = job.id.clone();
+        let (inputs, size) = collect_live(
+            &mut frames,
+            &board,
+            crate::calib::detect::Detector::parse("auto")?,
+            views,
+            views * 30,
+            &mut |n, _| {
+                self.publish(Event::Progress {
+                    id: id.clone(),
+                    progress: Progress::Views { views: n, of: views },
+                })
+            },
+        )?;
+        let dir = self.out.join(format!("calibration-{}", job.id));
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io("cannot create", &dir, e))?;
+        let r = run(
+            &inputs,
+            size,
+            &board,
+            &Default::default(),
+            &dir.join("camera.yml"),
+            "live",
+        )?;
+        let c = &r.calibration;
+        Ok(CalibrationResult {
+            dir,
+            fx: c.model.fx,
+            fy: c.model.fy,
+            cx: c.model.cx,
+            cy: c.model.cy,
+            rms_px: c.rms,
+            views: r.images.1,
+        })
+    }
+
+    #[cfg(not(feature = "opencv"))]
+    fn calibrate(&self, _: &Job, _: &str, _: usize) -> Result<CalibrationResult, Error> {
+        Err(Error::bad_input(
+            "<calibrate>",
+            "this build has no OpenCV (feature `opencv`)",
+        ))
+    }
+
+    /// The camera stage of a capture job.
+    fn shoot(&self, job: &Job) -> Result<Shot, Error> {
+        let mut cfg = (*self.cfg).clone();
+        let Kind::Capture { auto, stops } = &job.kind else {
+            return Err(Error::bad_input("<serve>", "not a capture job"));
+        };
+        if let Some(stops) = stops {
+            cfg.bracket.stops = stops.clone();
+            cfg.bracket.nd_stops.clear();
+        }
+        let auto = auto.unwrap_or(cfg.bracket.auto);
+        let opened = open_camera(&cfg)?;
+        let id = job.id.clone();
+        let mut on_progress = |p: crate::bracket::execute::Progress| {
+            if let crate::bracket::execute::Progress::Stop { index, total, label } = p {
+                let event = Event::Progress {
+                    id: id.clone(),
+                    progress: Progress::Stop {
+                        stop: index,
+                        stops: total,
+                        label,
+                    },
+                };
+                if let Some(r) = lock(&self.state).running.as_mut() {
+                    r.2 = Some(event.clone());
+                }
+                self.publish(event);
+            }
+        };
+        shoot_bracket(
+            &cfg,
+            opened,
+            &self.out,
+            CaptureOptions {
+                auto,
+                cancel: Some(&job.cancel),
+                progress: &mut on_progress,
+            },
+        )
+    }
+}
