@@ -80,8 +80,12 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         let c = commit();
         assert!(md.contains(&format!("commit `{c}`")), "{md}");
-        // This test runs in the repository: the commit is a real hash.
-        assert!(c.len() >= 7 && c != "unknown", "{c}");
+        // In a git checkout the stamp is a real hash; elsewhere it says so.
+        if Path::new(env!("CARGO_MANIFEST_DIR")).join(".git").exists() {
+            assert!(c.len() >= 7 && c != "unknown", "{c}");
+        } else {
+            assert_eq!(c, "unknown");
+        }
         assert!(md.contains("| 1 | 2 |"));
         let a = md.find("![a.png](a.png)").unwrap();
         let b = md.find("![b.png](b.png)").unwrap();

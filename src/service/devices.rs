@@ -307,5 +307,4 @@ fn left_bus(w: &DeviceWatch, removals: u64, cancel: &AtomicBool) -> bool {
 }
 
 #[cfg(test)]
-#[path = "devices_tests.rs"]
 mod tests;

@@ -220,7 +220,8 @@ mod tests {
     fn bad_values_name_their_flag() {
         let ok = SessionOptions::new("c");
         assert!(ok.validate().is_ok());
-        let cases: [(&str, fn(&mut SessionOptions)); 5] = [
+        type Spoil = fn(&mut SessionOptions);
+        let cases: [(&str, Spoil); 5] = [
             ("--samples", |o| o.samples = 0),
             ("--samples", |o| o.samples = 1025),
             ("--albedo", |o| o.albedo = f32::NAN),
