@@ -63,7 +63,10 @@ pub fn newest(rx: &Receiver<Illumination>) -> Result<Option<Illumination>, Error
             Err(TryRecvError::Empty) => return Ok(last),
             Err(TryRecvError::Disconnected) if last.is_some() => return Ok(last),
             Err(TryRecvError::Disconnected) => {
-                return Err(Error::bad_input("<render>", "the illumination feed closed"));
+                return Err(Error::invalid(
+                    "the illumination feed",
+                    "it closed before sending a probe: is the daemon (or the watched folder) still there?",
+                ));
             }
         }
     }

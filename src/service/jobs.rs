@@ -180,7 +180,7 @@ impl Service {
         let cancel = job.cancel.clone();
         let mut frames = move || {
             if cancel.load(Ordering::SeqCst) {
-                return Err(Error::bad_input("<calibrate>", "cancelled"));
+                return Err(Error::Cancelled);
             }
             next()
         };
@@ -222,17 +222,17 @@ impl Service {
 
     #[cfg(not(feature = "opencv"))]
     fn calibrate(&self, _: &Job, _: &str, _: usize) -> Result<CalibrationResult, Error> {
-        Err(Error::bad_input(
-            "<calibrate>",
-            "this build has no OpenCV (feature `opencv`)",
-        ))
+        Err(Error::NotSupported {
+            what: "live calibration".into(),
+            fix: "build lightprobe with OpenCV (feature `opencv`, the default)".into(),
+        })
     }
 
     /// The camera stage of a capture job.
     fn shoot(&self, job: &Job) -> Result<Shot, Error> {
         let mut cfg = (*self.cfg).clone();
         let Kind::Capture { auto, stops } = &job.kind else {
-            return Err(Error::bad_input("<serve>", "not a capture job"));
+            return Err(Error::invalid("the job", "not a capture job (internal: please report this)"));
         };
         if let Some(stops) = stops {
             cfg.bracket.stops = stops.clone();
