@@ -232,7 +232,10 @@ impl Service {
     fn shoot(&self, job: &Job) -> Result<Shot, Error> {
         let mut cfg = (*self.cfg).clone();
         let Kind::Capture { auto, stops } = &job.kind else {
-            return Err(Error::invalid("the job", "not a capture job (internal: please report this)"));
+            return Err(Error::invalid(
+                "the job",
+                "not a capture job (internal: please report this)",
+            ));
         };
         if let Some(stops) = stops {
             cfg.bracket.stops = stops.clone();

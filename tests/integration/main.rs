@@ -14,9 +14,9 @@ mod hdr;
 mod hdr_cli;
 mod hdr_extremes;
 mod hdr_memory;
-mod house;
 #[cfg(feature = "gpu")]
 mod hmd;
+mod house;
 mod illum;
 mod layering;
 mod mesh;
