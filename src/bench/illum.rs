@@ -1,5 +1,5 @@
 //! `lightprobe bench illum`: the illumination stage's speed-against-accuracy
-//! trade, on the shared lat-long maps (`../shared/data/envmaps/*.exr`,
+//! trade, on the shared lat-long maps (`tests/data/valid/envmaps/*.exr`,
 //! 1024×512):
 //! - SH order (1, 2, 4, 8, 16) against irradiance nrmse and projection time;
 //! - glossy cube face size (16, 32, 64) × Phong exponent (10, 100) against
@@ -78,9 +78,9 @@ pub struct IllumBench {
     pub glossy_brute_ms: Vec<[f64; 2]>,
 }
 
-/// The shared maps' folder.
+/// The real maps' folder (carried by the repository).
 pub fn maps_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/envmaps")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid/envmaps")
 }
 
 fn ms(t: Instant) -> f64 {
@@ -166,7 +166,7 @@ pub fn run(out: &Path) -> Result<IllumBench, Error> {
     for (name, map) in &maps {
         b.maps.push(name.clone());
         b.sizes.push((map.width, map.height));
-        let (truth, t) = timed(1, || reference::diffuse_map(&reference::downsample(map, 8), 64, 32));
+        let (truth, t) = timed(1, || reference::diffuse_map(&crate::envmap::downsample(map, 8), 64, 32));
         b.brute_ms.push(t);
         for row in &mut b.sh {
             let (coeffs, t) = timed(SH_RUNS, || sh::project(map, row.order));

@@ -4,10 +4,17 @@
 //! u = atan2(x, −z)/(2π) + 0.5, v = acos(y)/π; so −Z is the map's centre,
 //! +Y (up) is the top row, and u grows towards +X. Texel (i, j) of a W×H map
 //! has its centre at ((i + 0.5)/W, (j + 0.5)/H).
+//!
+//! Every kernel that visits a map's texels does so through one walk,
+//! [`Texels`] (`walk`): each texel's (i, j), centre direction, exact solid
+//! angle and value, serially or in parallel over rows in a fixed order.
 
 use std::f64::consts::{PI, TAU};
 
 use glam::DVec3;
+
+mod walk;
+pub use walk::{Row, Texel, Texels};
 
 /// Rec. 709 luminance weights, Y = 0.2126 R + 0.7152 G + 0.0722 B (ITU-R
 /// BT.709): the one definition of "brightness" of camera-RGB radiance.
@@ -27,10 +34,35 @@ pub fn dir_to_latlong_uv(d: DVec3) -> (f64, f64) {
 
 /// The unit direction at lat-long (u, v).
 pub fn latlong_uv_to_dir(u: f64, v: f64) -> DVec3 {
-    let phi = (u - 0.5) * TAU; // atan2(x, -z)
-    let theta = v * PI; // acos(y)
-    let s = theta.sin();
-    DVec3::new(s * phi.sin(), theta.cos(), -s * phi.cos())
+    dir_from_sin_cos(azimuth_sin_cos(u), polar_sin_cos(v))
+}
+
+/// (sin φ, cos φ) of the column coordinate u, φ = 2π(u − ½) = atan2(x, −z).
+#[inline]
+fn azimuth_sin_cos(u: f64) -> (f64, f64) {
+    let phi = (u - 0.5) * TAU;
+    (phi.sin(), phi.cos())
+}
+
+/// The polar angle θ = πv = acos(y) of the row coordinate v.
+#[inline]
+fn polar_angle(v: f64) -> f64 {
+    v * PI
+}
+
+/// (sin θ, cos θ) of the row coordinate v ([`polar_angle`]).
+#[inline]
+fn polar_sin_cos(v: f64) -> (f64, f64) {
+    let theta = polar_angle(v);
+    (theta.sin(), theta.cos())
+}
+
+/// The direction from its azimuth's and polar angle's sines and cosines:
+/// (sin θ sin φ, cos θ, −sin θ cos φ). The one place the product is formed,
+/// so a walk with tabulated factors gives [`latlong_uv_to_dir`] bit for bit.
+#[inline]
+fn dir_from_sin_cos((sin_phi, cos_phi): (f64, f64), (sin_theta, cos_theta): (f64, f64)) -> DVec3 {
+    DVec3::new(sin_theta * sin_phi, cos_theta, -sin_theta * cos_phi)
 }
 
 /// Normalised texture coordinates of texel (i, j)'s centre in a W×H map.
@@ -174,7 +206,7 @@ impl ProceduralSky {
 pub enum Environment {
     /// The built-in procedural sky.
     Procedural(ProceduralSky),
-    /// A lat-long map (e.g. from `../shared/data/envmaps`).
+    /// A lat-long map (e.g. from `tests/data/valid/envmaps`).
     LatLong(LatLongMap),
 }
 
@@ -209,6 +241,41 @@ impl Environment {
             }
         }
         LatLongMap { width, height, data }
+    }
+}
+
+/// Box-filters by an integer `factor` in both axes, weighting each texel by
+/// its solid angle, so the map's Σ L Δω is unchanged.
+pub fn downsample(map: &LatLongMap, factor: u32) -> LatLongMap {
+    let f = factor.max(1);
+    let (w, h) = (map.width / f, map.height / f);
+    let mut data = vec![[0f32; 3]; (w * h) as usize];
+    for jo in 0..h {
+        let mut wsum = 0.0;
+        let mut acc = vec![[0f64; 3]; w as usize];
+        for dj in 0..f {
+            let j = jo * f + dj;
+            let dw = map.texel_solid_angle(j);
+            wsum += dw * f as f64;
+            for io in 0..w {
+                for di in 0..f {
+                    let p = map.data[(j * map.width + io * f + di) as usize];
+                    for c in 0..3 {
+                        acc[io as usize][c] += p[c] as f64 * dw;
+                    }
+                }
+            }
+        }
+        for io in 0..w as usize {
+            for c in 0..3 {
+                data[jo as usize * w as usize + io][c] = (acc[io][c] / wsum) as f32;
+            }
+        }
+    }
+    LatLongMap {
+        width: w,
+        height: h,
+        data,
     }
 }
 

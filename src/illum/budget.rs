@@ -15,16 +15,20 @@
 //! the reference's brute force on its own grid, read back bilinearly: its
 //! error is the interpolation error, estimated against the brute force on a
 //! grid twice as fine. It is small except across a sun's terminator, where
-//! the clamped cosine has a kink (measured on `sunrise`: 3.1%, 1.1%, 0.3%). The first candidate within the
-//! budget wins; if none is, the most accurate one is taken and the miss is
-//! reported.
+//! the clamped cosine has a kink (measured on `sunrise`: 3.1%, 1.1%, 0.3%).
+//! The first candidate within the budget wins; if none is, the most accurate
+//! one is taken and the miss is reported.
+//!
+//! Every grid of normals here (the diffuse maps, their resampling, the
+//! lights added back) is computed through the map's walk,
+//! [`crate::envmap::Texels`].
 
 use glam::DVec3;
 
 use super::lights::{extract_dominant, irradiance_from_lights, Light};
 use super::reference;
 use super::sh::{project, ShCoeffs};
-use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
+use crate::envmap::LatLongMap;
 
 /// The SH orders tried, cheapest first.
 pub const ORDERS: [usize; 8] = [1, 2, 3, 4, 6, 8, 12, 16];
@@ -90,35 +94,24 @@ fn sh_name(order: usize, lights: usize) -> String {
 
 /// E/π on a `w × h` lat-long grid of normals from SH plus lights.
 pub fn diffuse_from(sh: &ShCoeffs, lights: &[Light], w: u32, h: u32) -> LatLongMap {
-    let mut d = super::sh::diffuse_map(sh, w, h);
-    if !lights.is_empty() {
-        for j in 0..h {
-            for i in 0..w {
-                let (u, v) = texel_center_uv(i, j, w, h);
-                let e = irradiance_from_lights(lights, latlong_uv_to_dir(u, v));
-                let p = &mut d.data[(j * w + i) as usize];
-                for c in 0..3 {
-                    p[c] += (e[c] / std::f64::consts::PI) as f32;
-                }
-            }
-        }
+    let d = super::sh::diffuse_map(sh, w, h);
+    if lights.is_empty() {
+        return d;
     }
-    d
-}
-
-/// `map` read bilinearly at the texel centres of a `w × h` lat-long grid.
-pub fn resample(map: &LatLongMap, w: u32, h: u32) -> LatLongMap {
-    let data = (0..w * h)
-        .map(|k| {
-            let (u, v) = texel_center_uv(k % w, k / w, w, h);
-            map.sample(latlong_uv_to_dir(u, v))
-        })
-        .collect();
+    let data = d.texels().par_map(|t| {
+        let e = irradiance_from_lights(lights, t.dir);
+        std::array::from_fn(|c| t.value[c] + (e[c] / std::f64::consts::PI) as f32)
+    });
     LatLongMap {
         width: w,
         height: h,
         data,
     }
+}
+
+/// `map` read bilinearly at the texel centres of a `w × h` lat-long grid.
+pub fn resample(map: &LatLongMap, w: u32, h: u32) -> LatLongMap {
+    LatLongMap::from_texels(w, h, |t| map.sample(t.dir))
 }
 
 /// The map box-filtered to at most 256 × 128, as the reference uses it.
@@ -127,7 +120,7 @@ fn reference_source(map: &LatLongMap) -> LatLongMap {
     while map.width / f > 256 && map.width.is_multiple_of(2 * f) && map.height.is_multiple_of(2 * f) {
         f *= 2;
     }
-    reference::downsample(map, f)
+    crate::envmap::downsample(map, f)
 }
 
 /// The brute-force reference diffuse map used for the choice.
@@ -259,11 +252,12 @@ pub fn min_irradiance(sh: &ShCoeffs, lights: &[Light], w: u32, h: u32) -> f64 {
 
 /// Direction of the brightest texel (for reports).
 pub fn brightest(map: &LatLongMap) -> DVec3 {
-    let (k, _) = map
-        .data
-        .iter()
-        .enumerate()
-        .fold((0, f32::MIN), |a, (i, p)| if p[1] > a.1 { (i, p[1]) } else { a });
-    let (u, v) = texel_center_uv(k as u32 % map.width, k as u32 / map.width, map.width, map.height);
-    latlong_uv_to_dir(u, v)
+    let texels = map.texels();
+    let mut best = (0, f32::MIN);
+    texels.for_each(|t| {
+        if t.value[1] > best.1 {
+            best = (t.k, t.value[1]);
+        }
+    });
+    texels.at(best.0).dir
 }

@@ -369,5 +369,4 @@ pub(crate) fn check_size(size: u32, key: &str) -> Result<()> {
 pub use super::formats_disc::*;
 
 #[cfg(test)]
-#[path = "formats_tests.rs"]
 pub(crate) mod tests;

@@ -371,3 +371,6 @@ fn square_meets_disc(a0: f64, b0: f64, dx: f64) -> bool {
     let (ca, cb) = ((0.0f64).clamp(a0, a0 + dx), (0.0f64).clamp(b0, b0 + dx));
     ca * ca + cb * cb < 1.0
 }
+
+#[cfg(test)]
+mod tests;

@@ -13,13 +13,13 @@
 //! cube map of G.
 //!
 //! **Reference.** G(r) = Σ_texels L(ω) (s+1)/(2π) max(0, r·ω)^s Δω over every
-//! texel of the lat-long map (ω the centre, Δω the exact solid angle). Terms
-//! under 10⁻¹² of the lobe's peak are skipped (a whole row at once when even
-//! its closest texel, at the same azimuth as r, is that far). A large map
-//! is first box-filtered with solid-angle weights (energy-preserving) to the
-//! coarsest power-of-two reduction whose rows are still at most θ_h/8 apart
-//! (and at least 128 rows), θ_h = acos(0.5^{1/s}) being the lobe's
-//! half-width at half maximum.
+//! texel of the lat-long map (ω the centre, Δω the exact solid angle, both
+//! from the map's walk, [`crate::envmap::Texels`]). Terms under 10⁻¹² of the
+//! lobe's peak are skipped (a whole row at once when even its closest texel,
+//! at the same azimuth as r, is that far). A large map is first box-filtered
+//! with solid-angle weights (energy-preserving) to the coarsest power-of-two
+//! reduction whose rows are still at most θ_h/8 apart (and at least 128
+//! rows), θ_h = acos(0.5^{1/s}) being the lobe's half-width at half maximum.
 //!
 //! **Fast path.** A mip pyramid of the cube (2×2 boxes weighted by the exact
 //! texel solid angles, so every level keeps Σ L Ω). For each output texel,
@@ -51,8 +51,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::formats::{check_latlong, check_size, cube_texel_solid_angle, cube_to_dir, face_coords, CubeMap, MAX_SIZE};
-use super::reference::downsample;
-use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
+use crate::envmap::{downsample, LatLongMap, Texels};
 use crate::error::{ConfigError, Result};
 
 /// The filtering level's texels fit this many times into the lobe's
@@ -109,44 +108,38 @@ fn reference_source(map: &LatLongMap, exponent: f64) -> Cow<'_, LatLongMap> {
 pub fn glossy_brute(map: &LatLongMap, exponent: f64, dirs: &[DVec3]) -> Result<Vec<[f32; 3]>> {
     check_latlong(map)?;
     check_exponent(exponent)?;
-    let (w, h) = (map.width as usize, map.height as usize);
-    let theta = |j: usize| (j as f64 + 0.5) / h as f64 * PI;
-    let texel_dirs: Vec<DVec3> = (0..w * h)
-        .map(|k| {
-            let (u, v) = texel_center_uv((k % w) as u32, (k / w) as u32, w as u32, h as u32);
-            latlong_uv_to_dir(u, v)
-        })
-        .collect();
+    let texels = map.texels();
+    Ok(dirs.par_iter().map(|&r| glossy_at(&texels, exponent, r)).collect())
+}
+
+/// G(r) = Σ_texels L (s+1)/(2π) max(0, r·ω)^s Δω over the walk's texels,
+/// skipping terms (and whole rows) under 10⁻¹² of the lobe's peak.
+fn glossy_at(texels: &Texels<'_>, exponent: f64, r: DVec3) -> [f32; 3] {
     let cut = if exponent > 0.0 {
         1e-12f64.powf(1.0 / exponent)
     } else {
         0.0
     };
     let norm = (exponent + 1.0) / TAU;
-    Ok(dirs
-        .par_iter()
-        .map(|r| {
-            let r = r.normalize_or(DVec3::Y);
-            let theta_r = r.y.clamp(-1.0, 1.0).acos();
-            let mut acc = [0.0f64; 3];
-            for j in 0..h {
-                if (theta_r - theta(j)).cos() <= cut {
-                    continue;
-                }
-                let dw = map.texel_solid_angle(j as u32);
-                for k in j * w..(j + 1) * w {
-                    let c = r.dot(texel_dirs[k]);
-                    if c > cut {
-                        let wt = c.powf(exponent) * dw;
-                        for ch in 0..3 {
-                            acc[ch] += wt * map.data[k][ch] as f64;
-                        }
-                    }
+    let r = r.normalize_or(DVec3::Y);
+    let theta_r = r.y.clamp(-1.0, 1.0).acos();
+    let mut acc = [0.0f64; 3];
+    for row in texels.rows() {
+        if (theta_r - row.theta).cos() <= cut {
+            continue;
+        }
+        let dw = row.solid_angle;
+        for t in row.iter() {
+            let c = r.dot(t.dir);
+            if c > cut {
+                let wt = c.powf(exponent) * dw;
+                for ch in 0..3 {
+                    acc[ch] += wt * t.value[ch] as f64;
                 }
             }
-            acc.map(|a| (a * norm) as f32)
-        })
-        .collect())
+        }
+    }
+    acc.map(|a| (a * norm) as f32)
 }
 
 /// The exact reference glossy map: a `width × width/2` lat-long map indexed
@@ -157,19 +150,11 @@ pub fn glossy_latlong_brute(map: &LatLongMap, exponent: f64, width: u32) -> Resu
     if !(2..=2 * MAX_SIZE).contains(&width) {
         return Err(ConfigError::invalid("width", format!("{width} must be in 2..={}", 2 * MAX_SIZE)).into());
     }
-    let (w, h) = (width, width / 2);
-    let dirs: Vec<DVec3> = (0..w * h)
-        .map(|k| {
-            let (u, v) = texel_center_uv(k % w, k / w, w, h);
-            latlong_uv_to_dir(u, v)
-        })
-        .collect();
-    let data = glossy_brute(&reference_source(map, exponent), exponent, &dirs)?;
-    Ok(LatLongMap {
-        width: w,
-        height: h,
-        data,
-    })
+    let source = reference_source(map, exponent);
+    let texels = source.texels();
+    Ok(LatLongMap::from_texels(width, width / 2, |t| {
+        glossy_at(&texels, exponent, t.dir)
+    }))
 }
 
 /// The cube's mip pyramid, finest first: each level halves the size by
@@ -320,5 +305,4 @@ pub fn glossy_cube(env: &CubeMap, exponent: f64, size: u32) -> Result<CubeMap> {
 }
 
 #[cfg(test)]
-#[path = "glossy_tests.rs"]
 mod tests;

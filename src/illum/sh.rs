@@ -29,14 +29,16 @@
 //! taken as constant over its area and the basis integrated over it
 //! exactly: in φ by the factor sinc(mΔφ/2) on the column-centre trig terms,
 //! in cos θ by Gauss–Legendre quadrature within the row (L/2 + 4 nodes). So a
-//! uniform map projects to L_00 alone, to rounding.
+//! uniform map projects to L_00 alone, to rounding. The rows come from the
+//! map's walk ([`crate::envmap::Texels::par_reduce_rows`]): each row's share
+//! is computed in parallel and the shares are added top to bottom, so the
+//! coefficients do not depend on the number of threads.
 
 use std::f64::consts::{PI, TAU};
 
 use glam::DVec3;
-use rayon::prelude::*;
 
-use crate::envmap::LatLongMap;
+use crate::envmap::{LatLongMap, Row};
 
 /// Number of coefficients of bands 0..=order.
 pub fn n_coeffs(order: usize) -> usize {
@@ -207,64 +209,62 @@ pub fn project(map: &LatLongMap, order: usize) -> ShCoeffs {
         })
         .collect();
     let nodes = gauss_legendre(order / 2 + 4);
-    let rows: Vec<Vec<[f64; 3]>> = (0..h)
-        .into_par_iter()
-        .map(|j| {
-            let domega = map.texel_solid_angle(j as u32);
-            // Row-average of P̄_l^m over cos θ ∈ [cos θ₁, cos θ₀].
-            let (t0, t1) = ((j as f64 / h as f64 * PI).cos(), ((j + 1) as f64 / h as f64 * PI).cos());
-            let mut p = vec![0.0; (order + 1) * (order + 2) / 2];
-            let mut q = Vec::new();
-            for &(x, wt) in &nodes {
-                legendre(order, 0.5 * (t0 + t1) + 0.5 * (t0 - t1) * x, &mut q);
-                for (a, b) in p.iter_mut().zip(&q) {
-                    *a += 0.5 * wt * b;
-                }
-            }
-            let row = &map.data[j * w..(j + 1) * w];
-            // Fourier sums per m: (Σ L cos mφ, Σ L sin mφ) per channel.
-            let mut fc = vec![[0.0f64; 3]; order + 1];
-            let mut fs = vec![[0.0f64; 3]; order + 1];
-            for m in 0..=order {
-                let t = &trig[m];
-                let (mut c0, mut s0) = ([0.0f64; 3], [0.0f64; 3]);
-                for (px, &(s, c)) in row.iter().zip(t) {
-                    for ch in 0..3 {
-                        let v = px[ch] as f64;
-                        c0[ch] += v * c;
-                        s0[ch] += v * s;
-                    }
-                }
-                fc[m] = c0;
-                fs[m] = s0;
-            }
-            let mut out = vec![[0.0f64; 3]; n_coeffs(order)];
-            for l in 0..=order {
-                let base = l * l + l;
-                for m in 0..=l {
-                    let pl = p[l * (l + 1) / 2 + m] * domega;
-                    for ch in 0..3 {
-                        if m == 0 {
-                            out[base][ch] += pl * fc[0][ch];
-                        } else {
-                            let k = std::f64::consts::SQRT_2 * pl;
-                            out[base + m][ch] += k * fc[m][ch];
-                            out[base - m][ch] += k * fs[m][ch];
-                        }
-                    }
-                }
-            }
-            out
-        })
-        .collect();
-    let mut rgb = vec![[0.0f64; 3]; n_coeffs(order)];
-    for r in rows {
-        for (a, b) in rgb.iter_mut().zip(r) {
-            for c in 0..3 {
-                a[c] += b[c];
+    let per_row = |row: Row<'_>| {
+        let (j, domega) = (row.j as usize, row.solid_angle);
+        // Row-average of P̄_l^m over cos θ ∈ [cos θ₁, cos θ₀].
+        let (t0, t1) = ((j as f64 / h as f64 * PI).cos(), ((j + 1) as f64 / h as f64 * PI).cos());
+        let mut p = vec![0.0; (order + 1) * (order + 2) / 2];
+        let mut q = Vec::new();
+        for &(x, wt) in &nodes {
+            legendre(order, 0.5 * (t0 + t1) + 0.5 * (t0 - t1) * x, &mut q);
+            for (a, b) in p.iter_mut().zip(&q) {
+                *a += 0.5 * wt * b;
             }
         }
-    }
+        // Fourier sums per m: (Σ L cos mφ, Σ L sin mφ) per channel.
+        let mut fc = vec![[0.0f64; 3]; order + 1];
+        let mut fs = vec![[0.0f64; 3]; order + 1];
+        for m in 0..=order {
+            let t = &trig[m];
+            let (mut c0, mut s0) = ([0.0f64; 3], [0.0f64; 3]);
+            for (texel, &(s, c)) in row.iter().zip(t) {
+                let v = texel.value.map(f64::from);
+                for ch in 0..3 {
+                    c0[ch] += v[ch] * c;
+                    s0[ch] += v[ch] * s;
+                }
+            }
+            fc[m] = c0;
+            fs[m] = s0;
+        }
+        let mut out = vec![[0.0f64; 3]; n_coeffs(order)];
+        for l in 0..=order {
+            let base = l * l + l;
+            for m in 0..=l {
+                let pl = p[l * (l + 1) / 2 + m] * domega;
+                for ch in 0..3 {
+                    if m == 0 {
+                        out[base][ch] += pl * fc[0][ch];
+                    } else {
+                        let k = std::f64::consts::SQRT_2 * pl;
+                        out[base + m][ch] += k * fc[m][ch];
+                        out[base - m][ch] += k * fs[m][ch];
+                    }
+                }
+            }
+        }
+        out
+    };
+    let rgb = map
+        .texels()
+        .par_reduce_rows(per_row, vec![[0.0f64; 3]; n_coeffs(order)], |mut rgb, r| {
+            for (a, b) in rgb.iter_mut().zip(r) {
+                for c in 0..3 {
+                    a[c] += b[c];
+                }
+            }
+            rgb
+        });
     ShCoeffs { order, rgb }
 }
 
@@ -272,17 +272,10 @@ pub fn project(map: &LatLongMap, order: usize) -> ShCoeffs {
 /// the normal, each texel E(n)/π, from SH. Unclamped, so tests can see
 /// ringing; [`clamp_negative`] is the last step before writing.
 pub fn diffuse_map(sh: &ShCoeffs, width: u32, height: u32) -> LatLongMap {
-    let data = (0..height)
-        .into_par_iter()
-        .flat_map_iter(|j| {
-            (0..width).map(move |i| {
-                let (u, v) = crate::envmap::texel_center_uv(i, j, width, height);
-                let e = sh.irradiance(crate::envmap::latlong_uv_to_dir(u, v));
-                [(e[0] / PI) as f32, (e[1] / PI) as f32, (e[2] / PI) as f32]
-            })
-        })
-        .collect();
-    LatLongMap { width, height, data }
+    LatLongMap::from_texels(width, height, |normal| {
+        let e = sh.irradiance(normal.dir);
+        [(e[0] / PI) as f32, (e[1] / PI) as f32, (e[2] / PI) as f32]
+    })
 }
 
 /// Clamps negative texels to 0 and returns how many there were.
@@ -300,5 +293,4 @@ pub fn clamp_negative(map: &mut LatLongMap) -> usize {
 }
 
 #[cfg(test)]
-#[path = "sh_tests.rs"]
 mod tests;

@@ -7,7 +7,7 @@ use lightprobe::illum::reference;
 use lightprobe::illum::sh::{diffuse_map, project};
 use lightprobe::io::exr::read_latlong;
 
-use crate::common::shared_data;
+use crate::common::test_data;
 
 const MAPS: [&str; 8] = [
     "city",
@@ -23,11 +23,11 @@ const MAPS: [&str; 8] = [
 #[test]
 fn sh_irradiance_against_brute_force_on_the_shared_maps() {
     for name in MAPS {
-        let map = read_latlong(&shared_data(&format!("envmaps/{name}.exr"))).unwrap();
+        let map = read_latlong(&test_data(&format!("valid/envmaps/{name}.exr"))).unwrap();
         let t0 = Instant::now();
         let sh2 = project(&map, 2);
         let t_sh9 = t0.elapsed().as_secs_f64() * 1e3;
-        let small = reference::downsample(&map, 8);
+        let small = lightprobe::envmap::downsample(&map, 8);
         let truth = reference::diffuse_map(&small, 64, 32);
         let mut row = format!("{name}: SH9 projection {t_sh9:.1} ms (1024×512);");
         let mut last = f64::INFINITY;
@@ -61,7 +61,7 @@ fn sh_irradiance_against_brute_force_on_the_shared_maps() {
 fn the_sun_is_taken_out_so_low_order_sh_neither_rings_nor_goes_negative() {
     use lightprobe::illum::budget::{choose, diffuse_from, min_irradiance, reference_diffuse};
     use lightprobe::illum::lights::extract_dominant;
-    let map = read_latlong(&shared_data("envmaps/sunrise.exr")).unwrap();
+    let map = read_latlong(&test_data("valid/envmaps/sunrise.exr")).unwrap();
     let truth = reference_diffuse(&map);
     // Plain SH: measured before any clamp.
     let plain = project(&map, 2);
@@ -93,7 +93,7 @@ fn the_sun_is_taken_out_so_low_order_sh_neither_rings_nor_goes_negative() {
     assert!(min_irradiance(&c.sh, &c.lights, 64, 32) >= 0.0);
     // Every map meets the budget with a stated choice, never negative.
     for name in MAPS {
-        let m = read_latlong(&shared_data(&format!("envmaps/{name}.exr"))).unwrap();
+        let m = read_latlong(&test_data(&format!("valid/envmaps/{name}.exr"))).unwrap();
         let c = choose(&m, 0.01, 4, 50.0);
         println!(
             "{name}: order {} + {} lights, nrmse {:.3}%",
@@ -111,7 +111,7 @@ fn prefilter_cli_writes_sh_diffuse_and_lights() {
     let dir = tempfile::tempdir().unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_lightprobe"))
         .arg("prefilter")
-        .arg(shared_data("envmaps/sunrise.exr"))
+        .arg(test_data("valid/envmaps/sunrise.exr"))
         .arg("--out")
         .arg(dir.path())
         .arg("--reference")
@@ -165,7 +165,7 @@ fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
     use lightprobe::camera::sim::scene::{rig_pose, BallParams, Scene};
     use lightprobe::envmap::{Environment, ProceduralSky};
     use lightprobe::geom::{CameraModel, Distortion};
-    use lightprobe::hdr::radiance::RadianceMap;
+    use lightprobe::image::RadianceMap;
     let cam = CameraModel {
         fx: 900.0,
         fy: 900.0,
@@ -229,7 +229,7 @@ fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
 #[test]
 fn direct_filtering_is_chosen_where_sh_alone_cannot_meet_the_budget() {
     use lightprobe::illum::budget::choose;
-    let map = read_latlong(&shared_data("envmaps/sunrise.exr")).unwrap();
+    let map = read_latlong(&test_data("valid/envmaps/sunrise.exr")).unwrap();
     // No lights allowed, and a tight budget: SH alone rings around the sun
     // up to order 16.
     let c = choose(&map, 0.004, 0, 50.0);
@@ -248,7 +248,7 @@ fn direct_filtering_is_chosen_where_sh_alone_cannot_meet_the_budget() {
         .filter(|t| t.what.starts_with("SH"))
         .all(|t| t.nrmse > 0.004));
     // The estimate, checked against brute force on a finer grid of normals.
-    let fine = reference::diffuse_map(&reference::downsample(&map, 2), 128, 64);
+    let fine = reference::diffuse_map(&lightprobe::envmap::downsample(&map, 2), 128, 64);
     let e = reference::nrmse(&c.diffuse(128, 64), &fine);
     println!(
         "direct: estimated {:.3}%, against 128×64 brute force {:.3}%",

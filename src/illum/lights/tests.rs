@@ -3,7 +3,7 @@ use std::f64::consts::PI;
 use glam::{DQuat, DVec3};
 
 use super::*;
-use crate::envmap::{Environment, ProceduralSky};
+use crate::envmap::{latlong_uv_to_dir, texel_center_uv, Environment, ProceduralSky};
 
 /// Unit direction at elevation `el` and azimuth `az` (degrees, atan2(x, −z)).
 fn dir(el: f64, az: f64) -> DVec3 {
@@ -259,17 +259,16 @@ fn point_lights_match_brute_force() {
     let ex = extract_dominant(&map, 4, 1.0);
     assert_eq!(ex.lights.len(), 1);
     let axis = d0.cross(DVec3::Y).normalize();
-    let w = map.width as usize;
+    let texels = map.texels();
     for beta in [0.0, 30.0, 60.0, 80.0, 85.0, 88.0, 90.0, 92.0] {
         let n = DQuat::from_axis_angle(axis, f64::to_radians(beta)) * d0;
         let mut truth = [0.0; 3];
-        for (k, p) in map.data.iter().enumerate() {
-            let (i, j) = (k % w, k / w);
-            let c = n.dot(texel_dir(i, j, &map)).max(0.0) * map.texel_solid_angle(j as u32);
+        texels.for_each(|t| {
+            let c = n.dot(t.dir).max(0.0) * t.solid_angle;
             for ch in 0..3 {
-                truth[ch] += p[ch] as f64 * c;
+                truth[ch] += t.value[ch] as f64 * c;
             }
-        }
+        });
         let e = irradiance_from_lights(&ex.lights, n);
         let rel = (0..3).map(|c| ((e[c] - truth[c]) / truth[c]).abs()).fold(0.0, f64::max);
         println!(
