@@ -40,18 +40,8 @@ fn for_each_neighbour(k: usize, w: usize, h: usize, mut f: impl FnMut(usize)) {
 
 /// Median of the finite values (mean of the middle two for an even count);
 /// 0 for none.
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_unstable_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
+fn median(v: Vec<f64>) -> f64 {
+    crate::stats::median(v).unwrap_or(0.0)
 }
 
 /// Builds the light of one bright component; returns it with its power
