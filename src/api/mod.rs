@@ -29,7 +29,7 @@ mod reply;
 mod request;
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 pub use event::{CalibrationResult, DeviceState, Event, JobEvent, JobStatus, Progress};
 pub use reply::{Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, Reply, Running};

@@ -147,22 +147,7 @@ fn every_answer() -> Vec<Answer> {
         },
         Answer::List { captures: vec![] },
         Answer::List {
-            captures: vec![
-                CaptureEntry {
-                    id: "capture-1".into(),
-                    status: CaptureState::Complete,
-                    created_utc: Some("2026-12-13T08:11:58Z".into()),
-                    frames: Some(5),
-                    error: None,
-                },
-                CaptureEntry {
-                    id: "capture-2.failed".into(),
-                    status: CaptureState::Failed,
-                    created_utc: None,
-                    frames: None,
-                    error: Some("interrupted".into()),
-                },
-            ],
+            captures: sample_captures(),
         },
         Answer::Get {
             capture: "capture-1".into(),
@@ -345,4 +330,25 @@ fn a_reply_whose_ok_disagrees_with_its_fields_is_refused() {
     );
     let e: Value = serde_json::to_value(&every_event()[0]).unwrap();
     assert!(serde_json::from_value::<Reply>(e).is_err(), "an event is no reply");
+}
+
+/// A complete and a failed capture, as `list` reports them (shared with the
+/// server's wire tests).
+pub(crate) fn sample_captures() -> Vec<CaptureEntry> {
+    vec![
+        CaptureEntry {
+            id: "capture-1".into(),
+            status: CaptureState::Complete,
+            created_utc: Some("2026-12-13T08:11:58Z".into()),
+            frames: Some(5),
+            error: None,
+        },
+        CaptureEntry {
+            id: "capture-2.failed".into(),
+            status: CaptureState::Failed,
+            created_utc: None,
+            frames: None,
+            error: Some("interrupted".into()),
+        },
+    ]
 }

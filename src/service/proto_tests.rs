@@ -6,8 +6,7 @@ use serde_json::json;
 
 use super::proto::{line, parse_call, reply_line, Refusal};
 use crate::api::{
-    Answer, CaptureEntry, CaptureState, DaemonState, DaemonStatus, Event, JobEvent, JobStatus, Progress, Reply, Req,
-    Request, Running,
+    Answer, DaemonState, DaemonStatus, Event, JobEvent, JobStatus, Progress, Reply, Req, Request, Running,
 };
 
 fn refused(line: &str) -> Refusal {
@@ -103,22 +102,7 @@ fn replies_are_written_byte_for_byte_as_before() {
             Reply::to(
                 None,
                 Answer::List {
-                    captures: vec![
-                        CaptureEntry {
-                            id: "capture-1".into(),
-                            status: CaptureState::Complete,
-                            created_utc: Some("2026-12-13T08:11:58Z".into()),
-                            frames: Some(5),
-                            error: None,
-                        },
-                        CaptureEntry {
-                            id: "capture-2.failed".into(),
-                            status: CaptureState::Failed,
-                            created_utc: None,
-                            frames: None,
-                            error: Some("interrupted".into()),
-                        },
-                    ],
+                    captures: crate::api::tests::sample_captures(),
                 },
             ),
             json!({"ok": true, "captures": [

@@ -1,6 +1,6 @@
 //! House rules that a reader relies on: every relative link in the README
 //! and `docs/` resolves, and nothing the tests or tools read lives outside
-//! the repository (a fresh clone has no `../shared` beside it).
+//! the repository (a fresh clone has nothing beside it).
 
 use std::path::{Path, PathBuf};
 

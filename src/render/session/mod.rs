@@ -310,7 +310,7 @@ impl<'a> Session<'a> {
         })
     }
 
-    /// `img` (a frame of this session) through the camera's response as an
+    /// `img` (a frame the session rendered) through the camera's response as an
     /// 8-bit RGB PNG, written atomically to `path`.
     pub fn write_png(&self, img: &[[f32; 4]], path: &Path) -> Result<(), Error> {
         let (w, h) = self.size();
