@@ -27,14 +27,6 @@ const ORDER: &[&str] = &[
 /// layers that choose a camera.
 const KNOWS_SIM: &[&str] = &["camera", "config", "capture", "bench", "service"];
 
-/// Upward edges still present, to be removed one by one: `(from, to)`.
-/// The test fails on an edge not listed here, and on a listed edge that is
-/// gone (so the list only shrinks).
-const ALLOWED_UPWARD: &[(&str, &str)] = &[];
-
-/// `(from, file)` pairs still importing the simulator from a stage.
-const ALLOWED_SIM: &[(&str, &str)] = &[];
-
 /// One offence: a reference from `file` (module `from`) to module `to`.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
 struct Offence {
@@ -389,38 +381,13 @@ fn every_module_is_in_the_stage_order() {
 #[test]
 fn the_crate_follows_its_stage_order() {
     let (upward, sim) = offences(&read_src());
-    let edges: BTreeSet<(String, String)> = upward.iter().map(|o| (o.from.clone(), o.to.clone())).collect();
-    let allowed: BTreeSet<(String, String)> = ALLOWED_UPWARD
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
-    let new: Vec<&Offence> = upward
-        .iter()
-        .filter(|o| !allowed.contains(&(o.from.clone(), o.to.clone())))
-        .collect();
     assert!(
-        new.is_empty(),
-        "imports against the stage order of src/lib.rs: {new:#?}"
+        upward.is_empty(),
+        "imports against the stage order of src/lib.rs: {upward:#?}"
     );
-    let gone: Vec<&(String, String)> = allowed.difference(&edges).collect();
     assert!(
-        gone.is_empty(),
-        "edges no longer present: remove them from ALLOWED_UPWARD: {gone:?}"
-    );
-    let sim_files: BTreeSet<(String, String)> = sim.iter().map(|o| (o.from.clone(), o.file.clone())).collect();
-    let sim_allowed: BTreeSet<(String, String)> = ALLOWED_SIM
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
-    let new_sim: Vec<&(String, String)> = sim_files.difference(&sim_allowed).collect();
-    assert!(
-        new_sim.is_empty(),
-        "stages importing the simulator (camera::sim) outside tests: {new_sim:?}"
-    );
-    let gone_sim: Vec<&(String, String)> = sim_allowed.difference(&sim_files).collect();
-    assert!(
-        gone_sim.is_empty(),
-        "no longer importing camera::sim: remove from ALLOWED_SIM: {gone_sim:?}"
+        sim.is_empty(),
+        "stages importing the simulator (camera::sim) outside tests: {sim:#?}"
     );
 }
 
