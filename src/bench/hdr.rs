@@ -86,17 +86,17 @@ pub fn scored_pixels(map: &RadianceMap, truth: &SimTruth) -> Vec<Scored> {
     let rad = &truth.radiance;
     let mut out = Vec::new();
     for c in 0..3 {
-        let l = |i: usize| rad.radiance[i][c] as f64;
-        let idx: Vec<usize> = (0..map.rgb.len())
+        let l = |i: usize| rad.pixels[i][c] as f64;
+        let idx: Vec<usize> = (0..map.pixels.len())
             .filter(|&i| rad.ball_coverage[i] == 1.0 && map.flags[i] == 0 && l(i) > 0.0)
             .collect();
-        let scale = quantile(idx.iter().map(|&i| map.rgb[i][c] as f64 / l(i)).collect(), 0.5);
+        let scale = quantile(idx.iter().map(|&i| map.pixels[i][c] as f64 / l(i)).collect(), 0.5);
         out.extend(idx.iter().map(|&i| Scored {
             pixel: i,
             channel: c,
             truth: l(i),
             scale,
-            rel_error: (map.rgb[i][c] as f64 / scale / l(i) - 1.0).abs(),
+            rel_error: (map.pixels[i][c] as f64 / scale / l(i) - 1.0).abs(),
         }));
     }
     out
@@ -151,7 +151,7 @@ fn map_quality(map: &RadianceMap, truth: &SimTruth) -> (f64, f64, f64) {
     let errs: Vec<f64> = scored.iter().map(|p| p.rel_error).collect();
     let snr: Vec<f64> = scored
         .iter()
-        .map(|p| map.rgb[p.pixel][p.channel] as f64 / (map.variance[p.pixel][p.channel] as f64).sqrt().max(1e-30))
+        .map(|p| map.pixels[p.pixel][p.channel] as f64 / (map.variance[p.pixel][p.channel] as f64).sqrt().max(1e-30))
         .collect();
     (quantile(errs.clone(), 0.5), quantile(errs, 0.95), quantile(snr, 0.5))
 }

@@ -44,7 +44,7 @@ pub fn write_preview(
     let scene = CaptureScene {
         camera: camera.clone(),
         world_from_cam,
-        background: map.rgb.clone(),
+        background: map.pixels.clone(),
         diffuse,
         response: Response::read_csv(&dir.join("response.csv"))?,
         exposure_s: best.effective_exposure_s(),

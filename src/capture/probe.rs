@@ -45,7 +45,7 @@ pub fn write_probe(
             max_deviation: 0.0,
         },
         None => {
-            let c = detect_ball(&map.rgb, map.width, map.height, None)?;
+            let c = detect_ball(&map.pixels, map.width, map.height, None)?;
             manifest.probe.ball_circle = Some([c.cx, c.cy, c.radius]);
             manifest.probe.source = "detected".into();
             c
@@ -72,7 +72,14 @@ pub fn write_probe(
         None => Projection::Orthographic,
     };
     let (reflectance, source) = if cfg.probe.measure_reflectance {
-        let r = measure_reflectance(&map.rgb, map.width, map.height, &circle, &projection, Some(&map.flags))?;
+        let r = measure_reflectance(
+            &map.pixels,
+            map.width,
+            map.height,
+            &circle,
+            &projection,
+            Some(&map.flags),
+        )?;
         tracing::info!(rho = ?r.rho, median = ?r.median, pairs = r.pairs, "ball reflectance measured");
         (r.rho, "measured")
     } else {
@@ -87,13 +94,13 @@ pub fn write_probe(
         let b = &cfg.sim.ball;
         opts.camera_mask_deg = (b.camera_body_radius_m / b.distance_m).atan().to_degrees() + 1.0;
     }
-    let u = unwrap(&map.rgb, map.width, map.height, &circle, &opts)?;
+    let u = unwrap(&map.pixels, map.width, map.height, &circle, &opts)?;
     write_all_formats(dir, "env", &u.map, ENV_WIDTH / 4, "environment radiance, world frame")?;
-    let rel = LatLongMap {
-        width: u.map.width,
-        height: u.map.height,
-        data: u.reliability.iter().map(|r| [*r; 3]).collect(),
-    };
+    let rel = LatLongMap::new(
+        u.map.width,
+        u.map.height,
+        u.reliability.iter().map(|r| [*r; 3]).collect(),
+    );
     crate::io::exr_map::write_map_exr(
         &dir.join("env_reliability.exr"),
         &rel,

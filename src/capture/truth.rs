@@ -42,7 +42,7 @@ struct FrameTruthRecord {
 /// Writes `truth.exr` and `truth.json` into `dir` (atomically).
 pub fn write_truth(dir: &Path, manifest: &Manifest, truth: &SimTruth) -> Result<(), Error> {
     let mut tm = crate::image::RadianceMap::zeros(truth.radiance.width, truth.radiance.height);
-    tm.rgb = truth.radiance.radiance.clone();
+    tm.pixels = truth.radiance.pixels.clone();
     tm.meta.units = "simulator scene radiance (ground truth)".into();
     tm.meta.camera_id = manifest
         .camera

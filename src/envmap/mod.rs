@@ -13,6 +13,8 @@ use std::f64::consts::{PI, TAU};
 
 use glam::DVec3;
 
+use crate::image::Image;
+
 mod walk;
 pub use walk::{Row, Texel, Texels};
 
@@ -70,18 +72,39 @@ pub fn texel_center_uv(i: u32, j: u32, width: u32, height: u32) -> (f64, f64) {
     ((i as f64 + 0.5) / width as f64, (j as f64 + 0.5) / height as f64)
 }
 
-/// A lat-long RGB radiance map, row-major from the top (v = 0, +Y).
-#[derive(Clone, Debug)]
-pub struct LatLongMap {
-    /// Width (2 × height for a full sphere).
-    pub width: u32,
-    /// Height.
-    pub height: u32,
-    /// Linear RGB radiance.
-    pub data: Vec<[f32; 3]>,
+/// A lat-long RGB radiance map: an [`Image`] of linear RGB read as
+/// equirectangular, row-major from the top (v = 0, +Y). It dereferences to
+/// its image, so `map.width`, `map.pixels` and the image's methods apply;
+/// functions that take any RGB image (the writers) take `&Image<[f32; 3]>`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LatLongMap(pub Image<[f32; 3]>);
+
+impl std::ops::Deref for LatLongMap {
+    type Target = Image<[f32; 3]>;
+    fn deref(&self) -> &Image<[f32; 3]> {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for LatLongMap {
+    fn deref_mut(&mut self) -> &mut Image<[f32; 3]> {
+        &mut self.0
+    }
+}
+
+impl From<Image<[f32; 3]>> for LatLongMap {
+    fn from(image: Image<[f32; 3]>) -> Self {
+        LatLongMap(image)
+    }
 }
 
 impl LatLongMap {
+    /// A map of `width × height` texels (checked where it is used: the
+    /// readers, writers and kernels validate the length against the size).
+    pub fn new(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Self {
+        LatLongMap(Image { width, height, pixels })
+    }
+
     /// Solid angle of row `j`'s texels: (2π/W)·(cos θ₀ − cos θ₁).
     pub fn texel_solid_angle(&self, j: u32) -> f64 {
         let t0 = j as f64 / self.height as f64 * PI;
@@ -100,7 +123,7 @@ impl LatLongMap {
         let wrap = |i: f64| (i.rem_euclid(w)) as usize;
         let (xa, xb) = (wrap(x0), wrap(x0 + 1.0));
         let (ya, yb) = (y0 as usize, (y0 as usize + 1).min(self.height as usize - 1));
-        let at = |xx: usize, yy: usize| self.data[yy * self.width as usize + xx];
+        let at = |xx: usize, yy: usize| self.pixels[yy * self.width as usize + xx];
         let mut out = [0.0f32; 3];
         for (c, o) in out.iter_mut().enumerate() {
             let top = at(xa, ya)[c] * (1.0 - fx) + at(xb, ya)[c] * fx;
@@ -112,7 +135,7 @@ impl LatLongMap {
 
     /// Largest finite value in the map.
     pub fn peak(&self) -> f32 {
-        self.data.iter().flat_map(|p| p.iter().copied()).fold(0.0, f32::max)
+        self.pixels.iter().flat_map(|p| p.iter().copied()).fold(0.0, f32::max)
     }
 }
 
@@ -240,7 +263,7 @@ impl Environment {
                 data[(j * width + i) as usize] = acc;
             }
         }
-        LatLongMap { width, height, data }
+        LatLongMap::new(width, height, data)
     }
 }
 
@@ -259,7 +282,7 @@ pub fn downsample(map: &LatLongMap, factor: u32) -> LatLongMap {
             wsum += dw * f as f64;
             for io in 0..w {
                 for di in 0..f {
-                    let p = map.data[(j * map.width + io * f + di) as usize];
+                    let p = map.pixels[(j * map.width + io * f + di) as usize];
                     for c in 0..3 {
                         acc[io as usize][c] += p[c] as f64 * dw;
                     }
@@ -272,11 +295,7 @@ pub fn downsample(map: &LatLongMap, factor: u32) -> LatLongMap {
             }
         }
     }
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 #[cfg(test)]
@@ -300,11 +319,7 @@ mod tests {
 
     #[test]
     fn latlong_solid_angles_sum_to_sphere() {
-        let m = LatLongMap {
-            width: 64,
-            height: 32,
-            data: vec![[1.0; 3]; 64 * 32],
-        };
+        let m = LatLongMap::new(64, 32, vec![[1.0; 3]; 64 * 32]);
         let total: f64 = (0..32).map(|j| m.texel_solid_angle(j) * 64.0).sum();
         assert!((total - 4.0 * PI).abs() < 1e-9);
     }

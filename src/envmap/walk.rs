@@ -45,7 +45,7 @@ pub struct Texel {
     pub i: u32,
     /// Row, 0 at the top (v = 0, +Y).
     pub j: u32,
-    /// Row-major index j·W + i into the map's `data`.
+    /// Row-major index j·W + i into the map's `pixels`.
     pub k: usize,
     /// Unit direction of the texel's centre.
     pub dir: DVec3,
@@ -109,7 +109,7 @@ impl<'a> Row<'a> {
         let base = row.j as usize * row.values.len();
         // Two slices zipped and nothing else, so the loop is a plain counted
         // one; the column index is read from the table, and k cannot
-        // overflow (it indexes `data`).
+        // overflow (it indexes `pixels`).
         row.values[a..b]
             .iter()
             .zip(&row.cols[a..b])
@@ -134,23 +134,19 @@ impl LatLongMap {
     /// texel (i, j) is `f` of that texel of the walk over a black map (so
     /// `f` sees the texel's place, direction and solid angle; its value is 0).
     pub fn from_texels(width: u32, height: u32, f: impl Fn(Texel) -> [f32; 3] + Sync + Send) -> LatLongMap {
-        let black = LatLongMap {
-            width,
-            height,
-            data: vec![[0.0; 3]; width as usize * height as usize],
-        };
+        let black = LatLongMap::new(width, height, vec![[0.0; 3]; width as usize * height as usize]);
         let data = black.texels().par_map(f);
-        LatLongMap { width, height, data }
+        LatLongMap::new(width, height, data)
     }
 }
 
 impl<'a> Texels<'a> {
-    /// Tabulates `map`'s geometry. Panics if `map.data` does not hold
+    /// Tabulates `map`'s geometry. Panics if `map.pixels` does not hold
     /// width × height texels.
     pub fn new(map: &'a LatLongMap) -> Self {
         let (w, h) = (map.width, map.height);
         assert_eq!(
-            map.data.len(),
+            map.pixels.len(),
             w as usize * h as usize,
             "a {w}×{h} lat-long map must hold {w}×{h} texels"
         );
@@ -180,12 +176,12 @@ impl<'a> Texels<'a> {
 
     /// Number of texels.
     pub fn len(&self) -> usize {
-        self.map.data.len()
+        self.map.pixels.len()
     }
 
     /// Whether the map has no texels.
     pub fn is_empty(&self) -> bool {
-        self.map.data.is_empty()
+        self.map.pixels.is_empty()
     }
 
     /// Row `j`.
@@ -198,7 +194,7 @@ impl<'a> Texels<'a> {
             theta: g.theta,
             solid_angle: g.solid_angle,
             sin_cos: g.sin_cos,
-            values: &self.map.data[j as usize * w..(j as usize + 1) * w],
+            values: &self.map.pixels[j as usize * w..(j as usize + 1) * w],
             cols: &self.cols,
         }
     }
@@ -214,7 +210,7 @@ impl<'a> Texels<'a> {
             k,
             dir: dir_from_sin_cos(self.cols[i as usize].sin_cos, g.sin_cos),
             solid_angle: g.solid_angle,
-            value: self.map.data[k],
+            value: self.map.pixels[k],
         }
     }
 

@@ -251,7 +251,7 @@ impl Merger {
         RadianceMap {
             width,
             height,
-            rgb: sum_wl,
+            pixels: sum_wl,
             variance: sum_w,
             valid,
             flags,

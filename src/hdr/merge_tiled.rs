@@ -72,7 +72,7 @@ pub fn merge_images(
     let blocks: Vec<BlockLut> = lut.chunks(BLOCK).map(BlockLut::new).collect();
     let started = std::time::Instant::now();
     let mut map = RadianceMap::zeros(w, h);
-    map.rgb
+    map.pixels
         .par_chunks_mut(CH)
         .zip(map.variance.par_chunks_mut(CH))
         .zip(map.valid.par_chunks_mut(CH))

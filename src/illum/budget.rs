@@ -102,11 +102,7 @@ pub fn diffuse_from(sh: &ShCoeffs, lights: &[Light], w: u32, h: u32) -> LatLongM
         let e = irradiance_from_lights(lights, t.dir);
         std::array::from_fn(|c| t.value[c] + (e[c] / std::f64::consts::PI) as f32)
     });
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 /// `map` read bilinearly at the texel centres of a `w × h` lat-long grid.
@@ -243,7 +239,7 @@ pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: f64, max_lig
 /// The lowest irradiance over a `w × h` grid of normals, before any clamp.
 pub fn min_irradiance(sh: &ShCoeffs, lights: &[Light], w: u32, h: u32) -> f64 {
     let d = diffuse_from(sh, lights, w, h);
-    d.data
+    d.pixels
         .iter()
         .flat_map(|p| p.iter().map(|v| *v as f64))
         .fold(f64::INFINITY, f64::min)

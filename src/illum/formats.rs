@@ -38,6 +38,7 @@ use rayon::prelude::*;
 
 use crate::envmap::{latlong_uv_to_dir, LatLongMap};
 use crate::error::{ConfigError, Error, Result};
+use crate::image::Image;
 
 /// The largest size (texels per side) any format accepts.
 pub const MAX_SIZE: u32 = 16384;
@@ -234,14 +235,14 @@ impl CubeMap {
 
     /// The faces as one 4N × 3N horizontal-cross image (see the type's
     /// docs), empty cells black, e.g. for writing as EXR.
-    pub fn cross(&self) -> LatLongMap {
+    pub fn cross(&self) -> Image<[f32; 3]> {
         let n = self.size;
         let mut img = image(4 * n, 3 * n, vec![[0.0; 3]; (12 * n * n) as usize]);
         for (face, &(cx, cy)) in CROSS_CELLS.iter().enumerate() {
             for j in 0..n {
                 for i in 0..n {
                     let p = self.faces[face].get((j * n + i) as usize).copied().unwrap_or_default();
-                    img.data[((cy * n + j) * 4 * n + cx * n + i) as usize] = p;
+                    img.pixels[((cy * n + j) * 4 * n + cx * n + i) as usize] = p;
                 }
             }
         }
@@ -249,9 +250,9 @@ impl CubeMap {
     }
 
     /// Reads a cube back from a horizontal-cross image ([`CubeMap::cross`]).
-    pub fn from_cross(img: &LatLongMap) -> Result<CubeMap> {
+    pub fn from_cross(img: &Image<[f32; 3]>) -> Result<CubeMap> {
         let n = img.width / 4;
-        if n == 0 || img.width != 4 * n || img.height != 3 * n || img.data.len() != (12 * n * n) as usize {
+        if n == 0 || img.width != 4 * n || img.height != 3 * n || img.pixels.len() != (12 * n * n) as usize {
             return Err(Error::bad_input(
                 "<cube cross>",
                 format!("a cross is 4N × 3N texels, not {} × {}", img.width, img.height),
@@ -259,7 +260,7 @@ impl CubeMap {
         }
         Ok(CubeMap::from_texels(n, |face, i, j| {
             let (cx, cy) = CROSS_CELLS[face];
-            img.data[((cy * n + j) * 4 * n + cx * n + i) as usize]
+            img.pixels[((cy * n + j) * 4 * n + cx * n + i) as usize]
         }))
     }
 }
@@ -326,7 +327,7 @@ pub(crate) fn to_latlong_with(
         .into_par_iter()
         .map(|t| filter_texel(((t % w) as f64 * du, (t / w) as f64 * dv), (du, dv), k, &to_dir, src))
         .collect();
-    Ok(image(width, h as u32, data))
+    Ok(LatLongMap(image(width, h as u32, data)))
 }
 
 /// Bilinear interpolation at (x, y) in texel units (centres at integers).
@@ -342,17 +343,17 @@ pub(crate) fn bilinear(x: f64, y: f64, fetch: impl Fn(i64, i64) -> [f32; 3]) -> 
     })
 }
 
-/// A plain 2D image (lat-long maps double as images, e.g. for EXR).
-pub(crate) fn image(width: u32, height: u32, data: Vec<[f32; 3]>) -> LatLongMap {
-    LatLongMap { width, height, data }
+/// A plain 2D RGB image (a cross or a disc map laid out for writing).
+pub(crate) fn image(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Image<[f32; 3]> {
+    Image { width, height, pixels }
 }
 
 /// Checks a lat-long map's shape.
 pub(crate) fn check_latlong(map: &LatLongMap) -> Result<()> {
-    if map.width == 0 || map.height == 0 || map.data.len() != map.width as usize * map.height as usize {
+    if map.width == 0 || map.height == 0 || map.pixels.len() != map.width as usize * map.height as usize {
         return Err(Error::bad_input(
             "<lat-long map>",
-            format!("{} × {} map holds {} texels", map.width, map.height, map.data.len()),
+            format!("{} × {} map holds {} texels", map.width, map.height, map.pixels.len()),
         ));
     }
     Ok(())

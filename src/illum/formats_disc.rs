@@ -10,6 +10,7 @@ use rayon::prelude::*;
 use super::formats::{bilinear, check_latlong, check_size, filter_texel, image, samples_per_axis, to_latlong_with};
 use crate::envmap::LatLongMap;
 use crate::error::{Error, Result};
+use crate::image::Image;
 
 /// Paraboloid coordinates (front, u, v) of a direction (Heidrich & Seidel,
 /// "View-independent environment maps", 1998, with their z axis as our +Y).
@@ -106,7 +107,7 @@ impl DualParaboloid {
     }
 
     /// Both halves side by side (front | back) as one 2N × N image.
-    pub fn to_image(&self) -> LatLongMap {
+    pub fn to_image(&self) -> Image<[f32; 3]> {
         let n = self.size as usize;
         let data = (0..n * n * 2)
             .map(|k| {
@@ -201,15 +202,20 @@ impl DiscProjection {
     }
 }
 
-/// An angular map or a sphere map: one `size`² image, row-major from the top.
+/// An angular map or a sphere map: one square image, row-major from the top.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DiscMap {
     /// Which disc format.
     pub projection: DiscProjection,
-    /// Texels per side.
-    pub size: u32,
-    /// RGB radiance; black outside the disc.
-    pub data: Vec<[f32; 3]>,
+    /// RGB radiance, `size × size` texels; black outside the disc.
+    pub image: Image<[f32; 3]>,
+}
+
+impl std::ops::Deref for DiscMap {
+    type Target = Image<[f32; 3]>;
+    fn deref(&self) -> &Image<[f32; 3]> {
+        &self.image
+    }
 }
 
 impl DiscMap {
@@ -219,23 +225,35 @@ impl DiscMap {
     pub fn from_latlong(map: &LatLongMap, projection: DiscProjection, size: u32) -> Result<DiscMap> {
         let to_dir = |a: f64, b: f64| projection.uv_to_dir((a + 1.0) * 0.5, (b + 1.0) * 0.5);
         let data = filter_disc_image(map, size, false, &to_dir, &|r| projection.jacobian(r))?;
-        Ok(DiscMap { projection, size, data })
+        Ok(DiscMap {
+            projection,
+            image: Image {
+                width: size,
+                height: size,
+                pixels: data,
+            },
+        })
     }
 
     /// Direction of texel (i, j)'s centre, `None` outside the disc.
     pub fn texel_dir(&self, i: u32, j: u32) -> Option<DVec3> {
-        let c = |k: u32| (k as f64 + 0.5) / self.size as f64;
+        let c = |k: u32| (k as f64 + 0.5) / self.size() as f64;
         self.projection.uv_to_dir(c(i), c(j))
     }
 
     /// Exact solid angle of texel (i, j)'s part inside the disc.
     pub fn texel_solid_angle(&self, i: u32, j: u32) -> f64 {
-        disc_texel_solid_angle(self.size, i, j, &|r| self.projection.g(r))
+        disc_texel_solid_angle(self.size(), i, j, &|r| self.projection.g(r))
+    }
+
+    /// Texels per side.
+    pub fn size(&self) -> u32 {
+        self.image.width
     }
 
     /// The map as a plain 2D image, e.g. for writing as EXR.
-    pub fn to_image(&self) -> LatLongMap {
-        image(self.size, self.size, self.data.clone())
+    pub fn to_image(&self) -> Image<[f32; 3]> {
+        self.image.clone()
     }
 }
 

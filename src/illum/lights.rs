@@ -11,7 +11,7 @@
 //! [`Texels`].
 //! Energy is luminance Y = 0.2126 R + 0.7152 G + 0.0722 B (ITU-R BT.709)
 //! times dω. All sums are f64. Non-finite channels count as 0 everywhere and
-//! are left untouched in the residual; a map whose `data` does not hold
+//! are left untouched in the residual; a map whose `pixels` do not hold
 //! W×H texels gives no lights (a warning is logged, nothing panics).
 //!
 //! - [`median_cut`] (`median_cut`): Debevec's median cut;
@@ -106,16 +106,16 @@ fn texel(p: [f32; 3]) -> [f64; 3] {
     p.map(|x| if x.is_finite() { x as f64 } else { 0.0 })
 }
 
-/// W, H and the walk over the map's texels, or None (logged) if `data` is
+/// W, H and the walk over the map's texels, or None (logged) if `pixels` are
 /// not W×H texels.
 fn map_shape<'a>(map: &'a LatLongMap, caller: &str) -> Option<(usize, usize, Texels<'a>)> {
     let (w, h) = (map.width as usize, map.height as usize);
-    if w == 0 || h == 0 || w.checked_mul(h) != Some(map.data.len()) {
+    if w == 0 || h == 0 || w.checked_mul(h) != Some(map.pixels.len()) {
         tracing::warn!(
             "{caller}: lat-long map is {}x{} but holds {} texels; no lights",
             map.width,
             map.height,
-            map.data.len()
+            map.pixels.len()
         );
         return None;
     }

@@ -11,6 +11,7 @@ use super::glossy::glossy_cube;
 use super::sh::{clamp_negative, project};
 use crate::envmap::LatLongMap;
 use crate::error::Error;
+use crate::image::Image;
 use crate::io::exr_map::write_map_exr;
 
 /// Writes `map` as `dir/NAME{,_cube,_paraboloid,_sphere}.exr` at `size`
@@ -23,7 +24,7 @@ pub fn write_all_formats(
     description: &str,
 ) -> Result<Vec<PathBuf>, Error> {
     let mut out = Vec::new();
-    let mut put = |suffix: &str, img: &LatLongMap, what: &str| -> Result<(), Error> {
+    let mut put = |suffix: &str, img: &Image<[f32; 3]>, what: &str| -> Result<(), Error> {
         let p = dir.join(format!("{name}{suffix}.exr"));
         write_map_exr(&p, img, &format!("{description}; {what}"))?;
         out.push(p);
@@ -139,7 +140,7 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     let mut diffuse = choice.diffuse(o.size, o.size / 2);
     let min_e = match &choice.direct {
         // A cosine-weighted sum of non-negative radiance.
-        Some(d) => d.data.iter().flatten().fold(f64::INFINITY, |m, v| m.min(*v as f64)) * std::f64::consts::PI,
+        Some(d) => d.pixels.iter().flatten().fold(f64::INFINITY, |m, v| m.min(*v as f64)) * std::f64::consts::PI,
         None => min_irradiance(&choice.sh, &choice.lights, 64, 32),
     };
     let clamped = clamp_negative(&mut diffuse);

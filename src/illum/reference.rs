@@ -94,7 +94,7 @@ pub fn nrmse(approx: &LatLongMap, reference: &LatLongMap) -> f64 {
     reference.texels().for_each(|t| {
         let dw = t.solid_angle;
         for c in 0..3 {
-            let (a, r) = (approx.data[t.k][c] as f64, t.value[c] as f64);
+            let (a, r) = (approx.pixels[t.k][c] as f64, t.value[c] as f64);
             num += dw * (a - r).powi(2);
             den += dw * r * r;
         }

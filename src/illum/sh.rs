@@ -281,7 +281,7 @@ pub fn diffuse_map(sh: &ShCoeffs, width: u32, height: u32) -> LatLongMap {
 /// Clamps negative texels to 0 and returns how many there were.
 pub fn clamp_negative(map: &mut LatLongMap) -> usize {
     let mut n = 0;
-    for p in &mut map.data {
+    for p in &mut map.pixels {
         if p.iter().any(|v| *v < 0.0) {
             n += 1;
         }

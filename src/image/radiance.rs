@@ -17,8 +17,8 @@ pub struct RadianceMap {
     pub width: u32,
     /// Height.
     pub height: u32,
-    /// RGB radiance, row-major.
-    pub rgb: Vec<[f32; 3]>,
+    /// RGB radiance, row-major (the pixels).
+    pub pixels: Vec<[f32; 3]>,
     /// Variance of each channel's estimate.
     pub variance: Vec<[f32; 3]>,
     /// Frames used (the smallest count over the channels).
@@ -47,7 +47,7 @@ impl RadianceMap {
         RadianceMap {
             width,
             height,
-            rgb: vec![[0.0; 3]; n],
+            pixels: vec![[0.0; 3]; n],
             variance: vec![[0.0; 3]; n],
             valid: vec![0; n],
             flags: vec![0; n],
@@ -63,11 +63,11 @@ impl RadianceMap {
         // what is wrong with it.
         let clean = |x: &f32| x.is_finite() & (*x >= 0.0);
         let i = self
-            .rgb
+            .pixels
             .par_iter()
             .zip(&self.variance)
             .position_first(|(p, v)| !p.iter().chain(v).fold(true, |ok, x| ok & clean(x)))?;
-        let (p, v) = (self.rgb[i], self.variance[i]);
+        let (p, v) = (self.pixels[i], self.variance[i]);
         (0..3).find_map(|c| {
             if !clean(&p[c]) {
                 Some((i, format!("radiance[{c}] = {}", p[c])))
@@ -89,12 +89,12 @@ mod tests {
         let mut m = RadianceMap::zeros(300, 200);
         assert_eq!(m.audit(), None);
         m.variance[50_000][2] = f32::NAN;
-        m.rgb[40_000][1] = -1.0;
-        m.rgb[45_000][0] = f32::INFINITY;
+        m.pixels[40_000][1] = -1.0;
+        m.pixels[45_000][0] = f32::INFINITY;
         assert_eq!(m.audit(), Some((40_000, "radiance[1] = -1".into())));
-        m.rgb[40_000][1] = -0.0; // −0 is not negative
+        m.pixels[40_000][1] = -0.0; // −0 is not negative
         assert_eq!(m.audit(), Some((45_000, "radiance[0] = inf".into())));
-        m.rgb[45_000][0] = 1.0;
+        m.pixels[45_000][0] = 1.0;
         assert_eq!(m.audit(), Some((50_000, "variance[2] = NaN".into())));
     }
 }

@@ -90,11 +90,7 @@ pub fn read_latlong(path: &Path) -> Result<LatLongMap, Error> {
             ),
         ));
     }
-    Ok(LatLongMap {
-        width: size.width() as u32,
-        height: size.height() as u32,
-        data,
-    })
+    Ok(LatLongMap::new(size.width() as u32, size.height() as u32, data))
 }
 
 /// Writes `map` as an EXR with the HDR channel layout and attributes (see the
@@ -177,7 +173,7 @@ pub fn write_radiance_exr_with(
         Precision::F32 => {
             let channels = channels!().with_pixel_fn(|pos| {
                 let i = px(pos);
-                let (c, v) = (map.rgb[i], map.variance[i]);
+                let (c, v) = (map.pixels[i], map.variance[i]);
                 (
                     c[2],
                     c[1],
@@ -196,7 +192,7 @@ pub fn write_radiance_exr_with(
             let h = |v: f32| f16::from_f32(v);
             let channels = channels!().with_pixel_fn(|pos| {
                 let i = px(pos);
-                let (c, v) = (map.rgb[i], map.variance[i]);
+                let (c, v) = (map.pixels[i], map.variance[i]);
                 (
                     h(c[2] / s1),
                     h(c[1] / s1),
@@ -297,7 +293,7 @@ pub fn read_radiance_exr(path: &Path) -> Result<RadianceMap, Error> {
     let mut map = RadianceMap::zeros(width, height);
     for (c, name) in ["R", "G", "B"].into_iter().enumerate() {
         let rgb = values(name)?.unwrap_or_default();
-        fill(path, name, &rgb, scale, &mut map.rgb, c)?;
+        fill(path, name, &rgb, scale, &mut map.pixels, c)?;
         let var_name = format!("variance.{name}");
         match values(&var_name)? {
             Some(var) => fill(path, &var_name, &var, scale * scale, &mut map.variance, c)?,
@@ -392,7 +388,7 @@ fn small_ints(path: &Path, name: &str, values: &[f32]) -> Result<Vec<u8>, Error>
 /// The pixel count, after checking that every vector matches the size.
 fn checked_len(path: &Path, map: &RadianceMap) -> Result<usize, Error> {
     let n = map.width as usize * map.height as usize;
-    let lens = [map.rgb.len(), map.variance.len(), map.valid.len(), map.flags.len()];
+    let lens = [map.pixels.len(), map.variance.len(), map.valid.len(), map.flags.len()];
     if n == 0 || lens.iter().any(|&l| l != n) {
         return Err(Error::bad_input(
             path,
@@ -409,7 +405,7 @@ fn checked_len(path: &Path, map: &RadianceMap) -> Result<usize, Error> {
 /// scale² fit in a half float; warns when it is not 1, and when values
 /// fall below half's normal range.
 fn half_scale(path: &Path, map: &RadianceMap) -> f64 {
-    let peak = map.rgb.iter().flatten().fold(0f64, |m, &v| m.max(v as f64));
+    let peak = map.pixels.iter().flatten().fold(0f64, |m, &v| m.max(v as f64));
     let peak_var = map.variance.iter().flatten().fold(0f64, |m, &v| m.max(v as f64));
     let mut scale = 1f64;
     while peak / scale > HALF_MAX || peak_var / (scale * scale) > HALF_MAX {
@@ -424,7 +420,7 @@ fn half_scale(path: &Path, map: &RadianceMap) -> f64 {
         );
     }
     let tiny = map
-        .rgb
+        .pixels
         .iter()
         .flatten()
         .filter(|&&v| v > 0.0 && (v as f64 / scale) < HALF_MIN_NORMAL)

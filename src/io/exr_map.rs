@@ -10,7 +10,6 @@ use exr::prelude::{
     WritableImage,
 };
 
-use crate::envmap::LatLongMap;
 use crate::error::Error;
 
 /// The attribute that describes a map's texels.
@@ -18,14 +17,14 @@ pub const ATTR_DESCRIPTION: &str = "lightprobe.description";
 
 /// Writes `map` (any 2D RGB map: lat-long, cube cross, sphere map) as an RGB
 /// f32 EXR. Refuses non-finite texels.
-pub fn write_map_exr(path: &Path, map: &LatLongMap, description: &str) -> Result<(), Error> {
-    if map.data.len() != (map.width * map.height) as usize {
+pub fn write_map_exr(path: &Path, map: &crate::image::Image<[f32; 3]>, description: &str) -> Result<(), Error> {
+    if map.pixels.len() != (map.width * map.height) as usize {
         return Err(Error::bad_input(path, "map size does not match its data"));
     }
-    if let Some(i) = map.data.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+    if let Some(i) = map.pixels.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
         return Err(Error::bad_input(
             path,
-            format!("refusing to write: texel {i} is {:?}", map.data[i]),
+            format!("refusing to write: texel {i} is {:?}", map.pixels[i]),
         ));
     }
     let mut attributes = LayerAttributes::default();
@@ -40,7 +39,7 @@ pub fn write_map_exr(path: &Path, map: &LatLongMap, description: &str) -> Result
     };
     let w = map.width as usize;
     let channels = SpecificChannels::rgb(|pos: exr::math::Vec2<usize>| {
-        let p = map.data[pos.y() * w + pos.x()];
+        let p = map.pixels[pos.y() * w + pos.x()];
         (p[0], p[1], p[2])
     });
     let image = Image::from_layer(Layer::new(
@@ -59,18 +58,14 @@ mod tests {
 
     #[test]
     fn maps_round_trip_through_exr() {
-        let map = LatLongMap {
-            width: 8,
-            height: 4,
-            data: (0..32).map(|i| [i as f32, 0.5, 1e4]).collect(),
-        };
+        let map = crate::envmap::LatLongMap::new(8, 4, (0..32).map(|i| [i as f32, 0.5, 1e4]).collect());
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("m.exr");
         write_map_exr(&p, &map, "test").unwrap();
         let back = super::super::exr::read_latlong(&p).unwrap();
-        assert_eq!(back.data, map.data);
+        assert_eq!(back.pixels, map.pixels);
         let mut bad = map.clone();
-        bad.data[3][1] = f32::NAN;
+        bad.pixels[3][1] = f32::NAN;
         assert!(write_map_exr(&p, &bad, "x")
             .unwrap_err()
             .to_string()

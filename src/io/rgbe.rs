@@ -1,7 +1,7 @@
 //! Radiance `.hdr` files (RGBE): Greg Ward, "Real Pixels", *Graphics Gems II*
 //! (1991), and the Radiance file-format notes (`color.c`, `header.c`).
 //!
-//! - [`write_rgbe`]: a [`RadianceMap`]'s `rgb` as `#?RADIANCE`,
+//! - [`write_rgbe`]: a [`RadianceMap`]'s `pixels` as `#?RADIANCE`,
 //!   `FORMAT=32-bit_rle_rgbe`, resolution `-Y H +X W`, with new-style
 //!   run-length-encoded scanlines (flat scanlines where the width is outside
 //!   8..=32767, where RLE is undefined). Written atomically. Variance, valid
@@ -30,13 +30,13 @@ use crate::image::{RadianceMap, RadianceMeta};
 /// Largest width or height accepted on read (a guard against corrupt headers).
 const MAX_DIM: usize = 1 << 17;
 
-/// Writes `map.rgb` as a Radiance RGBE file (see the module docs).
+/// Writes `map.pixels` as a Radiance RGBE file (see the module docs).
 pub fn write_rgbe(path: &Path, map: &RadianceMap) -> Result<(), Error> {
     let (w, h) = (map.width as usize, map.height as usize);
-    if w == 0 || h == 0 || map.rgb.len() != w * h {
+    if w == 0 || h == 0 || map.pixels.len() != w * h {
         return Err(Error::bad_input(
             path,
-            format!("refusing to write a {w}×{h} map with {} rgb values", map.rgb.len()),
+            format!("refusing to write a {w}×{h} map with {} rgb values", map.pixels.len()),
         ));
     }
     let mut out = Vec::with_capacity(w * h * 4 + 256);
@@ -51,7 +51,7 @@ pub fn write_rgbe(path: &Path, map: &RadianceMap) -> Result<(), Error> {
     // Scanlines are encoded in parallel, then joined in order (the first bad
     // pixel in raster order is the one reported).
     let lines: Vec<Result<Vec<u8>, Error>> = map
-        .rgb
+        .pixels
         .par_chunks(w)
         .enumerate()
         .map(|(y, row)| encode_scanline(path, y, row))
@@ -153,7 +153,7 @@ pub fn read_rgbe(path: &Path) -> Result<RadianceMap, Error> {
         rgb.extend(line.iter().map(|p| from_rgbe(*p, exposure)));
     }
     let mut map = RadianceMap::zeros(w as u32, h as u32);
-    map.rgb = if flip_x || flip_y {
+    map.pixels = if flip_x || flip_y {
         let src = |i: usize| {
             let (x, y) = (i % w, i / w);
             (if flip_y { h - 1 - y } else { y }) * w + if flip_x { w - 1 - x } else { x }

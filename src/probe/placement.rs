@@ -79,7 +79,7 @@ mod tests {
             env: &env,
             flat: None,
         };
-        let img = scene.render(2).radiance;
+        let img = scene.render(2).pixels;
         let circle = scene.ball_circle();
         // The marker lies flat (its z up, world +Y), turned about the vertical.
         let world_from_marker = Rigid {
@@ -118,13 +118,13 @@ mod tests {
         };
         let u = unwrap(&img, 400, 400, &circle, &opts).unwrap();
         let lum = crate::envmap::luminance;
-        let mut errs: Vec<f64> = (0..u.map.data.len())
+        let mut errs: Vec<f64> = (0..u.map.pixels.len())
             .filter(|&k| !u.masked[k] && u.reliability[k] > 0.5)
             .map(|k| {
                 let (i, j) = ((k % 128) as u32, (k / 128) as u32);
                 let (uu, vv) = texel_center_uv(i, j, 128, 64);
                 let d_world = world_from_marker.rotate(latlong_uv_to_dir(uu, vv));
-                (lum(u.map.data[k]) / lum(env.radiance(d_world)) - 1.0).abs()
+                (lum(u.map.pixels[k]) / lum(env.radiance(d_world)) - 1.0).abs()
             })
             .collect();
         errs.sort_by(f64::total_cmp);

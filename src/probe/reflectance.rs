@@ -97,7 +97,7 @@ pub fn from_source(
             (ray(x, y), dx.cross(dy).length(), direct[i])
         })
         .collect();
-    let env: Vec<(DVec3, f64, [f32; 3])> = (0..ball_env.data.len())
+    let env: Vec<(DVec3, f64, [f32; 3])> = (0..ball_env.pixels.len())
         .map(|k| {
             let (i, j) = (
                 (k % ball_env.width as usize) as u32,
@@ -105,7 +105,7 @@ pub fn from_source(
             );
             let (u, v) = texel_center_uv(i, j, ball_env.width, ball_env.height);
             let dw = (TAU / ball_env.width as f64) * (PI / ball_env.height as f64) * (v * PI).sin();
-            (latlong_uv_to_dir(u, v), dw, ball_env.data[k])
+            (latlong_uv_to_dir(u, v), dw, ball_env.pixels[k])
         })
         .collect();
     let cap = cap_deg.to_radians();
@@ -270,7 +270,7 @@ mod tests {
             camera: cam.clone(),
             ball_radius_m: ball.radius_m,
         };
-        (scene.render(2).radiance, scene.ball_circle(), projection)
+        (scene.render(2).pixels, scene.ball_circle(), projection)
     }
 
     #[test]
@@ -320,7 +320,7 @@ mod tests {
             reflectance: [1.0; 3],
             ..UnwrapOptions::new(512, projection, pose)
         };
-        let env_map = unwrap(&scene.render(3).radiance, 600, 600, &scene.ball_circle(), &opts)
+        let env_map = unwrap(&scene.render(3).pixels, 600, 600, &scene.ball_circle(), &opts)
             .unwrap()
             .map;
         // The same sun photographed directly: the camera looks at it (its +z
@@ -339,7 +339,7 @@ mod tests {
             flat: None,
         }
         .render(3)
-        .radiance;
+        .pixels;
         let r = from_source(&direct, &direct_cam, None, &env_map, 8.0).unwrap();
         for c in 0..3 {
             let (e, m) = (r.rho[c] / truth[c] - 1.0, r.median[c] / truth[c] - 1.0);

@@ -286,11 +286,7 @@ pub fn unwrap(
     }
     fill_masked(&mut data, &masked, mw, mh);
     Ok(Unwrapped {
-        map: LatLongMap {
-            width: mw as u32,
-            height: mh as u32,
-            data,
-        },
+        map: LatLongMap::new(mw as u32, mh as u32, data),
         reliability,
         masked,
     })
@@ -336,11 +332,11 @@ fn fill_masked(data: &mut [[f32; 3]], masked: &[bool], w: usize, h: usize) {
     // clamps) from the level above, which is complete by then.
     for l in (0..levels.len() - 1).rev() {
         let (cw, ch, c) = &levels[l + 1];
-        let coarse = LatLongMap {
-            width: *cw as u32,
-            height: *ch as u32,
-            data: c.iter().map(|p| p.unwrap_or([0.0; 3])).collect(),
-        };
+        let coarse = LatLongMap::new(
+            *cw as u32,
+            *ch as u32,
+            c.iter().map(|p| p.unwrap_or([0.0; 3])).collect(),
+        );
         let (lw, lh, fine) = &mut levels[l];
         for (k, p) in fine.iter_mut().enumerate().filter(|(_, p)| p.is_none()) {
             let (u, v) = texel_center_uv((k % *lw) as u32, (k / *lw) as u32, *lw as u32, *lh as u32);

@@ -45,20 +45,17 @@ pub fn merge_views(views: &[&Unwrapped]) -> Result<Unwrapped, Error> {
         let weight: f32 = views.iter().map(|v| v.reliability[k]).sum();
         if weight > 0.0 {
             data[k] = std::array::from_fn(|c| {
-                views.iter().map(|v| v.reliability[k] * v.map.data[k][c]).sum::<f32>() / weight
+                views.iter().map(|v| v.reliability[k] * v.map.pixels[k][c]).sum::<f32>() / weight
             });
             reliability[k] = views.iter().map(|v| v.reliability[k]).fold(0.0, f32::max);
         } else {
-            data[k] = std::array::from_fn(|c| views.iter().map(|v| v.map.data[k][c]).sum::<f32>() / views.len() as f32);
+            data[k] =
+                std::array::from_fn(|c| views.iter().map(|v| v.map.pixels[k][c]).sum::<f32>() / views.len() as f32);
             masked[k] = true;
         }
     }
     Ok(Unwrapped {
-        map: LatLongMap {
-            width: w,
-            height: h,
-            data,
-        },
+        map: LatLongMap::new(w, h, data),
         reliability,
         masked,
     })
@@ -94,15 +91,15 @@ mod tests {
         );
         opts.reflectance = ball.reflectance;
         opts.camera_mask_deg = (ball.camera_body_radius_m / ball.distance_m).atan().to_degrees() + 1.0;
-        unwrap(&scene.render(2).radiance, 400, 400, &scene.ball_circle(), &opts).unwrap()
+        unwrap(&scene.render(2).pixels, 400, 400, &scene.ball_circle(), &opts).unwrap()
     }
 
     /// Median relative error (luminance) against the truth over texels `keep`.
     fn median_error(map: &LatLongMap, truth: &LatLongMap, keep: &dyn Fn(usize) -> bool) -> (f64, usize) {
         let lum = crate::envmap::luminance;
-        let mut e: Vec<f64> = (0..map.data.len())
+        let mut e: Vec<f64> = (0..map.pixels.len())
             .filter(|&k| keep(k))
-            .map(|k| (lum(map.data[k]) / lum(truth.data[k]) - 1.0).abs())
+            .map(|k| (lum(map.pixels[k]) / lum(truth.pixels[k]) - 1.0).abs())
             .collect();
         e.sort_by(f64::total_cmp);
         (e.get(e.len() / 2).copied().unwrap_or(f64::NAN), e.len())
@@ -143,11 +140,7 @@ mod tests {
         let env = Environment::Procedural(ProceduralSky::default());
         let a = view(&env, 0.0);
         let small = Unwrapped {
-            map: LatLongMap {
-                width: 4,
-                height: 2,
-                data: vec![[1.0; 3]; 8],
-            },
+            map: LatLongMap::new(4, 2, vec![[1.0; 3]; 8]),
             reliability: vec![1.0; 8],
             masked: vec![false; 8],
         };

@@ -8,7 +8,7 @@
 use wgpu::util::DeviceExt;
 
 use super::gpu::{texture_desc, upload, Gpu};
-use super::mesh::{Image, Mesh};
+use super::mesh::{Mesh, Texture};
 use crate::error::Error;
 
 /// A mesh's vertex (position, normal, uv: 32 bytes) and index buffers.
@@ -78,12 +78,12 @@ impl Cache {
     }
 
     /// Uploads `skin` the first time it is seen.
-    pub fn add_skin(&mut self, gpu: &Gpu, skin: &Image) -> Result<(), Error> {
-        let key = skin as *const Image as usize;
+    pub fn add_skin(&mut self, gpu: &Gpu, skin: &Texture) -> Result<(), Error> {
+        let key = skin as *const Texture as usize;
         if self.skins.iter().any(|e| e.0 == key) {
             return Ok(());
         }
-        if skin.rgb.len() != (skin.width * skin.height) as usize || skin.rgb.is_empty() {
+        if skin.pixels.len() != (skin.width * skin.height) as usize || skin.pixels.is_empty() {
             return Err(Error::invalid("the skin texture", "its size and data disagree"));
         }
         let tex = gpu.device.create_texture(&texture_desc(
@@ -93,14 +93,14 @@ impl Cache {
             wgpu::TextureFormat::Rgba32Float,
             wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         ));
-        upload(gpu, &tex, &skin.rgb);
+        upload(gpu, &tex, &skin.pixels);
         self.skins.push((key, tex));
         Ok(())
     }
 
     /// The uploaded texture of `skin` ([`Cache::add_skin`] first).
-    pub fn skin(&self, skin: &Image) -> Option<&wgpu::Texture> {
-        let key = skin as *const Image as usize;
+    pub fn skin(&self, skin: &Texture) -> Option<&wgpu::Texture> {
+        let key = skin as *const Texture as usize;
         self.skins.iter().find(|e| e.0 == key).map(|e| &e.1)
     }
 }

@@ -115,7 +115,7 @@ impl CaptureScene {
             diffuse: crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?,
             response: Response::read_csv(&dir.join("response.csv"))?,
             // In the renderer's pinhole geometry.
-            background: super::video::undistort(&camera, &radiance.rgb)?,
+            background: super::video::undistort(&camera, &radiance.pixels)?,
             camera,
             world_from_cam,
             ball_cam,

@@ -116,11 +116,10 @@ impl ColourTransfer {
     /// The map in HMD units.
     pub fn apply_map(&self, map: &LatLongMap) -> LatLongMap {
         let m = self.mat();
-        LatLongMap {
-            width: map.width,
-            height: map.height,
-            data: map
-                .data
+        LatLongMap::new(
+            map.width,
+            map.height,
+            map.pixels
                 .iter()
                 .map(|p| {
                     (m * DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
@@ -128,7 +127,7 @@ impl ColourTransfer {
                         .to_array()
                 })
                 .collect(),
-        }
+        )
     }
 
     /// Reads a transfer written by [`ColourTransfer::write`].

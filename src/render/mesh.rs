@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 
 use crate::error::Error;
+use crate::image::Image;
 
 /// An indexed triangle mesh.
 #[derive(Clone, Debug, PartialEq)]
@@ -338,34 +339,24 @@ fn load_gltf(path: &Path) -> Result<Mesh, Error> {
 }
 
 /// A linear-RGB texture (the skin / albedo map).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Image {
-    /// Width.
-    pub width: u32,
-    /// Height.
-    pub height: u32,
-    /// Row-major, top row first.
-    pub rgb: Vec<[f32; 3]>,
-}
+pub type Texture = Image<[f32; 3]>;
 
-impl Image {
-    /// Loads an 8- or 16-bit PNG or JPEG albedo map, decoding sRGB to linear
-    /// (IEC 61966-2-1: c ≤ 0.04045 ? c/12.92 : ((c + 0.055)/1.055)^2.4).
-    pub fn load_albedo(path: &Path) -> Result<Image, Error> {
-        let img = image::open(path)
-            .map_err(|e| Error::bad_input(path, format!("not a readable texture ({e}): use PNG or JPEG")))?
-            .to_rgb32f();
-        let lin = |c: f32| {
-            if c <= 0.04045 {
-                c / 12.92
-            } else {
-                ((c + 0.055) / 1.055).powf(2.4)
-            }
-        };
-        Ok(Image {
-            width: img.width(),
-            height: img.height(),
-            rgb: img.pixels().map(|p| [lin(p[0]), lin(p[1]), lin(p[2])]).collect(),
-        })
-    }
+/// Loads an 8- or 16-bit PNG or JPEG albedo map, decoding sRGB to linear
+/// (IEC 61966-2-1: c ≤ 0.04045 ? c/12.92 : ((c + 0.055)/1.055)^2.4).
+pub fn load_albedo(path: &Path) -> Result<Texture, Error> {
+    let img = image::open(path)
+        .map_err(|e| Error::bad_input(path, format!("not a readable texture ({e}): use PNG or JPEG")))?
+        .to_rgb32f();
+    let lin = |c: f32| {
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    Ok(Image {
+        width: img.width(),
+        height: img.height(),
+        pixels: img.pixels().map(|p| [lin(p[0]), lin(p[1]), lin(p[2])]).collect(),
+    })
 }

@@ -181,16 +181,12 @@ impl ProbeSet {
 pub fn blend(parts: &[(&LatLongMap, f64)]) -> LatLongMap {
     let first = parts[0].0;
     let (w, h) = (first.width, first.height);
-    let mut out = LatLongMap {
-        width: w,
-        height: h,
-        data: vec![[0.0; 3]; (w * h) as usize],
-    };
+    let mut out = LatLongMap::new(w, h, vec![[0.0; 3]; (w * h) as usize]);
     for (map, weight) in parts {
-        let same = (map.width, map.height) == (w, h) && map.data.len() == out.data.len();
-        for (k, o) in out.data.iter_mut().enumerate() {
+        let same = (map.width, map.height) == (w, h) && map.pixels.len() == out.pixels.len();
+        for (k, o) in out.pixels.iter_mut().enumerate() {
             let v = if same {
-                map.data[k]
+                map.pixels[k]
             } else {
                 let (u, v) = texel_center_uv(k as u32 % w, k as u32 / w, w, h);
                 map.sample(latlong_uv_to_dir(u, v))

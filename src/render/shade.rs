@@ -14,7 +14,7 @@ use glam::{DMat3, Mat4};
 use super::accum::{halton, Accumulator};
 use super::cache::Cache;
 use super::gpu::{read_back, rigid_mat4, rot_mat4, texture_desc, uniform, upload, upload_alpha, Gpu};
-use super::mesh::{Image, Mesh};
+use super::mesh::{Mesh, Texture};
 use super::pipes::{Pipes, TARGET};
 use super::shadow::{Catcher, Shadows};
 use crate::envmap::LatLongMap;
@@ -51,7 +51,7 @@ pub struct Object<'a> {
     pub specular: f32,
     /// The skin (albedo) texture, multiplied into `albedo` by the mesh's
     /// texture coordinates (the paper's skin-texture pass).
-    pub texture: Option<&'a Image>,
+    pub texture: Option<&'a Texture>,
     /// Which probe lights it ([`Renderer::set_probe`]); 0 by default.
     pub probe: usize,
 }
@@ -215,7 +215,7 @@ impl<'g> Renderer<'g> {
     /// (`glossy_s<EXP>_paraboloid.exr`: front | back, 2N × N), read by the
     /// reflection direction in that layout (view-independent, as the paper's
     /// glossy maps).
-    pub fn set_glossy_paraboloid(&mut self, slot: usize, image: &LatLongMap) -> Result<(), Error> {
+    pub fn set_glossy_paraboloid(&mut self, slot: usize, image: &crate::image::Image<[f32; 3]>) -> Result<(), Error> {
         if slot >= self.probes.len() {
             return Err(Error::invalid(
                 "the render",
@@ -431,10 +431,10 @@ impl<'g> Renderer<'g> {
     }
 }
 
-/// Uploads a lat-long map into `tex`, replacing the texture when the size
+/// Uploads a map (lat-long, or a paraboloid pair) into `tex`, replacing the texture when the size
 /// changes (a new capture may have another resolution).
-fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> Result<(), Error> {
-    if map.data.len() != (map.width * map.height) as usize || map.width == 0 {
+fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &crate::image::Image<[f32; 3]>) -> Result<(), Error> {
+    if map.pixels.len() != (map.width * map.height) as usize || map.width == 0 {
         return Err(Error::invalid(
             "the render",
             format!("the {label} map's size and data disagree"),
@@ -443,7 +443,7 @@ fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &LatLongMap) -> 
     if (tex.width(), tex.height()) != (map.width, map.height) {
         *tex = map_texture(gpu, label, map.width, map.height);
     }
-    upload(gpu, tex, &map.data);
+    upload(gpu, tex, &map.pixels);
     Ok(())
 }
 

@@ -87,9 +87,9 @@ fn capture_writes_six_stops_whose_exposures_match_the_truth() {
     let ds = |m: &lightprobe::envmap::LatLongMap| lightprobe::envmap::downsample(m, 16);
     let (e, t, r) = (ds(&env), ds(&sky), ds(&rel));
     let peak = t.peak();
-    let mut ratios: Vec<(usize, f64)> = (0..e.data.len())
-        .filter(|&k| r.data[k][0] > 0.6 && t.data[k][1] < 0.01 * peak && t.data[k][1] > 0.0)
-        .map(|k| (k, e.data[k][1] as f64 / t.data[k][1] as f64))
+    let mut ratios: Vec<(usize, f64)> = (0..e.pixels.len())
+        .filter(|&k| r.pixels[k][0] > 0.6 && t.pixels[k][1] < 0.01 * peak && t.pixels[k][1] > 0.0)
+        .map(|k| (k, e.pixels[k][1] as f64 / t.pixels[k][1] as f64))
         .collect();
     ratios.sort_by(|a, b| a.1.total_cmp(&b.1));
     let scale = ratios[ratios.len() / 2].1;

@@ -104,15 +104,11 @@ fn a_grey_card_fits_per_channel_gains_and_maps_carry_over() {
     assert_eq!(fit.model, "diagonal");
     assert!(worst_error(&fit, &truth) < 0.005, "{:?} vs {truth:?}", fit.matrix);
     // A map in probe units carried into the HMD's.
-    let map = LatLongMap {
-        width: 4,
-        height: 2,
-        data: vec![[1.0, 2.0, 3.0]; 8],
-    };
+    let map = LatLongMap::new(4, 2, vec![[1.0, 2.0, 3.0]; 8]);
     let out = fit.apply_map(&map);
     let want = fit.apply([1.0, 2.0, 3.0]);
     assert!(out
-        .data
+        .pixels
         .iter()
         .all(|v| (0..3).all(|c| (v[c] as f64 - want[c]).abs() < 1e-4 * want[c])));
     // Round trip through JSON.

@@ -97,14 +97,14 @@ pub fn capture(
 /// A `w × h` lat-long map of grey radiance f(direction) at texel centres.
 pub fn latlong_of(w: u32, h: u32, f: impl Fn(glam::DVec3) -> f32) -> lightprobe::envmap::LatLongMap {
     use lightprobe::envmap::{latlong_uv_to_dir, texel_center_uv};
-    lightprobe::envmap::LatLongMap {
-        width: w,
-        height: h,
-        data: (0..w * h)
+    lightprobe::envmap::LatLongMap::new(
+        w,
+        h,
+        (0..w * h)
             .map(|k| {
                 let (u, v) = texel_center_uv(k % w, k / w, w, h);
                 [f(latlong_uv_to_dir(u, v)); 3]
             })
             .collect(),
-    }
+    )
 }

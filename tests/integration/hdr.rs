@@ -131,7 +131,7 @@ fn merged_radiance_matches_the_truth_median_1_percent_p95_3_percent() {
         .collect();
     assert!(!clipped.is_empty(), "the sun clips at 1/200 s");
     for &i in &clipped {
-        assert!(map.rgb[i].iter().all(|v| v.is_finite() && *v > 0.0));
+        assert!(map.pixels[i].iter().all(|v| v.is_finite() && *v > 0.0));
     }
 }
 

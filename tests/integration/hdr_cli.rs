@@ -162,7 +162,7 @@ fn gain_and_nd_enter_the_merge_as_effective_exposure_and_gain_as_noise() {
     };
     let (mut only_long, mut both) = (0, 0);
     for (i, &li) in l.iter().enumerate() {
-        let (va, vb) = (ma.rgb[i][1] as f64, mb.rgb[i][1] as f64);
+        let (va, vb) = (ma.pixels[i][1] as f64, mb.pixels[i][1] as f64);
         assert_eq!((ma.valid[i], ma.flags[i]), (mb.valid[i], mb.flags[i]), "pixel {i}");
         let z_long = (gamma(li * 0.1) * 255.0).round() as usize;
         let z_short = (gamma(li * 0.01) * 255.0).round() as usize;

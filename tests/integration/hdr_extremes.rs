@@ -84,12 +84,12 @@ pub(crate) fn true_response(bits: u8, curve_inv: fn(f64) -> f64) -> Response {
 pub(crate) fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
     let idx: Vec<usize> = (0..truth.len()).filter(|&i| map.flags[i] == 0).collect();
     assert!(!idx.is_empty());
-    let mut r: Vec<f64> = idx.iter().map(|&i| map.rgb[i][1] as f64 / truth[i]).collect();
+    let mut r: Vec<f64> = idx.iter().map(|&i| map.pixels[i][1] as f64 / truth[i]).collect();
     r.sort_by(f64::total_cmp);
     let s = r[r.len() / 2];
     let mut e: Vec<f64> = idx
         .iter()
-        .map(|&i| (map.rgb[i][1] as f64 / s / truth[i] - 1.0).abs())
+        .map(|&i| (map.pixels[i][1] as f64 / s / truth[i] - 1.0).abs())
         .collect();
     e.sort_by(f64::total_cmp);
     e[e.len() / 2]
@@ -97,7 +97,7 @@ pub(crate) fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
 
 pub(crate) fn clean(map: &RadianceMap) {
     assert!(map.audit().is_none(), "{:?}", map.audit());
-    for (i, p) in map.rgb.iter().enumerate() {
+    for (i, p) in map.pixels.iter().enumerate() {
         assert!(p.iter().all(|v| *v > 0.0), "pixel {i} = {p:?}: never 0");
     }
 }
@@ -171,9 +171,9 @@ fn dynamic_range_of_1e7_with_a_clipped_sun() {
     assert!(median_error(&map, &l) < 0.01, "{}", median_error(&map, &l));
     assert!(worst_code(&r) < 0.01, "worst code {}", worst_code(&r));
     clean(&map);
-    let vals: Vec<f32> = (0..map.rgb.len())
+    let vals: Vec<f32> = (0..map.pixels.len())
         .filter(|&i| map.flags[i] == 0)
-        .map(|i| map.rgb[i][1])
+        .map(|i| map.pixels[i][1])
         .collect();
     let (lo, hi) = (
         vals.iter().cloned().fold(f32::MAX, f32::min),
@@ -183,9 +183,9 @@ fn dynamic_range_of_1e7_with_a_clipped_sun() {
     let sun = (H / 2 * W) as usize;
     assert_eq!(map.flags[sun] & FLAG_CLIPPED, FLAG_CLIPPED);
     assert!(
-        map.rgb[sun][1] >= hi,
+        map.pixels[sun][1] >= hi,
         "the sun's lower bound {} must exceed every measured value {hi}",
-        map.rgb[sun][1]
+        map.pixels[sun][1]
     );
 }
 
@@ -226,7 +226,7 @@ fn two_frames_with_the_same_time_average_and_halve_the_variance() {
     clean(&m2);
     let i = (H / 2 * W + W / 2) as usize;
     assert_eq!((m1.valid[i], m2.valid[i]), (1, 2));
-    assert!((m1.rgb[i][1] - m2.rgb[i][1]).abs() <= 1e-6 * m1.rgb[i][1]);
+    assert!((m1.pixels[i][1] - m2.pixels[i][1]).abs() <= 1e-6 * m1.pixels[i][1]);
     assert!(
         (m2.variance[i][1] / m1.variance[i][1] - 0.5).abs() < 1e-3,
         "{} vs {}",
@@ -247,9 +247,9 @@ fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds
     // The bound is the saturation level at the shortest exposure: x_clip / 0.01.
     let bound_is = |map: &RadianceMap, want: f64| {
         assert!(
-            (map.rgb[0][1] as f64 / want - 1.0).abs() < 1e-5,
+            (map.pixels[0][1] as f64 / want - 1.0).abs() < 1e-5,
             "{} vs {want}",
-            map.rgb[0][1]
+            map.pixels[0][1]
         );
     };
     bound_is(&map, 128.0 * r.exposure(1, 250) / 0.01);

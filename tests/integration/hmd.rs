@@ -11,11 +11,7 @@ use lightprobe::render::shade::Object;
 use lightprobe::render::warp::{distortion_mesh, Stereo, GRID_X, GRID_Y};
 
 fn flat(level: f32) -> LatLongMap {
-    LatLongMap {
-        width: 8,
-        height: 4,
-        data: vec![[level; 3]; 32],
-    }
+    LatLongMap::new(8, 4, vec![[level; 3]; 32])
 }
 
 /// A smaller profile for the GPU tests (same field of view).

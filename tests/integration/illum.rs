@@ -34,7 +34,7 @@ fn sh_irradiance_against_brute_force_on_the_shared_maps() {
         for order in [2, 4, 8, 16] {
             let sh = if order == 2 { sh2.clone() } else { project(&map, order) };
             let d = diffuse_map(&sh, 64, 32);
-            let neg = d.data.iter().filter(|p| p.iter().any(|v| *v < 0.0)).count();
+            let neg = d.pixels.iter().filter(|p| p.iter().any(|v| *v < 0.0)).count();
             row += &format!(
                 " L{order} nrmse {:.2}% (negative texels {neg});",
                 reference::nrmse(&d, &truth) * 100.0
@@ -134,7 +134,7 @@ fn prefilter_cli_writes_sh_diffuse_and_lights() {
         for suffix in ["", "_cube", "_paraboloid", "_sphere"] {
             let m = read_latlong(&dir.path().join(format!("{f}{suffix}.exr"))).unwrap();
             assert!(
-                m.data.iter().all(|p| p.iter().all(|v| v.is_finite() && *v >= 0.0)),
+                m.pixels.iter().all(|p| p.iter().all(|v| v.is_finite() && *v >= 0.0)),
                 "{f}{suffix}"
             );
         }
@@ -190,7 +190,7 @@ fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
     let img = scene.render(2);
     let truth = scene.ball_circle();
     let mut r = RadianceMap::zeros(400, 400);
-    r.rgb = img.radiance.clone();
+    r.pixels = img.pixels.clone();
     let dir = tempfile::tempdir().unwrap();
     let ball_exr = dir.path().join("ball.exr");
     lightprobe::io::exr::write_radiance_exr(&ball_exr, &r, lightprobe::io::exr::Precision::F32).unwrap();

@@ -44,11 +44,7 @@ fn an_object_stands_on_the_detected_marker() {
     assert!((world_from_object * DVec3::Y - DVec3::Z).length() < 1e-12);
     // Rendered, its silhouette is centred there too.
     let gpu = Gpu::headless().expect("a Vulkan adapter (lavapipe)");
-    let white = LatLongMap {
-        width: 8,
-        height: 4,
-        data: vec![[1.0; 3]; 32],
-    };
+    let white = LatLongMap::new(8, 4, vec![[1.0; 3]; 32]);
     let mut rr = Renderer::new(&gpu, &cam, &white).unwrap();
     rr.set_background(&vec![[0.0; 3]; 640 * 480]).unwrap();
     let out = rr.render(&[Object::new(&sphere, pose, world_from_object)]).unwrap();

@@ -13,7 +13,7 @@ use lightprobe::io::exr::{write_radiance_exr, Precision};
 fn write(dir: &Path, name: &str, cam: &CameraModel, ball: &BallParams, env: &Environment, pose: Rigid) -> PathBuf {
     let scene = Scene::of(cam, pose, ball, env);
     let mut r = RadianceMap::zeros(cam.width, cam.height);
-    r.rgb = scene.render(2).radiance;
+    r.pixels = scene.render(2).pixels;
     let p = dir.join(name);
     write_radiance_exr(&p, &r, Precision::F32).unwrap();
     p

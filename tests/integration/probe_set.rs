@@ -6,11 +6,7 @@ use lightprobe::envmap::LatLongMap;
 use lightprobe::render::probes::{blend, Probe, ProbeMode, ProbeSet};
 
 fn flat(w: u32, h: u32, level: f32) -> LatLongMap {
-    LatLongMap {
-        width: w,
-        height: h,
-        data: vec![[level; 3]; (w * h) as usize],
-    }
+    LatLongMap::new(w, h, vec![[level; 3]; (w * h) as usize])
 }
 
 fn probe(name: &str, x: f64, level: f32) -> Probe {
@@ -44,7 +40,11 @@ fn the_nearest_probe_switches_halfway_and_the_blend_is_linear_between_probes() {
         let (d, _) = mix.maps(&c);
         // Linear between A (1) and B (3) along the segment.
         let want = 1.0 + 2.0 * x as f32;
-        assert!((d.data[0][0] - want).abs() < 1e-5, "x {x}: {} vs {want}", d.data[0][0]);
+        assert!(
+            (d.pixels[0][0] - want).abs() < 1e-5,
+            "x {x}: {} vs {want}",
+            d.pixels[0][0]
+        );
         let total: f64 = c.weights.iter().map(|w| w.1).sum();
         assert!((total - 1.0).abs() < 1e-12);
     }
@@ -59,7 +59,7 @@ fn maps_of_different_sizes_blend_on_the_first_grid() {
     let b = flat(64, 32, 4.0);
     let m = blend(&[(&a, 0.5), (&b, 0.5)]);
     assert_eq!((m.width, m.height), (16, 8));
-    assert!(m.data.iter().all(|p| (p[0] - 3.0).abs() < 1e-5));
+    assert!(m.pixels.iter().all(|p| (p[0] - 3.0).abs() < 1e-5));
 }
 
 #[test]

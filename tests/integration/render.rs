@@ -179,11 +179,7 @@ fn new_probes_from_the_pipeline_channel_swap_in_without_a_hitch() {
             let ill = Illumination {
                 name: format!("capture {k}"),
                 position: DVec3::ZERO,
-                diffuse: LatLongMap {
-                    width: w,
-                    height: h,
-                    data: vec![[2.0 + k as f32; 3]; (w * h) as usize],
-                },
+                diffuse: LatLongMap::new(w, h, vec![[2.0 + k as f32; 3]; (w * h) as usize]),
                 glossy: None,
                 lights: Vec::new(),
             };
@@ -200,7 +196,7 @@ fn new_probes_from_the_pipeline_channel_swap_in_without_a_hitch() {
         let swapped = match newest(&rx) {
             Ok(Some(ill)) => {
                 r.swap_in(&ill).unwrap();
-                expect = ill.diffuse.data[0][0];
+                expect = ill.diffuse.pixels[0][0];
                 seen.push(ill.name);
                 true
             }
@@ -297,14 +293,15 @@ fn a_glossy_object_reflects_the_glossy_map_by_the_reflection_direction() {
 
 #[test]
 fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
-    use lightprobe::render::mesh::Image;
+    use lightprobe::image::Image;
+    use lightprobe::render::mesh::load_albedo;
     let (gpu, cam, sphere, pose) = setup();
     let bg = vec![[0.0f32; 3]; 320 * 240];
     // A constant texture: the furnace gives texture × L.
     let flat = Image {
         width: 2,
         height: 2,
-        rgb: vec![[0.25, 0.5, 1.0]; 4],
+        pixels: vec![[0.25, 0.5, 1.0]; 4],
     };
     let obj = Object {
         mesh: &sphere,
@@ -328,8 +325,8 @@ fn the_skin_texture_multiplies_the_albedo_by_texture_coordinates() {
     // the texture's sRGB is decoded to linear.
     let path = crate::common::test_data("valid/meshes/BoxTextured/BoxTextured.gltf");
     let boxed = Mesh::load(&path).unwrap();
-    let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
-    assert!(tex.rgb.iter().all(|p| p.iter().all(|v| (0.0..=1.0).contains(v))));
+    let tex = load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
+    assert!(tex.pixels.iter().all(|p| p.iter().all(|v| (0.0..=1.0).contains(v))));
     let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
     let obj = Object {
         mesh: &boxed,
@@ -378,12 +375,12 @@ fn ssim(a: &[f32], b: &[f32], w: usize, h: usize) -> f64 {
 /// with `UPDATE_GOLDEN=1 cargo test --test integration golden`.
 #[test]
 fn golden_scene_matches_by_ssim() {
-    use lightprobe::render::mesh::Image;
+    use lightprobe::render::mesh::load_albedo;
     let (gpu, cam, sphere, pose) = setup();
     let sky = map_of(|d| (0.6 + 0.4 * d.y.max(-0.5)) as f32);
     let path = crate::common::test_data("valid/meshes/BoxTextured/BoxTextured.gltf");
     let boxed = Mesh::load(&path).unwrap();
-    let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
+    let tex = load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
     let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
     let cube = Object {
         mesh: &boxed,
@@ -448,12 +445,12 @@ fn golden_scene_matches_by_ssim() {
 
 #[test]
 fn the_papers_blended_passes_equal_the_fused_pass_in_f32() {
-    use lightprobe::render::mesh::Image;
+    use lightprobe::render::mesh::load_albedo;
     use lightprobe::render::shade::Blend;
     let (gpu, cam, sphere, pose) = setup();
     let path = crate::common::test_data("valid/meshes/BoxTextured/BoxTextured.gltf");
     let boxed = Mesh::load(&path).unwrap();
-    let tex = Image::load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
+    let tex = load_albedo(boxed.albedo_texture.as_ref().unwrap()).unwrap();
     let turn = DMat3::from_rotation_y(0.6) * DMat3::from_rotation_x(0.5);
     let cube = Object {
         albedo: [0.9, 0.8, 0.7],
@@ -528,11 +525,7 @@ fn a_dual_paraboloid_glossy_map_reflects_like_its_lat_long() {
         r.set_glossy_paraboloid(0, &latlong.clone()).is_ok(),
         "64 × 32 is 2N × N"
     );
-    let square = LatLongMap {
-        width: 16,
-        height: 16,
-        data: vec![[1.0; 3]; 256],
-    };
+    let square = LatLongMap::new(16, 16, vec![[1.0; 3]; 256]);
     assert!(r.set_glossy_paraboloid(0, &square).is_err());
     assert!(r.set_glossy_paraboloid(5, &para).is_err());
 }

@@ -519,7 +519,7 @@ fn the_renderer_feed_subscribes_to_the_daemons_new_illumination() {
         .expect("the new capture's illumination");
     let list = c.send(json!({"cmd": "list"}));
     assert_eq!(list["captures"][0]["id"], ill.name.as_str(), "{list}");
-    assert!(ill.diffuse.width > 0 && ill.diffuse.data.iter().flatten().all(|v| v.is_finite()));
+    assert!(ill.diffuse.width > 0 && ill.diffuse.pixels.iter().flatten().all(|v| v.is_finite()));
     // No daemon: a clear error.
     let err = lightprobe::render::live::subscribe(dir.path().join("none.sock"), None).unwrap_err();
     assert!(err.to_string().contains("lightprobe serve"), "{err}");

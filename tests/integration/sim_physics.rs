@@ -223,7 +223,7 @@ fn reflects_a_real_latlong_map_from_test_data() {
     let (x, y) = (10u32, 10u32);
     let ray = pose.rotate(t.camera.unproject(glam::DVec2::new(x as f64, y as f64)));
     let want = env.radiance(ray);
-    let got = t.radiance.radiance[(y * t.radiance.width + x) as usize];
+    let got = t.radiance.pixels[(y * t.radiance.width + x) as usize];
     for c in 0..3 {
         assert!(
             (got[c] - want[c]).abs() <= 0.05 * want[c] + 1e-3,
@@ -231,6 +231,6 @@ fn reflects_a_real_latlong_map_from_test_data() {
         );
     }
     // The ball centre reflects the camera body; elsewhere the ball is 0.65 × the map.
-    let centre = t.radiance.radiance[(t.ball.cy.round() as u32 * t.radiance.width + t.ball.cx.round() as u32) as usize];
+    let centre = t.radiance.pixels[(t.ball.cy.round() as u32 * t.radiance.width + t.ball.cx.round() as u32) as usize];
     assert!(centre.iter().all(|&v| v < 0.05), "{centre:?}");
 }

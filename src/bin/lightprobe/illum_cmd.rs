@@ -199,7 +199,7 @@ pub struct UnwrapCmd {
 /// The `--circle`-style argument, or the detected ball.
 fn ball_circle(arg: &[f64], r: &lightprobe::image::RadianceMap) -> Result<lightprobe::geom::Circle> {
     Ok(match arg {
-        [] => lightprobe::probe::ball::detect_ball(&r.rgb, r.width, r.height, None)?,
+        [] => lightprobe::probe::ball::detect_ball(&r.pixels, r.width, r.height, None)?,
         [cx, cy, radius] => lightprobe::geom::Circle {
             cx: *cx,
             cy: *cy,
@@ -243,10 +243,10 @@ pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
                     reflectance: [1.0; 3],
                     ..opts.clone()
                 };
-                let ball = unwrap(&r.rgb, r.width, r.height, &circle, &at_one)?.map;
-                reflectance::from_source(&direct.rgb, camera, Some(&direct.flags), &ball, cmd.source_cap_deg)?
+                let ball = unwrap(&r.pixels, r.width, r.height, &circle, &at_one)?.map;
+                reflectance::from_source(&direct.pixels, camera, Some(&direct.flags), &ball, cmd.source_cap_deg)?
             }
-            None => reflectance::measure(&r.rgb, r.width, r.height, &circle, &opts.projection, Some(&r.flags))?,
+            None => reflectance::measure(&r.pixels, r.width, r.height, &circle, &opts.projection, Some(&r.flags))?,
         };
         println!(
             "reflectance {:.4} {:.4} {:.4} (check {:.4} {:.4} {:.4}; {} samples)",
@@ -260,7 +260,7 @@ pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
         );
         opts.reflectance = measured.rho;
     }
-    let mut u = unwrap(&r.rgb, r.width, r.height, &circle, &opts)?;
+    let mut u = unwrap(&r.pixels, r.width, r.height, &circle, &opts)?;
     if let Some(second) = &cmd.second {
         let r2 = lightprobe::io::exr::read_radiance_exr(second)?;
         let circle2 = ball_circle(&cmd.second_circle, &r2)?;
@@ -274,12 +274,12 @@ pub fn unwrap(cmd: UnwrapCmd) -> Result<()> {
             },
             ..opts.clone()
         };
-        let u2 = unwrap(&r2.rgb, r2.width, r2.height, &circle2, &opts2)?;
+        let u2 = unwrap(&r2.pixels, r2.width, r2.height, &circle2, &opts2)?;
         u = lightprobe::probe::views::merge_views(&[&u, &u2])?;
     }
     let size = cmd.width / 4;
     let img = match cmd.format {
-        EnvFormat::Latlong => u.map.clone(),
+        EnvFormat::Latlong => u.map.0.clone(),
         EnvFormat::Cube => CubeMap::from_latlong(&u.map, size)?.cross(),
         EnvFormat::Paraboloid => DualParaboloid::from_latlong(&u.map, size)?.to_image(),
         EnvFormat::Angular => DiscMap::from_latlong(&u.map, DiscProjection::Angular, size)?.to_image(),

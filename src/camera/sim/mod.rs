@@ -114,7 +114,7 @@ impl SimImager {
         out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
             let mut rng = Rng::stream(self.seed, seq, y as u64);
             for x in 0..w {
-                let l = self.radiance.radiance[y * w + x];
+                let l = self.radiance.pixels[y * w + x];
                 let v = self.vignette.as_ref().map_or(1.0, |m| m[y * w + x] as f64);
                 for c in 0..3 {
                     row[x * 3 + c] = s.sample(l[c] as f64 * k[c] * v, gain, &mut rng);

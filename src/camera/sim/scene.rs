@@ -55,8 +55,8 @@ pub struct RadianceImage {
     pub width: u32,
     /// Height.
     pub height: u32,
-    /// Linear RGB radiance (scene units), row-major.
-    pub radiance: Vec<[f32; 3]>,
+    /// Linear RGB radiance (scene units), row-major (the pixels).
+    pub pixels: Vec<[f32; 3]>,
     /// Fraction of each pixel's samples that hit the ball.
     pub ball_coverage: Vec<f32>,
 }
@@ -185,7 +185,7 @@ impl Scene<'_> {
         RadianceImage {
             width: w,
             height: h,
-            radiance,
+            pixels: radiance,
             ball_coverage,
         }
     }

@@ -24,11 +24,7 @@ fn varied_map(w: u32, h: u32) -> LatLongMap {
             ]
         })
         .collect();
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 /// Σ over a row, left to right, then over rows top to bottom.
@@ -64,11 +60,7 @@ fn solid_angles_sum_to_the_sphere() {
 fn a_uniform_map_integrates_to_four_pi_l() {
     let l = [1.5f32, 2.0, 0.25];
     for (w, h) in [(8, 4), (64, 32), (512, 256)] {
-        let map = LatLongMap {
-            width: w,
-            height: h,
-            data: vec![l; (w * h) as usize],
-        };
+        let map = LatLongMap::new(w, h, vec![l; (w * h) as usize]);
         let walk = map.texels();
         for c in 0..3 {
             let e = row_sum(&walk, true, |t| t.value[c] as f64 * t.solid_angle);
@@ -137,7 +129,7 @@ fn texels_follow_the_lat_long_convention() {
             // Exactly the convention's direction and solid angle, not merely close.
             assert_eq!(t.dir, latlong_uv_to_dir(u, v), "{w}×{h} texel ({i}, {j})");
             assert_eq!(t.solid_angle, map.texel_solid_angle(j));
-            assert_eq!(t.value, map.data[k]);
+            assert_eq!(t.value, map.pixels[k]);
             assert!((t.dir.length() - 1.0).abs() < 1e-15);
             assert_eq!(walk.texel(i, j), t);
             assert_eq!(walk.at(k), t);
@@ -154,7 +146,7 @@ fn texels_follow_the_lat_long_convention() {
     }
     // A map built from the walk puts each value at its own texel.
     let m = LatLongMap::from_texels(16, 8, |t| [t.i as f32, t.j as f32, t.dir.y as f32]);
-    for (k, p) in m.data.iter().enumerate() {
+    for (k, p) in m.pixels.iter().enumerate() {
         let (u, v) = texel_center_uv(k as u32 % 16, k as u32 / 16, 16, 8);
         assert_eq!(*p, [(k % 16) as f32, (k / 16) as f32, latlong_uv_to_dir(u, v).y as f32]);
     }
@@ -163,10 +155,6 @@ fn texels_follow_the_lat_long_convention() {
 #[test]
 #[should_panic(expected = "must hold")]
 fn a_map_short_of_texels_is_refused() {
-    let bad = LatLongMap {
-        width: 4,
-        height: 2,
-        data: vec![[1.0; 3]; 3],
-    };
+    let bad = LatLongMap::new(4, 2, vec![[1.0; 3]; 3]);
     let _ = bad.texels();
 }

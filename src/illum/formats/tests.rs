@@ -24,11 +24,7 @@ pub(crate) fn smooth_map(w: u32, h: u32) -> LatLongMap {
             smooth_radiance(latlong_uv_to_dir(u, v))
         })
         .collect();
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 /// `sky(d)` plus a uniform disc of radiance `l` and angular radius `radius`
@@ -69,11 +65,7 @@ pub(crate) fn disc_map(
             std::array::from_fn(|ch| base[ch] + f * l[ch])
         })
         .collect();
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 /// Σ L Ω per channel over texels given as (radiance, direction, Ω).
@@ -96,7 +88,7 @@ pub(crate) fn latlong_moments(map: &LatLongMap) -> ([f64; 3], DVec3) {
         let (i, j) = (k % map.width, k / map.width);
         let (u, v) = texel_center_uv(i, j, map.width, map.height);
         (
-            map.data[k as usize],
+            map.pixels[k as usize],
             Some(latlong_uv_to_dir(u, v)),
             map.texel_solid_angle(j),
         )
@@ -130,10 +122,10 @@ fn paraboloid_moments(p: &DualParaboloid) -> ([f64; 3], DVec3) {
 }
 
 fn disc_moments(m: &DiscMap) -> ([f64; 3], DVec3) {
-    let n = m.size;
+    let n = m.size();
     moments((0..n * n).map(|k| {
         (
-            m.data[k as usize],
+            m.pixels[k as usize],
             m.texel_dir(k % n, k / n),
             m.texel_solid_angle(k % n, k / n),
         )
@@ -247,7 +239,7 @@ fn cross_layout_is_seamless() {
     let img = cube.cross();
     assert_eq!((img.width, img.height), (4 * n, 3 * n));
     let at = |x: u32, y: u32| {
-        let p = img.data[(y * img.width + x) as usize];
+        let p = img.pixels[(y * img.width + x) as usize];
         DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
     };
     let (mut seams, step) = (0, 2.0 * 2.0 / n as f64);
@@ -265,12 +257,7 @@ fn cross_layout_is_seamless() {
     }
     assert_eq!(seams, 5 * n as usize, "five shared edges inside the cross");
     assert_eq!(CubeMap::from_cross(&img).unwrap(), cube);
-    assert!(CubeMap::from_cross(&LatLongMap {
-        width: 8,
-        height: 5,
-        data: vec![[0.0; 3]; 40]
-    })
-    .is_err());
+    assert!(CubeMap::from_cross(&LatLongMap::new(8, 5, vec![[0.0; 3]; 40])).is_err());
 }
 
 #[test]
@@ -370,8 +357,8 @@ fn a_light_stays_where_it_is_in_every_format() {
         );
         // And the lat-long map's brightest texel is at the light.
         let (u, v) = dir_to_latlong_uv(c);
-        let kmax = (0..map.data.len())
-            .max_by(|&a, &b| map.data[a][0].total_cmp(&map.data[b][0]))
+        let kmax = (0..map.pixels.len())
+            .max_by(|&a, &b| map.pixels[a][0].total_cmp(&map.pixels[b][0]))
             .unwrap() as u32;
         let (du, dv) = (
             ((kmax % 256) as f64 + 0.5) / 256.0 - u,
@@ -402,11 +389,7 @@ fn bad_input_is_an_error_not_a_panic() {
     let map = smooth_map(16, 8);
     assert!(CubeMap::from_latlong(&map, 0).is_err());
     assert!(DualParaboloid::from_latlong(&map, MAX_SIZE + 1).is_err());
-    let broken = LatLongMap {
-        width: 16,
-        height: 8,
-        data: vec![[0.0; 3]; 5],
-    };
+    let broken = LatLongMap::new(16, 8, vec![[0.0; 3]; 5]);
     assert!(CubeMap::from_latlong(&broken, 8).is_err());
     assert!(DiscMap::from_latlong(&broken, DiscProjection::Angular, 8).is_err());
     let mut cube = CubeMap::from_latlong(&map, 4).unwrap();

@@ -22,8 +22,7 @@ fn texel_solid_angles_are_exact() {
         for proj in [DiscProjection::Angular, DiscProjection::Sphere] {
             let m = DiscMap {
                 projection: proj,
-                size: n,
-                data: vec![],
+                image: Image::filled(n, n, [0.0; 3]),
             };
             let all: f64 = (0..n * n).map(|k| m.texel_solid_angle(k % n, k / n)).sum();
             assert!((all - 4.0 * PI).abs() < 1e-11, "{proj:?} {n}: {all}");
@@ -61,8 +60,7 @@ fn texel_solid_angles_are_exact() {
     );
     let m = DiscMap {
         projection: DiscProjection::Angular,
-        size: n,
-        data: vec![],
+        image: Image::filled(n, n, [0.0; 3]),
     };
     let (exact, approx) = (m.texel_solid_angle(i, j), brute(&|r| PI * (PI * r).sin() / r));
     assert!((exact - approx).abs() < 1e-4 * exact, "{exact} vs {approx}");

@@ -78,11 +78,7 @@ fn the_pyramid_keeps_energy() {
 fn a_uniform_environment_gives_l() {
     let l = [2.0f32, 1.0, 0.5];
     let env = CubeMap::from_texels(64, |_, _, _| l);
-    let ll = LatLongMap {
-        width: 512,
-        height: 256,
-        data: vec![l; 512 * 256],
-    };
+    let ll = LatLongMap::new(512, 256, vec![l; 512 * 256]);
     for s in [0.0, 1.0, 10.0, 100.0, 1000.0] {
         let g = glossy_cube(&env, s, 16).unwrap();
         let worst = g
@@ -92,7 +88,7 @@ fn a_uniform_environment_gives_l() {
             .map(|p| (0..3).map(|c| (p[c] / l[c] - 1.0).abs()).fold(0.0, f32::max));
         let worst = worst.fold(0.0, f32::max);
         let b = glossy_latlong_brute(&ll, s, 32).unwrap();
-        let wb = b.data.iter().map(|p| (p[0] / l[0] - 1.0).abs()).fold(0.0, f32::max);
+        let wb = b.pixels.iter().map(|p| (p[0] / l[0] - 1.0).abs()).fold(0.0, f32::max);
         println!("uniform, s = {s}: glossy_cube worst {worst:.1e}, brute force worst {wb:.1e}");
         assert!(worst < 1e-4, "s = {s}: {worst}");
         assert!(wb < 1e-3, "brute force, s = {s}: {wb}");

@@ -61,7 +61,7 @@ fn component_light(texels: &Texels<'_>, members: &[usize], label: &[usize]) -> (
     }
     ring.sort_unstable();
     ring.dedup();
-    let bg: [f64; 3] = std::array::from_fn(|c| median(ring.iter().map(|&n| map.data[n][c] as f64).collect()));
+    let bg: [f64; 3] = std::array::from_fn(|c| median(ring.iter().map(|&n| map.pixels[n][c] as f64).collect()));
     let (mut irr, mut cen, mut sa) = ([0.0; 3], DVec3::ZERO, 0.0);
     let (mut best, mut best_dir) = (-1.0, DVec3::Y);
     let mut updates = Vec::with_capacity(members.len());
@@ -184,7 +184,7 @@ pub fn extract_dominant(map: &LatLongMap, max_lights: usize, threshold: f64) -> 
     let mut lights = Vec::with_capacity(found.len());
     for (_, light, updates) in found {
         for (k, r) in updates {
-            residual.data[k] = r;
+            residual.pixels[k] = r;
         }
         lights.push(light);
     }

@@ -54,17 +54,13 @@ fn disc_map(w: u32, h: u32, sky: f32, discs: &[(DVec3, f64, [f32; 3])], ss: u32)
             data[(j * w + i) as usize] = acc.map(|a| (a / (ss * ss) as f64) as f32);
         }
     }
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 /// Σ L·dω over the map, per channel.
 fn map_total(map: &LatLongMap) -> [f64; 3] {
     let mut t = [0.0; 3];
-    for (k, p) in map.data.iter().enumerate() {
+    for (k, p) in map.pixels.iter().enumerate() {
         let dw = map.texel_solid_angle(k as u32 / map.width);
         for c in 0..3 {
             t[c] += p[c] as f64 * dw;
@@ -118,12 +114,8 @@ fn median_cut_conserves_energy() {
 #[test]
 fn median_cut_single_texel() {
     let (w, h, ti, tj) = (64u32, 32u32, 17u32, 9u32);
-    let mut map = LatLongMap {
-        width: w,
-        height: h,
-        data: vec![[0.0; 3]; (w * h) as usize],
-    };
-    map.data[(tj * w + ti) as usize] = [3.0, 2.0, 1.0];
+    let mut map = LatLongMap::new(w, h, vec![[0.0; 3]; (w * h) as usize]);
+    map.pixels[(tj * w + ti) as usize] = [3.0, 2.0, 1.0];
     let (u, v) = texel_center_uv(ti, tj, w, h);
     let truth = latlong_uv_to_dir(u, v);
     let dw = map.texel_solid_angle(tj);
@@ -146,11 +138,7 @@ fn median_cut_single_texel() {
 
 #[test]
 fn median_cut_uniform_map_splits_evenly() {
-    let map = LatLongMap {
-        width: 128,
-        height: 64,
-        data: vec![[1.0; 3]; 128 * 64],
-    };
+    let map = LatLongMap::new(128, 64, vec![[1.0; 3]; 128 * 64]);
     let two = median_cut(&map, 2);
     assert_eq!(two.len(), 2);
     let mut xs: Vec<f64> = two.iter().map(|l| l.direction[0]).collect();
@@ -194,7 +182,7 @@ fn dominant_conserves_energy() {
     }
     assert!(!ex.lights.is_empty() && ex.lights.len() <= 4);
     assert!(rel < 1e-6, "{rel}");
-    assert!(ex.residual.data.iter().all(|p| p.iter().all(|&x| x >= 0.0)));
+    assert!(ex.residual.pixels.iter().all(|p| p.iter().all(|&x| x >= 0.0)));
     let sun = DVec3::from_array(ProceduralSky::default().sun_direction);
     assert!(
         angle_deg(ex.lights[0].direction, sun) < 0.5,
@@ -228,7 +216,7 @@ fn dominant_nothing_above_threshold() {
     let map = disc_map(128, 64, 1.0, &[(dir(20.0, -30.0), 10f64.to_radians(), [3.0; 3])], 4);
     let ex = extract_dominant(&map, 4, 10.0);
     assert!(ex.lights.is_empty());
-    assert_eq!(ex.residual.data, map.data);
+    assert_eq!(ex.residual.pixels, map.pixels);
 }
 
 #[test]
@@ -310,20 +298,12 @@ fn light_json_round_trip_and_validation() {
 
 #[test]
 fn malformed_maps_do_not_panic() {
-    let bad = LatLongMap {
-        width: 4,
-        height: 2,
-        data: vec![[1.0; 3]; 3],
-    };
+    let bad = LatLongMap::new(4, 2, vec![[1.0; 3]; 3]);
     assert!(median_cut(&bad, 4).is_empty());
     assert!(extract_dominant(&bad, 4, 2.0).lights.is_empty());
-    let mut m = LatLongMap {
-        width: 1,
-        height: 1,
-        data: vec![[5.0, f32::INFINITY, f32::NAN]],
-    };
+    let mut m = LatLongMap::new(1, 1, vec![[5.0, f32::INFINITY, f32::NAN]]);
     assert_eq!(median_cut(&m, 1 << 40).len(), 1);
-    m.data[0] = [f32::NAN; 3];
+    m.pixels[0] = [f32::NAN; 3];
     assert!(median_cut(&m, 8).is_empty());
     assert!(extract_dominant(&m, 2, 0.5).lights.is_empty());
 }

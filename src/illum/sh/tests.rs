@@ -2,11 +2,7 @@ use super::*;
 use crate::illum::reference;
 
 fn uniform(w: u32, h: u32, l: f32) -> LatLongMap {
-    LatLongMap {
-        width: w,
-        height: h,
-        data: vec![[l, l, l]; (w * h) as usize],
-    }
+    LatLongMap::new(w, h, vec![[l, l, l]; (w * h) as usize])
 }
 
 #[test]
@@ -111,11 +107,7 @@ pub(crate) fn disc_light(w: u32, h: u32, dir: DVec3, r: f64, radiance: f32) -> L
             data[(j * w + i) as usize] = [radiance * hit as f32 / 16.0; 3];
         }
     }
-    LatLongMap {
-        width: w,
-        height: h,
-        data,
-    }
+    LatLongMap::new(w, h, data)
 }
 
 #[test]

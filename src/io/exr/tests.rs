@@ -16,7 +16,7 @@ fn sample_map(w: u32, h: u32) -> RadianceMap {
     let mut m = RadianceMap::zeros(w, h);
     for i in 0..(w * h) as usize {
         let t = i as f32;
-        m.rgb[i] = [0.01 + t * 1.25, 0.5 + (t * 0.37).sin().abs() * 3.0, 1e-3 * (1.0 + t)];
+        m.pixels[i] = [0.01 + t * 1.25, 0.5 + (t * 0.37).sin().abs() * 3.0, 1e-3 * (1.0 + t)];
         m.variance[i] = [1e-4 * (1.0 + t), 0.0, 2.5e-7 * t];
         m.valid[i] = (i % 7) as u8;
         m.flags[i] = [0, FLAG_CLIPPED, FLAG_DARK, FLAG_CLIPPED | FLAG_DARK][i % 4];
@@ -98,7 +98,7 @@ fn half_scales_a_sun_instead_of_overflowing() {
     let p = dir.path().join("sun.exr");
     let mut m = sample_map(16, 8);
     let sun = 5e7f32;
-    m.rgb[37] = [sun, 0.9 * sun, 0.8 * sun];
+    m.pixels[37] = [sun, 0.9 * sun, 0.8 * sun];
     m.variance[37] = [(0.01 * sun).powi(2), 0.0, 1.0];
     m.flags[37] = FLAG_CLIPPED;
     write_radiance_exr(&p, &m, Precision::Half).unwrap();
@@ -123,9 +123,9 @@ fn half_scales_a_sun_instead_of_overflowing() {
     let rel = |a: f32, b: f32| ((a - b) / b).abs();
     for c in 0..3 {
         assert!(
-            rel(back.rgb[37][c], m.rgb[37][c]) < 1e-3,
+            rel(back.pixels[37][c], m.pixels[37][c]) < 1e-3,
             "sun channel {c}: {:?}",
-            back.rgb[37]
+            back.pixels[37]
         );
     }
     assert!(
@@ -134,9 +134,9 @@ fn half_scales_a_sun_instead_of_overflowing() {
         back.variance[37]
     );
     // Ordinary values that stay in half's normal range keep half precision.
-    for i in 0..m.rgb.len() {
+    for i in 0..m.pixels.len() {
         for c in 0..3 {
-            let (a, b) = (back.rgb[i][c], m.rgb[i][c]);
+            let (a, b) = (back.pixels[i][c], m.pixels[i][c]);
             if (b / scale) as f64 >= HALF_MIN_NORMAL {
                 assert!(rel(a, b) < 1e-3, "pixel {i} channel {c}: {a} vs {b}");
             }
@@ -152,11 +152,11 @@ fn half_peak_that_fits_gets_scale_one() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("fits.exr");
     let mut m = sample_map(4, 4);
-    m.rgb[3] = [65504.0, 60000.0, 1.0];
+    m.pixels[3] = [65504.0, 60000.0, 1.0];
     write_radiance_exr(&p, &m, Precision::Half).unwrap();
     assert_eq!(scale_attribute(&p), Some(1.0));
     let back = read_radiance_exr(&p).unwrap();
-    assert_eq!(back.rgb[3][0], 65504.0);
+    assert_eq!(back.pixels[3][0], 65504.0);
 }
 
 #[test]
@@ -164,15 +164,15 @@ fn reads_a_plain_rgb_exr_with_zero_extras() {
     let p = real_map("courtyard.exr");
     let m = read_radiance_exr(&p).unwrap();
     assert_eq!((m.width, m.height), (1024, 512));
-    assert_eq!(m.rgb.len(), 1024 * 512);
-    let peak = m.rgb.iter().flatten().fold(0f32, |a, &b| a.max(b));
+    assert_eq!(m.pixels.len(), 1024 * 512);
+    let peak = m.pixels.iter().flatten().fold(0f32, |a, &b| a.max(b));
     assert!((40.0..70.0).contains(&peak), "courtyard peaks near 55, got {peak}");
     assert!(m.variance.iter().all(|v| *v == [0.0; 3]));
     assert!(m.valid.iter().all(|&v| v == 0) && m.flags.iter().all(|&f| f == 0));
     assert_eq!(m.meta, RadianceMeta::default());
     // Same pixels as the lat-long reader.
     let ll = read_latlong(&p).unwrap();
-    assert_eq!(ll.data, m.rgb);
+    assert_eq!(ll.pixels, m.pixels);
 }
 
 #[test]
@@ -232,7 +232,7 @@ fn write_refuses_bad_maps() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("out.exr");
     let mut m = sample_map(3, 2);
-    m.rgb[4][1] = f32::NAN;
+    m.pixels[4][1] = f32::NAN;
     let e = write_radiance_exr(&p, &m, Precision::F32).unwrap_err().to_string();
     assert!(e.contains("pixel (1, 1)") && e.contains("NaN"), "{e}");
     let mut m = sample_map(3, 2);
@@ -290,7 +290,7 @@ fn reads_dwa_files_written_by_openexr() {
         assert!(format!("{c:?}").starts_with(compression), "{c:?}");
         let m = read_radiance_exr(&p).unwrap();
         assert_eq!((m.width, m.height), (16, 16));
-        let px = |x: usize, y: usize| m.rgb[y * 16 + x];
+        let px = |x: usize, y: usize| m.pixels[y * 16 + x];
         let close = |a: [f32; 3], b: [f32; 3]| a.iter().zip(b).all(|(a, b)| (a - b).abs() <= 1e-3 * b.abs());
         assert!(
             close(px(7, 5), [993.0, 1.4716797, 0.67089844]),
@@ -308,7 +308,7 @@ fn reads_dwa_files_written_by_openexr() {
             px(9, 3)
         );
         let mut sum = [0f64; 3];
-        for p in &m.rgb {
+        for p in &m.pixels {
             for c in 0..3 {
                 sum[c] += p[c] as f64;
             }
@@ -317,7 +317,7 @@ fn reads_dwa_files_written_by_openexr() {
             assert!((s - want).abs() < 1e-3 * want, "{name}: sums {sum:?}");
         }
         let ll = read_latlong(&p).unwrap();
-        assert_eq!(ll.data, m.rgb);
+        assert_eq!(ll.pixels, m.pixels);
     }
 }
 

@@ -10,14 +10,14 @@ fn header(res: &str) -> Vec<u8> {
 /// A map spanning ~17 orders of magnitude, with colours, zeros and a sun.
 fn sample_map(w: u32, h: u32) -> RadianceMap {
     let mut m = RadianceMap::zeros(w, h);
-    for (i, p) in m.rgb.iter_mut().enumerate() {
+    for (i, p) in m.pixels.iter_mut().enumerate() {
         let t = i as f32;
         let base = 10f32.powf(-6.0 + (t * 0.37) % 14.0);
         *p = [base, base * (0.2 + (t * 0.1).sin().abs()), base * 0.01 * (i % 5) as f32];
     }
-    m.rgb[3] = [0.0; 3];
-    m.rgb[4] = [5e7, 4.5e7, 4e7];
-    m.rgb[5] = [1e30, 0.0, 1.0];
+    m.pixels[3] = [0.0; 3];
+    m.pixels[4] = [5e7, 4.5e7, 4e7];
+    m.pixels[5] = [1e30, 0.0, 1.0];
     m.meta = RadianceMeta {
         units: "camera DN per second at gain 1".into(),
         exposures_s: vec![0.005, 0.01, 1.0 / 30.0, 0.5, 1.0, 2.0],
@@ -28,7 +28,7 @@ fn sample_map(w: u32, h: u32) -> RadianceMap {
 
 fn assert_close(back: &RadianceMap, m: &RadianceMap) {
     assert_eq!((back.width, back.height), (m.width, m.height));
-    for (i, (a, b)) in back.rgb.iter().zip(&m.rgb).enumerate() {
+    for (i, (a, b)) in back.pixels.iter().zip(&m.pixels).enumerate() {
         let peak = b[0].max(b[1]).max(b[2]);
         for c in 0..3 {
             // The largest channel: < 1 % relative; the others: one mantissa step of it.
@@ -50,7 +50,7 @@ fn round_trip_within_rgbe_precision() {
     assert!(text.contains("FORMAT=32-bit_rle_rgbe\n\n-Y 6 +X 40\n"));
     let back = read_rgbe(&p).unwrap();
     assert_close(&back, &m);
-    assert_eq!(back.rgb[3], [0.0; 3], "black stays black");
+    assert_eq!(back.pixels[3], [0.0; 3], "black stays black");
     assert_eq!(back.meta, m.meta);
     assert!(back.variance.iter().all(|v| *v == [0.0; 3]));
     assert!(back.valid.iter().all(|&v| v == 0) && back.flags.iter().all(|&f| f == 0));
@@ -61,7 +61,7 @@ fn writes_new_style_rle() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("flat.hdr");
     let mut m = RadianceMap::zeros(256, 8);
-    m.rgb.iter_mut().for_each(|p| *p = [1.0, 0.5, 0.25]);
+    m.pixels.iter_mut().for_each(|p| *p = [1.0, 0.5, 0.25]);
     write_rgbe(&p, &m).unwrap();
     let bytes = std::fs::read(&p).unwrap();
     assert!(
@@ -72,7 +72,7 @@ fn writes_new_style_rle() {
     let start = bytes.windows(10).position(|w| w == b"+X 256\n\x02\x02\x01").unwrap();
     assert!(start > 0);
     let back = read_rgbe(&p).unwrap();
-    assert!(back.rgb.iter().all(|p| *p == back.rgb[0]));
+    assert!(back.pixels.iter().all(|p| *p == back.pixels[0]));
     assert_close(&back, &m);
 }
 
@@ -105,7 +105,7 @@ fn reads_flat_scanlines() {
     // Flat pixels at a width where RLE would be allowed; narrow images are
     // always flat, which the writer does itself.
     let mut file = header("-Y 3 +X 16");
-    for p in &m.rgb {
+    for p in &m.pixels {
         file.extend_from_slice(&to_rgbe(*p).unwrap());
     }
     let p = dir.path().join("flat.hdr");
@@ -137,7 +137,7 @@ fn reads_old_style_runs_and_orientation() {
     std::fs::write(&p, &file).unwrap();
     let m = read_rgbe(&p).unwrap();
     let (va, vb) = (from_rgbe(a, 1.0), from_rgbe(b, 1.0));
-    assert_eq!(m.rgb, vec![va, va, vb, va, va, va]);
+    assert_eq!(m.pixels, vec![va, va, vb, va, va, va]);
 }
 
 #[test]
@@ -147,7 +147,7 @@ fn exposure_header_is_divided_out() {
     file.extend_from_slice(&to_rgbe([8.0, 8.0, 8.0]).unwrap());
     let p = dir.path().join("exp.hdr");
     std::fs::write(&p, &file).unwrap();
-    let v = read_rgbe(&p).unwrap().rgb[0][0];
+    let v = read_rgbe(&p).unwrap().pixels[0][0];
     assert!((v - 1.0).abs() < 0.01, "{v}");
 }
 
@@ -197,12 +197,12 @@ fn write_refuses_values_rgbe_cannot_hold() {
     let p = dir.path().join("out.hdr");
     for bad in [-1.0, f32::NAN, f32::INFINITY, 3e38] {
         let mut m = sample_map(8, 2);
-        m.rgb[9] = [1.0, bad, 1.0];
+        m.pixels[9] = [1.0, bad, 1.0];
         let e = write_rgbe(&p, &m).unwrap_err().to_string();
         assert!(e.contains("pixel (1, 1)") && e.contains("refusing"), "{bad}: {e}");
     }
     let mut m = sample_map(8, 2);
-    m.rgb.pop();
+    m.pixels.pop();
     assert!(write_rgbe(&p, &m).is_err());
     assert!(!p.exists());
 }

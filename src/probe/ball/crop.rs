@@ -5,6 +5,7 @@
 use super::{check_image, WHAT};
 use crate::error::Error;
 use crate::geom::{CameraModel, Circle};
+use crate::image::Image;
 
 /// A rectangular cut-out of an image, with its offset in the full image.
 #[derive(Clone, Debug, PartialEq)]
@@ -13,12 +14,15 @@ pub struct Crop {
     pub x0: u32,
     /// Row of the crop's pixel (0, 0) in the full image.
     pub y0: u32,
-    /// Crop width.
-    pub width: u32,
-    /// Crop height.
-    pub height: u32,
-    /// Pixels, row-major.
-    pub data: Vec<[f32; 3]>,
+    /// The cut-out pixels.
+    pub image: Image<[f32; 3]>,
+}
+
+impl std::ops::Deref for Crop {
+    type Target = Image<[f32; 3]>;
+    fn deref(&self) -> &Image<[f32; 3]> {
+        &self.image
+    }
 }
 
 impl Crop {
@@ -74,15 +78,17 @@ pub fn crop(img: &[[f32; 3]], width: u32, height: u32, circle: &Circle, margin_p
         ));
     }
     let (x0, y0, w, h) = (x0 as u32, y0 as u32, (x1 - x0) as u32 + 1, (y1 - y0) as u32 + 1);
-    let data = (y0..y0 + h)
+    let pixels = (y0..y0 + h)
         .flat_map(|y| (x0..x0 + w).map(move |x| (x, y)))
         .map(|(x, y)| img[(y * width + x) as usize])
         .collect();
     Ok(Crop {
         x0,
         y0,
-        width: w,
-        height: h,
-        data,
+        image: Image {
+            width: w,
+            height: h,
+            pixels,
+        },
     })
 }

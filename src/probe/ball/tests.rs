@@ -17,7 +17,7 @@ fn render(cam: &CameraModel, ball: &BallParams, aa: u32) -> (Vec<[f32; 3]>, Circ
         env: &env,
         flat: None,
     };
-    (scene.render(aa).radiance, scene.ball_circle())
+    (scene.render(aa).pixels, scene.ball_circle())
 }
 
 fn errors(found: &Circle, truth: &Circle) -> (f64, f64) {
@@ -83,20 +83,20 @@ fn crop_keeps_the_circle_and_the_camera_consistent() {
     let ball = BallParams::default();
     let (img, truth) = render(&cam, &ball, 2);
     let c = crop(&img, 320, 240, &truth, 8.0).unwrap();
-    assert_eq!(c.data.len(), (c.width * c.height) as usize);
+    assert_eq!(c.pixels.len(), (c.width * c.height) as usize);
     let inner = c.circle_to_crop(&truth);
     assert_eq!(c.circle_to_image(&inner), truth);
     // The crop's pixel (x, y) is the image's (x0 + x, y0 + y), and the crop's
     // camera projects a point where the full camera does, shifted.
     assert_eq!(
-        c.data[(3 * c.width + 5) as usize],
+        c.pixels[(3 * c.width + 5) as usize],
         img[((c.y0 + 3) * 320 + c.x0 + 5) as usize]
     );
     let p = glam::DVec3::new(0.01, -0.02, 0.3);
     let (qa, qb) = (cam.project(p).unwrap(), c.camera(&cam).project(p).unwrap());
     assert!((qa - qb - DVec2::new(c.x0 as f64, c.y0 as f64)).length() < 1e-9);
     // Detection on the crop agrees with the full frame.
-    let found = c.circle_to_image(&detect_ball(&c.data, c.width, c.height, None).unwrap());
+    let found = c.circle_to_image(&detect_ball(&c.pixels, c.width, c.height, None).unwrap());
     let (dc, dr) = errors(&found, &truth);
     assert!(dc < 0.15 && dr < 0.15, "crop: centre error {dc}, radius error {dr}");
     let off = Circle {

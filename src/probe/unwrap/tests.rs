@@ -24,7 +24,7 @@ struct Shot {
 fn shoot(cam: &CameraModel, ball: &BallParams, env: &Environment, pose: Rigid, aa: u32) -> Shot {
     let scene = Scene::of(cam, pose, ball, env);
     Shot {
-        img: scene.render(aa).radiance,
+        img: scene.render(aa).pixels,
         circle: scene.ball_circle(),
     }
 }
@@ -56,7 +56,7 @@ fn rel_errors(out: &Unwrapped, truth: &LatLongMap) -> Vec<f64> {
             if clear {
                 let k = jo * t.width as usize + io;
                 let e = (0..3)
-                    .map(|c| ((a.data[k][c] - t.data[k][c]) / t.data[k][c]).abs() as f64)
+                    .map(|c| ((a.pixels[k][c] - t.pixels[k][c]) / t.pixels[k][c]).abs() as f64)
                     .sum::<f64>()
                     / 3.0;
                 errs.push(e);
@@ -172,8 +172,8 @@ fn simulator_round_trip_real_sunset_map() {
 /// The radiance-weighted mean direction of the texels within 6° of the peak.
 fn light_direction(map: &LatLongMap) -> DVec3 {
     let lum = |p: [f32; 3]| (p[0] + p[1] + p[2]) as f64;
-    let peak = (0..map.data.len())
-        .max_by(|a, b| lum(map.data[*a]).total_cmp(&lum(map.data[*b])))
+    let peak = (0..map.pixels.len())
+        .max_by(|a, b| lum(map.pixels[*a]).total_cmp(&lum(map.pixels[*b])))
         .unwrap();
     let w = map.width;
     let dir_of = |k: usize| {
@@ -182,7 +182,7 @@ fn light_direction(map: &LatLongMap) -> DVec3 {
     };
     let d0 = dir_of(peak);
     let mut sum = DVec3::ZERO;
-    for (k, p) in map.data.iter().enumerate() {
+    for (k, p) in map.pixels.iter().enumerate() {
         let d = dir_of(k);
         if d.dot(d0) > 6f64.to_radians().cos() {
             let wgt = (lum(*p) - 0.3).max(0.0) * map.texel_solid_angle(k as u32 / w);
@@ -298,12 +298,12 @@ fn blind_spot_is_masked_filled_and_reliability_falls_towards_the_rim() {
     }
     // The fill is plausible: finite and within the range of the known texels.
     for c in 0..3 {
-        let known = (0..out.map.data.len())
+        let known = (0..out.map.pixels.len())
             .filter(|k| !out.masked[*k])
-            .map(|k| out.map.data[k][c]);
+            .map(|k| out.map.pixels[k][c]);
         let (lo, hi) = known.fold((f32::MAX, 0f32), |(a, b), v| (a.min(v), b.max(v)));
-        for k in (0..out.map.data.len()).filter(|k| out.masked[*k]) {
-            let v = out.map.data[k][c];
+        for k in (0..out.map.pixels.len()).filter(|k| out.masked[*k]) {
+            let v = out.map.pixels[k][c];
             assert!(
                 v.is_finite() && v >= lo * 0.99 && v <= hi * 1.01,
                 "{v} outside {lo}..{hi}"
@@ -395,8 +395,8 @@ fn the_cameras_own_reflection_is_masked_and_filled() {
     );
     assert!(masked.masked[k(128)], "the camera's reflection must be masked");
     // Filled from the sky around it, not left as the dark body (0.02).
-    let filled = masked.map.data[k(128)][1];
-    let body = plain.map.data[k(128)][1];
+    let filled = masked.map.pixels[k(128)][1];
+    let body = plain.map.pixels[k(128)][1];
     println!("towards the camera: unmasked {body:.4}, filled {filled:.4}");
     assert!(filled > 3.0 * body, "filled {filled} vs body {body}");
 }

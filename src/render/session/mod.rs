@@ -28,7 +28,7 @@ use crate::render::colour::ColourTransfer;
 use crate::render::gpu::Gpu;
 use crate::render::hmd::Eye;
 use crate::render::live::{newest, subscribe, watch, Illumination};
-use crate::render::mesh::{Image, Mesh};
+use crate::render::mesh::{load_albedo, Mesh, Texture};
 use crate::render::place::upright;
 use crate::render::probes::{Choice, Probe, ProbeSet};
 use crate::render::shade::Object;
@@ -39,7 +39,7 @@ pub struct Model {
     /// The mesh.
     pub mesh: Mesh,
     /// Its skin texture (none: untextured).
-    pub texture: Option<Image>,
+    pub texture: Option<Texture>,
 }
 
 impl Model {
@@ -50,7 +50,7 @@ impl Model {
             Some(p) => Mesh::load(p)?,
             None => Mesh::sphere(1.0, 48, 96),
         };
-        let texture = mesh.albedo_texture.as_ref().and_then(|p| match Image::load_albedo(p) {
+        let texture = mesh.albedo_texture.as_ref().and_then(|p| match load_albedo(p) {
             Ok(t) => Some(t),
             Err(e) => {
                 tracing::warn!("rendering without the skin texture: {e}");
