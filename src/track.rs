@@ -58,7 +58,7 @@ impl MarkerTracker {
     /// A tracker for markers of side `side_m` metres from dictionary `dict`.
     pub fn new(model: CameraModel, dict: &str, side_m: f64) -> Result<MarkerTracker, Error> {
         if !(side_m > 0.0 && side_m < 10.0) {
-            return Err(Error::bad_input(
+            return Err(Error::invalid(
                 "--marker-size",
                 format!("marker side {side_m} m must be in (0, 10)"),
             ));

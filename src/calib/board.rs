@@ -42,7 +42,7 @@ const BOARD_HELP: &str = "expected chessboard:COLSxROWS:SQUARE_M (inner corners,
      or charuco:SQUARESXxSQUARESY:SQUARE_M:MARKER_M[:DICT] (e.g. charuco:7x5:0.04:0.03:DICT_4X4_50)";
 
 fn grid(s: &str, spec: &str) -> Result<(u32, u32), Error> {
-    let bad = || Error::bad_input("--board", format!("bad grid {s:?} in {spec:?}; {BOARD_HELP}"));
+    let bad = || Error::invalid("--board", format!("bad grid {s:?} in {spec:?}; {BOARD_HELP}"));
     let (a, b) = s.split_once(['x', 'X']).ok_or_else(bad)?;
     Ok((a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?))
 }
@@ -61,7 +61,7 @@ impl Board {
     /// Parses `chessboard:9x6:0.025` or `charuco:7x5:0.04:0.03[:DICT_4X4_50]`.
     pub fn parse(spec: &str) -> Result<Board, Error> {
         let parts: Vec<&str> = spec.split(':').collect();
-        let bad = |d: &str| Error::bad_input("--board", format!("{d} in {spec:?}; {BOARD_HELP}"));
+        let bad = |d: &str| Error::invalid("--board", format!("{d} in {spec:?}; {BOARD_HELP}"));
         match parts.as_slice() {
             ["chessboard", g, sq] => {
                 let (cols, rows) = grid(g, spec)?;

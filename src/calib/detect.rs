@@ -252,7 +252,7 @@ pub fn charuco_board(board: &Board) -> Result<Ptr<aruco::CharucoBoard>, Error> {
         dictionary: name,
     } = board
     else {
-        return Err(Error::bad_input("--board", "not a ChArUco board"));
+        return Err(Error::invalid("--board", "not a ChArUco board"));
     };
     let dict = dictionary(name)?;
     aruco::CharucoBoard::create(
@@ -275,7 +275,7 @@ pub fn charuco_texture(board: &Board, px_per_square: u32) -> Result<ImageTarget,
         Board::Charuco {
             squares_x, squares_y, ..
         } => (*squares_x, *squares_y),
-        _ => return Err(Error::bad_input("--board", "not a ChArUco board")),
+        _ => return Err(Error::invalid("--board", "not a ChArUco board")),
     };
     let mut b = charuco_board(board)?;
     let margin = px_per_square as i32;

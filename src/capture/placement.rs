@@ -49,7 +49,7 @@ pub fn resolve(
     let centre = |cam: &CameraModel| ball_centre_cam(circle, cam, radius);
     if cfg.probe.frame == ProbeFrame::Marker {
         let cam = camera.clone().ok_or_else(|| {
-            Error::bad_input(
+            Error::invalid(
                 "probe.frame",
                 "\"marker\" needs a calibrated camera: set probe.camera to a camera.yml from `lightprobe calibrate`",
             )

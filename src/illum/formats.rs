@@ -162,8 +162,8 @@ impl CubeMap {
         check_size(self.size, "cube.size")?;
         let n = self.size as usize * self.size as usize;
         match self.faces.iter().position(|f| f.len() != n) {
-            Some(f) => Err(Error::bad_input(
-                "<cube map>",
+            Some(f) => Err(Error::invalid(
+                "the cube map",
                 format!("face {} has {} texels, not {n}", FACE_NAMES[f], self.faces[f].len()),
             )),
             None => Ok(()),
@@ -253,8 +253,8 @@ impl CubeMap {
     pub fn from_cross(img: &Image<[f32; 3]>) -> Result<CubeMap> {
         let n = img.width / 4;
         if n == 0 || img.width != 4 * n || img.height != 3 * n || img.pixels.len() != (12 * n * n) as usize {
-            return Err(Error::bad_input(
-                "<cube cross>",
+            return Err(Error::invalid(
+                "the cube cross",
                 format!("a cross is 4N × 3N texels, not {} × {}", img.width, img.height),
             ));
         }
@@ -351,8 +351,8 @@ pub(crate) fn image(width: u32, height: u32, pixels: Vec<[f32; 3]>) -> Image<[f3
 /// Checks a lat-long map's shape.
 pub(crate) fn check_latlong(map: &LatLongMap) -> Result<()> {
     if map.width == 0 || map.height == 0 || map.pixels.len() != map.width as usize * map.height as usize {
-        return Err(Error::bad_input(
-            "<lat-long map>",
+        return Err(Error::invalid(
+            "the lat-long map",
             format!("{} × {} map holds {} texels", map.width, map.height, map.pixels.len()),
         ));
     }

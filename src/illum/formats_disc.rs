@@ -59,8 +59,8 @@ impl DualParaboloid {
         check_size(self.size, "paraboloid.size")?;
         let n = self.size as usize * self.size as usize;
         if self.front.len() != n || self.back.len() != n {
-            return Err(Error::bad_input(
-                "<dual paraboloid>",
+            return Err(Error::invalid(
+                "the dual paraboloid",
                 format!("each half must hold {n} texels"),
             ));
         }

@@ -19,7 +19,6 @@
 //! - here: the [`Light`] type, `lights.json`, and the irradiance of lights.
 
 use std::f64::consts::PI;
-use std::path::PathBuf;
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -49,25 +48,32 @@ pub struct Light {
 }
 
 impl Light {
-    /// Checks a light read from `path` (e.g. `lights.json`): finite values,
-    /// a unit direction (to 1e-4), 0 ≤ solid angle ≤ 4π.
-    pub fn validate(&self, path: impl Into<PathBuf>) -> Result<()> {
+    /// Checks a light: finite values, a unit direction (to 1e-4),
+    /// 0 ≤ solid angle ≤ 4π.
+    pub fn validate(&self) -> Result<()> {
+        match self.problem() {
+            None => Ok(()),
+            Some(detail) => Err(Error::invalid("the light", detail)),
+        }
+    }
+
+    /// What is wrong with the light, if anything ([`Light::validate`]).
+    fn problem(&self) -> Option<String> {
         let d = DVec3::from_array(self.direction);
         let finite = d.is_finite() && self.irradiance.iter().all(|x| x.is_finite());
-        let detail = if !finite {
-            "light has a non-finite direction or irradiance".to_string()
+        if !finite {
+            Some("light has a non-finite direction or irradiance".to_string())
         } else if !((d.length() - 1.0).abs() <= 1e-4) {
-            format!(
+            Some(format!(
                 "light direction {:?} is not a unit vector (length {})",
                 self.direction,
                 d.length()
-            )
+            ))
         } else if !(0.0..=4.0 * PI + 1e-9).contains(&self.solid_angle) {
-            format!("light solid_angle {} sr is outside [0, 4π]", self.solid_angle)
+            Some(format!("light solid_angle {} sr is outside [0, 4π]", self.solid_angle))
         } else {
-            return Ok(());
-        };
-        Err(Error::bad_input(path, detail))
+            None
+        }
     }
 }
 
@@ -80,8 +86,10 @@ pub fn read_lights(path: &std::path::Path) -> Result<Vec<Light>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io("reading the lights", path, e))?;
     let f: File = serde_json::from_str(&text)
         .map_err(|e| Error::bad_input(path, format!("not a lights file ({e}): expected {{\"lights\": [...]}}")))?;
-    for l in &f.lights {
-        l.validate(path)?;
+    for (i, l) in f.lights.iter().enumerate() {
+        if let Some(detail) = l.problem() {
+            return Err(Error::bad_input(path, format!("lights[{i}]: {detail}")));
+        }
     }
     Ok(f.lights)
 }

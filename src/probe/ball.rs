@@ -371,7 +371,7 @@ fn robust_fit(pts: &[DVec2]) -> Option<(Circle, usize)> {
 /// hinted radius) of the hinted circle. Without a hint the centre is found
 /// by a gradient Hough transform over the whole image.
 ///
-/// Errors ([`Error::BadInput`]) when the image is malformed, or when no
+/// Errors ([`Error::Invalid`]) when the image is malformed, or when no
 /// circular rim is found (too few rays agree on one circle).
 pub fn detect_ball(img: &[[f32; 3]], width: u32, height: u32, hint: Option<Circle>) -> Result<Circle, Error> {
     check_image(img, width, height)?;

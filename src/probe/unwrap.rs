@@ -187,7 +187,7 @@ fn check_options(opts: &UnwrapOptions, circle: &Circle) -> Result<(), Error> {
 /// frame in camera pixel coordinates), whose outline is `circle`, into a
 /// world-frame lat-long map (see the module docs for the maths).
 ///
-/// Errors ([`Error::BadInput`]) on a malformed image or options, a
+/// Errors ([`Error::Invalid`]) on a malformed image or options, a
 /// perspective camera model of another size than the image, or a circle
 /// that does not make a ball.
 pub fn unwrap(

@@ -159,7 +159,7 @@ impl Shadows {
     /// lights turns the pass off. The strongest [`MAX_LIGHTS`] are kept.
     pub fn set(&mut self, lights: &[Light], world_from_cam: DMat3, catcher: Option<Catcher>) -> Result<(), Error> {
         for l in lights {
-            l.validate("<lights>")?;
+            l.validate()?;
         }
         if let Some(c) = &catcher {
             let mask_ok = c.mask.is_none_or(|m| m.iter().all(|v| v.is_finite()));

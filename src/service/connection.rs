@@ -114,7 +114,7 @@ fn bind(path: &Path, group: &str) -> Result<UnixListener, Error> {
         .map_err(|e| Error::io("cannot set the socket's mode", path, e))?;
     if !group.is_empty() {
         let gid = group_id(group)
-            .ok_or_else(|| Error::bad_input("service.socket_group", format!("no group {group:?} in /etc/group")))?;
+            .ok_or_else(|| Error::invalid("service.socket_group", format!("no group {group:?} in /etc/group")))?;
         std::os::unix::fs::chown(path, None, Some(gid))
             .map_err(|e| Error::io("cannot give the socket to its group", path, e))?;
     }

@@ -123,7 +123,7 @@ impl Service {
         std::thread::Builder::new()
             .name("capture".into())
             .spawn(move || worker.work(rx))
-            .map_err(|e| Error::io("cannot start the capture thread", "<serve>", e))?;
+            .map_err(|e| Error::io("cannot start the capture thread for", &s.out, e))?;
         Ok(s)
     }
 

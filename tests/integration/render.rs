@@ -533,8 +533,7 @@ fn a_dual_paraboloid_glossy_map_reflects_like_its_lat_long() {
 /// The option values a session refuses, each a typed error naming its flag.
 fn refused_flag(r: Result<lightprobe::render::session::Session<'_>, lightprobe::Error>) -> String {
     match r {
-        Err(lightprobe::Error::BadInput { path, detail }) => {
-            let flag = path.display().to_string();
+        Err(lightprobe::Error::Invalid { what: flag, detail }) => {
             println!("refused: {flag}: {detail}");
             assert!(!detail.is_empty());
             flag

@@ -280,19 +280,19 @@ fn light_json_round_trip_and_validation() {
     assert!(s.contains("\"direction\"") && s.contains("\"irradiance\"") && s.contains("\"solid_angle\""));
     let back: Light = serde_json::from_str(&s).unwrap();
     assert_eq!(back, l);
-    assert!(back.validate("lights.json").is_ok());
+    assert!(back.validate().is_ok());
     assert!(Light {
         direction: [0.0, 2.0, 0.0],
         ..l
     }
-    .validate("lights.json")
+    .validate()
     .is_err());
-    assert!(Light { solid_angle: -1.0, ..l }.validate("lights.json").is_err());
+    assert!(Light { solid_angle: -1.0, ..l }.validate().is_err());
     assert!(Light {
         irradiance: [f64::NAN; 3],
         ..l
     }
-    .validate("lights.json")
+    .validate()
     .is_err());
 }
 

@@ -9,7 +9,7 @@
 //! [`Session::frame`] gives each frame as linear RGBA radiance, with what
 //! the timing report names (the passes, the probe chosen from each frame
 //! on, the frames where a live capture arrived). Errors are typed; a bad
-//! option value is [`Error::BadInput`] naming its flag.
+//! option value is [`Error::Invalid`] naming its flag.
 
 pub mod options;
 mod output;
@@ -114,7 +114,7 @@ impl<'a> Session<'a> {
         let glossy_exp = opts.glossy_exponent();
         let para = opts.glossy_format == GlossyFormat::Paraboloid;
         if para && opts.feed.is_some() {
-            return Err(Error::bad_input(
+            return Err(Error::invalid(
                 "--glossy-format",
                 "--watch and --subscribe take the lat-long glossy maps: leave out --glossy-format paraboloid",
             ));
@@ -123,7 +123,7 @@ impl<'a> Session<'a> {
         for dir in &opts.probes {
             loaded.push(
                 Probe::load(dir, glossy_exp, para)
-                    .map_err(|e| Error::bad_input(format!("--probe {}", dir.display()), e.to_string()))?,
+                    .map_err(|e| Error::invalid(format!("--probe {}", dir.display()), e.to_string()))?,
             );
         }
         let transfer = match &opts.colour {
@@ -139,7 +139,7 @@ impl<'a> Session<'a> {
         let probes = ProbeSet::new(loaded, opts.probe_mode)?;
         let size = opts.size.unwrap_or(2.0 * 3f64.sqrt() * scene.ball_radius_m);
         if !(size.is_finite() && size > 0.0) {
-            return Err(Error::bad_input("--size", "must be positive"));
+            return Err(Error::invalid("--size", "must be positive"));
         }
         let (mut obj, _) = scene.beside_ball(mesh, size, [opts.albedo; 3]);
         let mut up = DVec3::Y;
@@ -287,7 +287,7 @@ impl<'a> Session<'a> {
     /// the start to the end of the motion over them, timing each.
     pub fn run(&mut self, frames: u32) -> Result<Run, Error> {
         if frames == 0 {
-            return Err(Error::bad_input("--frames", "must be at least 1"));
+            return Err(Error::invalid("--frames", "must be at least 1"));
         }
         let (mut times_ms, mut latency_ms) = (Vec::new(), Vec::new());
         let mut image = Vec::new();

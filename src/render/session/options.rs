@@ -3,7 +3,7 @@
 //!
 //! In: the caller's choices (the command line maps its flags onto these;
 //! no parsing library is involved). Out: the same choices, checked:
-//! [`SessionOptions::validate`] returns [`Error::BadInput`] naming the flag
+//! [`SessionOptions::validate`] returns [`Error::Invalid`] naming the flag
 //! (`--samples`, `--albedo`, …) and the fix. The choices reused from other
 //! modules are [`ProbeMode`], [`ShadowMode`] and [`Blend`].
 
@@ -173,13 +173,13 @@ impl SessionOptions {
     /// the motion; an error names the flag.
     pub fn validate(&self) -> Result<(), Error> {
         if !(1..=1024).contains(&self.samples) {
-            return Err(Error::bad_input("--samples", "must be 1 to 1024"));
+            return Err(Error::invalid("--samples", "must be 1 to 1024"));
         }
         if !(self.albedo.is_finite() && (0.0..=1.0).contains(&self.albedo)) {
-            return Err(Error::bad_input("--albedo", "must be in [0, 1]"));
+            return Err(Error::invalid("--albedo", "must be in [0, 1]"));
         }
         if !(self.specular.is_finite() && (0.0..=1.0).contains(&self.specular)) {
-            return Err(Error::bad_input("--specular", "must be in [0, 1]"));
+            return Err(Error::invalid("--specular", "must be in [0, 1]"));
         }
         triple(self.motion.as_deref(), "--move")?;
         Ok(())
@@ -200,7 +200,7 @@ impl SessionOptions {
 pub(super) fn triple(v: Option<&[f64]>, flag: &str) -> Result<Option<DVec3>, Error> {
     match v {
         Some(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => Ok(Some(DVec3::new(v[0], v[1], v[2]))),
-        Some(_) => Err(Error::bad_input(flag, "must be three finite numbers, X,Y,Z")),
+        Some(_) => Err(Error::invalid(flag, "must be three finite numbers, X,Y,Z")),
         None => Ok(None),
     }
 }
@@ -211,7 +211,7 @@ mod tests {
 
     fn flag_of(e: Error) -> String {
         match e {
-            Error::BadInput { path, .. } => path.display().to_string(),
+            Error::Invalid { what, .. } => what,
             other => panic!("not a bad option: {other}"),
         }
     }
