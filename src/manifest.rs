@@ -109,7 +109,8 @@ pub struct ProbePose {
     pub ball_diameter_m: f64,
     /// Ball circle in the image (cx, cy, r), pixels.
     pub ball_circle: Option<[f64; 3]>,
-    /// Where the pose came from (`config`, later `marker`).
+    /// Where the ball circle came from: `config` (`probe.ball_circle`) or
+    /// `detected` (in the merged radiance).
     pub source: String,
     /// Mirror reflectance the unwrap divided by, per channel.
     #[serde(default)]
@@ -117,10 +118,18 @@ pub struct ProbePose {
     /// `config` or `measured`.
     #[serde(default)]
     pub reflectance_source: Option<String>,
-    /// Where the position and orientation came from: `sim`, `config` or
+    /// Where the position and orientation came from: `config` or
     /// `marker <id>`.
     #[serde(default)]
     pub pose_source: Option<String>,
+    /// Where the camera intrinsics the unwrap used came from: the
+    /// `camera.yml` path, or `none` (orthographic unwrap).
+    #[serde(default)]
+    pub intrinsics_source: Option<String>,
+    /// The ball's centre in the camera frame (metres), from its circle and
+    /// the intrinsics, when the camera is calibrated.
+    #[serde(default)]
+    pub ball_cam_m: Option<[f64; 3]>,
     /// Camera → probe frame rotation (Rodrigues vector, radians).
     #[serde(default)]
     pub world_from_cam_rvec: Option<[f64; 3]>,

@@ -82,6 +82,18 @@ pub fn paper_stops() -> Vec<Duration> {
         .collect()
 }
 
+/// The sRGB transfer function's inverse (IEC 61966-2-1), code fraction →
+/// linear: v ≤ 0.04045 ? v/12.92 : ((v + 0.055)/1.055)^2.4. What a webcam's
+/// codes are assumed to follow when no measured response is given.
+pub fn srgb_decode(v: f64) -> f64 {
+    let v = v.clamp(0.0, 1.0);
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
 /// The paper's aperture.
 pub const PAPER_F_NUMBER: f64 = 2.4;
 

@@ -50,6 +50,16 @@ impl Linearizer {
             table: [t.clone(), t.clone(), t],
         }
     }
+
+    /// The sRGB curve ([`crate::units::srgb_decode`]), every channel.
+    pub fn srgb(bits: u8) -> Self {
+        Self::from_fn(bits, crate::units::srgb_decode)
+    }
+
+    /// A linear (RAW) response, every channel.
+    pub fn linear(bits: u8) -> Self {
+        Self::from_fn(bits, |y| y)
+    }
 }
 
 /// Statistics of one frame over the ROI, on a subsampled grid.

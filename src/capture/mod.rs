@@ -74,21 +74,20 @@ pub fn sim_camera(cfg: &Config) -> Result<SimCamera, Error> {
     Ok(SimCamera::new(params, &env)?)
 }
 
-/// The inverse response named by the profile, for the settle ratio check.
-pub fn profile_linearizer(
-    profile: &CameraProfile,
-    truth: Option<&SimTruth>,
-    bits: u8,
-    cfg: &Config,
-) -> Result<Option<Linearizer>, Error> {
+/// The inverse response named by the profile, for the settle ratio check:
+/// `srgb`, `linear` or a response CSV. It is what the rig assumes or
+/// measured, never the simulator's truth.
+pub fn profile_linearizer(profile: &CameraProfile, bits: u8, cfg: &Config) -> Result<Option<Linearizer>, Error> {
     match profile.response.as_deref() {
         None => Ok(None),
-        Some("sim") => {
-            let t = truth
-                .ok_or_else(|| ConfigError::invalid("profile.response", "\"sim\" needs camera.backend = \"sim\""))?;
-            let r = t.sensor.response.clone();
-            Ok(Some(Linearizer::from_fn(bits, move |y| r.inverse(y))))
-        }
+        Some("srgb") => Ok(Some(Linearizer::srgb(bits))),
+        Some("linear") => Ok(Some(Linearizer::linear(bits))),
+        Some("sim") => Err(ConfigError::invalid(
+            "profile.response",
+            "\"sim\" is not a response (the pipeline does not read the simulator's truth): use \"srgb\" \
+             (the simulator's default curve and a webcam's), \"linear\", or a response.csv from a capture",
+        )
+        .into()),
         Some(csv) => Ok(Some(read_response_csv(&cfg.resolve(Path::new(csv)), bits)?)),
     }
 }
@@ -214,11 +213,8 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
     std::fs::create_dir_all(&frames_dir).map_err(|e| Error::io("cannot create", &frames_dir, e))?;
 
     let profile = cfg.camera_profile()?;
-    let lin = profile_linearizer(&profile, truth.as_ref(), camera.info().bit_depth, cfg)?;
-    let circle = cfg
-        .probe
-        .ball_circle
-        .or(truth.as_ref().map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]));
+    let lin = profile_linearizer(&profile, camera.info().bit_depth, cfg)?;
+    let circle = cfg.probe.ball_circle;
     let roi = circle.map(|[cx, cy, r]| Roi { cx, cy, r });
     let exec = ExecOptions {
         settle_frames: profile.settle_frames,
@@ -254,6 +250,8 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
             reflectance: None,
             reflectance_source: None,
             pose_source: None,
+            intrinsics_source: None,
+            ball_cam_m: None,
             world_from_cam_rvec: None,
         },
         timing: Timing::default(),
@@ -291,10 +289,12 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
 /// The processing stage: the HDR outputs, the probe's maps and preview, the
 /// manifest, and the rename into place (or `<name>.failed`).
 pub fn process_shot(cfg: &Config, mut shot: Shot) -> Result<CaptureSummary, Error> {
-    let (staging, truth) = (shot.staging.clone(), shot.truth.clone());
+    // The truth goes to truth.exr / truth.json only, and only when asked.
+    let staging = shot.staging.clone();
+    let truth = shot.truth.clone().filter(|_| cfg.output.write_truth);
     let compression = cfg.output.exr_compression;
     let result = write_hdr(&staging, &mut shot.manifest, truth.as_ref(), compression).and_then(|map| match map {
-        Some(m) => probe::write_probe(&staging, &m, &mut shot.manifest, truth.as_ref(), cfg),
+        Some(m) => probe::write_probe(&staging, &m, &mut shot.manifest, cfg),
         None => Ok(()),
     });
     if let Err(e) = result {

@@ -1,19 +1,22 @@
 //! The probe's placement for a capture: the camera model the unwrap uses,
 //! the rotation into the probe's frame and the ball's position in it.
 //!
-//! - `probe.frame = "world"`: the simulator's pose, or the config's rig
-//!   orientation (`probe.orientation_deg`, yaw and pitch); the position is
-//!   the ball's centre from its circle when the camera is calibrated
-//!   (`probe.camera`), else `probe.position_m`.
+//! - `probe.frame = "world"`: the config's rig orientation
+//!   (`probe.orientation_deg`, yaw and pitch) and position
+//!   (`probe.position_m`), as a rig's operator measures them.
 //! - `probe.frame = "marker"`: the marker `probe.marker` is found (ArUco,
 //!   [`crate::track`]) in the best-exposed bracket frame, and the map and the
 //!   position are put in its frame ([`crate::probe::placement`]). Needs a
 //!   calibrated camera and the `opencv` feature.
+//!
+//! The camera model is the calibration `probe.camera` names, or the
+//! config's `probe.intrinsics` (for the simulator, those of the `camera.yml`
+//! that `lightprobe calibrate --live` made on it): never the simulator's
+//! truth.
 
 use std::path::Path;
 
 use crate::camera::sim::scene::rig_pose;
-use crate::camera::sim::SimTruth;
 use crate::config::{Config, ProbeFrame};
 use crate::error::Error;
 use crate::geom::{CameraModel, Circle, Rigid};
@@ -22,28 +25,23 @@ use crate::probe::placement::{ball_centre_cam, in_marker_frame};
 
 /// The camera model and pose the unwrap uses, and the ball's position.
 pub struct Resolved {
-    /// The calibrated (or simulated) camera, if any.
+    /// The calibrated camera, if any.
     pub camera: Option<CameraModel>,
     /// Camera frame → probe frame.
     pub world_from_cam: Rigid,
     /// Ball centre in the probe frame, metres.
     pub position_m: [f64; 3],
-    /// `sim`, `config` or `marker <id>`.
+    /// `config` or `marker <id>`.
     pub source: String,
+    /// The ball's centre in the camera frame, when the camera is calibrated.
+    pub ball_cam_m: Option<[f64; 3]>,
 }
 
 /// Resolves the placement for the capture in `dir` (see the module docs).
-pub fn resolve(
-    dir: &Path,
-    manifest: &Manifest,
-    cfg: &Config,
-    truth: Option<&SimTruth>,
-    circle: &Circle,
-) -> Result<Resolved, Error> {
-    let camera = match (truth, &cfg.probe.camera) {
-        (Some(t), _) => Some(t.camera.clone()),
-        (None, Some(p)) => Some(crate::calib::output::read_camera_yml(&cfg.resolve(p))?),
-        (None, None) => None,
+pub fn resolve(dir: &Path, manifest: &Manifest, cfg: &Config, circle: &Circle) -> Result<Resolved, Error> {
+    let camera = match &cfg.probe.camera {
+        Some(p) => Some(crate::calib::output::read_camera_yml(&cfg.resolve(p))?),
+        None => cfg.probe.intrinsics.clone(),
     };
     let radius = cfg.probe.ball_diameter_m / 2.0;
     let centre = |cam: &CameraModel| ball_centre_cam(circle, cam, radius);
@@ -55,30 +53,29 @@ pub fn resolve(
             )
         })?;
         let cam_from_marker = find_marker(dir, manifest, cfg, &cam)?;
-        let p = in_marker_frame(&cam_from_marker, centre(&cam)?);
+        let ball_cam = centre(&cam)?;
+        let p = in_marker_frame(&cam_from_marker, ball_cam);
         return Ok(Resolved {
             camera: Some(cam),
             world_from_cam: p.world_from_cam,
             position_m: p.position_m.to_array(),
             source: format!("marker {}", cfg.probe.marker.id),
+            ball_cam_m: Some(ball_cam.to_array()),
         });
     }
     let [yaw, pitch, _roll] = cfg.probe.orientation_deg;
-    let (world_from_cam, source) = match truth {
-        Some(t) => (t.world_from_cam, "sim"),
-        None => (rig_pose(0.0, yaw.to_radians(), pitch.to_radians()), "config"),
-    };
-    let position_m = match &camera {
-        Some(cam) if truth.is_some() => world_from_cam.apply(centre(cam)?).to_array(),
-        // A real rig: the config's position is in its world frame; the
-        // circle only gives the ball relative to the camera.
-        _ => cfg.probe.position_m,
+    // The config's position is in the rig's world frame; the circle only
+    // gives the ball relative to the camera.
+    let ball_cam_m = match &camera {
+        Some(cam) => Some(centre(cam)?.to_array()),
+        None => None,
     };
     Ok(Resolved {
         camera,
-        world_from_cam,
-        position_m,
-        source: source.into(),
+        world_from_cam: rig_pose(0.0, yaw.to_radians(), pitch.to_radians()),
+        position_m: cfg.probe.position_m,
+        source: "config".into(),
+        ball_cam_m,
     })
 }
 
@@ -124,8 +121,8 @@ fn find_marker(dir: &Path, manifest: &Manifest, cfg: &Config, cam: &CameraModel)
 
 #[cfg(not(feature = "opencv"))]
 fn find_marker(_: &Path, _: &Manifest, _: &Config, _: &CameraModel) -> Result<Rigid, Error> {
-    Err(Error::bad_input(
-        "probe.frame",
-        "\"marker\" needs lightprobe built with the opencv feature (marker detection)",
-    ))
+    Err(Error::NotSupported {
+        what: "probe.frame = \"marker\" in this build".into(),
+        fix: "build lightprobe with the opencv feature (marker detection)".into(),
+    })
 }

@@ -14,7 +14,6 @@
 
 use std::path::Path;
 
-use crate::camera::sim::SimTruth;
 use crate::config::Config;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
@@ -30,13 +29,7 @@ use crate::probe::unwrap::{unwrap, Projection, UnwrapOptions};
 pub const ENV_WIDTH: u32 = 512;
 
 /// Writes the probe and illumination outputs into the capture folder `dir`.
-pub fn write_probe(
-    dir: &Path,
-    map: &RadianceMap,
-    manifest: &mut Manifest,
-    truth: Option<&SimTruth>,
-    cfg: &Config,
-) -> Result<(), Error> {
+pub fn write_probe(dir: &Path, map: &RadianceMap, manifest: &mut Manifest, cfg: &Config) -> Result<(), Error> {
     let circle = match manifest.probe.ball_circle {
         Some([cx, cy, radius]) => Circle {
             cx,
@@ -51,10 +44,16 @@ pub fn write_probe(
             c
         }
     };
-    let place = super::placement::resolve(dir, manifest, cfg, truth, &circle)?;
+    let place = super::placement::resolve(dir, manifest, cfg, &circle)?;
+    manifest.probe.intrinsics_source = Some(match (&cfg.probe.camera, &cfg.probe.intrinsics) {
+        (Some(p), _) => p.display().to_string(),
+        (None, Some(_)) => "config (probe.intrinsics)".into(),
+        (None, None) => "none (orthographic unwrap)".into(),
+    });
     manifest.probe.position_m = place.position_m;
     manifest.probe.frame = cfg.probe.frame;
     manifest.probe.pose_source = Some(place.source.clone());
+    manifest.probe.ball_cam_m = place.ball_cam_m;
     let world_from_cam = place.world_from_cam;
     manifest.probe.world_from_cam_rvec = Some(crate::geom::rvec_from_rotation(&world_from_cam.rotation).to_array());
     if let Some(cam) = &place.camera {
@@ -89,10 +88,8 @@ pub fn write_probe(
     manifest.probe.reflectance_source = Some(source.into());
     let mut opts = UnwrapOptions::new(ENV_WIDTH, projection, world_from_cam);
     opts.reflectance = reflectance;
-    if truth.is_some() && cfg.sim.ball.camera_body_radius_m > 0.0 {
-        // The simulated camera body, seen from the ball, plus a degree.
-        let b = &cfg.sim.ball;
-        opts.camera_mask_deg = (b.camera_body_radius_m / b.distance_m).atan().to_degrees() + 1.0;
+    if let Some(deg) = cfg.probe.camera_mask_deg {
+        opts.camera_mask_deg = deg;
     }
     let u = unwrap(&map.pixels, map.width, map.height, &circle, &opts)?;
     write_all_formats(dir, "env", &u.map, ENV_WIDTH / 4, "environment radiance, world frame")?;

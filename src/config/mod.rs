@@ -89,8 +89,9 @@ pub struct CameraProfile {
     pub settle_frames: u32,
     /// Whether `settle_frames` was measured (`measure-latency`) or assumed.
     pub settle_measured: bool,
-    /// Response for the settle ratio check: `sim` (the simulator's truth) or a
-    /// CSV path (`code,r,g,b`, g = ln exposure). None: no ratio check.
+    /// Response for the settle ratio check: `srgb` (the curve webcams
+    /// follow), `linear` (RAW), or a CSV path (`code,r,g,b`, g = ln
+    /// exposure, e.g. a capture's `response.csv`). None: no ratio check.
     pub response: Option<String>,
 }
 
@@ -166,8 +167,14 @@ pub struct ProbeSection {
     pub orientation_deg: [f64; 3],
     /// Ball diameter, metres.
     pub ball_diameter_m: f64,
-    /// Ball circle in the image (cx, cy, r pixels); the simulator supplies it if absent.
+    /// Ball circle in the image (cx, cy, r pixels): the settle check's
+    /// region, and the unwrap's circle. Absent: the settle check reads the
+    /// whole frame and the circle is detected in the merged radiance.
     pub ball_circle: Option<[f64; 3]>,
+    /// Half-angle (degrees, seen from the ball) of the camera's own
+    /// reflection at the ball's centre to mask and fill: the camera body's
+    /// radius over its distance, atan(r/d), plus a margin. None: no mask.
+    pub camera_mask_deg: Option<f64>,
     /// Mirror reflectance per channel (chrome ≈ 0.6–0.7); the map is divided by it.
     pub reflectance: [f64; 3],
     /// Measure the reflectance from the background seen both directly and
@@ -176,6 +183,10 @@ pub struct ProbeSection {
     /// The probe camera's calibration (camera.yml from `lightprobe
     /// calibrate`): perspective-correct unwrap, the ball's position, markers.
     pub camera: Option<PathBuf>,
+    /// The probe camera's intrinsics given in the config instead of a
+    /// `camera.yml` (`fx`, `fy`, `cx`, `cy`, `width`, `height`,
+    /// `distortion = { model = "pinhole5", k = [...] }`); not with `camera`.
+    pub intrinsics: Option<crate::geom::CameraModel>,
     /// The marker that defines the frame when `frame = "marker"`.
     pub marker: MarkerSection,
 }
@@ -210,9 +221,11 @@ impl Default for ProbeSection {
             orientation_deg: [0.0; 3],
             ball_diameter_m: 0.1,
             ball_circle: None,
+            camera_mask_deg: None,
             reflectance: [0.65; 3],
             measure_reflectance: false,
             camera: None,
+            intrinsics: None,
             marker: MarkerSection::default(),
         }
     }
@@ -227,6 +240,9 @@ pub struct OutputSection {
     /// Lossless compression of the capture's `radiance.exr`: `piz`
     /// (smallest), `zip`, `rle` or `none` (fastest to write).
     pub exr_compression: crate::io::exr::ExrCompression,
+    /// Beside a simulated capture, write the simulator's truth
+    /// (`truth.exr`, `truth.json`) for scoring. Nothing else reads it.
+    pub write_truth: bool,
 }
 
 impl Default for OutputSection {
@@ -234,6 +250,7 @@ impl Default for OutputSection {
         OutputSection {
             dir: "captures".into(),
             exr_compression: Default::default(),
+            write_truth: true,
         }
     }
 }
@@ -354,6 +371,29 @@ impl Config {
         }
         if !(self.probe.marker.side_m > 0.0 && self.probe.marker.side_m < 10.0) {
             return Err(ConfigError::invalid("probe.marker.side_m", "must be in (0, 10) metres"));
+        }
+        if self.probe.camera.is_some() && self.probe.intrinsics.is_some() {
+            return Err(ConfigError::invalid(
+                "probe.intrinsics",
+                "give the intrinsics either as probe.camera (a camera.yml) or as probe.intrinsics, not both",
+            ));
+        }
+        if let Some(m) = &self.probe.intrinsics {
+            let ok = [m.fx, m.fy, m.cx, m.cy].iter().all(|v| v.is_finite()) && m.fx > 0.0 && m.fy > 0.0;
+            if !ok || m.width == 0 || m.height == 0 {
+                return Err(ConfigError::invalid(
+                    "probe.intrinsics",
+                    "fx and fy must be positive, cx and cy finite, width and height non-zero",
+                ));
+            }
+        }
+        if let Some(d) = self.probe.camera_mask_deg {
+            if !(0.0..90.0).contains(&d) {
+                return Err(ConfigError::invalid(
+                    "probe.camera_mask_deg",
+                    format!("{d} must be in [0, 90)"),
+                ));
+            }
         }
         if self.camera.backend == Backend::Sim {
             self.sim.validate()?;

@@ -53,8 +53,21 @@ fn capture_writes_six_stops_whose_exposures_match_the_truth() {
         m.warnings
     );
     assert_eq!(m.f_number, 2.4);
-    assert_eq!(m.probe.source, "config");
-    assert!(m.probe.ball_circle.is_some());
+    // The circle is detected in the merged radiance (nothing comes from the
+    // simulator's truth), and lands within half a pixel of the true one.
+    assert_eq!(m.probe.source, "detected");
+    let [cx, cy, r] = m.probe.ball_circle.expect("the circle is recorded");
+    let t = truth.ball;
+    let off = ((cx - t.cx).powi(2) + (cy - t.cy).powi(2))
+        .sqrt()
+        .max((r - t.radius).abs());
+    assert!(
+        off < 0.5,
+        "detected ({cx}, {cy}, {r}) vs true ({}, {}, {}): {off} px",
+        t.cx,
+        t.cy,
+        t.radius
+    );
     assert!(m.timing.physical_min_s > 3.5, "{:?}", m.timing);
     // The HDR outputs: the response (CSV + plot), the radiance map and, on
     // the simulator, its truth.

@@ -37,14 +37,45 @@ pub fn small_config(extra: &str) -> Config {
     Config::parse(&text, std::path::Path::new("test-config.toml")).expect("test config is valid")
 }
 
-/// The TOML of [`small_config`].
+/// The TOML of [`small_config`]. Its `probe.intrinsics` (unless `extra`
+/// gives them) are the nominal `[sim.lens]`: the small test rig's camera is
+/// taken as perfectly calibrated, since configs/sim.toml's measured
+/// intrinsics are for its 1280×960 camera.
 pub fn small_config_text(extra: &str) -> String {
     let mut base: toml::Table = include_str!("../../configs/sim.toml").parse().expect("sim.toml parses");
     let small: toml::Table = "[sim]\nwidth = 320\nheight = 240\n[sim.lens]\nfx = 275.0\nfy = 275.0\n"
         .parse()
         .unwrap();
     merge(&mut base, small);
-    merge(&mut base, extra.parse().expect("test TOML parses"));
+    let probe = base
+        .get_mut("probe")
+        .and_then(|p| p.as_table_mut())
+        .expect("sim.toml has [probe]");
+    probe.remove("intrinsics");
+    let extra: toml::Table = extra.parse().expect("test TOML parses");
+    let own_intrinsics = extra
+        .get("probe")
+        .and_then(|p| p.as_table())
+        .is_some_and(|p| p.contains_key("intrinsics") || p.contains_key("camera"));
+    merge(&mut base, extra);
+    if own_intrinsics {
+        return toml::to_string(&base).expect("serialises");
+    }
+    let sim: lightprobe::camera::sim::SimParams = base
+        .get("sim")
+        .cloned()
+        .expect("sim.toml has [sim]")
+        .try_into()
+        .expect("the test's [sim] parses");
+    let lens = sim.camera_model();
+    let probe = base
+        .get_mut("probe")
+        .and_then(|p| p.as_table_mut())
+        .expect("sim.toml has [probe]");
+    probe.insert(
+        "intrinsics".into(),
+        toml::Value::try_from(&lens).expect("a camera model serialises"),
+    );
     toml::to_string(&base).expect("serialises")
 }
 

@@ -32,5 +32,6 @@ mod service_pipeline;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;
+mod truth;
 mod udev;
 mod video;

@@ -109,18 +109,23 @@ fn unwrap_merges_a_second_view_and_measures_the_reflectance_from_a_source() {
 #[test]
 fn capture_records_the_probe_position_and_refuses_a_marker_frame_without_a_marker() {
     use lightprobe::manifest::Manifest;
-    // World frame on the simulator: the ball's centre from its circle.
+    // World frame on the simulator: the pose from the config, and the
+    // ball's centre in the camera frame from its detected circle and the
+    // calibrated intrinsics.
     let d = tempfile::tempdir().unwrap();
-    let cfg = crate::common::small_config("");
+    let cfg = crate::common::small_config("[probe]\nposition_m = [0.1, 0.2, 0.3]\n");
     let (s, truth) = crate::common::capture(&cfg, d.path()).unwrap();
     let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
-    assert_eq!(m.probe.pose_source.as_deref(), Some("sim"));
-    let p = glam::DVec3::from_array(m.probe.position_m);
-    // The simulator's ball sits at the world origin.
+    assert_eq!(m.probe.pose_source.as_deref(), Some("config"));
+    assert_eq!(m.probe.source, "detected");
+    assert_eq!(m.probe.position_m, [0.1, 0.2, 0.3]);
+    let p = glam::DVec3::from_array(m.probe.ball_cam_m.expect("a calibrated camera gives the ball's centre"));
+    // The simulator's ball sits at the world origin: in the camera frame,
+    // straight ahead at the ball distance.
+    let want = truth.world_from_cam.inverse().apply(glam::DVec3::ZERO);
     assert!(
-        p.length() < 0.002,
-        "ball centre {p} m, truth at the origin (camera {:?})",
-        truth.world_from_cam
+        (p - want).length() < 0.002,
+        "ball centre {p} m in the camera frame, truth {want}"
     );
     // A marker frame with no marker in view: a clear error, no complete capture.
     let d = tempfile::tempdir().unwrap();

@@ -227,11 +227,8 @@ fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool) -> Result<
 fn latency(config: Option<PathBuf>, trials: u32, write_profile: Option<PathBuf>) -> Result<()> {
     let cfg = load_config(config.as_deref())?;
     let mut opened = open_camera(&cfg)?;
-    let roi = cfg
-        .probe
-        .ball_circle
-        .or(opened.truth.as_ref().map(|t| [t.ball.cx, t.ball.cy, t.ball.radius]))
-        .map(|[cx, cy, r]| Roi { cx, cy, r });
+    // The config's ball circle, else the whole frame (never the simulator's truth).
+    let roi = cfg.probe.ball_circle.map(|[cx, cy, r]| Roi { cx, cy, r });
     let report = measure_latency(opened.camera.as_mut(), roi, trials)?;
     println!(
         "settle_frames = {} (stale frames per trial {:?}, exposures {} / {}, levels {:.1} / {:.1})",
