@@ -221,22 +221,32 @@ impl SettleCheck<'_> {
 /// so has their mixture. The window's floor is high because the tone curve
 /// lifts read noise far above black in code (with γ = 2.2, 4 e⁻ of read
 /// noise in a 12k e⁻ well reads as code ≈ 17 of 255). A stale frame, whose
-/// ratio is 1, reads as 1 and fails. `None` if fewer than 50 such samples:
-/// then the ratio is unobservable and not checked.
+/// ratio is 1, reads as 1 and fails.
+///
+/// A pixel counts only if its dim code is *resolved*: at or above the
+/// first code whose step to the next is at most 10% of its value
+/// ([`resolved_floor`]). At a 1000× step (an ND 3.0 stop) on 8-bit sRGB
+/// codes a well-exposed pixel falls to code 1–3, whose quantised ratios are
+/// off by up to 2×: such a step is unobservable, not a failure. A stale
+/// frame keeps its codes, so it stays observable and still reads 1. `None`
+/// if fewer than 50 such samples: then the ratio is unobservable and not
+/// checked.
 pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats, expected: f64) -> Option<f64> {
     if a.samples.len() != b.samples.len() || !(expected.is_finite() && expected > 0.0) {
         return None;
     }
     let max = a.max_code;
     let (lo, hi) = ((0.25 * max as f64) as u16, (0.90 * max as f64) as u16);
+    let floor = lin.table.each_ref().map(|t| resolved_floor(t));
     let mut ratios: Vec<f64> = a
         .samples
         .iter()
         .zip(&b.samples)
         .enumerate()
-        .filter(|(_, (&x, &y))| {
+        .filter(|(i, (&x, &y))| {
             let (bright, dim) = if expected >= 1.0 { (y, x) } else { (x, y) };
-            (lo..=hi).contains(&bright) && dim > 0 && dim < max
+            let resolved = lin.table[i % 3].get(dim as usize).is_some_and(|v| *v >= floor[i % 3]);
+            (lo..=hi).contains(&bright) && dim < max && resolved
         })
         .filter_map(|(i, (&x, &y))| {
             let t = &lin.table[i % 3];
@@ -245,6 +255,16 @@ pub fn pixel_ratio(lin: &Linearizer, a: &FrameStats, b: &FrameStats, expected: f
         })
         .collect();
     (ratios.len() >= 50).then(|| high_median(&mut ratios).unwrap_or(f64::NAN))
+}
+
+/// The smallest linear value whose code is resolved: the first code c with
+/// 0 < table\[c\] and table\[c + 1\] − table\[c\] ≤ 0.1 · table\[c\] (a one-code
+/// error is at most 10%); infinite when no code is.
+pub fn resolved_floor(table: &[f64]) -> f64 {
+    table
+        .windows(2)
+        .find(|w| w[0] > 0.0 && w[1] - w[0] <= 0.1 * w[0])
+        .map_or(f64::INFINITY, |w| w[0])
 }
 
 #[cfg(test)]
@@ -335,6 +355,46 @@ mod tests {
         // A stale frame (the exposure not yet changed) still reads as ≈ 1.
         let stale = pixel_ratio(&lin, &fa, &fa.clone(), 15.0).expect("enough samples");
         assert!((stale - 1.0).abs() < 0.05, "stale frame read {stale:.2}");
+    }
+
+    #[test]
+    fn a_1000x_nd_step_on_8_bit_codes_is_unobservable_not_a_false_failure() {
+        // 8-bit sRGB, a scene over three decades, then an ND 3.0 stop: the
+        // well-exposed pixels fall to codes 0–3, whose ratios are off by up
+        // to 2×. The ratio is not checked rather than read wrong.
+        let lin = Linearizer::srgb(8);
+        let code = |x: f64| (srgb_encode(x.min(1.0)) * 255.0).round() as u16;
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for k in 0..30_000 {
+            let x = 10f64.powf(-3.0 + 3.0 * (k / 3) as f64 / 10_000.0);
+            a.push(code(x));
+            b.push(code(x / 1000.0));
+        }
+        let frame = |samples: Vec<u16>| FrameStats { samples, ..stats(0.0) };
+        assert_eq!(pixel_ratio(&lin, &frame(a.clone()), &frame(b), 1e-3), None);
+        // The same scene at a 15× step is still measured, and right.
+        let c: Vec<u16> = (0..30_000)
+            .map(|k| code(10f64.powf(-3.0 + 3.0 * (k / 3) as f64 / 10_000.0) / 15.0))
+            .collect();
+        let r = pixel_ratio(&lin, &frame(a), &frame(c), 1.0 / 15.0).expect("observable");
+        assert!((r * 15.0 - 1.0).abs() < 0.05, "measured 1/{:.2} for 1/15", 1.0 / r);
+    }
+
+    /// The sRGB encoding (IEC 61966-2-1), the inverse of `srgb_decode`.
+    fn srgb_encode(x: f64) -> f64 {
+        if x <= 0.003_130_8 {
+            12.92 * x
+        } else {
+            1.055 * x.powf(1.0 / 2.4) - 0.055
+        }
+    }
+
+    #[test]
+    fn the_resolved_floor_is_where_a_code_step_is_a_tenth() {
+        // Linear 8-bit: value c/255 has step 1/255, resolved from c = 10.
+        let t: Vec<f64> = (0..=255).map(|c| c as f64 / 255.0).collect();
+        assert_eq!(resolved_floor(&t), 10.0 / 255.0);
+        assert_eq!(resolved_floor(&[0.0, 1.0]), f64::INFINITY);
     }
 
     #[test]

@@ -44,6 +44,10 @@ pub fn write_probe(dir: &Path, map: &RadianceMap, manifest: &mut Manifest, cfg: 
             c
         }
     };
+    if let Some(w) = clipped_ball_warning(map, &circle) {
+        tracing::warn!("{w}");
+        manifest.warnings.push(w);
+    }
     let place = super::placement::resolve(dir, manifest, cfg, &circle)?;
     manifest.probe.intrinsics_source = Some(match (&cfg.probe.camera, &cfg.probe.intrinsics) {
         (Some(p), _) => p.display().to_string(),
@@ -158,5 +162,32 @@ fn preview(_: &Path, _: &RadianceMap, _: &Manifest, _: &UnwrapOptions, _: &Circl
     Err(Error::NotSupported {
         what: "the preview render".into(),
         fix: "build lightprobe with the gpu feature (the default)".into(),
+    })
+}
+
+/// A warning when ball pixels clipped in every frame (the sun at the
+/// shortest stop): their radiance is only a lower bound, so the lights and
+/// the diffuse map miss most of what they carry.
+fn clipped_ball_warning(map: &RadianceMap, circle: &Circle) -> Option<String> {
+    let (w, h) = (map.width as usize, map.height as usize);
+    let r2 = circle.radius * circle.radius;
+    let (mut ball, mut clipped) = (0usize, 0usize);
+    for y in 0..h {
+        let dy = y as f64 - circle.cy;
+        for x in 0..w {
+            let dx = x as f64 - circle.cx;
+            if dx * dx + dy * dy <= r2 {
+                ball += 1;
+                clipped += (map.flags[y * w + x] & crate::image::FLAG_CLIPPED != 0) as usize;
+            }
+        }
+    }
+    (clipped > 0).then(|| {
+        format!(
+            "{clipped} ball pixels ({:.3}%) clip even at the shortest stop: their radiance is a lower bound, \
+             so the lights and the diffuse map are too dim; add an ND stop \
+             (bracket.nd_stops = [{{ exposure = \"1/200\", od = 3.0 }}])",
+            100.0 * clipped as f64 / ball.max(1) as f64
+        )
     })
 }

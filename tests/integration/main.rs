@@ -20,6 +20,7 @@ mod house;
 mod illum;
 mod layering;
 mod mesh;
+mod pipeline_score;
 #[cfg(feature = "gpu")]
 mod place;
 mod probe;
