@@ -1,7 +1,7 @@
 //! The whole pipeline scored end to end on the default simulated capture
-//! (configs/sim.toml, 1280 × 960) against the simulator's truth
-//! ([`lightprobe::bench::score`]), each score shown to fail on a perturbed
-//! input.
+//! (configs/sim.toml, 1280 × 960, with the ND 3.0 stop its sun needs)
+//! against the simulator's truth ([`lightprobe::bench::score`]), each score
+//! shown to fail on a perturbed input.
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -20,7 +20,12 @@ fn scored() -> &'static Scored {
     static S: OnceLock<Scored> = OnceLock::new();
     S.get_or_init(|| {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let cfg = lightprobe::config::Config::load(&root.join("configs/sim.toml")).unwrap();
+        let mut cfg = lightprobe::config::Config::load(&root.join("configs/sim.toml")).unwrap();
+        // The paper's stops clip the sun: one stop through ND 3.0 holds it.
+        cfg.bracket.nd_stops = vec![lightprobe::config::NdStop {
+            exposure: "1/200".into(),
+            od: 3.0,
+        }];
         let dir = tempfile::tempdir().unwrap();
         let (s, truth) = crate::common::capture(&cfg, dir.path()).unwrap();
         let env = Environment::Procedural(ProceduralSky::default());
@@ -84,9 +89,9 @@ fn the_ball_is_found_within_half_a_pixel_and_placed_within_5_mm() {
 }
 
 #[test]
-fn without_the_nd_stop_the_sun_clips_and_the_capture_says_so() {
+fn the_papers_stops_clip_the_sun_and_the_capture_says_so() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = crate::common::small_config("[bracket]\nnd_stops = []\n");
+    let cfg = crate::common::small_config("");
     let (s, _) = crate::common::capture(&cfg, dir.path()).unwrap();
     let m = lightprobe::manifest::Manifest::read(&s.dir.join("manifest.json")).unwrap();
     assert!(
@@ -96,9 +101,10 @@ fn without_the_nd_stop_the_sun_clips_and_the_capture_says_so() {
         "{:?}",
         m.warnings
     );
-    // With it (the default config), no such warning.
+    // With it, no such warning.
     let dir = tempfile::tempdir().unwrap();
-    let (s, _) = crate::common::capture(&crate::common::small_config(""), dir.path()).unwrap();
+    let nd = "[bracket]\nnd_stops = [{ exposure = \"1/200\", od = 3.0 }]\n";
+    let (s, _) = crate::common::capture(&crate::common::small_config(nd), dir.path()).unwrap();
     let m = lightprobe::manifest::Manifest::read(&s.dir.join("manifest.json")).unwrap();
     assert!(!m.warnings.iter().any(|w| w.contains("clip even")), "{:?}", m.warnings);
 }
