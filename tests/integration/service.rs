@@ -67,6 +67,9 @@ impl Daemon {
                 c
             }
         };
+        // Its own process group, so that dropping it also ends a daemon
+        // started under a wrapper (mock-run, unshare).
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
         let d = Daemon {
             child,
@@ -104,6 +107,9 @@ impl Daemon {
 
 impl Drop for Daemon {
     fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-KILL", "--", &format!("-{}", self.child.id())])
+            .status();
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
