@@ -10,5 +10,6 @@ pub mod bracket;
 pub mod calib;
 pub mod hdr;
 pub mod illum;
+pub mod pipeline;
 pub mod report;
 pub mod score;

@@ -151,6 +151,12 @@ enum BenchStage {
         #[arg(long, default_value = "target/bench-illum")]
         out: PathBuf,
     },
+    /// The whole chain: default captures at two sizes, with and without the sun's ND stop, timed and scored against the truth.
+    Pipeline {
+        /// Folder for the captures and report.md.
+        #[arg(long, default_value = "target/bench-pipeline")]
+        out: PathBuf,
+    },
 }
 
 /// Prints a benchmark's table and writes it as `dir/report.md`, stamped
@@ -304,6 +310,12 @@ fn main() -> ExitCode {
         } => lightprobe::bench::illum::run(&out)
             .map(|b| lightprobe::bench::illum::table(&b))
             .and_then(|t| report(&out, "lightprobe bench illum", &t))
+            .map_err(Into::into),
+        Command::Bench {
+            stage: BenchStage::Pipeline { out },
+        } => lightprobe::bench::pipeline::run(&out)
+            .map(|b| lightprobe::bench::pipeline::table(&b))
+            .and_then(|t| report(&out, "lightprobe bench pipeline", &t))
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
