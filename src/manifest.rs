@@ -135,6 +135,32 @@ pub struct ProbePose {
     pub world_from_cam_rvec: Option<[f64; 3]>,
 }
 
+/// The folder name of a capture started at `stamp` on camera `camera_id`:
+/// `capture-<stamp>-<id>`, with every character of the id other than ASCII
+/// letters, digits, `.`, `_` and `-` made `-` (a V4L2 id is a device path,
+/// `/dev/video0`, whose slashes would nest folders), runs of them one `-`,
+/// and none at the ends.
+pub fn capture_folder_name(stamp: &str, camera_id: &str) -> String {
+    let mut id = String::new();
+    for c in camera_id.chars() {
+        let c = if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') {
+            c
+        } else {
+            '-'
+        };
+        if !(c == '-' && (id.is_empty() || id.ends_with('-'))) {
+            id.push(c);
+        }
+    }
+    let id = id.trim_end_matches('-');
+    let id = if id.is_empty() || id.chars().all(|c| c == '.') {
+        "camera"
+    } else {
+        id
+    };
+    format!("capture-{stamp}-{id}")
+}
+
 /// Whether `dir` is a finished, complete capture folder: named
 /// `capture-*` (not a `.staging-` one, not `.failed`) with a manifest that
 /// says `complete`.
@@ -222,6 +248,26 @@ pub fn iso8601(t: SystemTime) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn capture_folder_names_are_one_folder_whatever_the_camera_id() {
+        assert_eq!(capture_folder_name("20261221T1", "sim-1"), "capture-20261221T1-sim-1");
+        assert_eq!(
+            capture_folder_name("20261221T1", "/dev/video0"),
+            "capture-20261221T1-dev-video0"
+        );
+        assert_eq!(
+            capture_folder_name("T", "/dev/v4l/by-id/usb-046d_C920 #1"),
+            "capture-T-dev-v4l-by-id-usb-046d_C920-1"
+        );
+        for id in ["", "/", "..", "a/../b"] {
+            let n = capture_folder_name("T", id);
+            assert!(
+                !n.contains('/') && !n.ends_with('-') && n != "capture-T-..",
+                "{id:?} → {n}"
+            );
+        }
+    }
     use std::time::{Duration, UNIX_EPOCH};
 
     #[test]

@@ -207,7 +207,7 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
     std::fs::create_dir_all(out).map_err(|e| Error::io("cannot create output folder", out, e))?;
     let started = SystemTime::now();
     let stamp: String = iso8601(started).chars().filter(|c| c.is_ascii_alphanumeric()).collect();
-    let name = unique_name(out, &format!("capture-{stamp}-{}", camera.info().id));
+    let name = unique_name(out, &crate::manifest::capture_folder_name(&stamp, &camera.info().id));
     let staging = out.join(format!(".staging-{name}"));
     let frames_dir = staging.join("frames");
     std::fs::create_dir_all(&frames_dir).map_err(|e| Error::io("cannot create", &frames_dir, e))?;
