@@ -85,9 +85,12 @@ enum Ctl {
     Status,
     /// Queue a capture.
     Capture {
-        /// Meter the stops.
-        #[arg(long)]
+        /// Meter the stops (default: the daemon's bracket.auto).
+        #[arg(long, conflicts_with = "no_auto")]
         auto: bool,
+        /// Shoot the planned stops even if the daemon's bracket.auto is set.
+        #[arg(long)]
+        no_auto: bool,
         /// The stops, e.g. 1/200,1/30,1/2.
         #[arg(long, value_delimiter = ',')]
         stops: Option<Vec<String>>,
@@ -140,8 +143,10 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
     let mut reader = BufReader::new(stream);
     let request = match &cmd.what {
         Ctl::Status => Request::Status,
-        Ctl::Capture { auto, stops, .. } => Request::Capture {
-            auto: Some(*auto),
+        Ctl::Capture {
+            auto, no_auto, stops, ..
+        } => Request::Capture {
+            auto: auto_choice(*auto, *no_auto),
             stops: stops.clone(),
         },
         Ctl::List => Request::List,
@@ -268,4 +273,42 @@ pub fn devices(as_json: bool) -> Result<()> {
         Err(e) => println!("  {e}"),
     }
     Ok(())
+}
+
+/// `--auto`, `--no-auto` or neither (the daemon's `bracket.auto` decides).
+fn auto_choice(auto: bool, no_auto: bool) -> Option<bool> {
+    match (auto, no_auto) {
+        (true, _) => Some(true),
+        (_, true) => Some(false),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Ctl1 {
+        #[command(flatten)]
+        cmd: CtlCmd,
+    }
+
+    fn auto_of(args: &[&str]) -> Option<bool> {
+        let c = Ctl1::try_parse_from(["ctl"].iter().chain(args)).unwrap();
+        match c.cmd.what {
+            Ctl::Capture { auto, no_auto, .. } => auto_choice(auto, no_auto),
+            _ => panic!("not a capture"),
+        }
+    }
+
+    #[test]
+    fn ctl_capture_leaves_auto_to_the_daemon_unless_told() {
+        assert_eq!(auto_of(&["capture"]), None);
+        assert_eq!(auto_of(&["capture", "--auto"]), Some(true));
+        assert_eq!(auto_of(&["capture", "--no-auto"]), Some(false));
+        assert!(Ctl1::try_parse_from(["ctl", "capture", "--auto", "--no-auto"]).is_err());
+    }
 }
