@@ -3,6 +3,18 @@
 //! xoshiro256++ (Blackman & Vigna 2018) seeded through SplitMix64. Each frame
 //! and each image row gets its own stream (`Rng::stream(seed, a, b)`), so that
 //! rendering in parallel is deterministic whatever the thread count.
+//!
+//! Normals come two ways: [`Rng::normal`] (Box–Muller, one cosine and one
+//! logarithm a draw: the reference) and [`Ziggurat`] (a table lookup and a
+//! compare for 99% of draws: the simulator's fast sensor). So do exact
+//! Poisson draws for small means: [`Rng::poisson`] (Knuth's product method,
+//! the reference) and [`SmallPoisson`] (tables, near-constant cost).
+
+mod poisson;
+mod ziggurat;
+
+pub use poisson::SmallPoisson;
+pub use ziggurat::Ziggurat;
 
 /// xoshiro256++ state.
 #[derive(Clone, Debug)]
@@ -60,14 +72,14 @@ impl Rng {
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
-    /// Poisson(λ). Exact (Knuth's product method) for λ < 30; above, the
-    /// normal approximation N(λ, λ) rounded, whose mean and variance match to
-    /// O(1/λ) — far below what any test here can resolve.
+    /// Poisson(λ). Exact (Knuth's product method) for λ < [`POISSON_NORMAL_LIMIT`];
+    /// above, the normal approximation N(λ, λ) rounded, whose mean and
+    /// variance match to O(1/λ) — far below what any test here can resolve.
     pub fn poisson(&mut self, lambda: f64) -> f64 {
         if lambda <= 0.0 {
             return 0.0;
         }
-        if lambda < 30.0 {
+        if lambda < POISSON_NORMAL_LIMIT {
             let l = (-lambda).exp();
             let mut k = 0.0;
             let mut p = 1.0;
@@ -81,7 +93,36 @@ impl Rng {
         }
         (lambda + lambda.sqrt() * self.normal()).round().max(0.0)
     }
+
+    /// Poisson(λ), exact, by sequential-search inversion (Devroye 1986,
+    /// *Non-Uniform Random Variate Generation*, §X.3.3): one uniform u, then
+    /// the smallest k with F(k) > u, F the CDF built term by term from
+    /// p₀ = e^−λ and p_k = p_{k−1} · λ/k. Costs O(λ) multiply-adds and one
+    /// uniform (Knuth's product method in [`Self::poisson`] draws λ + 1
+    /// uniforms), so it is meant for small λ: e^−λ underflows past λ ≈ 700,
+    /// and the search stops at λ + 40√λ + 40 (beyond it the tail is below
+    /// 10⁻³⁰⁰), so that rounding in F can never make it loop.
+    pub fn poisson_inversion(&mut self, lambda: f64) -> f64 {
+        if !(lambda > 0.0) {
+            return 0.0;
+        }
+        let u = self.uniform();
+        let cap = lambda + 40.0 * lambda.sqrt() + 40.0;
+        let mut p = (-lambda).exp();
+        let (mut k, mut cdf) = (0.0, p);
+        while u >= cdf && k < cap {
+            k += 1.0;
+            p *= lambda / k;
+            cdf += p;
+        }
+        k
+    }
 }
+
+/// Where [`Rng::poisson`] switches from the exact draw to the normal
+/// approximation, in mean counts; the simulator's fast sensor switches at the
+/// same place so that both samplers agree in distribution.
+pub const POISSON_NORMAL_LIMIT: f64 = 30.0;
 
 #[cfg(test)]
 mod tests {
@@ -89,6 +130,11 @@ mod tests {
 
     fn moments(mut f: impl FnMut() -> f64, n: usize) -> (f64, f64) {
         let xs: Vec<f64> = (0..n).map(|_| f()).collect();
+        moments_of(&xs)
+    }
+
+    fn moments_of(xs: &[f64]) -> (f64, f64) {
+        let n = xs.len();
         let m = xs.iter().sum::<f64>() / n as f64;
         let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64;
         (m, v)
@@ -102,6 +148,32 @@ mod tests {
             assert!((m - lambda).abs() < 0.02 * lambda + 0.01, "λ={lambda} mean {m}");
             assert!((v - lambda).abs() < 0.03 * lambda + 0.02, "λ={lambda} var {v}");
         }
+    }
+
+    #[test]
+    fn inversion_poisson_has_the_poisson_moments_and_mass_at_zero() {
+        let mut r = Rng::new(9);
+        for lambda in [0.0, 0.3, 2.5, 12.0, 29.9] {
+            let n = 200_000;
+            let xs: Vec<f64> = (0..n).map(|_| r.poisson_inversion(lambda)).collect();
+            let (m, v) = moments_of(&xs);
+            // Poisson: mean = variance = λ; the sample mean's SD is √(λ/n),
+            // the variance's √((μ₄ − σ⁴)/n) = √((λ + 2λ²)/n): 5 of each.
+            let n = n as f64;
+            assert!((m - lambda).abs() <= 5.0 * (lambda / n).sqrt(), "λ={lambda} mean {m}");
+            assert!(
+                (v - lambda).abs() <= 5.0 * ((lambda + 2.0 * lambda * lambda) / n).sqrt(),
+                "λ={lambda} var {v}"
+            );
+            let zeros = xs.iter().filter(|&&x| x == 0.0).count() as f64 / n;
+            let p0 = (-lambda).exp();
+            assert!(
+                (zeros - p0).abs() <= 5.0 * (p0 * (1.0 - p0) / n).sqrt() + 1e-12,
+                "λ={lambda} P(0) {zeros} against {p0}"
+            );
+        }
+        assert_eq!(r.poisson_inversion(-1.0), 0.0);
+        assert_eq!(r.poisson_inversion(f64::NAN), 0.0);
     }
 
     #[test]
