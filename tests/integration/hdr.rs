@@ -13,8 +13,15 @@ use lightprobe::image::{RadianceMap, FLAG_CLIPPED};
 
 /// Captures the paper's stops at 640×480 and returns (stack, truth, folder guard).
 pub fn paper_capture() -> (ExposureStack, SimTruth, tempfile::TempDir) {
+    paper_capture_seeded(1)
+}
+
+/// [`paper_capture`] with the simulator's noise seeded by `seed`.
+fn paper_capture_seeded(seed: u64) -> (ExposureStack, SimTruth, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = crate::common::small_config("[sim]\nwidth = 640\nheight = 480\n[sim.lens]\nfx = 550.0\nfy = 550.0\n");
+    let cfg = crate::common::small_config(&format!(
+        "[sim]\nseed = {seed}\nwidth = 640\nheight = 480\n[sim.lens]\nfx = 550.0\nfy = 550.0\n"
+    ));
     let (s, truth) = crate::common::capture(&cfg, dir.path()).unwrap();
     let stack = ExposureStack::read(&s.dir.join("manifest.json")).unwrap();
     (stack, truth, dir)
@@ -195,23 +202,36 @@ fn merge_error_is_within_10_percent_of_the_noise_model_floor() {
 /// `--lambda auto`: cross-validation over radiance bands picks a λ whose
 /// curve is within 2% over codes 10–245 and whose merge is within 10% of
 /// the noise-model floor, like the default's.
+///
+/// The curve error of one capture is a maximum over ~700 codes of a noisy
+/// estimate: over the simulator's seeds 1–42, auto's exceeded 2% in 11 of
+/// 84 captures (4 of 42 with the exact sensor sampler, 7 of 42 with the
+/// fast one; median 1.5%), so one capture tests its noise draw rather than
+/// the method. The curve is tested on the median of five captures, which
+/// exceeds 2% with probability Σ_{k≥3} C(5,k) p^k (1−p)^(5−k) ≈ 2% at
+/// p = 11/84; the merge on each capture.
 #[test]
 fn lambda_auto_picks_a_curve_as_good_as_the_default() {
-    let (stack, truth, _d) = paper_capture();
-    let (samples, r, report) = recover_at(&stack, Lambda::Auto);
-    let (err, _) = response_error(&r, &truth, &samples, 10, 245);
-    let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
-    let [(median, p95), _] = floor_ratios(&stack, &truth, &map);
-    eprintln!(
-        "λ auto = {:?}: curve error {err:.4}; merge / floor: median {median:.3}, p95 {p95:.3}",
-        report.lambda
-    );
-    assert!(err < 0.02, "curve error {err:.4} at λ = {:?}", report.lambda);
-    assert!(
-        median <= 1.1 && p95 <= 1.1,
-        "median {median:.3} p95 {p95:.3} at λ = {:?}",
-        report.lambda
-    );
+    let mut errors = Vec::new();
+    for seed in 1..=5 {
+        let (stack, truth, _d) = paper_capture_seeded(seed);
+        let (samples, r, report) = recover_at(&stack, Lambda::Auto);
+        let (err, _) = response_error(&r, &truth, &samples, 10, 245);
+        let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
+        let [(median, p95), _] = floor_ratios(&stack, &truth, &map);
+        eprintln!(
+            "seed {seed}: λ auto = {:?}: curve error {err:.4}; merge / floor: median {median:.3}, p95 {p95:.3}",
+            report.lambda
+        );
+        assert!(
+            median <= 1.1 && p95 <= 1.1,
+            "seed {seed}: median {median:.3} p95 {p95:.3} at λ = {:?}",
+            report.lambda
+        );
+        errors.push(err);
+    }
+    errors.sort_by(f64::total_cmp);
+    assert!(errors[2] < 0.02, "median curve error {:.4} of {errors:?}", errors[2]);
 }
 
 /// The variance channel is honest: each pixel's error against the truth over

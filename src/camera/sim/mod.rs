@@ -17,27 +17,28 @@
 //!   integrates to 1 + m·(sin 4πf(t₀+T) − sin 4πf t₀)/(4πfT).
 //! - **Faults**: dropped frames (sequence gaps), a disconnect, a stuck
 //!   exposure control.
-//! - **Determinism.** Frame k's noise comes from `Rng::stream(seed, k, row)`.
+//! - **Determinism.** Frame k's noise comes from `Rng::stream(seed, k, row)`,
+//!   drawn by the sensor model `[sim.sensor] model` selects (`fast`, the
+//!   default, or `exact`, the reference: [`sensor`]).
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-
-use rayon::prelude::*;
 
 use crate::camera::{Camera, CameraInfo, CameraLimits};
 use crate::envmap::{Environment, ProceduralSky};
 use crate::error::{CameraError, ConfigError};
 use crate::geom::CameraModel;
 use crate::image::Frame;
-use crate::rng::Rng;
 use crate::units::{nd_transmission, quantize_100us};
 
+mod imager;
 pub mod params;
 pub mod scene;
 pub mod sensor;
 pub mod usb;
 
 use crate::geom::Circle;
+pub use imager::SimImager;
 pub use params::{SimParams, SimProfile};
 use scene::{RadianceImage, Scene};
 use sensor::SensorParams;
@@ -92,49 +93,6 @@ pub fn load_environment(params: &SimParams) -> Result<Environment, crate::Error>
     Ok(Environment::LatLong(crate::io::exr::read_latlong(path)?))
 }
 
-/// The image-forming part of the simulator: radiance and sensor, no timing.
-/// Shared by the streaming webcam and the simulated DSLR body.
-#[derive(Clone)]
-pub struct SimImager {
-    radiance: Arc<RadianceImage>,
-    vignette: Option<Arc<Vec<f32>>>,
-    sensor: SensorParams,
-    seed: u64,
-}
-
-impl SimImager {
-    /// Exposes frame `seq` for `exposure` at `gain` through transmission
-    /// `transmission`, with flicker factor `flicker`.
-    pub fn expose(&self, seq: u64, exposure: Duration, gain: f64, transmission: f64, flicker: f64) -> Vec<u16> {
-        let (w, h) = (self.radiance.width as usize, self.radiance.height as usize);
-        let s = &self.sensor;
-        let k: [f64; 3] =
-            std::array::from_fn(|c| s.mean_electrons(1.0, c, exposure.as_secs_f64(), transmission) * flicker);
-        let mut out = vec![0u16; w * h * 3];
-        out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
-            let mut rng = Rng::stream(self.seed, seq, y as u64);
-            for x in 0..w {
-                let l = self.radiance.pixels[y * w + x];
-                let v = self.vignette.as_ref().map_or(1.0, |m| m[y * w + x] as f64);
-                for c in 0..3 {
-                    row[x * 3 + c] = s.sample(l[c] as f64 * k[c] * v, gain, &mut rng);
-                }
-            }
-        });
-        out
-    }
-
-    /// Width and height.
-    pub fn size(&self) -> (u32, u32) {
-        (self.radiance.width, self.radiance.height)
-    }
-
-    /// Output bit depth.
-    pub fn bit_depth(&self) -> u8 {
-        self.sensor.output_bits
-    }
-}
-
 #[derive(Clone, Copy, Debug)]
 struct Controls {
     exposure: Duration,
@@ -182,14 +140,7 @@ impl SimCamera {
         let radiance = Arc::new(scene.render(params.antialias));
         let circle = scene.ball_circle();
         let world_from_cam = scene.world_from_cam;
-        let vignette =
-            (params.sensor.vignetting > 0.0).then(|| Arc::new(vignette_map(&camera, params.sensor.vignetting)));
-        let imager = SimImager {
-            radiance: radiance.clone(),
-            vignette,
-            sensor: params.sensor.clone(),
-            seed: params.seed,
-        };
+        let imager = SimImager::new(radiance.clone(), &camera, &params.sensor, params.seed);
         let truth = SimTruth {
             radiance,
             sensor: params.sensor.clone(),
@@ -343,17 +294,6 @@ impl SimCamera {
             }
         }
     }
-}
-
-fn vignette_map(cam: &CameraModel, strength: f64) -> Vec<f32> {
-    let mut v = Vec::with_capacity((cam.width * cam.height) as usize);
-    for y in 0..cam.height {
-        for x in 0..cam.width {
-            let ray = cam.unproject(glam::DVec2::new(x as f64, y as f64));
-            v.push((1.0 - strength * (1.0 - ray.z.powi(4))) as f32);
-        }
-    }
-    v
 }
 
 impl Camera for SimCamera {

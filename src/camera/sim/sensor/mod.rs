@@ -17,85 +17,33 @@
 //!
 //! So the code-domain variance of a flat patch is, to first order,
 //! (f'(x) · (2^b_out − 1))² · (g/(0.98 W))² · (λ + σ_r²) plus quantisation terms.
+//!
+//! Two samplers draw this chain ([`SensorModel`]): [`SensorParams::sample`]
+//! follows it step by step (the reference, `model = "exact"`), and
+//! [`fast::FastSensor`] draws the same distribution with a table for steps
+//! 5–6 and one normal for steps 2–3 where λ is large (the default,
+//! `model = "fast"`); its module gives the maths and the tests that hold the
+//! two together.
 
 use serde::{Deserialize, Serialize};
 
 use crate::rng::Rng;
 
-/// A camera response curve f: [0, 1] → [0, 1], monotone, f(0) = 0, f(1) = 1.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
-pub enum ResponseCurve {
-    /// f(x) = x (RAW).
-    Linear,
-    /// f(x) = x^(1/γ).
-    Gamma {
-        /// γ.
-        gamma: f64,
-    },
-    /// The sRGB transfer function (IEC 61966-2-1): linear toe 12.92·x below
-    /// x = 0.0031308, else 1.055·x^(1/2.4) − 0.055 — what webcams emit.
-    /// The default.
+pub mod fast;
+mod response;
+
+pub use response::ResponseCurve;
+
+/// Which sampler draws the sensor chain.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorModel {
+    /// The same distribution, fast enough for live frames
+    /// ([`fast::FastSensor`]). The default.
     #[default]
-    Srgb,
-    /// A gamma with a soft shoulder, like a consumer camera's tone curve:
-    /// f(x) = (1 + a) · s / (s + a), s = x^(1/γ).
-    Film {
-        /// γ.
-        gamma: f64,
-        /// Shoulder a > 0 (smaller = stronger highlight compression).
-        shoulder: f64,
-    },
-}
-
-impl ResponseCurve {
-    /// f(x).
-    pub fn forward(&self, x: f64) -> f64 {
-        let x = x.clamp(0.0, 1.0);
-        match *self {
-            ResponseCurve::Linear => x,
-            ResponseCurve::Srgb if x <= 0.003_130_8 => 12.92 * x,
-            ResponseCurve::Srgb => 1.055 * x.powf(1.0 / 2.4) - 0.055,
-            ResponseCurve::Gamma { gamma } => x.powf(1.0 / gamma),
-            ResponseCurve::Film { gamma, shoulder: a } => {
-                let s = x.powf(1.0 / gamma);
-                (1.0 + a) * s / (s + a)
-            }
-        }
-    }
-
-    /// f⁻¹(y).
-    pub fn inverse(&self, y: f64) -> f64 {
-        let y = y.clamp(0.0, 1.0);
-        match *self {
-            ResponseCurve::Linear => y,
-            ResponseCurve::Srgb if y <= 0.040_449_936 => y / 12.92,
-            ResponseCurve::Srgb => ((y + 0.055) / 1.055).powf(2.4),
-            ResponseCurve::Gamma { gamma } => y.powf(gamma),
-            ResponseCurve::Film { gamma, shoulder: a } => (a * y / (1.0 + a - y)).powf(gamma),
-        }
-    }
-
-    /// f'(x), numerically.
-    pub fn slope(&self, x: f64) -> f64 {
-        let h = 1e-6;
-        let (a, b) = ((x - h).max(0.0), (x + h).min(1.0));
-        (self.forward(b) - self.forward(a)) / (b - a)
-    }
-
-    /// Checks the parameters; returns a message naming the bad one.
-    pub fn validate(&self) -> Result<(), String> {
-        match *self {
-            ResponseCurve::Linear => Ok(()),
-            ResponseCurve::Gamma { gamma } | ResponseCurve::Film { gamma, .. } if !(gamma > 0.1 && gamma < 10.0) => {
-                Err(format!("gamma = {gamma} must be in (0.1, 10)"))
-            }
-            ResponseCurve::Film { shoulder, .. } if !(shoulder > 0.0 && shoulder.is_finite()) => {
-                Err(format!("shoulder = {shoulder} must be positive"))
-            }
-            _ => Ok(()),
-        }
-    }
+    Fast,
+    /// Every step drawn as written ([`SensorParams::sample`]): the reference.
+    Exact,
 }
 
 /// Sensor parameters. Defaults are the documented "default sensor profile".
@@ -118,6 +66,8 @@ pub struct SensorParams {
     pub vignetting: f64,
     /// f-number of the lens.
     pub f_number: f64,
+    /// The sampler: `fast` (default) or `exact` (the reference).
+    pub model: SensorModel,
 }
 
 impl Default for SensorParams {
@@ -131,6 +81,7 @@ impl Default for SensorParams {
             response: ResponseCurve::default(),
             vignetting: 0.0,
             f_number: crate::units::PAPER_F_NUMBER,
+            model: SensorModel::default(),
         }
     }
 }
@@ -266,127 +217,4 @@ impl SensorParams {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn response_curves_invert_and_are_monotone() {
-        for r in [
-            ResponseCurve::Linear,
-            ResponseCurve::Gamma { gamma: 2.2 },
-            ResponseCurve::default(),
-        ] {
-            assert_eq!(r.forward(0.0), 0.0);
-            assert!((r.forward(1.0) - 1.0).abs() < 1e-12);
-            let mut prev = -1.0;
-            for i in 0..=1000 {
-                let x = i as f64 / 1000.0;
-                let y = r.forward(x);
-                assert!(y > prev, "{r:?} not monotone at {x}");
-                prev = y;
-                assert!((r.inverse(y) - x).abs() < 1e-9, "{r:?} inverse at {x}");
-            }
-        }
-    }
-
-    #[test]
-    fn full_well_saturates_to_max_code() {
-        let s = SensorParams::default();
-        let mut rng = Rng::new(1);
-        for _ in 0..100 {
-            assert_eq!(s.sample(1e9, 1.0, &mut rng), 255);
-        }
-        let quiet = SensorParams {
-            read_noise_e: 0.0,
-            ..Default::default()
-        };
-        assert_eq!(quiet.sample(0.0, 1.0, &mut rng), 0);
-    }
-
-    /// The sample mean of estimates of `l`, and their standard deviation over `l`.
-    fn mean_and_relative_sd(est: &[f64], l: f64) -> (f64, f64) {
-        let n = est.len() as f64;
-        let mean = est.iter().sum::<f64>() / n;
-        (
-            mean,
-            (est.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() / l,
-        )
-    }
-
-    #[test]
-    fn photon_noise_floor_is_what_the_electron_counts_reach() {
-        // The efficient estimate from raw counts, l̂ = Σ e_j / Σ k_j, reaches
-        // the floor; a frame that clips adds nothing.
-        let s = SensorParams::default();
-        let (l, c) = (0.05, 1);
-        let frames = [(0.5, 1.0, 1.0), (1.0, 1.0, 1.0), (2.0, 0.5, 2.0)];
-        let floor = s.photon_noise_floor(l, c, &frames).unwrap();
-        let k: Vec<f64> = frames
-            .iter()
-            .map(|&(t, tr, _)| s.mean_electrons(1.0, c, t, tr))
-            .collect();
-        let mut rng = Rng::new(7);
-        let n = 20_000;
-        let est: Vec<f64> = (0..n)
-            .map(|_| k.iter().map(|&k| rng.poisson(l * k)).sum::<f64>() / k.iter().sum::<f64>())
-            .collect();
-        let (_, sd) = mean_and_relative_sd(&est, l);
-        assert!(
-            (sd / floor - 1.0).abs() < 0.03,
-            "Monte Carlo {sd:.5} against the floor {floor:.5}"
-        );
-        let with_clipped = [frames.as_slice(), &[(2000.0, 1.0, 1.0)]].concat();
-        assert_eq!(s.photon_noise_floor(l, c, &with_clipped), Some(floor));
-        assert_eq!(s.photon_noise_floor(1e6, c, &frames), None);
-    }
-
-    #[test]
-    fn noise_model_floor_is_what_the_oracle_merge_of_codes_reaches() {
-        // Codes drawn by the sensor itself, linearised through the true curve
-        // and combined with the floor's own inverse-variance weights.
-        let s = SensorParams::default();
-        let (l, c) = (0.0556, 1);
-        let frames = [(0.01, 1.0, 1.0), (0.1, 1.0, 1.0), (1.0, 1.0, 1.0)];
-        let floor = s.noise_model_floor(l, c, &frames).unwrap();
-        let photon = s.photon_noise_floor(l, c, &frames).unwrap();
-        assert!(floor > photon, "{floor} against {photon}");
-        let w: Vec<f64> = frames
-            .iter()
-            .map(|f| s.noise_model_floor(l, c, &[*f]).unwrap().powi(-2))
-            .collect();
-        let full = s.adc_full_scale_e();
-        let mut rng = Rng::new(11);
-        let n = 20_000;
-        let est: Vec<f64> = (0..n)
-            .map(|_| {
-                let mut acc = 0.0;
-                for (&(t, tr, g), w) in frames.iter().zip(&w) {
-                    let k = s.mean_electrons(1.0, c, t, tr);
-                    let code = s.sample(l * k, g, &mut rng) as f64;
-                    acc += w * s.response.inverse(code / s.max_code() as f64) * full / g / k;
-                }
-                acc / w.iter().sum::<f64>()
-            })
-            .collect();
-        let (mean, sd) = mean_and_relative_sd(&est, l);
-        assert!((mean / l - 1.0).abs() < 0.01, "unbiased: mean {mean} against {l}");
-        assert!(
-            (sd / floor - 1.0).abs() < 0.05,
-            "Monte Carlo {sd:.5} against the floor {floor:.5}"
-        );
-    }
-
-    #[test]
-    fn validation_names_the_key() {
-        let s = SensorParams {
-            output_bits: 9,
-            ..Default::default()
-        };
-        assert_eq!(s.validate().unwrap_err().0, "output_bits");
-        let s = SensorParams {
-            response: ResponseCurve::Gamma { gamma: -1.0 },
-            ..Default::default()
-        };
-        assert_eq!(s.validate().unwrap_err().0, "response");
-    }
-}
+mod tests;
