@@ -20,6 +20,8 @@
 //! - **Determinism.** Frame k's noise comes from `Rng::stream(seed, k, row)`,
 //!   drawn by the sensor model `[sim.sensor] model` selects (`fast`, the
 //!   default, or `exact`, the reference: [`sensor`]).
+//! - **Trace cache.** The scene is traced once per distinct scene per
+//!   process, not once per camera open ([`cache`]).
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -31,6 +33,7 @@ use crate::geom::CameraModel;
 use crate::image::Frame;
 use crate::units::{nd_transmission, quantize_100us};
 
+pub mod cache;
 mod imager;
 pub mod params;
 pub mod scene;
@@ -121,7 +124,9 @@ pub struct SimCamera {
 }
 
 impl SimCamera {
-    /// Builds the camera and traces its scene (the expensive part).
+    /// Builds the camera and traces its scene (the expensive part), or takes
+    /// the trace from the process-wide [`cache::TraceCache`] when the same
+    /// scene was traced before.
     pub fn new(params: SimParams, env: &Environment) -> Result<Self, ConfigError> {
         params.validate()?;
         let camera = params.camera_model();
@@ -137,7 +142,8 @@ impl SimCamera {
             env,
             flat: params.flat_radiance,
         };
-        let radiance = Arc::new(scene.render(params.antialias));
+        let key = cache::TraceKey::new(&params, env);
+        let radiance = cache::TraceCache::global().get_or_trace(key, || scene.render(params.antialias));
         let circle = scene.ball_circle();
         let world_from_cam = scene.world_from_cam;
         let imager = SimImager::new(radiance.clone(), &camera, &params.sensor, params.seed);
