@@ -11,3 +11,4 @@ pub mod calib;
 pub mod hdr;
 pub mod illum;
 pub mod report;
+pub mod sim;

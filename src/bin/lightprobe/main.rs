@@ -151,6 +151,15 @@ enum BenchStage {
         #[arg(long, default_value = "target/bench-illum")]
         out: PathBuf,
     },
+    /// The simulator: ms per frame, exact sensor against fast, and what each step of the exact one costs.
+    Sim {
+        /// Frames timed per exposure and sampler (the best and the median are reported).
+        #[arg(long, default_value_t = 9)]
+        frames: usize,
+        /// Folder for report.md.
+        #[arg(long, default_value = "target/bench-sim")]
+        out: PathBuf,
+    },
 }
 
 /// Prints a benchmark's table and writes it as `dir/report.md`, stamped
@@ -307,6 +316,12 @@ fn main() -> ExitCode {
         } => lightprobe::bench::illum::run(&out)
             .map(|b| lightprobe::bench::illum::table(&b))
             .and_then(|t| report(&out, "lightprobe bench illum", &t))
+            .map_err(Into::into),
+        Command::Bench {
+            stage: BenchStage::Sim { frames, out },
+        } => lightprobe::bench::sim::run(frames)
+            .map(|b| lightprobe::bench::sim::table(&b))
+            .and_then(|t| report(&out, "lightprobe bench sim", &t))
             .map_err(Into::into),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
