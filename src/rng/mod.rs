@@ -46,6 +46,7 @@ impl Rng {
     }
 
     /// Next 64 random bits.
+    #[inline]
     pub fn next_u64(&mut self) -> u64 {
         let r = (self.s[0].wrapping_add(self.s[3]))
             .rotate_left(23)
@@ -61,6 +62,7 @@ impl Rng {
     }
 
     /// Uniform in [0, 1).
+    #[inline]
     pub fn uniform(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
@@ -106,17 +108,21 @@ impl Rng {
         if !(lambda > 0.0) {
             return 0.0;
         }
-        let u = self.uniform();
-        let cap = lambda + 40.0 * lambda.sqrt() + 40.0;
-        let mut p = (-lambda).exp();
-        let (mut k, mut cdf) = (0.0, p);
-        while u >= cdf && k < cap {
-            k += 1.0;
-            p *= lambda / k;
-            cdf += p;
-        }
-        k
+        poisson_by_search(lambda, self.uniform())
     }
+}
+
+/// [`Rng::poisson_inversion`] for a given uniform `u` ∈ [0, 1), λ > 0.
+fn poisson_by_search(lambda: f64, u: f64) -> f64 {
+    let cap = lambda + 40.0 * lambda.sqrt() + 40.0;
+    let mut p = (-lambda).exp();
+    let (mut k, mut cdf) = (0.0, p);
+    while u >= cdf && k < cap {
+        k += 1.0;
+        p *= lambda / k;
+        cdf += p;
+    }
+    k
 }
 
 /// Where [`Rng::poisson`] switches from the exact draw to the normal

@@ -8,13 +8,18 @@
 //!   uniform u straight to the first k with F_m(k) ≥ ⌊u·J⌋/J, from where a
 //!   short search finds the smallest k with F_m(k) > u — inversion, exact,
 //!   in about two compares;
-//! - B ~ Poisson(r), 0 ≤ r < 1, by sequential-search inversion from
-//!   p₀ = e^−r (about 1 + r steps).
+//! - B ~ Poisson(r), 0 ≤ r < 1, by inversion from p₀ = e^−r, counting
+//!   without branches how many of F(0) … F(4) lie at or below a uniform
+//!   (P(B ≥ 5) < 0.004; beyond, a sequential search). e^−r comes from a
+//!   table of e^−j/256 times a degree-5 Taylor polynomial of e^−δ,
+//!   δ = r − j/256 < 1/256, whose remainder δ⁶/6! < 3·10⁻¹⁸ is below double
+//!   precision.
 //!
 //! The tables stop at k = m + 12√m + 16, where the tail is below 10⁻¹⁸ (less
-//! than a 53-bit uniform can resolve); the last entry is set to 1.
-//! One `exp` and two uniforms a draw, whatever λ, where the plain sequential
-//! search ([`Rng::poisson_inversion`]) takes λ + 1 steps.
+//! than a 53-bit uniform can resolve); the last entry is set to 1. Two
+//! uniforms and a few table lookups a draw, whatever λ, where the plain
+//! sequential search ([`Rng::poisson_inversion`]) takes λ + 1 steps and
+//! Knuth's method λ + 1 uniforms.
 
 use std::sync::LazyLock;
 
@@ -23,49 +28,57 @@ use super::Rng;
 /// Integer means with a table: 0 … 31 (the fast sensor draws Poisson below 30).
 const TABLED: usize = 32;
 
-/// One integer mean's CDF and guide table.
-struct Table {
-    cdf: Vec<f64>,
-    /// guide[j]: the first k with cdf[k] ≥ j / guide.len().
-    guide: Vec<u16>,
-}
+/// Steps of the e^−r table over [0, 1].
+const EXP_STEPS: usize = 256;
 
-/// The tables for Poisson(m), m < [`TABLED`].
+/// The tables for Poisson(m), m < [`TABLED`], one after another.
 pub struct SmallPoisson {
-    tables: Vec<Table>,
+    /// Every mean's CDF, concatenated.
+    cdf: Vec<f64>,
+    /// Every mean's guide table, concatenated: guide entry j of mean m is
+    /// the index (into `cdf`) of the first k with F_m(k) ≥ j / J_m.
+    guide: Vec<u32>,
+    /// Per mean: (start of its guide table, J_m).
+    spans: Vec<(usize, usize)>,
+    /// e^−j/256, j = 0…256.
+    exp_steps: Vec<f64>,
 }
 
-static TABLES: LazyLock<SmallPoisson> = LazyLock::new(|| SmallPoisson {
-    tables: (0..TABLED).map(table).collect(),
+static TABLES: LazyLock<SmallPoisson> = LazyLock::new(|| {
+    let (mut cdf, mut guide, mut spans) = (Vec::new(), Vec::new(), Vec::new());
+    for m in 0..TABLED {
+        let lambda = m as f64;
+        let len = (lambda + 12.0 * lambda.sqrt() + 16.0).ceil() as usize;
+        let start = cdf.len();
+        let (mut p, mut acc) = ((-lambda).exp(), 0.0);
+        for k in 0..len {
+            if k > 0 {
+                p *= lambda / k as f64;
+            }
+            acc += p;
+            cdf.push(f64::min(acc, 1.0));
+        }
+        cdf[start + len - 1] = 1.0;
+        spans.push((guide.len(), len));
+        let mut k = start;
+        for j in 0..len {
+            let level = j as f64 / len as f64;
+            while cdf[k] < level {
+                k += 1;
+            }
+            guide.push(k as u32);
+        }
+    }
+    let exp_steps = (0..=EXP_STEPS)
+        .map(|j| (-(j as f64) / EXP_STEPS as f64).exp())
+        .collect();
+    SmallPoisson {
+        cdf,
+        guide,
+        spans,
+        exp_steps,
+    }
 });
-
-fn table(m: usize) -> Table {
-    let lambda = m as f64;
-    let len = (lambda + 12.0 * lambda.sqrt() + 16.0).ceil() as usize;
-    let mut cdf = Vec::with_capacity(len);
-    let (mut p, mut acc) = ((-lambda).exp(), 0.0);
-    for k in 0..len {
-        if k > 0 {
-            p *= lambda / k as f64;
-        }
-        acc += p;
-        cdf.push(acc.min(1.0));
-    }
-    if let Some(last) = cdf.last_mut() {
-        *last = 1.0;
-    }
-    let j = cdf.len();
-    let mut guide = Vec::with_capacity(j);
-    let mut k = 0;
-    for i in 0..j {
-        let level = i as f64 / j as f64;
-        while cdf[k] < level {
-            k += 1;
-        }
-        guide.push(k as u16);
-    }
-    Table { cdf, guide }
-}
 
 impl SmallPoisson {
     /// The tables (built once per process).
@@ -73,58 +86,80 @@ impl SmallPoisson {
         &TABLES
     }
 
-    /// Poisson(λ), exact; λ ≤ 0 (or NaN) gives 0, and a λ beyond the tables
-    /// falls back to [`Rng::poisson_inversion`].
+    /// Poisson(λ), exact; λ ≤ 0 (or NaN) gives 0.
     #[inline]
     pub fn sample(&self, lambda: f64, rng: &mut Rng) -> f64 {
         if !(lambda > 0.0) {
             return 0.0;
         }
-        let m = lambda as usize;
-        let Some(t) = self.tables.get(m) else {
-            return rng.poisson_inversion(lambda);
-        };
         let u = rng.uniform();
-        let j = ((u * t.guide.len() as f64) as usize).min(t.guide.len() - 1);
-        let mut k = t.guide[j] as usize;
+        self.from_uniforms(lambda, u, rng.uniform())
+    }
+
+    /// Poisson(λ) as a function of two independent uniforms in [0, 1): `u`
+    /// inverts Poisson(⌊λ⌋), `v` the fraction's Poisson(λ − ⌊λ⌋). So a
+    /// caller can draw the uniforms of many samples first and then run the
+    /// table lookups, which no longer wait on the generator, back to back.
+    /// λ ≤ 0 (or NaN) gives 0; a λ beyond the tables is inverted from `u`
+    /// alone by sequential search ([`Rng::poisson_inversion`]).
+    #[inline]
+    pub fn from_uniforms(&self, lambda: f64, u: f64, v: f64) -> f64 {
+        if !(lambda > 0.0) {
+            return 0.0;
+        }
+        let m = lambda as usize;
+        let Some(&(start, len)) = self.spans.get(m) else {
+            return super::poisson_by_search(lambda, u);
+        };
+        // u < 1, so the product truncates below len; the min is a guard.
+        let j = ((u * len as f64) as u32 as usize).min(len - 1);
+        let mut k = self.guide[start + j] as usize;
         // The guide leaves the answer at most a step or two on: take two
-        // without branching, then finish (rarely) by a loop. cdf's last entry
-        // is 1 > u, so k never passes it.
-        k += (t.cdf[k] <= u) as usize;
-        k += (t.cdf[k] <= u) as usize;
-        while t.cdf[k] <= u {
+        // without branching, then finish (rarely) by a loop. Each CDF ends
+        // in 1 > u, so k never passes its own table.
+        k += (self.cdf[k] <= u) as usize;
+        k += (self.cdf[k] <= u) as usize;
+        while self.cdf[k] <= u {
             k += 1;
         }
-        k as f64 + residual(lambda - m as f64, rng)
+        // The guide's first entry is the table's start (F ≥ 0 there).
+        let first = self.guide[start] as usize;
+        (k - first) as f64 + self.residual(lambda - m as f64, v)
     }
-}
 
-/// Poisson(r) for 0 ≤ r < 1 by inversion: X = #{k : F(k) ≤ u}, counted
-/// without branching over k = 0…4 (F from p₀ = e^−r, p_k = p_{k−1}·r/k),
-/// then by sequential search in the rare case (P(X ≥ 5) < 0.004) that all
-/// five are below u; capped at 30 (P(X ≥ 30) < 10⁻³²).
-#[inline]
-fn residual(r: f64, rng: &mut Rng) -> f64 {
-    let u = rng.uniform();
-    let mut p = (-r).exp();
-    let mut cdf = p;
-    let mut k = 0u32;
-    for inv in [1.0, 0.5, 1.0 / 3.0, 0.25, 0.2] {
-        k += (u >= cdf) as u32;
-        p *= r * inv;
-        cdf += p;
+    /// e^−r for 0 ≤ r ≤ 1 (the module docs).
+    #[inline]
+    fn exp_neg(&self, r: f64) -> f64 {
+        let j = ((r * EXP_STEPS as f64) as u32 as usize).min(EXP_STEPS);
+        let d = r - j as f64 / EXP_STEPS as f64;
+        let poly = 1.0 + d * (-1.0 + d * (0.5 + d * (-1.0 / 6.0 + d * (1.0 / 24.0 - d / 120.0))));
+        self.exp_steps[j] * poly
     }
-    if k < 5 {
-        return k as f64;
+
+    /// Poisson(r) for 0 ≤ r < 1 (the module docs); capped at 30
+    /// (P(X ≥ 30) < 10⁻³²).
+    #[inline]
+    fn residual(&self, r: f64, u: f64) -> f64 {
+        let mut p = self.exp_neg(r);
+        let mut cdf = p;
+        let mut k = 0u32;
+        for inv in [1.0, 0.5, 1.0 / 3.0, 0.25, 0.2] {
+            k += (u >= cdf) as u32;
+            p *= r * inv;
+            cdf += p;
+        }
+        if k < 5 {
+            return k as f64;
+        }
+        // Here cdf = F(5) and p = p₅.
+        let mut k = 5.0;
+        while u >= cdf && k < 30.0 {
+            k += 1.0;
+            p *= r / k;
+            cdf += p;
+        }
+        k
     }
-    // Here cdf = F(5) and p = p₅.
-    let mut k = 5.0;
-    while u >= cdf && k < 30.0 {
-        k += 1.0;
-        p *= r / k;
-        cdf += p;
-    }
-    k
 }
 
 #[cfg(test)]
@@ -166,13 +201,26 @@ mod tests {
 
     #[test]
     fn guide_tables_point_at_or_before_the_answer() {
-        for t in &SmallPoisson::get().tables {
-            assert_eq!(*t.cdf.last().unwrap(), 1.0);
-            for (j, &g) in t.guide.iter().enumerate() {
-                let level = j as f64 / t.guide.len() as f64;
-                let g = g as usize;
-                assert!(t.cdf[g] >= level && (g == 0 || t.cdf[g - 1] < level), "guide {j}");
+        let sp = SmallPoisson::get();
+        for &(start, len) in &sp.spans {
+            let first = sp.guide[start] as usize;
+            let cdf = &sp.cdf[first..first + len];
+            assert_eq!(cdf[len - 1], 1.0);
+            for j in 0..len {
+                let level = j as f64 / len as f64;
+                let g = sp.guide[start + j] as usize - first;
+                assert!(cdf[g] >= level && (g == 0 || cdf[g - 1] < level), "guide {j}");
             }
+        }
+    }
+
+    #[test]
+    fn the_exp_table_is_exp_to_rounding() {
+        let sp = SmallPoisson::get();
+        for i in 0..=10_000 {
+            let r = i as f64 / 10_000.0;
+            let (got, want) = (sp.exp_neg(r), (-r).exp());
+            assert!((got / want - 1.0).abs() < 1e-15, "e^-{r}: {got} against {want}");
         }
     }
 }

@@ -64,25 +64,50 @@ impl Ziggurat {
     /// A standard normal draw from `rng`.
     #[inline]
     pub fn sample(&self, rng: &mut Rng) -> f64 {
+        // Bits 0–7: the layer; bit 8: the sign; bits 11–63: the abscissa.
+        let bits = rng.next_u64();
+        let i = (bits & 0xff) as usize;
+        let x = abscissa(bits) * self.x[i];
+        if x < self.x[i + 1] {
+            return with_sign(x, bits);
+        }
+        self.wedge_or_tail(i, x, bits, rng)
+    }
+
+    /// The rare rest of [`Self::sample`] (≈ 1% of draws), out of line so
+    /// that the common path stays a few instructions: the wedge test, the
+    /// tail, and redraws after a rejection.
+    #[cold]
+    #[inline(never)]
+    fn wedge_or_tail(&self, mut i: usize, mut x: f64, mut bits: u64, rng: &mut Rng) -> f64 {
         loop {
-            let bits = rng.next_u64();
-            // Bits 0–7: the layer; bit 8: the sign; bits 11–63: the abscissa.
-            let i = (bits & 0xff) as usize;
-            let sign = if bits & 0x100 == 0 { 1.0 } else { -1.0 };
-            let u = (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
-            let x = u * self.x[i];
-            if x < self.x[i + 1] {
-                return sign * x;
-            }
             if i == 0 {
-                return sign * tail(rng);
+                return with_sign(tail(rng), bits);
             }
             let y = self.f[i] + (self.f[i + 1] - self.f[i]) * rng.uniform();
             if y < density(x) {
-                return sign * x;
+                return with_sign(x, bits);
+            }
+            bits = rng.next_u64();
+            i = (bits & 0xff) as usize;
+            x = abscissa(bits) * self.x[i];
+            if x < self.x[i + 1] {
+                return with_sign(x, bits);
             }
         }
     }
+}
+
+/// Bits 11–63 as a uniform in [0, 1).
+#[inline]
+fn abscissa(bits: u64) -> f64 {
+    (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// x ≥ 0 with the sign of bit 8 of `bits` (moved into the sign bit).
+#[inline]
+fn with_sign(x: f64, bits: u64) -> f64 {
+    f64::from_bits(x.to_bits() | ((bits & 0x100) << 55))
 }
 
 /// The normal tail beyond r (Marsaglia 1964).

@@ -19,8 +19,9 @@
 //!    ([`crate::rng::POISSON_NORMAL_LIMIT`], where the exact sampler's own
 //!    Poisson switches to the normal approximation P ≈ round(λ + √λ·Z₁)):
 //!    - λ < λ*: P is drawn exactly ([`SmallPoisson`]: Poisson(⌊λ⌋) from a
-//!      table plus Poisson(λ − ⌊λ⌋) by inversion, two uniforms and one
-//!      `exp` where Knuth's method takes λ + 1 uniforms), plus σ_r·Z;
+//!      table plus Poisson(λ − ⌊λ⌋) by inversion, two uniforms and a few
+//!      table lookups where Knuth's method takes λ + 1 uniforms), plus
+//!      σ_r·Z;
 //!    - λ* ≤ λ < λ_lo: the exact sampler adds two independent normals,
 //!      N(λ, λ) and N(0, σ_r²), and a sum of independent normals is normal,
 //!      so e = λ + √(λ + σ_r²)·Z has the same distribution (the exact
@@ -114,7 +115,9 @@ impl FastSensor {
     /// 1. one standard normal z per sample (the ziggurat);
     /// 2. e = λ + √(λ + σ_r²)·z for every sample (the common case);
     /// 3. the samples outside λ* ≤ λ < λ_lo redrawn by their case of the
-    ///    module docs, with z as their read noise;
+    ///    module docs, with z as their read noise: near or past the well at
+    ///    once; below λ*, first the two uniforms of each Poisson draw, then
+    ///    the table lookups in a run of their own;
     /// 4. the ADC and the code table.
     pub fn row(&self, lambda: &[f64], gain: f64, rng: &mut Rng, out: &mut [u16]) {
         let zig = Ziggurat::get();
@@ -126,10 +129,18 @@ impl FastSensor {
             .zip(&z)
             .map(|(&l, &z)| l + (l + self.read_var).sqrt() * z)
             .collect();
-        for ((e, &l), &z) in e.iter_mut().zip(lambda).zip(&z) {
-            if l < self.poisson_limit || l >= self.well_lo {
-                *e = self.special(l, z, zig, rng);
+        let mut dark = Vec::new();
+        for (i, (&l, &z)) in lambda.iter().zip(&z).enumerate() {
+            if l < self.poisson_limit {
+                let u = rng.uniform();
+                dark.push((i, u, rng.uniform()));
+            } else if l >= self.well_lo {
+                e[i] = self.near_well(l, z, zig, rng);
             }
+        }
+        let small = SmallPoisson::get();
+        for &(i, u, v) in &dark {
+            e[i] = small.from_uniforms(lambda[i], u, v).min(self.full_well) + self.read_noise * z[i];
         }
         let scale = self.adc_scale(gain);
         for (code, &e) in out.iter_mut().zip(&e) {
@@ -140,13 +151,12 @@ impl FastSensor {
         }
     }
 
-    /// Electrons for a λ outside the common case, with read noise σ_r·z.
+    /// Electrons for λ ≥ λ_lo, with read noise σ_r·z: past the band the
+    /// well is full; in it, the clipped shot noise plus the read noise.
     #[inline]
-    fn special(&self, lambda: f64, z: f64, zig: &Ziggurat, rng: &mut Rng) -> f64 {
+    fn near_well(&self, lambda: f64, z: f64, zig: &Ziggurat, rng: &mut Rng) -> f64 {
         let read = self.read_noise * z;
-        if lambda < self.poisson_limit {
-            SmallPoisson::get().sample(lambda, rng).min(self.full_well) + read
-        } else if lambda > self.well_hi {
+        if lambda > self.well_hi {
             self.full_well + read
         } else {
             (lambda + lambda.sqrt() * zig.sample(rng)).min(self.full_well) + read
