@@ -13,3 +13,4 @@ pub mod illum;
 pub mod pipeline;
 pub mod report;
 pub mod score;
+pub mod sim;
