@@ -139,3 +139,21 @@ pub fn latlong_of(w: u32, h: u32, f: impl Fn(glam::DVec3) -> f32) -> lightprobe:
             .collect(),
     )
 }
+
+/// Every file under `dir`, recursively, sorted (none if `dir` is absent).
+pub fn files_under(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else { continue };
+        for p in entries.filter_map(|e| e.ok()).map(|e| e.path()) {
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}

@@ -139,27 +139,18 @@ fn the_link_checker_catches_a_broken_link() {
 
 /// Files under `dir` (recursively) whose text names `needle`.
 fn files_naming(dir: &Path, needle: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&d) else { continue };
-        for e in entries {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                if p.file_name()
-                    .is_some_and(|n| n != "data" && n != "venv" && n != "__pycache__")
-                {
-                    stack.push(p);
-                }
-            } else if let Ok(text) = std::fs::read_to_string(&p) {
-                if text.contains(needle) && p != root().join(file!()) {
-                    out.push(p.strip_prefix(root()).unwrap().display().to_string());
-                }
-            }
-        }
-    }
-    out.sort();
-    out
+    let skipped = |p: &Path| {
+        p.strip_prefix(dir)
+            .unwrap()
+            .components()
+            .any(|c| ["data", "venv", "__pycache__"].iter().any(|s| c.as_os_str() == *s))
+    };
+    crate::common::files_under(dir)
+        .into_iter()
+        .filter(|p| !skipped(p) && *p != root().join(file!()))
+        .filter(|p| std::fs::read_to_string(p).is_ok_and(|text| text.contains(needle)))
+        .map(|p| p.strip_prefix(root()).unwrap().display().to_string())
+        .collect()
 }
 
 #[test]
