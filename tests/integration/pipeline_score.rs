@@ -86,6 +86,24 @@ fn the_ball_is_found_within_half_a_pixel_and_placed_within_5_mm() {
     let s = scored();
     assert!(s.score.circle_px.expect("a circle") < 0.5, "{:?}", s.score);
     assert!(s.score.position_mm.expect("a calibrated camera") < 5.0, "{:?}", s.score);
+    // The same capture with its circle 1 px off and its ball 1 cm off
+    // scores outside both limits.
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["diffuse.exr", "env.exr"] {
+        std::fs::copy(s.capture.join(f), dir.path().join(f)).unwrap();
+    }
+    let mut m = lightprobe::manifest::Manifest::read(&s.capture.join("manifest.json")).unwrap();
+    m.probe.ball_circle = m.probe.ball_circle.map(|[cx, cy, r]| [cx + 1.0, cy, r]);
+    m.probe.ball_cam_m = m.probe.ball_cam_m.map(|[x, y, z]| [x, y, z + 0.01]);
+    m.write(dir.path()).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cfg = lightprobe::config::Config::load(&root.join("configs/sim.toml")).unwrap();
+    let truth = lightprobe::capture::open_camera(&cfg).unwrap().truth.unwrap();
+    let wrong = score_capture(dir.path(), &truth, &cfg.sim, &sky()).unwrap();
+    assert!(
+        wrong.circle_px.unwrap() > 0.5 && wrong.position_mm.unwrap() > 5.0,
+        "{wrong:?}"
+    );
 }
 
 #[test]
