@@ -16,11 +16,11 @@ use opencv::prelude::*;
 
 use crate::calib::cv::{cv_err, from_points2f, mat_from_gray};
 use crate::calib::detect::dictionary;
-use crate::calib::render::{Gray8, ImageTarget};
 use crate::calib::solve::solve_pose;
 use crate::calib::uncertainty::{rms, view_residuals, ViewObs};
 use crate::error::Error;
 use crate::geom::{CameraModel, Rigid};
+use crate::image::{Gray8, ImageTarget};
 
 /// A marker found in a frame.
 #[derive(Clone, Debug)]

@@ -1,5 +1,5 @@
 //! `lightprobe bench calib`: the calibration trade on the simulator (the
-//! HMD camera of [`crate::calib::simset`], 1280 × 960, board
+//! HMD camera of [`crate::bench::calibset`], 1280 × 960, board
 //! [`SIM_BOARD`]), measured against its truth:
 //! - detector (SB, classic) against corner error, views found and time;
 //! - number of views against parameter error, predicted σ and solve time;
@@ -14,13 +14,13 @@ use std::time::Instant;
 use glam::DVec2;
 use rayon::prelude::*;
 
+use crate::bench::calibset::{hmd_camera, SimViews, SIM_BOARD};
 use crate::calib::detect::{detect, Detector};
 use crate::calib::job::view_of;
 use crate::calib::output::distortion_parts;
-use crate::calib::render::RenderSettings;
-use crate::calib::simset::{hmd_camera, SimViews, SIM_BOARD};
 use crate::calib::uncertainty::{projection_difference_aligned, ViewObs};
 use crate::calib::{calibrate, Board, CalibOptions, LensModel};
+use crate::camera::sim::views::RenderSettings;
 use crate::error::Error;
 use crate::io::atomic::write_atomic;
 use crate::plot::{palette, Plot, Scale, Series};

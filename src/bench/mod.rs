@@ -8,6 +8,7 @@
 pub mod bracket;
 #[cfg(feature = "opencv")]
 pub mod calib;
+pub mod calibset;
 pub mod hdr;
 pub mod illum;
 pub mod pipeline;

@@ -5,7 +5,8 @@
 //!   against the brute-force irradiance of the true environment
 //!   ([`crate::illum::reference::diffuse_map`] of the simulator's
 //!   environment, rendered at 512 × 256 with 4 × 4 samples per texel, in the
-//!   world frame the capture's map is in). Each channel of both is
+//!   frame the capture's map is in: the world's, or the marker's true frame
+//!   when the capture placed the probe from the marker). Each channel of both is
 //!   normalised by its solid-angle-weighted mean (the capture's units are
 //!   camera DN per second with the sensor's per-channel sensitivity, the
 //!   truth's scene units), then they are compared by
@@ -18,10 +19,13 @@
 //!   larger of the centre distance and the radius difference, in pixels.
 //! - **position**: the manifest's ball centre in the camera frame
 //!   (`ball_cam_m`) against the true one, in millimetres.
+//! - **marker position**: when the probe was placed from the marker, the
+//!   manifest's ball position in the marker frame (`position_m`) against
+//!   the true ball centre in the true marker frame, in millimetres.
 
 use std::path::Path;
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
 use crate::camera::sim::{SimParams, SimTruth};
 use crate::envmap::{downsample, Environment, LatLongMap};
@@ -39,6 +43,18 @@ pub struct Score {
     pub circle_px: Option<f64>,
     /// Ball centre error in the camera frame (millimetres).
     pub position_mm: Option<f64>,
+    /// Ball position error in the marker frame (millimetres), when the
+    /// probe was placed from the marker.
+    pub marker_position_mm: Option<f64>,
+}
+
+/// The rotation world ← the frame the capture in `m` wrote its maps in: the
+/// true marker's when it placed the probe from the marker, else the world's.
+pub fn world_from_map(m: &Manifest, truth: &SimTruth) -> DMat3 {
+    match (&m.probe.pose_source, &truth.marker) {
+        (Some(src), Some(mk)) if src.starts_with("marker") => mk.world_from_marker.rotation,
+        _ => DMat3::IDENTITY,
+    }
 }
 
 /// Scores the capture in `dir` against `truth`, the simulator's `params`
@@ -57,17 +73,31 @@ pub fn score_capture(dir: &Path, truth: &SimTruth, params: &SimParams, env: &Env
         .probe
         .ball_cam_m
         .map(|p| (DVec3::from_array(p) - true_cam).length() * 1e3);
+    let marker_position_mm = match (&m.probe.pose_source, &truth.marker) {
+        (Some(src), Some(mk)) if src.starts_with("marker") => {
+            let want = mk.world_from_marker.inverse().apply(truth.ball_centre_world);
+            Some((DVec3::from_array(m.probe.position_m) - want).length() * 1e3)
+        }
+        _ => None,
+    };
+    let frame = world_from_map(&m, truth);
     Ok(Score {
-        diffuse_nrmse: diffuse_error(&diffuse, env),
-        light_deg: light_error_deg(&env_map, env),
+        diffuse_nrmse: diffuse_error_in(&diffuse, env, frame),
+        light_deg: light_error_deg_in(&env_map, env, frame),
         circle_px,
         position_mm,
+        marker_position_mm,
     })
 }
 
-/// The diffuse score of `diffuse` (see the module docs).
+/// The diffuse score of `diffuse`, a map in the world frame (see the module docs).
 pub fn diffuse_error(diffuse: &LatLongMap, env: &Environment) -> f64 {
-    let truth = downsample(&env.to_latlong(512, 256, 4), 4);
+    diffuse_error_in(diffuse, env, DMat3::IDENTITY)
+}
+
+/// The diffuse score of `diffuse`, a map in the frame `world_from_map` turns into the world's.
+pub fn diffuse_error_in(diffuse: &LatLongMap, env: &Environment, world_from_map: DMat3) -> f64 {
+    let truth = downsample(&env_in_frame(env, world_from_map, 512, 256, 4), 4);
     let reference = crate::illum::reference::diffuse_map(&truth, diffuse.width, diffuse.height);
     crate::illum::reference::nrmse(&mean_normalised(diffuse), &mean_normalised(&reference))
 }
@@ -91,13 +121,42 @@ fn mean_normalised(map: &LatLongMap) -> LatLongMap {
     out
 }
 
-/// The dominant light's angle to the true sun (see the module docs).
+/// The dominant light's angle to the true sun, `env_map` in the world
+/// frame (see the module docs).
 pub fn light_error_deg(env_map: &LatLongMap, env: &Environment) -> Option<f64> {
+    light_error_deg_in(env_map, env, DMat3::IDENTITY)
+}
+
+/// [`light_error_deg`] of a map in the frame `world_from_map` turns into the world's.
+pub fn light_error_deg_in(env_map: &LatLongMap, env: &Environment, world_from_map: DMat3) -> Option<f64> {
     let Environment::Procedural(sky) = env else {
         return None;
     };
     let lights = crate::illum::lights::extract_dominant(env_map, 1, 50.0).lights;
-    let d = DVec3::from_array(lights.first()?.direction);
+    let d = world_from_map * DVec3::from_array(lights.first()?.direction);
     let sun = DVec3::from_array(sky.sun_direction);
     Some(d.dot(sun).clamp(-1.0, 1.0).acos().to_degrees())
+}
+
+/// `env` as a `width × height` lat-long map in the frame `world_from_map`
+/// turns into the world's, each texel the mean of `ss × ss` samples.
+fn env_in_frame(env: &Environment, world_from_map: DMat3, width: u32, height: u32, ss: u32) -> LatLongMap {
+    if world_from_map == DMat3::IDENTITY {
+        return env.to_latlong(width, height, ss);
+    }
+    let n = (ss * ss) as f32;
+    LatLongMap::from_texels(width, height, |t| {
+        let mut acc = [0f32; 3];
+        for sy in 0..ss {
+            for sx in 0..ss {
+                let u = (t.i as f64 + (sx as f64 + 0.5) / ss as f64) / width as f64;
+                let v = (t.j as f64 + (sy as f64 + 0.5) / ss as f64) / height as f64;
+                let l = env.radiance(world_from_map * crate::envmap::latlong_uv_to_dir(u, v));
+                for c in 0..3 {
+                    acc[c] += l[c] / n;
+                }
+            }
+        }
+        acc
+    })
 }

@@ -175,6 +175,12 @@ impl Board {
     }
 }
 
+impl crate::image::Target for Board {
+    fn reflectance(&self, x: f64, y: f64) -> Option<f32> {
+        self.chessboard_reflectance(x, y)
+    }
+}
+
 /// Reflectance of a board's black squares.
 pub const BLACK: f32 = 0.05;
 /// Reflectance of a board's white squares and margin.

@@ -6,9 +6,9 @@ use glam::{DMat3, DVec2, DVec3};
 use opencv::core::{Mat, Point2f, Point3f, Vector};
 use opencv::prelude::*;
 
-use super::render::Gray8;
 use crate::error::Error;
 use crate::geom::{CameraModel, Distortion, Rigid};
+use crate::image::Gray8;
 
 /// An OpenCV error, with what we were doing.
 pub fn cv_err(context: &str) -> impl Fn(opencv::Error) -> Error + '_ {

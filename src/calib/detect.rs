@@ -21,8 +21,8 @@ use opencv::{aruco, calib3d, imgproc};
 
 use super::board::Board;
 use super::cv::{cv_err, from_points2f, gray_from_mat};
-use super::render::{Gray8, ImageTarget};
 use crate::error::Error;
+use crate::image::{Gray8, ImageTarget};
 
 /// Sub-pixel half-window as a fraction of the square size (see module docs).
 pub const SUBPIX_WINDOW_FRACTION: f64 = 0.2;
@@ -88,7 +88,7 @@ pub fn load_gray(path: &Path) -> Result<Gray8, Error> {
         other => other
             .to_rgb8()
             .pixels()
-            .map(|p| crate::calib::render::luma601(p[0] as u32, p[1] as u32, p[2] as u32) as u8)
+            .map(|p| crate::image::luma601(p[0] as u32, p[1] as u32, p[2] as u32) as u8)
             .collect(),
     };
     Ok(Gray8 { width, height, pixels })

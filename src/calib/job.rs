@@ -15,10 +15,10 @@ use super::board::Board;
 use super::detect::{detect, detect_with_window, load_gray, Detection, Detector};
 use super::output::{corners_vnl, write_camera_yml, Profile};
 use super::plots::{coverage_png, heatmap_png, residuals_png};
-use super::render::Gray8;
 use super::uncertainty::{uncertainty_map, view_residuals, ViewObs};
 use super::{calibrate, CalibOptions, Calibration};
 use crate::error::Error;
+use crate::image::Gray8;
 use crate::io::atomic::write_atomic;
 
 /// One input image and what was found in it.

@@ -1,15 +1,16 @@
 //! Camera intrinsics calibration with honest uncertainty (and, in
 //! [`crate::track`], the marker pose built on it).
 //!
-//! In: views of a planar board (images, or the simulator's renders). Out: a
+//! In: views of a planar board (images, or the simulator's views). Out: a
 //! [`Calibration`]: intrinsics, the lens model chosen by cross-validation,
 //! the intrinsics' covariance and a projection-uncertainty map, per-view
 //! errors, flagged outlier views and warnings about weak data, written as an
 //! OpenCV `camera.yml`, a TOML profile, mrcal's `corners.vnl` and plots.
 //!
 //! OpenCV (feature `opencv`) detects the board and solves; lightprobe adds
-//! the rest. The pieces that need no OpenCV (board geometry, the simulator's
-//! renders, covariance, checks, file formats) build without it.
+//! the rest. The pieces that need no OpenCV (board geometry, covariance,
+//! checks, file formats) build without it. The simulated calibration sets
+//! it is tested against are [`crate::bench::calibset`].
 //!
 //! Pipeline ([`calibrate`]):
 //! 1. fit the default model (`pinhole5`) to every view;
@@ -26,8 +27,6 @@ pub mod checks;
 pub mod model;
 pub mod output;
 pub mod plots;
-pub mod render;
-pub mod simset;
 pub mod uncertainty;
 
 #[cfg(feature = "opencv")]

@@ -17,7 +17,10 @@ pub mod placement;
 pub mod preview;
 pub mod probe;
 pub mod rig;
+mod simulated;
 pub mod truth;
+
+pub use simulated::{sim_camera, sim_camera_and_environment};
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -27,7 +30,7 @@ use crate::bracket::auto::auto_plan;
 use crate::bracket::{
     execute_bracket, plan_bracket, ExecOptions, KeptFrame, Linearizer, Plan, Progress, RequestedStop, Roi, SettleCheck,
 };
-use crate::camera::sim::{load_environment, SimCamera, SimTruth};
+use crate::camera::sim::SimTruth;
 use crate::camera::Camera;
 use crate::config::{Backend, CameraProfile, Config};
 use crate::error::{ConfigError, Error};
@@ -57,21 +60,6 @@ pub fn open_camera(cfg: &Config) -> Result<OpenedCamera, Error> {
         }
         Backend::V4l2 | Backend::Dslr => rig::open_hardware(cfg),
     }
-}
-
-/// The simulated camera of `[sim]`, its environment path resolved against
-/// the config's folder (this traces the scene: the expensive part).
-pub fn sim_camera(cfg: &Config) -> Result<SimCamera, Error> {
-    let mut params = cfg.sim.clone();
-    if params.environment != "builtin" {
-        params.environment = cfg
-            .resolve(Path::new(&params.environment))
-            .to_string_lossy()
-            .into_owned();
-    }
-    let env = load_environment(&params)?;
-    crate::camera::sim::usb::SimUsb::global().check_open(&format!("sim-{}", params.seed))?;
-    Ok(SimCamera::new(params, &env)?)
 }
 
 /// The inverse response named by the profile, for the settle ratio check:

@@ -89,14 +89,14 @@ fn find_marker(dir: &Path, manifest: &Manifest, cfg: &Config, cam: &CameraModel)
     let path = dir.join(&frame.file);
     let rgb = crate::io::png::read_png(&path)?;
     let shift = rgb.bit_depth.saturating_sub(8);
-    let gray = crate::calib::render::Gray8 {
+    let gray = crate::image::Gray8 {
         width: rgb.width,
         height: rgb.height,
         pixels: rgb
             .pixels
             .chunks_exact(3)
             .map(|p| {
-                let v = crate::calib::render::luma601(p[0] as u32, p[1] as u32, p[2] as u32);
+                let v = crate::image::luma601(p[0] as u32, p[1] as u32, p[2] as u32);
                 (v >> shift).min(255) as u8
             })
             .collect(),

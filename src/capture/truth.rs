@@ -6,7 +6,9 @@
 //!   bits, per-channel sensitivity, response curve) and, for each saved frame,
 //!   what the sensor really applied (exposure, gain, ND transmission, mains
 //!   flicker factor), enough to compute the photon-noise floor of any merge
-//!   ([`crate::camera::sim::sensor::SensorParams::photon_noise_floor`]).
+//!   ([`crate::camera::sim::sensor::SensorParams::photon_noise_floor`]);
+//!   and each object's pose in the world (the camera, the ball, the marker
+//!   when the scene holds one), for scoring placement.
 
 use std::path::Path;
 
@@ -22,7 +24,42 @@ use crate::manifest::Manifest;
 struct TruthFile<'a> {
     format: &'static str,
     sensor: &'a SensorParams,
+    objects: Objects,
     frames: Vec<FrameTruthRecord>,
+}
+
+/// Where the scene's objects are (world frame: Y up, metres).
+#[derive(Serialize)]
+struct Objects {
+    world_from_cam: Pose,
+    ball_centre_world_m: [f64; 3],
+    ball_circle_px: [f64; 3],
+    marker: Option<MarkerRecord>,
+}
+
+/// A rigid pose: x ↦ R x + t.
+#[derive(Serialize)]
+struct Pose {
+    rotation_rows: [[f64; 3]; 3],
+    translation_m: [f64; 3],
+}
+
+impl From<&crate::geom::Rigid> for Pose {
+    fn from(r: &crate::geom::Rigid) -> Pose {
+        let t = r.rotation.transpose();
+        Pose {
+            rotation_rows: [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()],
+            translation_m: r.translation.to_array(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct MarkerRecord {
+    dictionary: String,
+    id: i32,
+    side_m: f64,
+    world_from_marker: Pose,
 }
 
 /// One saved frame as the simulator made it.
@@ -82,6 +119,17 @@ pub fn write_truth(dir: &Path, manifest: &Manifest, truth: &SimTruth) -> Result<
     let file = TruthFile {
         format: "lightprobe-sim-truth/1",
         sensor: &truth.sensor,
+        objects: Objects {
+            world_from_cam: (&truth.world_from_cam).into(),
+            ball_centre_world_m: truth.ball_centre_world.to_array(),
+            ball_circle_px: [truth.ball.cx, truth.ball.cy, truth.ball.radius],
+            marker: truth.marker.as_ref().map(|m| MarkerRecord {
+                dictionary: m.marker.dictionary.clone(),
+                id: m.marker.id,
+                side_m: m.marker.side_m,
+                world_from_marker: (&m.world_from_marker).into(),
+            }),
+        },
         frames,
     };
     let json = serde_json::to_vec_pretty(&file).map_err(|e| Error::bad_input(dir.join("truth.json"), e.to_string()))?;

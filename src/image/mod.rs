@@ -2,7 +2,9 @@
 //!
 //! - [`Image`]: the one generic image, `width × height` pixels of any type,
 //!   row-major from the top, in `pixels`. The typed images are built on it:
-//!   `calib`'s 8-bit grey views are `Image<u8>`.
+//!   the 8-bit grey views OpenCV detects in are [`Gray8`] = `Image<u8>`.
+//! - [`Target`]: a printed planar target (board, marker) as reflectance over
+//!   its plane, for the simulator to lay on a card ([`target`]).
 //! - [`Frame`]: one image from a camera, RGB-interleaved codes with the
 //!   sequence number, timestamp and what the device reported.
 //! - [`RgbImage`]: camera codes read back from a file (8 or 16 bits).
@@ -12,10 +14,12 @@
 mod frame;
 pub mod radiance;
 mod rgb;
+pub mod target;
 
 pub use frame::{Frame, ReportedExposure};
 pub use radiance::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK};
 pub use rgb::RgbImage;
+pub use target::{luma601, Gray8, ImageTarget, Target};
 
 /// A `width × height` image of `P`, row-major from the top row: pixel
 /// (x, y) is `pixels[y · width + x]` (camera pixel coordinates: the centre

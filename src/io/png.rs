@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use crate::error::Error;
-use crate::image::{Frame, RgbImage};
+use crate::image::{Frame, Gray8, RgbImage};
 use crate::io::atomic::write_atomic_with;
 
 /// Encodes `frame` as PNG bytes.
@@ -52,6 +52,13 @@ pub fn encode_8bit(width: u32, height: u32, channels: u8, data: &[u8]) -> Result
     w.write_image_data(data).map_err(err)?;
     w.finish().map_err(err)?;
     Ok(out)
+}
+
+impl Gray8 {
+    /// Encodes as an 8-bit greyscale PNG.
+    pub fn to_png(&self) -> Result<Vec<u8>, Error> {
+        encode_8bit(self.width, self.height, 1, &self.pixels)
+    }
 }
 
 /// Writes a frame as PNG, atomically.

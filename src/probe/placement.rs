@@ -78,6 +78,7 @@ mod tests {
             ball: &ball,
             env: &env,
             flat: None,
+            cards: &[],
         };
         let img = scene.render(2).pixels;
         let circle = scene.ball_circle();

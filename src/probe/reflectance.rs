@@ -265,6 +265,7 @@ mod tests {
             ball: &ball,
             env,
             flat: None,
+            cards: &[],
         };
         let projection = Projection::Perspective {
             camera: cam.clone(),
@@ -311,6 +312,7 @@ mod tests {
             ball: &ball,
             env: &env,
             flat: None,
+            cards: &[],
         };
         let projection = Projection::Perspective {
             camera: cam.clone(),
@@ -337,6 +339,7 @@ mod tests {
             ball: &away,
             env: &env,
             flat: None,
+            cards: &[],
         }
         .render(3)
         .pixels;

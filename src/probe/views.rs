@@ -80,6 +80,7 @@ mod tests {
             ball: &ball,
             env,
             flat: None,
+            cards: &[],
         };
         let mut opts = UnwrapOptions::new(
             256,

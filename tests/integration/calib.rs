@@ -2,16 +2,16 @@
 //! OpenCV's shipped sample result.
 
 use glam::{DMat3, DVec2, DVec3};
+use lightprobe::bench::calibset::{hmd_camera, SimViews, SIM_BOARD};
 use lightprobe::calib::checks::observed_region;
 use lightprobe::calib::detect::{detect, detect_with_window, load_gray, Detector};
 use lightprobe::calib::job::view_of;
-use lightprobe::calib::render::RenderSettings;
-use lightprobe::calib::simset::{hmd_camera, SimViews, SIM_BOARD};
 use lightprobe::calib::solve::fit;
 use lightprobe::calib::uncertainty::{
     intrinsics_covariance, projection_difference, projection_difference_aligned, uncertainty_map, ViewObs,
 };
 use lightprobe::calib::{calibrate, Board, CalibOptions, Layout, LensModel, Warning};
+use lightprobe::camera::sim::views::RenderSettings;
 use lightprobe::geom::{CameraModel, Distortion, Rigid};
 
 use crate::common::test_data;

@@ -3,13 +3,13 @@
 use std::process::Command;
 
 use glam::{DMat3, DVec3};
+use lightprobe::bench::calibset::{hmd_camera, SimViews, SIM_BOARD};
 use lightprobe::calib::detect::{charuco_texture, detect, Detector};
 use lightprobe::calib::job::view_of;
-use lightprobe::calib::render::{render_view, RayMap, RenderSettings};
-use lightprobe::calib::simset::{hmd_camera, SimViews, SIM_BOARD};
 use lightprobe::calib::stereo::stereo_calibrate;
 use lightprobe::calib::uncertainty::ViewObs;
 use lightprobe::calib::{calibrate, Board, CalibOptions, LensModel};
+use lightprobe::camera::sim::views::{render_view, RayMap, RenderSettings};
 use lightprobe::geom::{rotation_angle_between, Rigid};
 use lightprobe::track::{jitter, marker_texture, MarkerTracker};
 

@@ -186,6 +186,7 @@ fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
         ball: &ball,
         env: &env,
         flat: None,
+        cards: &[],
     };
     let img = scene.render(2);
     let truth = scene.ball_circle();

@@ -33,6 +33,7 @@ mod service_pipeline;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;
+mod sim_scene;
 mod truth;
 mod udev;
 mod video;

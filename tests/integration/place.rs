@@ -2,7 +2,7 @@
 //! object where the marker really is.
 
 use glam::{DMat3, DVec2, DVec3};
-use lightprobe::calib::render::{render_view, RayMap, RenderSettings};
+use lightprobe::camera::sim::views::{render_view, RayMap, RenderSettings};
 use lightprobe::envmap::LatLongMap;
 use lightprobe::geom::{CameraModel, Rigid};
 use lightprobe::render::gpu::Gpu;

@@ -113,7 +113,7 @@ fn capture_records_the_probe_position_and_refuses_a_marker_frame_without_a_marke
     // ball's centre in the camera frame from its detected circle and the
     // calibrated intrinsics.
     let d = tempfile::tempdir().unwrap();
-    let cfg = crate::common::small_config("[probe]\nposition_m = [0.1, 0.2, 0.3]\n");
+    let cfg = crate::common::small_config("[probe]\nframe = \"world\"\nposition_m = [0.1, 0.2, 0.3]\n");
     let (s, truth) = crate::common::capture(&cfg, d.path()).unwrap();
     let m = Manifest::read(&s.dir.join("manifest.json")).unwrap();
     assert_eq!(m.probe.pose_source.as_deref(), Some("config"));
@@ -127,7 +127,8 @@ fn capture_records_the_probe_position_and_refuses_a_marker_frame_without_a_marke
         (p - want).length() < 0.002,
         "ball centre {p} m in the camera frame, truth {want}"
     );
-    // A marker frame with no marker in view: a clear error, no complete capture.
+    // A marker frame whose marker is not in view (the scene's is marker 0):
+    // a clear error, no complete capture.
     let d = tempfile::tempdir().unwrap();
     let cfg = crate::common::small_config("[probe]\nframe = \"marker\"\n[probe.marker]\nid = 3\n");
     let e = match crate::common::capture(&cfg, d.path()) {
@@ -143,7 +144,7 @@ fn capture_records_the_probe_position_and_refuses_a_marker_frame_without_a_marke
 
 #[test]
 fn a_detected_marker_places_the_probe_within_2_mm_and_a_third_of_a_degree() {
-    use lightprobe::calib::render::{render_view, RayMap, RenderSettings};
+    use lightprobe::camera::sim::views::{render_view, RayMap, RenderSettings};
     use lightprobe::geom::rotation_angle_between;
     use lightprobe::probe::placement::in_marker_frame;
     use lightprobe::track::{marker_texture, MarkerTracker};

@@ -86,13 +86,13 @@ fn the_default_configs_intrinsics_are_its_calibration_and_near_the_true_lens() {
         "configs/sim.toml's [probe.intrinsics] are configs/sim-camera.yml's"
     );
     // Scored against the simulator's lens: within 3σ of the calibration's
-    // own uncertainty (1σ fx 0.38, fy 0.37, cx 0.21, cy 0.26 px).
+    // own uncertainty (1σ fx 0.38, fy 0.37, cx 0.21, cy 0.25 px).
     let truth = cfg.sim.camera_model();
     for (what, got, want, sigma) in [
         ("fx", given.fx, truth.fx, 0.38),
         ("fy", given.fy, truth.fy, 0.37),
         ("cx", given.cx, truth.cx, 0.21),
-        ("cy", given.cy, truth.cy, 0.26),
+        ("cy", given.cy, truth.cy, 0.25),
     ] {
         assert!((got - want).abs() < 3.0 * sigma, "{what} {got} vs true {want}");
     }

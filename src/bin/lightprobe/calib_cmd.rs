@@ -117,7 +117,7 @@ fn options(model: ModelChoice, fix_aspect: bool, keep_outliers: bool) -> Result<
 fn live_source(
     config: Option<&Path>,
     board: &Board,
-) -> Result<Box<dyn FnMut() -> lightprobe::error::Result<lightprobe::calib::render::Gray8>>> {
+) -> Result<Box<dyn FnMut() -> lightprobe::error::Result<lightprobe::image::Gray8>>> {
     let cfg = crate::load_config(config)?;
     Ok(lightprobe::capture::calibrate::live_board_source(&cfg, board)?)
 }

@@ -42,14 +42,28 @@ impl SimImager {
     /// `transmission`, with flicker factor `flicker`. Rows are drawn in
     /// parallel, row y of frame `seq` from `Rng::stream(seed, seq, y)`.
     pub fn expose(&self, seq: u64, exposure: Duration, gain: f64, transmission: f64, flicker: f64) -> Vec<u16> {
-        let (w, h) = (self.radiance.width as usize, self.radiance.height as usize);
+        self.expose_radiance(&self.radiance, seq, exposure, gain, transmission, flicker)
+    }
+
+    /// [`SimImager::expose`] of another radiance image of the same size (the
+    /// scene with a card held in front of it).
+    pub fn expose_radiance(
+        &self,
+        radiance: &RadianceImage,
+        seq: u64,
+        exposure: Duration,
+        gain: f64,
+        transmission: f64,
+        flicker: f64,
+    ) -> Vec<u16> {
+        let (w, h) = (radiance.width as usize, radiance.height as usize);
         let s = &self.sensor;
         let k: [f64; 3] =
             std::array::from_fn(|c| s.mean_electrons(1.0, c, exposure.as_secs_f64(), transmission) * flicker);
         let mut out = vec![0u16; w * h * 3];
         out.par_chunks_mut(w * 3).enumerate().for_each(|(y, row)| {
             let mut rng = Rng::stream(self.seed, seq, y as u64);
-            let pixels = &self.radiance.pixels[y * w..(y + 1) * w];
+            let pixels = &radiance.pixels[y * w..(y + 1) * w];
             let vignette = self.vignette.as_ref().map(|m| &m[y * w..(y + 1) * w]);
             match &self.fast {
                 Some(fast) => fast_row(fast, gain, &k, pixels, vignette, row, &mut rng),

@@ -22,6 +22,11 @@
 //!   default, or `exact`, the reference: [`sensor`]).
 //! - **Trace cache.** The scene is traced once per distinct scene per
 //!   process, not once per camera open ([`cache`]).
+//! - **Cards.** A printed ArUco marker can stand in the scene
+//!   (`[sim.marker]`, its texture drawn by OpenCV through the caller:
+//!   [`SimCamera::with_marker`]), and a simulated operator can hold a card —
+//!   a calibration board — in front of the camera ([`SimCamera::hold`]);
+//!   both are lit by the environment ([`card`]).
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -34,17 +39,21 @@ use crate::image::Frame;
 use crate::units::{nd_transmission, quantize_100us};
 
 pub mod cache;
+pub mod card;
 mod imager;
 pub mod params;
 pub mod scene;
 pub mod sensor;
 pub mod usb;
+pub mod views;
 
 use crate::geom::Circle;
+use card::{Card, Irradiance};
 pub use imager::SimImager;
-pub use params::{SimParams, SimProfile};
+pub use params::{SimMarker, SimParams, SimProfile};
 use scene::{RadianceImage, Scene};
 use sensor::SensorParams;
+use views::RayMap;
 
 /// What one frame really had (the simulator's record).
 #[derive(Clone, Debug, PartialEq)]
@@ -76,8 +85,21 @@ pub struct SimTruth {
     pub camera: CameraModel,
     /// The camera's pose in the world (the rig's yaw and pitch).
     pub world_from_cam: crate::geom::Rigid,
+    /// The ball's centre in the world, metres.
+    pub ball_centre_world: glam::DVec3,
+    /// The marker in the scene, if any, with its pose.
+    pub marker: Option<MarkerTruth>,
     /// Every frame the sensor produced, delivered or not.
     pub frames: Arc<Mutex<Vec<FrameTruth>>>,
+}
+
+/// The marker the scene holds, and where.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerTruth {
+    /// Dictionary, id and side, as configured.
+    pub marker: SimMarker,
+    /// Its pose in the world.
+    pub world_from_marker: crate::geom::Rigid,
 }
 
 impl SimTruth {
@@ -121,31 +143,67 @@ pub struct SimCamera {
     od: f64,
     /// Wall-clock start of the stream (for `realtime`).
     started: std::time::Instant,
+    /// The card a simulated operator holds up, and the rays it is traced with.
+    held: Option<(Card, Arc<RayMap>)>,
 }
 
 impl SimCamera {
     /// Builds the camera and traces its scene (the expensive part), or takes
     /// the trace from the process-wide [`cache::TraceCache`] when the same
-    /// scene was traced before.
+    /// scene was traced before. A scene with a marker (`params.marker`)
+    /// needs its texture: use [`SimCamera::with_marker`].
     pub fn new(params: SimParams, env: &Environment) -> Result<Self, ConfigError> {
+        Self::with_marker(params, env, None)
+    }
+
+    /// [`SimCamera::new`] with the printed marker `params.marker` asks for,
+    /// drawn as `texture` (in the marker frame of [`SimMarker`]; OpenCV draws
+    /// it, `track::marker_texture`, which this stage cannot call).
+    pub fn with_marker(
+        params: SimParams,
+        env: &Environment,
+        texture: Option<Arc<dyn crate::image::Target>>,
+    ) -> Result<Self, ConfigError> {
         params.validate()?;
         let camera = params.camera_model();
         let ball = params.ball.clone();
+        let world_from_cam = scene::rig_pose(
+            ball.distance_m,
+            params.yaw_deg.to_radians(),
+            params.pitch_deg.to_radians(),
+        );
+        let (cards, marker) = match (&params.marker, texture) {
+            (None, _) => (vec![], None),
+            (Some(m), Some(texture)) => {
+                let world_from_marker = m.world_from_marker();
+                let cam_from_marker = world_from_cam.inverse().compose(&world_from_marker);
+                let card = Card::facing(texture, cam_from_marker, &world_from_cam, &Irradiance::of(env));
+                let truth = MarkerTruth {
+                    marker: m.clone(),
+                    world_from_marker,
+                };
+                (vec![card], Some(truth))
+            }
+            (Some(_), None) => {
+                return Err(ConfigError::invalid(
+                    "sim.marker",
+                    "the simulated marker is drawn by OpenCV: open the camera through lightprobe's capture \
+                     (a build with the opencv feature), or remove [sim.marker]",
+                ))
+            }
+        };
         let scene = Scene {
             camera: &camera,
-            world_from_cam: scene::rig_pose(
-                ball.distance_m,
-                params.yaw_deg.to_radians(),
-                params.pitch_deg.to_radians(),
-            ),
+            world_from_cam,
             ball: &ball,
             env,
             flat: params.flat_radiance,
+            cards: &cards,
         };
         let key = cache::TraceKey::new(&params, env);
         let radiance = cache::TraceCache::global().get_or_trace(key, || scene.render(params.antialias));
         let circle = scene.ball_circle();
-        let world_from_cam = scene.world_from_cam;
+        let ball_centre_world = world_from_cam.apply(scene.ball_center_cam());
         let imager = SimImager::new(radiance.clone(), &camera, &params.sensor, params.seed);
         let truth = SimTruth {
             radiance,
@@ -153,6 +211,8 @@ impl SimCamera {
             ball: circle,
             camera,
             world_from_cam,
+            ball_centre_world,
+            marker,
             frames: Arc::new(Mutex::new(Vec::new())),
         };
         let interval = Duration::from_secs_f64(params.frame_interval_s);
@@ -198,7 +258,21 @@ impl SimCamera {
             disconnected: false,
             od: 0.0,
             started: std::time::Instant::now(),
+            held: None,
         })
+    }
+
+    /// A simulated operator holds `card` in front of the camera (nearer than
+    /// anything in the scene) from the next frame on; `None` puts it down.
+    /// Build it with [`Card::facing`], its pose in the camera frame.
+    pub fn hold(&mut self, card: Option<Card>) {
+        self.held = card.map(|c| {
+            let rays = match self.held.take() {
+                Some((_, rays)) => rays,
+                None => Arc::new(RayMap::new(&self.truth.camera, self.params.antialias)),
+            };
+            (c, rays)
+        });
     }
 
     /// Ground truth (radiance, response, ball circle, per-frame log).
@@ -378,7 +452,14 @@ impl Camera for SimCamera {
 
     fn next_frame(&mut self) -> Result<Frame, CameraError> {
         let (t, start) = self.deliver()?;
-        let pixels = self.imager.expose(t.seq, t.exposure, t.gain, t.transmission, t.flicker);
+        let pixels = match &self.held {
+            Some((card, rays)) => {
+                let radiance = card::composite(&self.truth.radiance, rays, card);
+                self.imager
+                    .expose_radiance(&radiance, t.seq, t.exposure, t.gain, t.transmission, t.flicker)
+            }
+            None => self.imager.expose(t.seq, t.exposure, t.gain, t.transmission, t.flicker),
+        };
         Ok(Frame {
             seq: t.seq,
             timestamp: start,

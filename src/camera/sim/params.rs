@@ -104,6 +104,50 @@ impl Default for FaultParams {
     }
 }
 
+/// A printed ArUco marker standing in the simulated scene (`[sim.marker]`).
+/// The marker frame is OpenCV's (`track`): origin at the marker's centre,
+/// x right and y up as printed, z out of the marker towards its viewer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimMarker {
+    /// Dictionary, e.g. `DICT_4X4_50`.
+    pub dictionary: String,
+    /// Marker id.
+    pub id: i32,
+    /// Printed side of the black square, metres (a white border of a
+    /// quarter side surrounds it).
+    pub side_m: f64,
+    /// The marker's centre in the world (the ball's centre is the origin
+    /// when `ball.offset_m` is zero), metres.
+    pub position_m: [f64; 3],
+    /// Yaw about world Y, then tilt back about the marker's x, degrees.
+    /// [0, 0]: upright, facing +Z (towards the unturned camera).
+    pub turn_deg: [f64; 2],
+}
+
+impl Default for SimMarker {
+    fn default() -> Self {
+        SimMarker {
+            dictionary: "DICT_4X4_50".into(),
+            id: 0,
+            side_m: 0.1,
+            position_m: [0.2, 0.07, -0.3],
+            turn_deg: [0.0, 0.0],
+        }
+    }
+}
+
+impl SimMarker {
+    /// The marker's pose: world_from_marker = (R_y(yaw) · R_x(−tilt), position).
+    pub fn world_from_marker(&self) -> crate::geom::Rigid {
+        let [yaw, tilt] = self.turn_deg.map(f64::to_radians);
+        crate::geom::Rigid {
+            rotation: glam::DMat3::from_rotation_y(yaw) * glam::DMat3::from_rotation_x(-tilt),
+            translation: glam::DVec3::from_array(self.position_m),
+        }
+    }
+}
+
 /// Everything about the simulated camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -124,6 +168,8 @@ pub struct SimParams {
     pub environment: String,
     /// Replace the ball by a uniform radiance filling the frame (a grey card).
     pub flat_radiance: Option<[f32; 3]>,
+    /// A printed ArUco marker in the scene (none by default).
+    pub marker: Option<SimMarker>,
     /// Samples per pixel per axis.
     pub antialias: u32,
     /// Rig yaw about world Y, degrees.
@@ -167,6 +213,7 @@ impl Default for SimParams {
             ball: BallParams::default(),
             environment: "builtin".into(),
             flat_radiance: None,
+            marker: None,
             antialias: 2,
             yaw_deg: 0.0,
             pitch_deg: 0.0,
@@ -259,6 +306,17 @@ impl SimParams {
         if let Some([r, g, bb]) = self.flat_radiance {
             if [r, g, bb].iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
                 return bad("flat_radiance", "must be finite and non-negative".into());
+            }
+        }
+        if let Some(m) = &self.marker {
+            if !(m.side_m > 0.0 && m.side_m < 10.0) {
+                return bad("marker.side_m", format!("{} must be in (0, 10) metres", m.side_m));
+            }
+            if m.position_m.iter().chain(&m.turn_deg).any(|v| !v.is_finite()) {
+                return bad("marker.position_m", "position and turn must be finite".into());
+            }
+            if !(0..1000).contains(&m.id) {
+                return bad("marker.id", format!("{} must be in 0..1000", m.id));
             }
         }
         self.sensor

@@ -9,11 +9,15 @@
 //! that hits the camera body (a sphere of radius `camera_body_radius_m` at the
 //! camera centre) sees the body's dark radiance — the camera's own reflection
 //! in the ball. A ray that misses the ball sees the environment directly.
+//! Printed cards ([`super::card`]: the ArUco marker) stand in the scene:
+//! a ray, direct or reflected, that meets a card before anything else sees
+//! the card's Lambertian radiance.
 
 use glam::{DMat3, DVec2, DVec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::card::{self, Card};
 use crate::envmap::Environment;
 use crate::geom::{fit_circle, CameraModel, Circle, Rigid};
 
@@ -73,6 +77,8 @@ pub struct Scene<'a> {
     pub env: &'a Environment,
     /// Uniform radiance instead of the ball (a grey card filling the frame).
     pub flat: Option<[f32; 3]>,
+    /// Printed cards standing in the scene (poses in the camera frame).
+    pub cards: &'a [Card],
 }
 
 /// `world_from_cam` for a camera at (0, 0, d) looking at the world origin
@@ -96,6 +102,7 @@ impl<'a> Scene<'a> {
             ball,
             env,
             flat: None,
+            cards: &[],
         }
     }
 }
@@ -112,27 +119,37 @@ impl Scene<'_> {
         if let Some(l) = self.flat {
             return (l, false);
         }
+        let card = card::nearest(self.cards, DVec3::ZERO, d);
         let c = self.ball_center_cam();
         let r = self.ball.radius_m;
         // |t d − c|² = r²  →  t² − 2t(d·c) + |c|² − r² = 0.
         let b = d.dot(c);
         let disc = b * b - (c.length_squared() - r * r);
-        if disc < 0.0 {
-            return (self.env.radiance(to_world(d)), false);
+        let ball_t = (disc >= 0.0).then(|| b - disc.sqrt());
+        match (ball_t, card) {
+            (Some(t), Some((tc, _))) if tc > t => {}
+            (_, Some((_, l))) => return (l, false),
+            (None, None) => return (self.env.radiance(to_world(d)), false),
+            (Some(_), None) => {}
         }
-        let t = b - disc.sqrt();
+        let t = ball_t.unwrap_or_default();
         let p = d * t;
         let n = (p - c) / r;
         let refl = d - 2.0 * d.dot(n) * n;
         let rho = self.ball.reflectance;
         let body = self.ball.camera_body_radius_m;
-        // Reflected ray p + s·refl against the camera body at the origin.
+        // Reflected ray p + s·refl against the camera body at the origin
+        // and the cards: the nearer wins.
         let bb = refl.dot(p);
         let body_disc = bb * bb - (p.length_squared() - body * body);
-        let l = if body > 0.0 && body_disc >= 0.0 && -bb - body_disc.sqrt() > 0.0 {
-            self.ball.camera_body_radiance
-        } else {
-            self.env.radiance(to_world(refl))
+        let body_s = (body > 0.0 && body_disc >= 0.0)
+            .then(|| -bb - body_disc.sqrt())
+            .filter(|s| *s > 0.0);
+        let l = match (body_s, card::nearest(self.cards, p, refl)) {
+            (Some(sb), Some((sc, l))) if sc < sb => l,
+            (Some(_), _) => self.ball.camera_body_radiance,
+            (None, Some((_, l))) => l,
+            (None, None) => self.env.radiance(to_world(refl)),
         };
         (
             [
@@ -236,6 +253,7 @@ mod tests {
             ball,
             env,
             flat: None,
+            cards: &[],
         }
     }
 

@@ -16,6 +16,7 @@ fn render(cam: &CameraModel, ball: &BallParams, aa: u32) -> (Vec<[f32; 3]>, Circ
         ball,
         env: &env,
         flat: None,
+        cards: &[],
     };
     (scene.render(aa).pixels, scene.ball_circle())
 }

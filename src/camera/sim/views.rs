@@ -1,77 +1,24 @@
-//! Simulated views of a planar target (calibration board or marker) through a
-//! known camera model: the ground truth the calibration tests are held to.
+//! Grey views of a printed target (calibration board or marker) through a
+//! known camera model: the board and marker sets the calibration and
+//! tracking tests are held to, and the simulated operator's board poses.
 //!
 //! Each pixel is the mean of `s × s` sub-samples. A sub-sample's ray is the
 //! exact inverse of the lens model ([`CameraModel::unproject`]), cached once
-//! per camera in a [`RayMap`]; the ray is intersected with the target plane
-//! and the target's reflectance read there. The image is then blurred with a
-//! Gaussian of σ = `blur_px` (the lens' point spread), scaled to digital
-//! numbers, given Gaussian noise of `noise_dn` and quantised to 8 bits.
-//! Pixel centres follow OpenCV: pixel (0,0) covers [−0.5, 0.5]².
+//! per camera in a [`RayMap`]; the ray meets the target through
+//! [`super::card::plane_hit`], the same intersection the simulated camera's
+//! scene uses. The image is then blurred with a Gaussian of σ = `blur_px`
+//! (the lens' point spread), scaled to digital numbers, given Gaussian noise
+//! of `noise_dn` and quantised to 8 bits: a plain 8-bit sensor, where the
+//! simulated camera ([`super::SimCamera`]) runs the full photon-to-code
+//! chain. Pixel centres follow OpenCV: pixel (0,0) covers [−0.5, 0.5]².
 
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use super::board::Board;
+use super::card::plane_hit;
 use crate::geom::{CameraModel, Rigid};
+use crate::image::{Gray8, Target};
 use crate::rng::Rng;
-
-/// Anything with a reflectance over the plane z = 0 of its own frame.
-pub trait Target: Sync {
-    /// Reflectance in [0, 1] at (x, y) metres, `None` off the target.
-    fn reflectance(&self, x: f64, y: f64) -> Option<f32>;
-}
-
-impl Target for Board {
-    fn reflectance(&self, x: f64, y: f64) -> Option<f32> {
-        self.chessboard_reflectance(x, y)
-    }
-}
-
-/// A greyscale texture laid on the plane: board point (x, y) falls in
-/// texture cell floor(a ⊙ (x, y) + c), with a = `px_per_metre` (signed, so
-/// an axis may flip) and c = `offset_px`. Used for textures OpenCV draws
-/// (ChArUco boards, ArUco markers).
-#[derive(Clone, Debug)]
-pub struct ImageTarget {
-    /// The texture.
-    pub image: Gray8,
-    /// Texture pixels per metre along x and y (negative: flipped).
-    pub px_per_metre: DVec2,
-    /// Texture position of the board origin, in pixels from the texture's outer corner.
-    pub offset_px: DVec2,
-    /// Reflectance of texture value 0 and of 255.
-    pub black_white: (f32, f32),
-}
-
-impl Target for ImageTarget {
-    fn reflectance(&self, x: f64, y: f64) -> Option<f32> {
-        let i = (self.px_per_metre.x * x + self.offset_px.x).floor();
-        let j = (self.px_per_metre.y * y + self.offset_px.y).floor();
-        if i < 0.0 || j < 0.0 || i >= self.image.width as f64 || j >= self.image.height as f64 {
-            return None;
-        }
-        let v = self.image.pixels[j as usize * self.image.width as usize + i as usize] as f32 / 255.0;
-        let (b, w) = self.black_white;
-        Some(b + (w - b) * v)
-    }
-}
-
-/// An 8-bit greyscale image (the board views OpenCV detects in).
-pub type Gray8 = crate::image::Image<u8>;
-
-/// Grey from RGB exactly as OpenCV's `IMREAD_GRAYSCALE` / `cvtColor`
-/// computes it: BT.601 weights in 14-bit fixed point, rounded.
-pub fn luma601(r: u32, g: u32, b: u32) -> u32 {
-    (r * 4899 + g * 9617 + b * 1868 + 8192) >> 14
-}
-
-impl Gray8 {
-    /// Encodes as PNG.
-    pub fn to_png(&self) -> Result<Vec<u8>, crate::Error> {
-        crate::io::png::encode_8bit(self.width, self.height, 1, &self.pixels)
-    }
-}
 
 /// How a view is rendered.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -135,6 +82,23 @@ impl RayMap {
     pub fn model(&self) -> &CameraModel {
         &self.model
     }
+
+    /// Sub-samples per pixel along each axis.
+    pub fn supersample(&self) -> u32 {
+        self.ss
+    }
+
+    /// The camera-frame rays (x/z, y/z, 1) of pixel (x, y)'s sub-samples.
+    pub fn pixel(&self, x: usize, y: usize) -> impl Iterator<Item = DVec3> + '_ {
+        let ss = self.ss as usize;
+        let row = self.model.width as usize * ss;
+        (0..ss).flat_map(move |sy| {
+            let base = (y * ss + sy) * row + x * ss;
+            self.rays[base..base + ss]
+                .iter()
+                .map(|&[rx, ry]| DVec3::new(rx as f64, ry as f64, 1.0))
+        })
+    }
 }
 
 /// Renders `target` at pose `cam_from_target`. `seed` and `view` pick the
@@ -149,33 +113,16 @@ pub fn render_view(
 ) -> Gray8 {
     let m = rays.model();
     let (w, h) = (m.width as usize, m.height as usize);
-    let ss = rays.ss as usize;
     let t_from_cam = cam_from_target.inverse();
-    let o = t_from_cam.translation;
+    let n = (rays.ss * rays.ss) as f32;
     let mut img = vec![0f32; w * h];
     img.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, out) in row.iter_mut().enumerate() {
-            let mut acc = 0f32;
-            for sy in 0..ss {
-                let base = (y * ss + sy) * w * ss + x * ss;
-                for sx in 0..ss {
-                    let [rx, ry] = rays.rays[base + sx];
-                    let d = t_from_cam.rotate(DVec3::new(rx as f64, ry as f64, 1.0));
-                    let refl = if d.z.abs() > 1e-12 {
-                        let lambda = -o.z / d.z;
-                        if lambda > 0.0 {
-                            let p = o + d * lambda;
-                            target.reflectance(p.x, p.y)
-                        } else {
-                            None
-                        }
-                    } else {
-                        None
-                    };
-                    acc += refl.unwrap_or(settings.background);
-                }
-            }
-            *out = acc / (ss * ss) as f32;
+            let acc: f32 = rays
+                .pixel(x, y)
+                .map(|d| plane_hit(&t_from_cam, target, DVec3::ZERO, d).map_or(settings.background, |(_, r)| r))
+                .sum();
+            *out = acc / n;
         }
     });
     if settings.blur_px > 0.0 {
@@ -358,6 +305,33 @@ mod tests {
     use super::*;
     use crate::geom::Distortion;
 
+    const SQUARE: f64 = 0.025;
+    const BLACK: f32 = 0.05;
+    const WHITE: f32 = 0.8;
+
+    /// A chessboard of 10 × 7 squares of 25 mm, its first inner corner at
+    /// the origin and square (0, 0) (x, y ∈ [0, 25 mm)) black.
+    struct Chess;
+    impl Target for Chess {
+        fn reflectance(&self, x: f64, y: f64) -> Option<f32> {
+            let (i, j) = ((x / SQUARE).floor(), (y / SQUARE).floor());
+            if !((-1.0..9.0).contains(&i) && (-1.0..6.0).contains(&j)) {
+                return None;
+            }
+            Some(if ((i + j) as i64).rem_euclid(2) == 0 {
+                BLACK
+            } else {
+                WHITE
+            })
+        }
+    }
+
+    fn inner_corners() -> Vec<DVec3> {
+        (0..6)
+            .flat_map(|j| (0..9).map(move |i| DVec3::new(i as f64 * SQUARE, j as f64 * SQUARE, 0.0)))
+            .collect()
+    }
+
     fn cam() -> CameraModel {
         CameraModel {
             fx: 500.0,
@@ -374,12 +348,12 @@ mod tests {
 
     #[test]
     fn poses_keep_the_board_inside_and_are_seeded() {
-        let b = Board::parse("chessboard:9x6:0.025").unwrap();
         let m = cam();
-        let a = sample_poses(&m, b.extent(), 12, 7);
-        assert_eq!(a, sample_poses(&m, b.extent(), 12, 7));
+        let extent = ((0.0, 8.0 * SQUARE), (0.0, 5.0 * SQUARE));
+        let a = sample_poses(&m, extent, 12, 7);
+        assert_eq!(a, sample_poses(&m, extent, 12, 7));
         for p in &a {
-            for q in project_points(&m, p, &b.object_points()) {
+            for q in project_points(&m, p, &inner_corners()) {
                 let q = q.unwrap();
                 assert!(q.x > 0.0 && q.y > 0.0 && q.x < 320.0 && q.y < 240.0);
             }
@@ -390,7 +364,6 @@ mod tests {
     fn noiseless_render_matches_the_analytic_coverage() {
         // A board pixel centred in a black square reads black, in a white
         // square white; the background reads the background.
-        let b = Board::parse("chessboard:9x6:0.025").unwrap();
         let m = cam();
         let pose = Rigid {
             rotation: glam::DMat3::IDENTITY,
@@ -401,19 +374,30 @@ mod tests {
             blur_px: 0.0,
             ..RenderSettings::default()
         };
-        let img = render_view(&RayMap::new(&m, 3), &b, &pose, &s, 1, 0);
+        let img = render_view(&RayMap::new(&m, 3), &Chess, &pose, &s, 1, 0);
         let at = |p: DVec3| {
             let q = m.project(pose.apply(p)).unwrap();
             img.pixels[q.y.round() as usize * 320 + q.x.round() as usize]
         };
         assert_eq!(
             at(DVec3::new(0.0125, 0.0125, 0.0)),
-            (super::super::board::BLACK as f64 * 250.0).round() as u8
+            (BLACK as f64 * 250.0).round() as u8
         );
         assert_eq!(
             at(DVec3::new(0.0375, 0.0125, 0.0)),
-            (super::super::board::WHITE as f64 * 250.0).round() as u8
+            (WHITE as f64 * 250.0).round() as u8
         );
         assert_eq!(img.pixels[0], (0.35f32 as f64 * 250.0).round() as u8);
+    }
+
+    #[test]
+    fn a_pixels_rays_are_its_sub_samples() {
+        let m = cam();
+        let rays = RayMap::new(&m, 2);
+        let d: Vec<DVec3> = rays.pixel(10, 20).collect();
+        assert_eq!(d.len(), 4);
+        // The last sub-sample of pixel (10, 20) is at (10.25, 20.25).
+        let q = m.project(d[3]).unwrap();
+        assert!((q - DVec2::new(10.25, 20.25)).length() < 1e-3, "{q}");
     }
 }

@@ -4,10 +4,11 @@
 
 use glam::DVec2;
 
-use super::board::Board;
-use super::render::{project_points, render_view, sample_poses, Gray8, RayMap, RenderSettings, Target};
-use super::uncertainty::ViewObs;
+use crate::calib::board::Board;
+use crate::calib::uncertainty::ViewObs;
+use crate::camera::sim::views::{project_points, render_view, sample_poses, RayMap, RenderSettings};
 use crate::geom::{CameraModel, Distortion, Rigid};
+use crate::image::{Gray8, Target};
 use crate::rng::Rng;
 
 /// An HMD pass-through camera: 1280 × 960, about 65° horizontal field of view,

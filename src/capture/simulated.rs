@@ -1,0 +1,56 @@
+//! The simulated camera a config describes: its `[sim]` scene, with the
+//! marker `[sim.marker]` asks for drawn by OpenCV (`track`), which the
+//! camera stage cannot call.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use crate::camera::sim::{load_environment, SimCamera};
+use crate::config::Config;
+use crate::envmap::Environment;
+use crate::error::Error;
+
+/// The simulated camera of `[sim]`, its environment path resolved against
+/// the config's folder (this traces the scene: the expensive part).
+pub fn sim_camera(cfg: &Config) -> Result<SimCamera, Error> {
+    Ok(sim_camera_and_environment(cfg)?.0)
+}
+
+/// [`sim_camera`] and the environment it sees (what lights a card a
+/// simulated operator holds up).
+pub fn sim_camera_and_environment(cfg: &Config) -> Result<(SimCamera, Environment), Error> {
+    let mut params = cfg.sim.clone();
+    if params.environment != "builtin" {
+        params.environment = cfg
+            .resolve(Path::new(&params.environment))
+            .to_string_lossy()
+            .into_owned();
+    }
+    let env = load_environment(&params)?;
+    crate::camera::sim::usb::SimUsb::global().check_open(&format!("sim-{}", params.seed))?;
+    let texture = match &params.marker {
+        Some(m) => Some(sim_marker_texture(m)?),
+        None => None,
+    };
+    Ok((SimCamera::with_marker(params, &env, texture)?, env))
+}
+
+/// The texture of `[sim.marker]`, drawn by OpenCV (100 texels per marker
+/// cell of a 4 × 4 or 5 × 5 dictionary: far finer than the camera's pixels).
+#[cfg(feature = "opencv")]
+fn sim_marker_texture(m: &crate::camera::sim::SimMarker) -> Result<Arc<dyn crate::image::Target>, Error> {
+    Ok(Arc::new(crate::track::marker_texture(
+        &m.dictionary,
+        m.id,
+        m.side_m,
+        600,
+    )?))
+}
+
+#[cfg(not(feature = "opencv"))]
+fn sim_marker_texture(_: &crate::camera::sim::SimMarker) -> Result<Arc<dyn crate::image::Target>, Error> {
+    Err(Error::NotSupported {
+        what: "[sim.marker] in this build".into(),
+        fix: "build lightprobe with the opencv feature (it draws the marker), or remove [sim.marker]".into(),
+    })
+}
