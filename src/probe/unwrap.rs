@@ -58,7 +58,13 @@
 //! background), are masked, given reliability 0, and filled by push–pull
 //! (Gortler et al., "The Lumigraph", SIGGRAPH 1996, §3.3: average the known
 //! texels down a pyramid, then interpolate back up into the holes) followed
-//! by a Laplace smoothing of the filled texels.
+//! by a Laplace smoothing of the filled texels. The fill estimates the
+//! background, so it takes nothing from lights: known texels brighter than
+//! [`FILL_LIGHT_FACTOR`] × the known texels' median luminance are left out
+//! of the pyramid and, where they border a hole, the smoothing reads the
+//! pyramid's value there instead of theirs. (A sun beside the blind spot
+//! would otherwise bleed 10⁴× the sky into it; the lights are extracted from
+//! the map as they are.)
 
 use std::f64::consts::{PI, TAU};
 
@@ -68,7 +74,7 @@ use rayon::prelude::*;
 use super::ball::check_image;
 pub use super::mapper::RIM_MARGIN_PX;
 use super::mapper::{min_singular, Mapper};
-use crate::envmap::{latlong_uv_to_dir, texel_center_uv, LatLongMap};
+use crate::envmap::{latlong_uv_to_dir, luminance, texel_center_uv, LatLongMap};
 use crate::error::Error;
 use crate::geom::{CameraModel, Circle, Rigid};
 
@@ -292,6 +298,10 @@ pub fn unwrap(
     })
 }
 
+/// Known texels brighter than this many times the median luminance of the
+/// known texels are lights, not background: the fill does not draw on them.
+pub const FILL_LIGHT_FACTOR: f64 = 50.0;
+
 /// A pyramid level: width, height, and the mean of the known texels below each.
 type Level = (usize, usize, Vec<Option<[f32; 3]>>);
 
@@ -299,8 +309,13 @@ type Level = (usize, usize, Vec<Option<[f32; 3]>>);
 /// Jacobi sweeps of Laplace smoothing over the filled texels only (u wraps,
 /// v clamps). At least one texel must be unmasked.
 fn fill_masked(data: &mut [[f32; 3]], masked: &[bool], w: usize, h: usize) {
-    // Pull: a pyramid of the known texels' means (None where none is known).
-    let mut levels: Vec<Level> = vec![(w, h, data.iter().zip(masked).map(|(p, m)| (!m).then_some(*p)).collect())];
+    // The texels the fill draws on: known, and not a light.
+    let mut lum: Vec<f64> = (0..w * h).filter(|k| !masked[*k]).map(|k| luminance(data[k])).collect();
+    let mid = lum.len() / 2;
+    let cap = FILL_LIGHT_FACTOR * lum.select_nth_unstable_by(mid, f64::total_cmp).1.max(0.0);
+    let source: Vec<bool> = (0..w * h).map(|k| !masked[k] && luminance(data[k]) <= cap).collect();
+    // Pull: a pyramid of the sources' means (None where there is none).
+    let mut levels: Vec<Level> = vec![(w, h, data.iter().zip(&source).map(|(p, s)| s.then_some(*p)).collect())];
     loop {
         let coarse = match levels.last() {
             Some((lw, lh, fine)) if *lw > 1 || *lh > 1 => {
@@ -343,12 +358,13 @@ fn fill_masked(data: &mut [[f32; 3]], masked: &[bool], w: usize, h: usize) {
             *p = Some(coarse.sample(latlong_uv_to_dir(u, v)));
         }
     }
-    for (k, p) in levels[0].2.iter().enumerate() {
-        if masked[k] {
-            data[k] = p.unwrap_or([0.0; 3]);
-        }
-    }
-    // Laplace smoothing of the filled texels (the known ones stay fixed).
+    // What the smoothing reads: the sources and the holes as they are, a
+    // light as the pyramid's background there.
+    let pushed: Vec<[f32; 3]> = levels[0].2.iter().map(|p| p.unwrap_or([0.0; 3])).collect();
+    let mut field: Vec<[f32; 3]> = (0..w * h)
+        .map(|k| if source[k] { data[k] } else { pushed[k] })
+        .collect();
+    // Laplace smoothing of the filled texels (the others stay fixed).
     let holes: Vec<usize> = (0..w * h).filter(|k| masked[*k]).collect();
     for _ in 0..64 {
         let next: Vec<[f32; 3]> = holes
@@ -361,12 +377,15 @@ fn fill_masked(data: &mut [[f32; 3]], masked: &[bool], w: usize, h: usize) {
                     j.saturating_sub(1) * w + i,
                     (j + 1).min(h - 1) * w + i,
                 ];
-                std::array::from_fn(|c| nb.iter().map(|n| data[*n][c]).sum::<f32>() / 4.0)
+                std::array::from_fn(|c| nb.iter().map(|n| field[*n][c]).sum::<f32>() / 4.0)
             })
             .collect();
         for (k, p) in holes.iter().zip(next) {
-            data[*k] = p;
+            field[*k] = p;
         }
+    }
+    for &k in &holes {
+        data[k] = field[k];
     }
 }
 

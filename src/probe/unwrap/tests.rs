@@ -400,3 +400,38 @@ fn the_cameras_own_reflection_is_masked_and_filled() {
     println!("towards the camera: unmasked {body:.4}, filled {filled:.4}");
     assert!(filled > 3.0 * body, "filled {filled} vs body {body}");
 }
+
+#[test]
+fn a_fill_beside_a_sun_takes_the_sky_not_the_sun() {
+    // A 32 × 16 sky of 1.0 with a 4 × 4 hole whose right edge touches a
+    // 2 × 2 sun of 2·10⁴ (a light beside the blind spot).
+    let (w, h) = (32usize, 16usize);
+    let mut data = vec![[1.0f32; 3]; w * h];
+    let mut masked = vec![false; w * h];
+    for j in 6..10 {
+        for i in 10..14 {
+            masked[j * w + i] = true;
+            data[j * w + i] = [0.0; 3];
+        }
+    }
+    for j in 7..9 {
+        for i in 14..16 {
+            data[j * w + i] = [2.0e4; 3];
+        }
+    }
+    let mut filled = data.clone();
+    fill_masked(&mut filled, &masked, w, h);
+    for (k, p) in filled.iter().enumerate().filter(|(k, _)| masked[*k]) {
+        assert!((p[0] - 1.0).abs() < 1e-3, "hole texel {k}: {p:?}");
+    }
+    // The lights themselves are kept.
+    assert_eq!(filled[7 * w + 14], [2.0e4; 3]);
+    // Without a light the fill is the plain harmonic one: a gradient stays
+    // between its boundary values.
+    let grad: Vec<[f32; 3]> = (0..w * h).map(|k| [(k % w) as f32; 3]).collect();
+    let mut g = grad.clone();
+    fill_masked(&mut g, &masked, w, h);
+    for (k, p) in g.iter().enumerate().filter(|(k, _)| masked[*k]) {
+        assert!(p[0] >= 9.0 && p[0] <= 14.0, "texel {k}: {p:?}");
+    }
+}
