@@ -5,8 +5,9 @@
 //! simulator's truth ([`super::score`]). Then the illumination stage alone
 //! on the full-size ND capture's `env.exr`, at forced SH orders 1, 2, 4 and
 //! 8 (with its dominant lights), each `diffuse.exr` written and scored. Two
-//! plots: the captures' wall time against the diffuse error, and the SH
-//! order's time against the same error.
+//! plots: the captures' wall time against the diffuse error, and the
+//! diffuse error against the SH order (the stage's time, which the glossy
+//! maps and the brute-force check dominate, is in the table).
 //!
 //! At the half resolution the simulated lens and the config's measured
 //! intrinsics are both scaled by ½ (a binned sensor: f/2, and the pixel
@@ -129,14 +130,14 @@ fn plot(b: &PipelineBench, dir: &Path) -> Result<(), Error> {
         return Ok(());
     }
     Plot {
-        title: "Illumination stage on the 1280×960 ND capture: SH order 1, 2, 4, 8".into(),
-        x_label: "write_illumination wall time, s".into(),
+        title: "Illumination stage on the 1280×960 ND capture: the SH order".into(),
+        x_label: "SH order (and the dominant lights)".into(),
         y_label: "diffuse.exr NRMSE vs brute force".into(),
         x_scale: Scale::Linear,
         y_scale: Scale::Log10,
         series: vec![Series::new(
             "forced SH order (with dominant lights)",
-            b.sh.iter().map(|r| (r.wall_s, r.diffuse_nrmse)).collect(),
+            b.sh.iter().map(|r| (r.order as f64, r.diffuse_nrmse)).collect(),
             palette(2),
         )],
         ..Plot::default()
