@@ -22,7 +22,7 @@ use crate::camera::sim::SimCamera;
 use crate::camera::Camera;
 use crate::config::{Backend, Config};
 use crate::error::Error;
-use crate::image::{Frame, Gray8, Target};
+use crate::image::{grey_of, Frame, Gray8, Target};
 
 /// Where the meter puts the 99th percentile of a frame's grey (of 255).
 const METER_TARGET: f64 = 200.0;
@@ -53,23 +53,9 @@ pub fn live_board_source(
     Ok(Box::new(move || Ok(grey(&opened.camera.next_frame()?))))
 }
 
-/// A frame's grey (BT.601 weights) scaled to 8 bits.
+/// A frame's 8-bit grey ([`grey_of`]).
 fn grey(f: &Frame) -> Gray8 {
-    let scale = 255.0 / f.max_code().max(1) as f64;
-    let pixels = f
-        .pixels
-        .chunks(3)
-        .map(|p| {
-            ((p[0] as f64 * 0.299 + p[1] as f64 * 0.587 + p[2] as f64 * 0.114) * scale)
-                .round()
-                .min(255.0) as u8
-        })
-        .collect();
-    Gray8 {
-        width: f.width,
-        height: f.height,
-        pixels,
-    }
+    grey_of(f.width, f.height, f.bit_depth, &f.pixels)
 }
 
 /// Sets the exposure so that the 99th percentile of the grey lands near

@@ -88,19 +88,7 @@ fn find_marker(dir: &Path, manifest: &Manifest, cfg: &Config, cam: &CameraModel)
         .ok_or_else(|| Error::bad_input(dir, "the capture has no frames to find the marker in"))?;
     let path = dir.join(&frame.file);
     let rgb = crate::io::png::read_png(&path)?;
-    let shift = rgb.bit_depth.saturating_sub(8);
-    let gray = crate::image::Gray8 {
-        width: rgb.width,
-        height: rgb.height,
-        pixels: rgb
-            .pixels
-            .chunks_exact(3)
-            .map(|p| {
-                let v = crate::image::luma601(p[0] as u32, p[1] as u32, p[2] as u32);
-                (v >> shift).min(255) as u8
-            })
-            .collect(),
-    };
+    let gray = crate::image::grey_of(rgb.width, rgb.height, rgb.bit_depth, &rgb.pixels);
     let tracker = crate::track::MarkerTracker::new(cam.clone(), &m.dictionary, m.side_m)?;
     let found = tracker.detect(&gray)?;
     let pose = found.iter().find(|p| p.id == m.id).ok_or_else(|| {

@@ -19,7 +19,7 @@ pub mod target;
 pub use frame::{Frame, ReportedExposure};
 pub use radiance::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK};
 pub use rgb::RgbImage;
-pub use target::{luma601, Gray8, ImageTarget, Target};
+pub use target::{grey_of, luma601, Gray8, ImageTarget, Target};
 
 /// A `width × height` image of `P`, row-major from the top row: pixel
 /// (x, y) is `pixels[y · width + x]` (camera pixel coordinates: the centre

@@ -21,6 +21,21 @@ pub fn luma601(r: u32, g: u32, b: u32) -> u32 {
     (r * 4899 + g * 9617 + b * 1868 + 8192) >> 14
 }
 
+/// The 8-bit grey of RGB-interleaved camera codes of `bit_depth` bits (a
+/// [`super::Frame`]'s or an [`super::RgbImage`]'s): each code taken to 8
+/// bits by its top bits, then [`luma601`], as OpenCV would see the image.
+pub fn grey_of(width: u32, height: u32, bit_depth: u8, pixels: &[u16]) -> Gray8 {
+    let shift = bit_depth.saturating_sub(8);
+    Gray8 {
+        width,
+        height,
+        pixels: pixels
+            .chunks_exact(3)
+            .map(|p| (luma601((p[0] >> shift) as u32, (p[1] >> shift) as u32, (p[2] >> shift) as u32)).min(255) as u8)
+            .collect(),
+    }
+}
+
 /// Anything with a reflectance over the plane z = 0 of its own frame.
 pub trait Target: Sync + Send {
     /// Reflectance in [0, 1] at (x, y) metres, `None` off the target.
@@ -80,6 +95,9 @@ mod tests {
         assert_eq!(luma601(0, 0, 0), 0);
         // 0.299·100 + 0.587·50 + 0.114·200 = 82.05.
         assert_eq!(luma601(100, 50, 200), 82);
+        // 12-bit codes: their top 8 bits.
+        let g = grey_of(2, 1, 12, &[4095, 4095, 4095, 1600, 800, 3200]);
+        assert_eq!(g.pixels, vec![255, 82]);
     }
 
     #[test]

@@ -12,7 +12,7 @@ use lightprobe::camera::sim::card::{Card, Irradiance};
 use lightprobe::camera::Camera;
 use lightprobe::config::Config;
 use lightprobe::geom::{rotation_angle_between, Rigid};
-use lightprobe::image::{luma601, Frame, Gray8};
+use lightprobe::image::{Frame, Gray8};
 
 fn default_config() -> Config {
     Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sim.toml")).unwrap()
@@ -20,16 +20,7 @@ fn default_config() -> Config {
 
 /// A frame's grey, as a rig would hand it to OpenCV.
 fn grey(f: &Frame) -> Gray8 {
-    let shift = f.bit_depth.saturating_sub(8);
-    Gray8 {
-        width: f.width,
-        height: f.height,
-        pixels: f
-            .pixels
-            .chunks_exact(3)
-            .map(|p| (luma601(p[0] as u32, p[1] as u32, p[2] as u32) >> shift).min(255) as u8)
-            .collect(),
-    }
+    lightprobe::image::grey_of(f.width, f.height, f.bit_depth, &f.pixels)
 }
 
 /// A frame at `exposure`, after the exposure latency.
