@@ -172,17 +172,18 @@ impl SimCamera {
             params.yaw_deg.to_radians(),
             params.pitch_deg.to_radians(),
         );
-        let (cards, marker) = match (&params.marker, texture) {
-            (None, _) => (vec![], None),
+        // The marker's card (its light is an integral over the environment)
+        // is built only when the scene is traced, not on a cache hit.
+        let (card, marker) = match (&params.marker, texture) {
+            (None, _) => (None, None),
             (Some(m), Some(texture)) => {
                 let world_from_marker = m.world_from_marker();
                 let cam_from_marker = world_from_cam.inverse().compose(&world_from_marker);
-                let card = Card::facing(texture, cam_from_marker, &world_from_cam, &Irradiance::of(env));
                 let truth = MarkerTruth {
                     marker: m.clone(),
                     world_from_marker,
                 };
-                (vec![card], Some(truth))
+                (Some((texture, cam_from_marker)), Some(truth))
             }
             (Some(_), None) => {
                 return Err(ConfigError::invalid(
@@ -198,10 +199,16 @@ impl SimCamera {
             ball: &ball,
             env,
             flat: params.flat_radiance,
-            cards: &cards,
+            cards: &[],
         };
         let key = cache::TraceKey::new(&params, env);
-        let radiance = cache::TraceCache::global().get_or_trace(key, || scene.render(params.antialias));
+        let radiance = cache::TraceCache::global().get_or_trace(key, || {
+            let cards: Vec<Card> = card
+                .map(|(texture, pose)| Card::facing(texture, pose, &world_from_cam, &Irradiance::of(env)))
+                .into_iter()
+                .collect();
+            Scene { cards: &cards, ..scene }.render(params.antialias)
+        });
         let circle = scene.ball_circle();
         let ball_centre_world = world_from_cam.apply(scene.ball_center_cam());
         let imager = SimImager::new(radiance.clone(), &camera, &params.sensor, params.seed);
