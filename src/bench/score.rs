@@ -97,7 +97,7 @@ pub fn diffuse_error(diffuse: &LatLongMap, env: &Environment) -> f64 {
 
 /// The diffuse score of `diffuse`, a map in the frame `world_from_map` turns into the world's.
 pub fn diffuse_error_in(diffuse: &LatLongMap, env: &Environment, world_from_map: DMat3) -> f64 {
-    let truth = downsample(&env_in_frame(env, world_from_map, 512, 256, 4), 4);
+    let truth = downsample(&env.to_latlong_in(world_from_map, 512, 256, 4), 4);
     let reference = crate::illum::reference::diffuse_map(&truth, diffuse.width, diffuse.height);
     crate::illum::reference::nrmse(&mean_normalised(diffuse), &mean_normalised(&reference))
 }
@@ -136,27 +136,4 @@ pub fn light_error_deg_in(env_map: &LatLongMap, env: &Environment, world_from_ma
     let d = world_from_map * DVec3::from_array(lights.first()?.direction);
     let sun = DVec3::from_array(sky.sun_direction);
     Some(d.dot(sun).clamp(-1.0, 1.0).acos().to_degrees())
-}
-
-/// `env` as a `width × height` lat-long map in the frame `world_from_map`
-/// turns into the world's, each texel the mean of `ss × ss` samples.
-fn env_in_frame(env: &Environment, world_from_map: DMat3, width: u32, height: u32, ss: u32) -> LatLongMap {
-    if world_from_map == DMat3::IDENTITY {
-        return env.to_latlong(width, height, ss);
-    }
-    let n = (ss * ss) as f32;
-    LatLongMap::from_texels(width, height, |t| {
-        let mut acc = [0f32; 3];
-        for sy in 0..ss {
-            for sx in 0..ss {
-                let u = (t.i as f64 + (sx as f64 + 0.5) / ss as f64) / width as f64;
-                let v = (t.j as f64 + (sy as f64 + 0.5) / ss as f64) / height as f64;
-                let l = env.radiance(world_from_map * crate::envmap::latlong_uv_to_dir(u, v));
-                for c in 0..3 {
-                    acc[c] += l[c] / n;
-                }
-            }
-        }
-        acc
-    })
 }

@@ -245,6 +245,12 @@ impl Environment {
     /// Rasterises the environment into a W×H lat-long map, point-sampled at
     /// texel centres with `ss`×`ss` supersampling.
     pub fn to_latlong(&self, width: u32, height: u32, ss: u32) -> LatLongMap {
+        self.to_latlong_in(glam::DMat3::IDENTITY, width, height, ss)
+    }
+
+    /// [`Environment::to_latlong`] in another frame: texel direction d of
+    /// the map reads the environment at `world_from_map · d`.
+    pub fn to_latlong_in(&self, world_from_map: glam::DMat3, width: u32, height: u32, ss: u32) -> LatLongMap {
         let mut data = vec![[0f32; 3]; (width * height) as usize];
         let n = (ss * ss) as f32;
         for j in 0..height {
@@ -254,7 +260,7 @@ impl Environment {
                     for sx in 0..ss {
                         let u = (i as f64 + (sx as f64 + 0.5) / ss as f64) / width as f64;
                         let v = (j as f64 + (sy as f64 + 0.5) / ss as f64) / height as f64;
-                        let l = self.radiance(latlong_uv_to_dir(u, v));
+                        let l = self.radiance(world_from_map * latlong_uv_to_dir(u, v));
                         for c in 0..3 {
                             acc[c] += l[c] / n;
                         }
