@@ -24,6 +24,7 @@ pub mod dslr;
 pub mod sim;
 pub mod usb;
 pub mod v4l2;
+pub mod video;
 
 /// A filter changer (a filter wheel, or a prompt to the operator; configured
 /// from the `[filter]` config section): fits a neutral-density filter of
