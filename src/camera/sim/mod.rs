@@ -40,6 +40,7 @@ use crate::units::{nd_transmission, quantize_100us};
 
 pub mod cache;
 pub mod card;
+pub mod hmd;
 mod imager;
 pub mod params;
 pub mod scene;

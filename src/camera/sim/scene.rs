@@ -125,7 +125,9 @@ impl Scene<'_> {
         // |t d − c|² = r²  →  t² − 2t(d·c) + |c|² − r² = 0.
         let b = d.dot(c);
         let disc = b * b - (c.length_squared() - r * r);
-        let ball_t = (disc >= 0.0).then(|| b - disc.sqrt());
+        // The nearer root, if it lies ahead of the camera (a head-mounted
+        // camera may have the ball beside or behind it).
+        let ball_t = (disc >= 0.0).then(|| b - disc.sqrt()).filter(|t| *t > 0.0);
         match (ball_t, card) {
             (Some(t), Some((tc, _))) if tc > t => {}
             (_, Some((_, l))) => return (l, false),

@@ -151,6 +151,21 @@ impl FastSensor {
         }
     }
 
+    /// The code of a sample with no noise at all: its mean photo-electrons
+    /// `lambda`, clipped at the full well, through the ADC (rounded half
+    /// up) and the code table — the chain of [`FastSensor::row`] with every
+    /// draw at zero. The noise-free reference of the GPU sensor.
+    pub fn mean_code(&self, lambda: f64, gain: f64) -> u16 {
+        let e = lambda.min(self.full_well);
+        let a = ((e * self.adc_scale(gain)).max(0.0).min(self.adc_max) + 0.5) as i32;
+        self.table[a as usize & self.mask]
+    }
+
+    /// The code table: output code per ADC code (length 2^b_adc).
+    pub fn table(&self) -> &[u16] {
+        &self.table
+    }
+
     /// Electrons for λ ≥ λ_lo, with read noise σ_r·z: past the band the
     /// well is full; in it, the clipped shot noise plus the read noise.
     #[inline]
