@@ -165,6 +165,12 @@ pub struct Rigid {
 }
 
 impl Rigid {
+    /// The identity.
+    pub const IDENTITY: Rigid = Rigid {
+        rotation: DMat3::IDENTITY,
+        translation: DVec3::ZERO,
+    };
+
     /// A camera at the origin whose optical axis (+z) is `z` (unit), with x
     /// level (perpendicular to world +Y) and y completing the right-handed
     /// frame, so y points down the world when z is not vertical.

@@ -10,6 +10,7 @@ pub mod bracket;
 pub mod calib;
 pub mod calibset;
 pub mod hdr;
+pub mod hmdset;
 pub mod illum;
 pub mod pipeline;
 pub mod report;

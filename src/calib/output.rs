@@ -147,6 +147,43 @@ pub fn read_camera_yml(path: &Path) -> Result<CameraModel, Error> {
     Ok(m)
 }
 
+/// `stereo.yml` as `lightprobe stereo` writes it: OpenCV's `R` (row-major)
+/// and `T` of right ← left, with the fit's RMS, baseline and pair count.
+pub fn stereo_yml(right_from_left: &crate::geom::Rigid, rms: f64, pairs: usize) -> String {
+    let mut y = String::from("%YAML:1.0\n---\n");
+    // Row-major R: glam stores columns.
+    matrix(&mut y, "R", 3, 3, &right_from_left.rotation.transpose().to_cols_array());
+    matrix(&mut y, "T", 3, 1, &right_from_left.translation.to_array());
+    y += &format!(
+        "rms: {rms:e}\nbaseline_m: {:e}\npairs: {pairs}\n",
+        right_from_left.translation.length()
+    );
+    y
+}
+
+/// Reads right ← left from a `stereo.yml` ([`stereo_yml`]); the rotation
+/// must be orthonormal.
+pub fn read_stereo_yml(path: &Path) -> Result<crate::geom::Rigid, Error> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io("cannot read the stereo file", path, e))?;
+    let r = yml_matrix(&text, "R", path)?;
+    let t = yml_matrix(&text, "T", path)?;
+    if r.len() != 9 || t.len() != 3 {
+        return Err(Error::bad_input(
+            path,
+            "R must have 9 values and T 3 (write it with `lightprobe stereo`)",
+        ));
+    }
+    let rotation = glam::DMat3::from_cols_array(&[r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]]);
+    let ortho = (rotation.transpose() * rotation - glam::DMat3::IDENTITY).to_cols_array();
+    if ortho.iter().any(|v| !(v.abs() < 1e-6)) || !(rotation.determinant() > 0.0) {
+        return Err(Error::bad_input(path, "R is not a rotation"));
+    }
+    Ok(crate::geom::Rigid {
+        rotation,
+        translation: glam::DVec3::new(t[0], t[1], t[2]),
+    })
+}
+
 /// mrcal's corners cache (`mrcal-calibrate-cameras --corners-cache`): a
 /// `# filename x y level` header, one row per board corner per image in
 /// the board's order (level 0 = full weight), `filename - - -` for an image
@@ -304,6 +341,29 @@ impl Profile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stereo_yml_round_trips_and_rejects_a_non_rotation() {
+        let rl = crate::geom::Rigid {
+            rotation: glam::DMat3::from_rotation_y(0.01) * glam::DMat3::from_rotation_x(-0.005),
+            translation: glam::DVec3::new(-0.064, 0.0004, 0.001),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("stereo.yml");
+        std::fs::write(&p, stereo_yml(&rl, 0.1, 12)).unwrap();
+        let back = read_stereo_yml(&p).unwrap();
+        assert!((back.rotation - rl.rotation)
+            .to_cols_array()
+            .iter()
+            .all(|v| v.abs() < 1e-12));
+        assert!((back.translation - rl.translation).length() < 1e-12);
+        let bad = crate::geom::Rigid {
+            rotation: glam::DMat3::from_diagonal(glam::DVec3::new(1.0, 2.0, 1.0)),
+            ..rl
+        };
+        std::fs::write(&p, stereo_yml(&bad, 0.1, 12)).unwrap();
+        assert!(read_stereo_yml(&p).unwrap_err().to_string().contains("not a rotation"));
+    }
 
     #[test]
     fn camera_yml_round_trips_every_model() {

@@ -48,6 +48,7 @@ pub mod place;
 #[cfg(feature = "gpu")]
 pub mod present;
 pub mod probes;
+pub mod seethrough;
 #[cfg(feature = "gpu")]
 pub mod session;
 #[cfg(feature = "gpu")]

@@ -6,7 +6,6 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use lightprobe::calib::detect::Detector;
 use lightprobe::calib::job::{collect_live, detect_images, run, view_of, Input};
-use lightprobe::calib::output::matrix;
 use lightprobe::calib::stereo::stereo_calibrate;
 use lightprobe::calib::{Board, CalibOptions, LensModel};
 
@@ -245,18 +244,7 @@ pub fn stereo(cmd: StereoCmd) -> Result<()> {
         }
     }
     let s = stereo_calibrate(&left.calibration.model, &right.calibration.model, &pairs, &poses)?;
-    let r = s.right_from_left.rotation;
-    let t = s.right_from_left.translation;
-    let mut y = String::from("%YAML:1.0\n---\n");
-    // Row-major R: glam stores columns.
-    matrix(&mut y, "R", 3, 3, &r.transpose().to_cols_array());
-    matrix(&mut y, "T", 3, 1, &t.to_array());
-    y += &format!(
-        "rms: {:e}\nbaseline_m: {:e}\npairs: {}\n",
-        s.rms,
-        s.baseline_m,
-        pairs.len()
-    );
+    let y = lightprobe::calib::output::stereo_yml(&s.right_from_left, s.rms, pairs.len());
     let path = cmd.out.join("stereo.yml");
     lightprobe::io::atomic::write_atomic(&path, y.as_bytes())?;
     println!(

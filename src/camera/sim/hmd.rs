@@ -346,7 +346,22 @@ pub struct SimHmd {
     /// The printed marker: world ← marker, its texture, its light (E/π of
     /// its face).
     pub marker: Option<(Rigid, Arc<ImageTarget>, [f32; 3])>,
+    irradiance: Arc<Irradiance>,
     fast: Arc<FastSensor>,
+}
+
+/// How one frame is exposed ([`SimHmd::expose`]).
+#[derive(Clone)]
+pub struct Shot {
+    /// Exposure time.
+    pub exposure: std::time::Duration,
+    /// Analogue gain.
+    pub gain: f64,
+    /// With the sensor's noise, or each sample at its mean.
+    pub noise: bool,
+    /// A card held in front of the eyes (a calibration board): its target
+    /// and its pose in the left eye's frame.
+    pub held: Option<(Arc<dyn crate::image::Target>, Rigid)>,
 }
 
 impl SimHmd {
@@ -364,6 +379,7 @@ impl SimHmd {
             scene.yaw_deg.to_radians(),
             scene.pitch_deg.to_radians(),
         );
+        let irradiance = Arc::new(Irradiance::of(&env));
         let b = &scene.ball;
         let ball_centre_world = world_from_cam.apply(DVec3::new(b.offset_m[0], b.offset_m[1], b.distance_m));
         let marker = match (&scene.marker, marker_texture) {
@@ -372,7 +388,7 @@ impl SimHmd {
                 let world_from_marker = m.world_from_marker();
                 // Lit on its printed face (+z of the marker frame).
                 let n = world_from_marker.rotate(DVec3::Z);
-                let light = Irradiance::of(&env).card_light(n);
+                let light = irradiance.card_light(n);
                 Some((world_from_marker, tex, light))
             }
             (Some(_), None) => {
@@ -391,6 +407,7 @@ impl SimHmd {
             ball_centre_world,
             environment: env,
             marker,
+            irradiance,
         })
     }
 
@@ -427,9 +444,19 @@ impl SimHmd {
         (world_from_eye, ball, cards)
     }
 
-    /// Eye `eye`'s radiance at time `t` (the CPU reference).
-    pub fn radiance(&self, eye: usize, t: f64) -> RadianceImage {
-        let (world_from_cam, ball, cards) = self.scene_at(eye, t);
+    /// Eye `eye`'s radiance at time `t` (the CPU reference), with a
+    /// card held in front of the eyes (its pose in the left eye's frame).
+    pub fn radiance(&self, eye: usize, t: f64, held: Option<&(Arc<dyn crate::image::Target>, Rigid)>) -> RadianceImage {
+        let (world_from_cam, ball, mut cards) = self.scene_at(eye, t);
+        if let Some((target, left_from_card)) = held {
+            let eye_from_left = self
+                .params
+                .head_from_eye(eye)
+                .inverse()
+                .compose(&self.params.head_from_eye(0));
+            let pose = eye_from_left.compose(left_from_card);
+            cards.push(Card::facing(target.clone(), pose, &world_from_cam, &self.irradiance));
+        }
         Scene {
             camera: &self.cameras[eye],
             world_from_cam,
@@ -441,19 +468,40 @@ impl SimHmd {
         .render(self.params.antialias)
     }
 
-    /// Eye `eye`'s codes of frame `seq` (the CPU reference): with the
-    /// sensor's noise (drawn as the capture camera draws it), or without
-    /// (each sample at its mean electrons, [`FastSensor::mean_code`]).
-    pub fn codes(&self, eye: usize, seq: u64, noise: bool) -> Vec<u16> {
-        let p = &self.params;
-        let radiance = self.radiance(eye, p.frame_time(seq));
-        let exposure = std::time::Duration::from_secs_f64(p.exposure_ms * 1e-3);
-        if noise {
-            let seed = p.seed.wrapping_mul(2).wrapping_add(eye as u64);
-            return SimImager::new(Arc::new(radiance), &self.cameras[eye], &p.sensor, seed)
-                .expose(seq, exposure, p.gain, 1.0, 1.0);
+    /// The streaming shot: the configured exposure and gain.
+    pub fn streaming(&self, noise: bool) -> Shot {
+        Shot {
+            exposure: std::time::Duration::from_secs_f64(self.params.exposure_ms * 1e-3),
+            gain: self.params.gain,
+            noise,
+            held: None,
         }
-        let k: [f64; 3] = std::array::from_fn(|c| p.sensor.mean_electrons(1.0, c, exposure.as_secs_f64(), 1.0));
+    }
+
+    /// Eye `eye`'s codes of frame `seq` as streamed (the CPU reference):
+    /// with the sensor's noise or without ([`SimHmd::expose`]).
+    pub fn codes(&self, eye: usize, seq: u64, noise: bool) -> Vec<u16> {
+        self.expose(eye, seq, &self.streaming(noise))
+    }
+
+    /// Eye `eye`'s codes of frame `seq` (the head at that frame's time)
+    /// exposed as `shot` says: with the sensor's noise (drawn as the
+    /// capture camera draws it), or without (each sample at its mean
+    /// electrons, [`FastSensor::mean_code`]).
+    pub fn expose(&self, eye: usize, seq: u64, shot: &Shot) -> Vec<u16> {
+        let p = &self.params;
+        let radiance = self.radiance(eye, p.frame_time(seq), shot.held.as_ref());
+        if shot.noise {
+            let seed = p.seed.wrapping_mul(2).wrapping_add(eye as u64);
+            return SimImager::new(Arc::new(radiance), &self.cameras[eye], &p.sensor, seed).expose(
+                seq,
+                shot.exposure,
+                shot.gain,
+                1.0,
+                1.0,
+            );
+        }
+        let k: [f64; 3] = std::array::from_fn(|c| p.sensor.mean_electrons(1.0, c, shot.exposure.as_secs_f64(), 1.0));
         let vignette = |x: usize, y: usize| -> f64 {
             let s = p.sensor.vignetting;
             if s == 0.0 {
@@ -469,9 +517,9 @@ impl SimHmd {
             .enumerate()
             .flat_map(|(i, l)| {
                 let v = vignette(i % w, i / w);
-                (0..3).map(move |c| (l[c] as f64 * k[c] * v, c))
+                (0..3).map(move |c| l[c] as f64 * k[c] * v)
             })
-            .map(|(lambda, _)| self.fast.mean_code(lambda, p.gain))
+            .map(|lambda| self.fast.mean_code(lambda, shot.gain))
             .collect()
     }
 

@@ -1,0 +1,100 @@
+//! What an HMD engineer photographs to calibrate a headset, from the
+//! simulated stereo HMD ([`crate::camera::sim::hmd`]): board pairs for
+//! `lightprobe stereo` and a still bracket of each eye for `lightprobe
+//! response`. The live loop then reads only what those commands measure
+//! (`configs/hmd-sim/`), never the simulator's truth; `tools/hmd-sim-calibrate`
+//! runs the whole chain.
+//!
+//! Boards: a simulated operator holds the board in front of the head at
+//! [`sample_poses`] of the left eye (60–90% of its width, tilted, rolled,
+//! slid over the image), both eyes exposing the same instant through the
+//! same sensor, noise and lens as the live frames; the head is still.
+//! Bracket: the head still at its rest pose, frames at exposures spaced by
+//! a stop around the streaming one.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::calib::board::Board;
+use crate::camera::sim::hmd::{Shot, SimHmd, EYES};
+use crate::camera::sim::views::sample_poses;
+use crate::error::Error;
+use crate::image::Target;
+use crate::io::atomic::write_atomic;
+use crate::io::png::encode_8bit;
+
+/// Eye folder names.
+pub const EYE_NAMES: [&str; 2] = ["left", "right"];
+
+/// The codes of an 8-bit eye frame as an RGB PNG, written atomically.
+fn write_png(path: &Path, hmd: &SimHmd, codes: &[u16]) -> Result<(), Error> {
+    let bytes: Vec<u8> = codes.iter().map(|&c| c.min(255) as u8).collect();
+    let png = encode_8bit(hmd.params.width, hmd.params.height, 3, &bytes)?;
+    write_atomic(path, &png)
+}
+
+fn check_8bit(hmd: &SimHmd) -> Result<(), Error> {
+    if hmd.params.sensor.output_bits != 8 {
+        return Err(Error::invalid(
+            "sim.sensor.output_bits",
+            "the calibration set is written as 8-bit PNG: set output_bits = 8",
+        ));
+    }
+    Ok(())
+}
+
+/// Writes `n` board pairs `DIR/{left,right}/board-NN.png`; returns the two
+/// globs for `lightprobe stereo --left/--right`.
+pub fn write_board_pairs(hmd: &SimHmd, board: &Board, n: usize, dir: &Path) -> Result<[String; 2], Error> {
+    check_8bit(hmd)?;
+    let poses = sample_poses(&hmd.cameras[0], board.printed_extent(), n, hmd.params.seed);
+    let target: Arc<dyn Target> = Arc::new(board.clone());
+    for eye in EYES {
+        std::fs::create_dir_all(dir.join(EYE_NAMES[eye]))
+            .map_err(|e| Error::io("creating the board folder", dir, e))?;
+    }
+    for (k, pose) in poses.iter().enumerate() {
+        let shot = Shot {
+            held: Some((target.clone(), *pose)),
+            ..hmd.streaming(true)
+        };
+        for eye in EYES {
+            let codes = hmd.expose(eye, 0, &Shot { ..shot.clone() });
+            write_png(&dir.join(EYE_NAMES[eye]).join(format!("board-{k:02}.png")), hmd, &codes)?;
+        }
+    }
+    Ok(EYE_NAMES.map(|e| dir.join(e).join("board-*.png").display().to_string()))
+}
+
+/// Writes a still bracket of each eye, `stops` frames a stop apart centred
+/// on the streaming exposure, as `DIR/{left,right}/stop-N.png` with an
+/// exposure list `DIR/{left,right}/list.txt` (`PATH SECONDS gain=G`) for
+/// `lightprobe response`; returns the two lists.
+pub fn write_brackets(hmd: &SimHmd, stops: usize, dir: &Path) -> Result<[PathBuf; 2], Error> {
+    check_8bit(hmd)?;
+    let base = hmd.params.exposure_ms * 1e-3;
+    let half = (stops as f64 - 1.0) / 2.0;
+    let mut lists = Vec::new();
+    for eye in EYES {
+        let d = dir.join(EYE_NAMES[eye]);
+        std::fs::create_dir_all(&d).map_err(|e| Error::io("creating the bracket folder", &d, e))?;
+        let mut list = String::new();
+        for k in 0..stops {
+            let t = base * 2f64.powf(k as f64 - half);
+            let shot = Shot {
+                exposure: Duration::from_secs_f64(t),
+                ..hmd.streaming(true)
+            };
+            // Each frame its own noise: seq k of a still head.
+            let codes = hmd.expose(eye, k as u64, &shot);
+            let name = format!("stop-{k}.png");
+            write_png(&d.join(&name), hmd, &codes)?;
+            list += &format!("{name} {t:e} gain={}\n", shot.gain);
+        }
+        let path = d.join("list.txt");
+        write_atomic(&path, list.as_bytes())?;
+        lists.push(path);
+    }
+    Ok([lists[0].clone(), lists[1].clone()])
+}

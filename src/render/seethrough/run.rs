@@ -1,0 +1,481 @@
+//! The loop itself (see the module above): [`LiveLoop::new`] builds the
+//! stereo renderer for a measured HMD profile, [`LiveLoop::run`] presents
+//! frames and returns the [`LiveReport`].
+//!
+//! Timing. On [`Clock::Monotonic`] every time is measured: a frame's
+//! latency is its read-back time minus its mid-exposure stamp. On a
+//! [`Clock::Virtual`] the source sets the clock to each frame's end of
+//! exposure, the tracker's result for frame k is used from frame
+//! k + `tracking_lag_frames` on, and the present is the capture time plus
+//! `virtual_latency_ms`: deterministic, never timed. The stage times in the
+//! report are wall times in both.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::Receiver;
+use glam::DVec3;
+
+use super::budget::Budget;
+use super::pose::{PoseFilter, PoseState};
+use super::report::{FrameRecord, LiveReport, Spread};
+use super::tracker::{PoseTracker, TrackThread};
+use crate::camera::video::{Clock, EyeImage, VideoFrame, VideoSource};
+use crate::error::{CameraError, Error};
+use crate::geom::{rotation_angle_between, CameraModel, Rigid};
+use crate::illum::lights::Light;
+use crate::render::gpu::Gpu;
+use crate::render::hmd::{Eye, HmdProfile, Measured};
+use crate::render::live::{newest, Illumination};
+use crate::render::session::Model;
+use crate::render::shade::Object;
+use crate::render::shadow::Catcher;
+use crate::render::warp::Stereo;
+
+/// The truth of one instant, for scoring only: each eye's camera ← marker
+/// and its true lens.
+#[derive(Clone, Debug)]
+pub struct Truth {
+    /// camera ← marker, left and right.
+    pub eye_from_marker: [Rigid; 2],
+    /// The true lenses, left and right.
+    pub cameras: [CameraModel; 2],
+}
+
+/// The truth at a time (seconds on the loop's clock), for scoring only.
+pub type Scorer = Box<dyn Fn(f64) -> Option<Truth>>;
+
+/// What the loop is built from.
+pub struct LiveInputs {
+    /// The video.
+    pub source: Box<dyn VideoSource>,
+    /// The clock its stamps are on.
+    pub clock: Clock,
+    /// The marker tracker (none: the objects stay at `fixed_pose`).
+    pub tracker: Option<Box<dyn PoseTracker>>,
+    /// left eye ← marker when there is no tracker.
+    pub fixed_pose: Option<Rigid>,
+    /// The probe to start with.
+    pub illumination: Illumination,
+    /// New probes while it runs.
+    pub feed: Option<Receiver<Illumination>>,
+    /// Scoring only: the simulator's truth.
+    pub scorer: Option<Scorer>,
+    /// Write each presented frame here (`left/` and `right/` PNGs).
+    pub out_dir: Option<PathBuf>,
+    /// A test hook: added to every sample's measured render time, ms (a
+    /// pass artificially slowed).
+    pub slow_sample_ms: f64,
+}
+
+/// The running loop.
+pub struct LiveLoop<'g> {
+    gpu: &'g Gpu,
+    profile: HmdProfile,
+    measured: Measured,
+    stereo: Stereo<'g>,
+    model: &'g Model,
+    marker_from_object: Rigid,
+    object_rotation: glam::DMat3,
+    reference_points: Vec<DVec3>,
+    lights: Vec<Light>,
+    budget: Budget,
+    filter: PoseFilter,
+    tracker: Option<TrackThread>,
+    inputs: LiveInputs,
+}
+
+impl<'g> LiveLoop<'g> {
+    /// The loop for `profile` (it must have `[cameras]`: the loop reads what
+    /// was measured) drawing `model`.
+    pub fn new(
+        gpu: &'g Gpu,
+        profile: &HmdProfile,
+        model: &'g Model,
+        mut inputs: LiveInputs,
+    ) -> Result<LiveLoop<'g>, Error> {
+        let measured = profile.measured.clone().ok_or_else(|| {
+            Error::invalid(
+                "the HMD profile",
+                "the live loop needs the cameras' calibration: add [cameras] (camera.yml, stereo.yml and \
+                 response.csv of each eye; `tools/hmd-sim-calibrate` makes them for the simulated HMD)",
+            )
+        })?;
+        if inputs.source.size() != (profile.eye.width, profile.eye.height) || inputs.source.eyes() != 2 {
+            return Err(Error::invalid(
+                "the video source",
+                format!(
+                    "{} gives {} eye(s) of {:?}; the profile wants 2 of {}×{}",
+                    inputs.source.describe(),
+                    inputs.source.eyes(),
+                    inputs.source.size(),
+                    profile.eye.width,
+                    profile.eye.height
+                ),
+            ));
+        }
+        let live = &profile.live;
+        let ill = &inputs.illumination;
+        let mut stereo = Stereo::new(gpu, profile, &ill.diffuse)?;
+        for eye in [Eye::Left, Eye::Right] {
+            stereo.eye(eye).set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
+        }
+        // The object: its bounding box's longest side `size_m`, centred at
+        // `at_m` in the marker frame, upright with the marker's +y (meshes
+        // are +Y up).
+        let (lo, hi) = model.mesh.bounds();
+        let longest = (hi - lo).max_element().max(1e-12) as f64;
+        let scale = live.object.size_m / longest;
+        let mid = ((lo + hi) * 0.5).as_dvec3();
+        let object_rotation = glam::DMat3::IDENTITY;
+        let marker_from_object = Rigid {
+            rotation: object_rotation * scale,
+            translation: DVec3::from_array(live.object.at_m) - object_rotation * mid * scale,
+        };
+        let reference_points = model
+            .mesh
+            .corners()
+            .iter()
+            .map(|c| marker_from_object.apply(c.as_dvec3()))
+            .collect();
+        let lights: Vec<Light> = {
+            let mut l = ill.lights.clone();
+            l.truncate(live.max_shadow_lights);
+            l
+        };
+        let tracker = inputs.tracker.take().map(TrackThread::spawn);
+        if tracker.is_none() && inputs.fixed_pose.is_none() {
+            return Err(Error::invalid(
+                "the live loop",
+                "no marker tracker (a build without opencv) and no fixed pose: give one of them",
+            ));
+        }
+        Ok(LiveLoop {
+            gpu,
+            budget: Budget::new(live.target_hz, live.max_samples, lights.len()),
+            filter: PoseFilter::new(Duration::from_secs_f64(live.hold_ms * 1e-3), live.predict),
+            profile: profile.clone(),
+            measured,
+            stereo,
+            model,
+            marker_from_object,
+            object_rotation,
+            reference_points,
+            lights,
+            tracker,
+            inputs,
+        })
+    }
+
+    /// Presents `frames` frames and reports on them.
+    pub fn run(&mut self, frames: u64) -> Result<LiveReport, Error> {
+        let started = Instant::now();
+        let clock = self.inputs.clock.clone();
+        let live = self.profile.live.clone();
+        let timeout = Duration::from_secs_f64(live.frame_timeout_ms * 1e-3);
+        let mut records: Vec<FrameRecord> = Vec::new();
+        let mut messages: Vec<String> = Vec::new();
+        let mut last: Option<VideoFrame> = None;
+        let (mut dropped, mut swaps) = (0u64, Vec::new());
+        let mut missing_since: Option<u64> = None;
+        let mut latency_estimate = Duration::from_secs_f64(live.virtual_latency_ms * 1e-3);
+        for k in 0..frames {
+            // 1. Video: a new frame, or the last one again, marked stale.
+            let fresh = match self.inputs.source.next_frame(timeout) {
+                Ok(Some(f)) => {
+                    if let Some(l) = &last {
+                        dropped += f.seq.saturating_sub(l.seq + 1);
+                    }
+                    if let Some(from) = missing_since.take() {
+                        messages.push(format!("frame {k}: video back (missing since frame {from})"));
+                    }
+                    last = Some(f);
+                    true
+                }
+                Ok(None) => {
+                    if missing_since.is_none() {
+                        missing_since = Some(k);
+                        messages.push(format!(
+                            "frame {k}: no video for {} ms from {}: showing the last frame, marked stale",
+                            live.frame_timeout_ms,
+                            self.inputs.source.describe()
+                        ));
+                    }
+                    false
+                }
+                Err(e @ CameraError::Disconnected { .. }) => {
+                    if missing_since.is_none() {
+                        missing_since = Some(k);
+                        messages.push(format!("frame {k}: {e}; showing the last frame, marked stale"));
+                    }
+                    if !clock.is_virtual() {
+                        std::thread::sleep(timeout.min(Duration::from_millis(50)));
+                    }
+                    false
+                }
+                Err(e) => return Err(e.into()),
+            };
+            let Some(frame) = last.clone() else {
+                if k > 0 && !fresh {
+                    continue;
+                }
+                return Err(Error::invalid(
+                    "the video source",
+                    format!("{} sent no first frame", self.inputs.source.describe()),
+                ));
+            };
+            // 2. A new probe, between frames.
+            let mut swapped = false;
+            if let Some(ill) = self.inputs.feed.as_ref().map(newest).transpose()?.flatten() {
+                for eye in [Eye::Left, Eye::Right] {
+                    self.stereo.eye(eye).set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
+                }
+                self.lights = ill.lights.iter().take(live.max_shadow_lights).cloned().collect();
+                self.budget = Budget::new(live.target_hz, live.max_samples, self.lights.len());
+                self.inputs.illumination = ill;
+                swaps.push(k);
+                swapped = true;
+            }
+            // 3. Tracking (its own thread) and the video upload.
+            let upload_start = Instant::now();
+            if fresh {
+                if let Some(t) = &self.tracker {
+                    t.submit(frame.seq, frame.captured, frame.eyes[0].clone());
+                }
+                self.upload(&frame)?;
+            }
+            let upload_wall = upload_start.elapsed();
+            let mut tracking_ms = 0.0;
+            let mut pose_seq = None;
+            if let Some(t) = &self.tracker {
+                let r = if clock.is_virtual() {
+                    // Deterministic: this frame's result is waited for,
+                    // and the one `lag` frames back is used.
+                    if fresh {
+                        t.wait_for(frame.seq, Duration::from_secs(30));
+                    }
+                    t.result_of(frame.seq.saturating_sub(live.tracking_lag_frames))
+                } else {
+                    t.newest()
+                };
+                if let Some(r) = r {
+                    self.filter.update(r.tracked);
+                    tracking_ms = r.took.as_secs_f64() * 1e3;
+                    pose_seq = Some(r.tracked.seq);
+                }
+                if let Some(e) = t.take_error() {
+                    messages.push(format!("frame {k}: tracking failed: {e}"));
+                }
+            }
+            let present_target = frame.captured + latency_estimate;
+            let (state, pose) = match (&self.tracker, self.inputs.fixed_pose) {
+                (None, Some(p)) => (PoseState::Tracked, Some(p)),
+                _ => self.filter.pose(frame.captured, present_target),
+            };
+            // 4. Render, budgeted.
+            let (samples, nl) = self.budget.next();
+            let objects: Vec<Object> = pose
+                .iter()
+                .map(|p| Object {
+                    mesh: &self.model.mesh,
+                    cam_from_object: p.compose(&self.marker_from_object),
+                    world_from_object: self.object_rotation,
+                    albedo: [live.object.albedo; 3],
+                    specular: live.object.specular,
+                    texture: self.model.texture.as_ref(),
+                    probe: 0,
+                })
+                .collect();
+            match pose {
+                Some(p) if nl > 0 => {
+                    // The marker's plane catches the shadows; the probe's
+                    // frame is the marker's.
+                    let catcher = Catcher::plane(p.translation, p.rotate(DVec3::Z));
+                    self.stereo
+                        .set_shadows(&self.lights[..nl], p.rotation.transpose(), Some(catcher))?;
+                }
+                _ => self.stereo.set_shadows(&[], glam::DMat3::IDENTITY, None)?,
+            }
+            let render_start = Instant::now();
+            let image = self.stereo.render(&objects, samples)?;
+            let render_ms = render_start.elapsed().as_secs_f64() * 1e3 + self.inputs.slow_sample_ms * samples as f64;
+            self.budget.record(samples, nl, render_ms);
+            // 5. Present: the read-back is done; write the frame.
+            let present_start = Instant::now();
+            if let Some(dir) = &self.inputs.out_dir {
+                self.write(dir, k, &image, &frame)?;
+            }
+            let present_ms = present_start.elapsed().as_secs_f64() * 1e3;
+            let presented = match &clock {
+                Clock::Virtual(v) => {
+                    let t = frame.captured + Duration::from_secs_f64(live.virtual_latency_ms * 1e-3);
+                    v.set(t);
+                    t
+                }
+                Clock::Monotonic => clock.now(),
+            };
+            let latency = presented.saturating_sub(frame.captured);
+            if !clock.is_virtual() && fresh {
+                // The prediction's target: the latency so far, smoothed.
+                latency_estimate = latency_estimate.mul_f64(0.8) + latency.mul_f64(0.2);
+            }
+            let wall_ms = upload_wall.as_secs_f64() * 1e3 + render_ms + present_ms;
+            let (registration_px, world_px, head_deg_per_s) = self.score(pose, &frame, presented);
+            records.push(FrameRecord {
+                frame: k,
+                seq: frame.seq,
+                stale: !fresh,
+                captured_ms: frame.captured.as_secs_f64() * 1e3,
+                upload_ms: if clock.is_virtual() {
+                    upload_wall.as_secs_f64() * 1e3
+                } else {
+                    (frame.captured + upload_wall).as_secs_f64() * 1e3 - frame.captured.as_secs_f64() * 1e3
+                },
+                tracking_ms,
+                pose_seq,
+                render_ms,
+                present_ms,
+                latency_ms: latency.as_secs_f64() * 1e3,
+                late: self.budget.is_late(wall_ms),
+                pose: state,
+                samples,
+                lights: nl,
+                registration_px,
+                world_px,
+                head_deg_per_s,
+                swapped,
+            });
+        }
+        let wall = started.elapsed().as_secs_f64();
+        let spread = |f: &dyn Fn(&FrameRecord) -> f64| Spread::of(records.iter().map(f));
+        let per_eye = |f: &dyn Fn(&FrameRecord) -> Option<[f64; 2]>| {
+            [0, 1].map(|e| Spread::of(records.iter().filter_map(|r| f(r).map(|v| v[e]))))
+        };
+        let count = |s: PoseState| records.iter().filter(|r| r.pose == s).count() as u64;
+        Ok(LiveReport {
+            source: self.inputs.source.describe(),
+            adapter: self.gpu.name.clone(),
+            virtual_clock: clock.is_virtual(),
+            frames: records.len() as u64,
+            fps: records.len() as f64 / wall.max(1e-9),
+            dropped,
+            stale: records.iter().filter(|r| r.stale).count() as u64,
+            late: records.iter().filter(|r| r.late).count() as u64,
+            latency_ms: spread(&|r| r.latency_ms),
+            upload_ms: spread(&|r| r.upload_ms),
+            tracking_ms: spread(&|r| r.tracking_ms),
+            render_ms: spread(&|r| r.render_ms),
+            present_ms: spread(&|r| r.present_ms),
+            registration_px: per_eye(&|r| r.registration_px),
+            world_px: per_eye(&|r| r.world_px),
+            choice: self.budget.choice(),
+            budget_ms: self.budget.budget_ms(),
+            tracked: count(PoseState::Tracked),
+            held: count(PoseState::Held),
+            hidden: count(PoseState::Hidden),
+            swaps,
+            messages,
+            per_frame: records,
+        })
+    }
+
+    /// Each eye's video into its renderer: linearised with its measured
+    /// response at the frame's effective exposure, undistorted with its
+    /// measured lens.
+    fn upload(&mut self, frame: &VideoFrame) -> Result<(), Error> {
+        let exposure = frame.exposure.as_secs_f64() * frame.gain;
+        for (e, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
+            let img: &EyeImage = &frame.eyes[e];
+            let codes: Vec<[u16; 3]> = img.codes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            let linear = crate::render::video::linearise(&codes, &self.measured.responses[e], exposure)?;
+            let video = crate::render::video::undistort(&self.measured.cameras[e], &linear)?;
+            self.stereo.eye(eye).set_background(&video)?;
+        }
+        Ok(())
+    }
+
+    /// Registration against the truth of the video frame shown and of the
+    /// present (scoring only): the reference points through the drawn pose
+    /// and the measured lens, against the true pose and the true lens, in
+    /// the camera's own pixels; RMS over the points.
+    fn score(
+        &self,
+        pose: Option<Rigid>,
+        frame: &VideoFrame,
+        presented: Duration,
+    ) -> (Option<[f64; 2]>, Option<[f64; 2]>, Option<f64>) {
+        let (Some(scorer), Some(pose)) = (&self.inputs.scorer, pose) else {
+            return (None, None, None);
+        };
+        let drawn: [Vec<Option<glam::DVec2>>; 2] = [Eye::Left, Eye::Right].map(|eye| {
+            let e = if eye == Eye::Left { 0 } else { 1 };
+            let m = self.profile.eye_from_head(eye).compose(&pose);
+            self.reference_points
+                .iter()
+                .map(|p| self.measured.cameras[e].project(m.apply(*p)))
+                .collect()
+        });
+        let rms = |t: &Truth| -> Option<[f64; 2]> {
+            let mut out = [0.0; 2];
+            for e in 0..2 {
+                let mut sum = 0.0;
+                for (p, d) in self.reference_points.iter().zip(&drawn[e]) {
+                    let q = t.cameras[e].project(t.eye_from_marker[e].apply(*p))?;
+                    sum += (q - (*d)?).length_squared();
+                }
+                out[e] = (sum / self.reference_points.len() as f64).sqrt();
+            }
+            Some(out)
+        };
+        let tv = frame.captured.as_secs_f64();
+        let tp = presented.as_secs_f64();
+        let at_video = scorer(tv).and_then(|t| rms(&t));
+        let at_present = scorer(tp);
+        let speed = match (&at_present, scorer(tp + 1e-3)) {
+            (Some(a), Some(b)) => Some(
+                rotation_angle_between(&a.eye_from_marker[0].rotation, &b.eye_from_marker[0].rotation).to_degrees()
+                    / 1e-3,
+            ),
+            _ => None,
+        };
+        (at_video, at_present.and_then(|t| rms(&t)), speed)
+    }
+
+    /// Writes frame `k`'s two eyes (after the lens pre-distortion) as
+    /// 8-bit PNGs through each eye's response at the frame's exposure.
+    fn write(&self, dir: &std::path::Path, k: u64, image: &[[f32; 4]], frame: &VideoFrame) -> Result<(), Error> {
+        let (w, h) = (self.profile.eye.width as usize, self.profile.eye.height as usize);
+        let exposure = frame.exposure.as_secs_f64() * frame.gain;
+        for (e, name) in ["left", "right"].iter().enumerate() {
+            let r = &self.measured.responses[e];
+            let mid = (r.codes() / 2) as f64;
+            // Per channel, the code whose radiance is nearest (the
+            // response is monotone): the inverse of the linearisation.
+            let table: Vec<[f64; 3]> = (0..r.codes())
+                .map(|z| std::array::from_fn(|c| mid * r.exposure(c, z as u16) / exposure))
+                .collect();
+            let encode = |x: f32, c: usize| -> u8 {
+                let i = table.partition_point(|t| t[c] < x as f64);
+                let i = match i {
+                    0 => 0,
+                    i if i >= table.len() => table.len() - 1,
+                    i if (table[i][c] - x as f64).abs() < (x as f64 - table[i - 1][c]).abs() => i,
+                    i => i - 1,
+                };
+                (i * 255 / (table.len() - 1).max(1)) as u8
+            };
+            let mut bytes = Vec::with_capacity(w * h * 3);
+            for y in 0..h {
+                for x in 0..w {
+                    let p = image[y * 2 * w + e * w + x];
+                    bytes.extend([encode(p[0], 0), encode(p[1], 1), encode(p[2], 2)]);
+                }
+            }
+            let d = dir.join(name);
+            std::fs::create_dir_all(&d).map_err(|err| Error::io("creating the frames folder", &d, err))?;
+            let png = crate::io::png::encode_8bit(w as u32, h as u32, 3, &bytes)?;
+            crate::io::atomic::write_atomic(&d.join(format!("frame-{k:05}.png")), &png)?;
+        }
+        Ok(())
+    }
+}
