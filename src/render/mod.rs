@@ -23,6 +23,9 @@
 //! - [`shade`]: the renderer and its passes (`pipes`: the shading
 //!   pipelines; `accum`: accumulation antialiasing; `cache`: GPU meshes and
 //!   textures kept across frames);
+//! - [`video_gpu`]: the live loop's video on the GPU — each eye's codes
+//!   linearised (response lookup table) and undistorted (remap) in one pass
+//!   into the renderer's background;
 //! - [`shadow`]: soft shadows from the dominant lights by differential
 //!   rendering;
 //! - [`warp`]: stereo output through the lens pre-distortion;
@@ -55,5 +58,7 @@ pub mod shade;
 #[cfg(feature = "gpu")]
 pub mod shadow;
 pub mod video;
+#[cfg(feature = "gpu")]
+pub mod video_gpu;
 #[cfg(feature = "gpu")]
 pub mod warp;
