@@ -182,7 +182,8 @@ impl<'g> Renderer<'g> {
                 w,
                 h,
                 TARGET,
-                SAMPLED | wgpu::TextureUsages::COPY_SRC,
+                // RENDER_ATTACHMENT: the GPU video path writes it.
+                SAMPLED | wgpu::TextureUsages::COPY_SRC | wgpu::TextureUsages::RENDER_ATTACHMENT,
             )),
             cache: Cache::default(),
             white: map_texture(gpu, "white", 1, 1),
@@ -448,3 +449,4 @@ fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &crate::image::I
 }
 
 mod frame;
+mod video;
