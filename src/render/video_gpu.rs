@@ -392,3 +392,5 @@ fn pipeline(gpu: &Gpu) -> (wgpu::RenderPipeline, wgpu::BindGroupLayout) {
     (pipe, layout)
 }
 
+#[cfg(test)]
+mod tests;
