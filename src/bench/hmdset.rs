@@ -6,9 +6,10 @@
 //! runs the whole chain.
 //!
 //! Boards: a simulated operator holds the board in front of the head at
-//! [`sample_poses`] of the left eye (60–90% of its width, tilted, rolled,
-//! slid over the image), both eyes exposing the same instant through the
-//! same sensor, noise and lens as the live frames; the head is still.
+//! poses of the left eye's sampler (`sample_poses_with`: 45–75% of its
+//! width, tilted, rolled, slid over the image) that both eyes see whole,
+//! both eyes exposing the same instant through the same sensor, noise and
+//! lens as the live frames; the head is still.
 //! Bracket: the head still at its rest pose, frames at exposures spaced by
 //! a stop around the streaming one.
 
@@ -18,7 +19,7 @@ use std::time::Duration;
 
 use crate::calib::board::Board;
 use crate::camera::sim::hmd::{Shot, SimHmd, EYES};
-use crate::camera::sim::views::sample_poses;
+use crate::camera::sim::views::{sample_poses_with, PoseSampling};
 use crate::error::Error;
 use crate::image::Target;
 use crate::io::atomic::write_atomic;
@@ -48,7 +49,30 @@ fn check_8bit(hmd: &SimHmd) -> Result<(), Error> {
 /// globs for `lightprobe stereo --left/--right`.
 pub fn write_board_pairs(hmd: &SimHmd, board: &Board, n: usize, dir: &Path) -> Result<[String; 2], Error> {
     check_8bit(hmd)?;
-    let poses = sample_poses(&hmd.cameras[0], board.printed_extent(), n, hmd.params.seed);
+    // Poses of the left eye's sampler, kept where every printed corner is
+    // inside both eyes with a margin (the right eye sees the board shifted
+    // by f·B/Z), the board a little smaller so that most are.
+    let how = PoseSampling {
+        fill: (0.45, 0.75),
+        ..PoseSampling::default()
+    };
+    let right_from_left = hmd.params.right_from_left();
+    let ((x0, x1), (y0, y1)) = board.printed_extent();
+    let corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)].map(|(x, y)| glam::DVec3::new(x, y, 0.0));
+    let inside = |cam: &crate::geom::CameraModel, pose: &crate::geom::Rigid| {
+        let m = 0.02 * cam.width as f64;
+        corners.iter().all(|c| {
+            cam.project(pose.apply(*c)).is_some_and(|q| {
+                q.x > m && q.y > m && q.x < cam.width as f64 - m && q.y < cam.height as f64 - m
+            })
+        })
+    };
+    let poses: Vec<crate::geom::Rigid> =
+        sample_poses_with(&hmd.cameras[0], board.printed_extent(), 4 * n, hmd.params.seed, &how)
+            .into_iter()
+            .filter(|p| inside(&hmd.cameras[1], &right_from_left.compose(p)))
+            .take(n)
+            .collect();
     let target: Arc<dyn Target> = Arc::new(board.clone());
     for eye in EYES {
         std::fs::create_dir_all(dir.join(EYE_NAMES[eye]))
@@ -60,7 +84,7 @@ pub fn write_board_pairs(hmd: &SimHmd, board: &Board, n: usize, dir: &Path) -> R
             ..hmd.streaming(true)
         };
         for eye in EYES {
-            let codes = hmd.expose(eye, 0, &Shot { ..shot.clone() });
+            let codes = hmd.expose(eye, k as u64, &shot);
             write_png(&dir.join(EYE_NAMES[eye]).join(format!("board-{k:02}.png")), hmd, &codes)?;
         }
     }

@@ -29,16 +29,47 @@ pub fn sim_camera_and_environment(cfg: &Config) -> Result<(SimCamera, Environmen
     let env = load_environment(&params)?;
     crate::camera::sim::usb::SimUsb::global().check_open(&format!("sim-{}", params.seed))?;
     let texture = match &params.marker {
-        Some(m) => Some(sim_marker_texture(m)?),
+        Some(m) => Some(sim_marker_texture(m)? as Arc<dyn crate::image::Target>),
         None => None,
     };
     Ok((SimCamera::with_marker(params, &env, texture)?, env))
 }
 
+/// The capture config whose scene a simulated HMD stands in: `scene`, or
+/// the built-in `configs/sim.toml`.
+pub fn hmd_scene(scene: Option<&Path>) -> Result<Config, Error> {
+    Ok(match scene {
+        Some(p) => Config::load(p)?,
+        None => Config::parse(BUILTIN_SCENE, Path::new("configs/sim.toml"))?,
+    })
+}
+
+/// The built-in capture config (the default scene).
+pub const BUILTIN_SCENE: &str = include_str!("../../configs/sim.toml");
+
+/// The simulated stereo HMD `params` (an HMD profile's `[sim]`) in the
+/// scene of the capture config `scene` ([`hmd_scene`]): the same ball,
+/// marker and environment as the probe capture.
+pub fn sim_hmd(
+    params: &crate::camera::sim::hmd::SimHmdParams,
+    scene: Option<&Path>,
+) -> Result<crate::camera::sim::hmd::SimHmd, Error> {
+    let cfg = hmd_scene(scene)?;
+    let mut scene = cfg.sim.clone();
+    if scene.environment != "builtin" {
+        scene.environment = cfg.resolve(Path::new(&scene.environment)).to_string_lossy().into_owned();
+    }
+    let env = Arc::new(load_environment(&scene)?);
+    let texture = match &scene.marker {
+        Some(m) => Some(sim_marker_texture(m)?),
+        None => None,
+    };
+    Ok(crate::camera::sim::hmd::SimHmd::new(params.clone(), &scene, env, texture)?)
+}
 /// The texture of `[sim.marker]`, drawn by OpenCV (100 texels per marker
 /// cell of a 4 × 4 or 5 × 5 dictionary: far finer than the camera's pixels).
 #[cfg(feature = "opencv")]
-fn sim_marker_texture(m: &crate::camera::sim::SimMarker) -> Result<Arc<dyn crate::image::Target>, Error> {
+fn sim_marker_texture(m: &crate::camera::sim::SimMarker) -> Result<Arc<crate::image::ImageTarget>, Error> {
     Ok(Arc::new(crate::track::marker_texture(
         &m.dictionary,
         m.id,
@@ -48,7 +79,7 @@ fn sim_marker_texture(m: &crate::camera::sim::SimMarker) -> Result<Arc<dyn crate
 }
 
 #[cfg(not(feature = "opencv"))]
-fn sim_marker_texture(_: &crate::camera::sim::SimMarker) -> Result<Arc<dyn crate::image::Target>, Error> {
+fn sim_marker_texture(_: &crate::camera::sim::SimMarker) -> Result<Arc<crate::image::ImageTarget>, Error> {
     Err(Error::NotSupported {
         what: "[sim.marker] in this build".into(),
         fix: "build lightprobe with the opencv feature (it draws the marker), or remove [sim.marker]".into(),

@@ -159,6 +159,21 @@ impl HmdProfile {
         Self::parse(&text, path)
     }
 
+    /// The simulated HMD of the profile at `path` and the scene it stands
+    /// in, read without its `[cameras]` (which the simulated HMD's own
+    /// frames are for: `lightprobe sim-hmd`).
+    pub fn read_sim(path: &Path) -> Result<(SimHmdParams, Option<PathBuf>), Error> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io("reading the HMD profile", path, e))?;
+        let raw: RawProfile = toml::from_str(&text)
+            .map_err(|e| Error::bad_input(path, format!("not an HMD profile: {}", e.message())))?;
+        let sim = raw.sim.ok_or_else(|| {
+            Error::bad_input(path, "no [sim] section: this profile describes no simulated HMD")
+        })?;
+        sim.validate().map_err(|e| Error::bad_input(path, e.to_string()))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Ok((sim, raw.scene.map(|s| base.join(s))))
+    }
+
     /// Parses and checks a profile's TOML; errors name the key. Files it
     /// names (`[cameras]`, `scene`) are relative to `path`'s folder.
     pub fn parse(text: &str, path: &Path) -> Result<HmdProfile, Error> {

@@ -17,6 +17,7 @@ use lightprobe::config::Config;
 mod calib_cmd;
 mod hdr_cmd;
 mod illum_cmd;
+mod live_cmd;
 #[cfg(feature = "gpu")]
 mod render_cmd;
 #[cfg(feature = "gpu")]
@@ -111,6 +112,25 @@ enum Command {
     /// Calibrate the extrinsics between an HMD's two cameras.
     #[cfg(feature = "opencv")]
     Stereo(calib_cmd::StereoCmd),
+    /// Photograph the simulated HMD's calibration set: stereo board pairs
+    /// (for `stereo`) and a still bracket of each eye (for `response`).
+    SimHmd {
+        /// The HMD profile whose [sim] to photograph.
+        #[arg(long, default_value = "configs/hmd-sim.toml")]
+        profile: PathBuf,
+        /// Output folder: boards/{left,right}/board-NN.png, bracket/{left,right}/list.txt.
+        #[arg(long)]
+        out: PathBuf,
+        /// Board pairs.
+        #[arg(long, default_value_t = 24)]
+        views: usize,
+        /// The board held up (as for calibrate).
+        #[arg(long, default_value = "chessboard:9x6:0.02")]
+        board: String,
+        /// Bracket frames, a stop apart around the streaming exposure.
+        #[arg(long, default_value_t = 7)]
+        stops: usize,
+    },
     /// Print speed-against-accuracy tables for a stage.
     Bench {
         #[command(subcommand)]
@@ -355,6 +375,13 @@ fn main() -> ExitCode {
         Command::Calibrate(cmd) => calib_cmd::calibrate(cmd),
         #[cfg(feature = "opencv")]
         Command::Stereo(cmd) => calib_cmd::stereo(cmd),
+        Command::SimHmd {
+            profile,
+            out,
+            views,
+            board,
+            stops,
+        } => live_cmd::sim_hmd(&profile, &out, views, &board, stops),
         Command::Bench {
             stage: BenchStage::Bracket { realtime, width, out },
         } => lightprobe::bench::bracket::run(realtime, width, width * 3 / 4)

@@ -86,7 +86,7 @@ impl Default for HeadPath {
         // 40° off its normal, on the side away from the ball.
         HeadPath {
             position_m: [-0.12, 0.1, -0.36],
-            look_at_m: [0.14, 0.05, -0.21],
+            look_at_m: [0.18, 0.065, -0.27],
             motion: Motion::Still,
         }
     }

@@ -30,6 +30,7 @@ use crate::render::live::{newest, Illumination};
 use crate::render::session::Model;
 use crate::render::shade::Object;
 use crate::render::shadow::Catcher;
+use crate::render::video_gpu::VideoPath;
 use crate::render::warp::Stereo;
 
 /// The truth of one instant, for scoring only: each eye's camera ← marker
@@ -74,6 +75,8 @@ pub struct LiveLoop<'g> {
     profile: HmdProfile,
     measured: Measured,
     stereo: Stereo<'g>,
+    /// Each eye's GPU linearise + undistort.
+    video: [VideoPath; 2],
     model: &'g Model,
     marker_from_object: Rigid,
     object_rotation: glam::DMat3,
@@ -143,6 +146,10 @@ impl<'g> LiveLoop<'g> {
             l.truncate(live.max_shadow_lights);
             l
         };
+        let video = [
+            VideoPath::new(gpu, &measured.cameras[0], &measured.responses[0])?,
+            VideoPath::new(gpu, &measured.cameras[1], &measured.responses[1])?,
+        ];
         let tracker = inputs.tracker.take().map(TrackThread::spawn);
         if tracker.is_none() && inputs.fixed_pose.is_none() {
             return Err(Error::invalid(
@@ -157,6 +164,7 @@ impl<'g> LiveLoop<'g> {
             profile: profile.clone(),
             measured,
             stereo,
+            video,
             model,
             marker_from_object,
             object_rotation,
@@ -379,17 +387,14 @@ impl<'g> LiveLoop<'g> {
         })
     }
 
-    /// Each eye's video into its renderer: linearised with its measured
-    /// response at the frame's effective exposure, undistorted with its
-    /// measured lens.
+    /// Each eye's video into its renderer on the GPU ([`VideoPath`]):
+    /// linearised with its measured response at the frame's effective
+    /// exposure, undistorted with its measured lens.
     fn upload(&mut self, frame: &VideoFrame) -> Result<(), Error> {
-        let exposure = frame.exposure.as_secs_f64() * frame.gain;
+        let exposure = frame.exposure.mul_f64(frame.gain);
         for (e, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
             let img: &EyeImage = &frame.eyes[e];
-            let codes: Vec<[u16; 3]> = img.codes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-            let linear = crate::render::video::linearise(&codes, &self.measured.responses[e], exposure)?;
-            let video = crate::render::video::undistort(&self.measured.cameras[e], &linear)?;
-            self.stereo.eye(eye).set_background(&video)?;
+            self.stereo.eye(eye).set_background_video(&self.video[e], img, exposure)?;
         }
         Ok(())
     }

@@ -1,0 +1,21 @@
+%YAML:1.0
+---
+image_width: 320
+image_height: 240
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 2.32031070232545318e2, 0.00000000000000000e0, 1.46781868617136638e2, 0.00000000000000000e0, 2.31628949936841536e2, 1.25217185657054557e2, 0.00000000000000000e0, 0.00000000000000000e0, 1.00000000000000000e0 ]
+distortion_coefficients: !!opencv-matrix
+   rows: 5
+   cols: 1
+   dt: d
+   data: [ -6.30827045462124258e-2, -2.54996805361784942e-2, 4.09077497450414246e-3, -8.72805696373289805e-4, -4.55248905409763940e-2 ]
+distortion_model: "pinhole5"
+avg_reprojection_error: 3.49542424361756365e-1
+per_view_reprojection_errors: !!opencv-matrix
+   rows: 3
+   cols: 1
+   dt: d
+   data: [ 7.85373025957052939e-2, 5.89626867247275976e-1, 1.12746480243227615e-1 ]

@@ -1,0 +1,21 @@
+%YAML:1.0
+---
+image_width: 320
+image_height: 240
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 2.54731659890140747e2, 0.00000000000000000e0, 1.54448020801391920e2, 0.00000000000000000e0, 2.54999453263684416e2, 1.22650456304904793e2, 0.00000000000000000e0, 0.00000000000000000e0, 1.00000000000000000e0 ]
+distortion_coefficients: !!opencv-matrix
+   rows: 5
+   cols: 1
+   dt: d
+   data: [ -7.56790425222555463e-2, -1.23437249701421545e-1, 2.42605619347917084e-3, -1.87507875129570541e-3, 2.03096014425730553e-1 ]
+distortion_model: "pinhole5"
+avg_reprojection_error: 1.59257831435916458e-1
+per_view_reprojection_errors: !!opencv-matrix
+   rows: 3
+   cols: 1
+   dt: d
+   data: [ 1.06891352935990031e-1, 1.76350337115748407e-1, 1.83204715789981293e-1 ]
