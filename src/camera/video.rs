@@ -196,12 +196,18 @@ mod tests {
     fn mid_exposure_from_either_origin() {
         let t = Duration::from_millis(1000);
         let e = Duration::from_millis(10);
-        assert_eq!(mid_exposure(t, StampOrigin::StartOfExposure, e), Duration::from_millis(1005));
+        assert_eq!(
+            mid_exposure(t, StampOrigin::StartOfExposure, e),
+            Duration::from_millis(1005)
+        );
         assert_eq!(mid_exposure(t, StampOrigin::EndOfFrame, e), Duration::from_millis(995));
         assert_eq!(mid_exposure(Duration::ZERO, StampOrigin::EndOfFrame, e), Duration::ZERO);
         // uvcvideo's flags: TIMESTAMP_MONOTONIC | TSTAMP_SRC_EOF (0).
         assert_eq!(StampOrigin::from_v4l2_flags(0x2000), StampOrigin::EndOfFrame);
-        assert_eq!(StampOrigin::from_v4l2_flags(0x2000 | V4L2_TSTAMP_SRC_SOE), StampOrigin::StartOfExposure);
+        assert_eq!(
+            StampOrigin::from_v4l2_flags(0x2000 | V4L2_TSTAMP_SRC_SOE),
+            StampOrigin::StartOfExposure
+        );
     }
 
     #[test]

@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use tracing::{debug, warn};
+use v4l::capability::Flags as CapFlags;
 use v4l::control::{Control, Value};
 use v4l::video::Capture;
 use v4l::{Device, Format, FourCC};
@@ -114,6 +115,28 @@ impl Dev {
                 ),
             }),
         }
+    }
+
+    /// Checks that the node captures video and streams (a UVC camera's
+    /// second node carries metadata only); returns the card name.
+    pub(super) fn check_capture(&self) -> Result<String, CameraError> {
+        let caps = self.call("query capabilities", |d| d.query_caps())?;
+        if !caps
+            .capabilities
+            .contains(CapFlags::VIDEO_CAPTURE | CapFlags::STREAMING)
+        {
+            return Err(CameraError::Unsupported {
+                camera: self.id.clone(),
+                what: format!(
+                    "capture from {}: not a streaming video-capture node (driver {}, {}); \
+                     a UVC camera's second node carries metadata only",
+                    self.node.display(),
+                    caps.driver,
+                    caps.card
+                ),
+            });
+        }
+        Ok(caps.card)
     }
 
     /// Tries the preferred formats in order; the first the driver applies wins.

@@ -40,7 +40,6 @@ use std::time::Duration;
 
 use tracing::{debug, warn};
 use v4l::buffer::{Flags as BufFlags, Type as BufType};
-use v4l::capability::Flags as CapFlags;
 use v4l::io::mmap::Stream as MmapStream;
 use v4l::io::traits::{CaptureStream, Stream as _};
 
@@ -48,8 +47,10 @@ pub mod controls;
 mod device;
 mod options;
 mod seq;
+mod stream;
 
 pub use self::options::{PixelFormat, V4l2Options};
+pub use self::stream::{BufferStamp, V4l2Video, V4l2VideoConfig, VideoStats};
 
 use self::controls::{self as vc, ControlDesc};
 use self::device::{Dev, POLLIN};
@@ -82,22 +83,7 @@ impl V4l2Camera {
     /// buffers. Streaming starts with the first [`Camera::next_frame`].
     pub fn open(opts: V4l2Options) -> Result<Self, CameraError> {
         let mut dev = Dev::open(&opts.path)?;
-        let caps = dev.call("query capabilities", |d| d.query_caps())?;
-        if !caps
-            .capabilities
-            .contains(CapFlags::VIDEO_CAPTURE | CapFlags::STREAMING)
-        {
-            return Err(CameraError::Unsupported {
-                camera: dev.id,
-                what: format!(
-                    "capture from {}: not a streaming video-capture node (driver {}, {}); \
-                     a UVC camera's second node carries metadata only",
-                    dev.node.display(),
-                    caps.driver,
-                    caps.card
-                ),
-            });
-        }
+        let card = dev.check_capture()?;
         let (format, applied) = dev.negotiate(&opts)?;
         let frame_interval = dev.frame_interval();
         dev.controls = dev.query_controls()?;
@@ -124,7 +110,7 @@ impl V4l2Camera {
         let info = CameraInfo {
             id: dev.id.clone(),
             backend: "v4l2".into(),
-            model: caps.card,
+            model: card,
             width: applied.width,
             height: applied.height,
             bit_depth: 8,

@@ -12,12 +12,15 @@ use std::time::Duration;
 
 use v4l::FourCC;
 
-/// A pixel format lightprobe can convert.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A pixel format lightprobe can convert. In a config file: `"yuyv"` or
+/// `"mjpeg"` (also `"mjpg"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum PixelFormat {
     /// `YUYV`: packed YUV 4:2:2, BT.601 limited range.
     Yuyv,
     /// `MJPG`: a JPEG per frame.
+    #[serde(alias = "mjpg")]
     Mjpeg,
 }
 
