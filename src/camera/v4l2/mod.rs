@@ -32,7 +32,8 @@
 //! `options.rs` the [`V4l2Options`] and [`PixelFormat`]; `device.rs` the open
 //! device (resolve, open, `v4l` calls, errno mapping); `seq.rs` the sequence
 //! number tracker; `controls.rs` and `controls/plan.rs` the pure control
-//! mapping ([`controls`]).
+//! mapping ([`controls`]); `stream.rs` (and `stream/`) [`V4l2Video`], the
+//! live video source for the see-through loop, on the same device setup.
 
 use std::io;
 use std::path::Path;

@@ -26,11 +26,11 @@
 //! - A vanished device (ENODEV, …) ends its thread and `next_frame` returns
 //!   [`CameraError::Disconnected`], then keeps returning it: reopen.
 //!
-//! Files: this one holds the device setup, the threads and the
-//! [`VideoSource`] impl; `stream/config.rs` the config and its checks;
-//! `stream/frames.rs` the pure parts (stamps, decode, split, queue, pairing).
+//! Files: this one holds [`V4l2Video`] and its [`VideoSource`] impl;
+//! `stream/config.rs` the config and its checks; `stream/setup.rs` a
+//! device's setup; `stream/thread.rs` the device threads; `stream/frames.rs`
+//! the pure parts (stamps, decode, split, queue, pairing).
 
-use std::io;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -38,26 +38,22 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::RecvTimeoutError;
 use tracing::{debug, warn};
-use v4l::buffer::{Flags as BufFlags, Type as BufType};
-use v4l::io::mmap::Stream as MmapStream;
-use v4l::io::traits::{CaptureStream, Stream as _};
-use v4l::video::capture::Parameters;
-use v4l::video::Capture as _;
 
 mod config;
 mod frames;
+mod setup;
 #[cfg(test)]
 mod tests;
+mod thread;
 
 pub use self::config::V4l2VideoConfig;
 pub use self::frames::BufferStamp;
 
-use self::frames::{capture_time, decode, split_side_by_side, DropOldest, Pairer, Reader, Stamped};
-use super::controls as vc;
-use super::device::{Dev, POLLIN};
+use self::frames::{DropOldest, Pairer, Reader};
+use self::setup::{describe, open_device};
+use self::thread::{run, Capture, Counters, Job, Msg};
 use super::seq::SeqTracker;
-use super::{PixelFormat, V4l2Options};
-use crate::camera::video::{monotonic_now, EyeImage, VideoFrame, VideoSource};
+use crate::camera::video::{VideoFrame, VideoSource};
 use crate::error::CameraError;
 
 /// Buffers per device: one being filled, one or two waiting, one decoding.
@@ -87,30 +83,6 @@ pub struct VideoStats {
     pub corrupt: u64,
 }
 
-/// One device's decoded frame, from its thread.
-#[derive(Debug)]
-struct Capture {
-    /// One eye, or two for a side-by-side device.
-    eyes: Vec<EyeImage>,
-    /// Mid-exposure, `CLOCK_MONOTONIC`.
-    captured: Duration,
-    buffer: BufferStamp,
-}
-
-impl Stamped for Capture {
-    fn stamp(&self) -> Duration {
-        self.captured
-    }
-}
-
-/// What a device thread sends.
-#[derive(Debug)]
-enum Msg {
-    Frame(Capture),
-    /// The stream failed (the thread has ended).
-    Failed(CameraError),
-}
-
 /// One device's stream, owned by its thread.
 struct DeviceStream {
     id: String,
@@ -120,13 +92,6 @@ struct DeviceStream {
     thread: Option<JoinHandle<()>>,
     /// Why it ended, once `next_frame` saw it.
     failed: Option<String>,
-}
-
-/// Counters a device thread updates.
-#[derive(Debug, Default)]
-struct Counters {
-    seq_gaps: AtomicU64,
-    corrupt: AtomicU64,
 }
 
 /// Live video from one or two V4L2 devices (see the module docs).
@@ -141,17 +106,6 @@ pub struct V4l2Video {
     describe: String,
     frames: u64,
     last: Vec<BufferStamp>,
-}
-
-/// A device set up for streaming, before its thread starts.
-struct Opened {
-    dev: Dev,
-    stream: MmapStream<'static>,
-    stride: usize,
-    interval: Duration,
-    exposure: Duration,
-    locked: bool,
-    gain: f64,
 }
 
 impl V4l2Video {
@@ -345,250 +299,4 @@ impl Drop for V4l2Video {
             }
         }
     }
-}
-
-/// Opens one device: capture node, format and size, frame interval, locked
-/// exposure and gain, mmap buffers.
-fn open_device(cfg: &V4l2VideoConfig, path: &std::path::Path) -> Result<Opened, CameraError> {
-    let mut dev = Dev::open(path)?;
-    let card = dev.check_capture()?;
-    let (w, h) = (cfg.width, cfg.height);
-    let opts = V4l2Options {
-        width: w,
-        height: h,
-        formats: vec![cfg.format],
-        ..V4l2Options::new(path)
-    };
-    let (format, applied) = dev.negotiate(&opts)?;
-    if (applied.width, applied.height) != (w, h) {
-        let sizes = match dev.call("enumerate frame sizes", |d| d.enum_framesizes(format.fourcc())) {
-            Ok(s) if !s.is_empty() => s.iter().map(|s| s.size.to_string()).collect::<Vec<_>>().join(", "),
-            _ => "no list".into(),
-        };
-        return Err(CameraError::Unsupported {
-            camera: dev.id.clone(),
-            what: format!(
-                "capture {} at {w}x{h} (it gave {}x{}; it offers {sizes}): set video.width and video.height to one of those",
-                format.fourcc(),
-                applied.width,
-                applied.height
-            ),
-        });
-    }
-    let interval = set_frame_rate(&dev, cfg.fps);
-    dev.controls = dev.query_controls()?;
-    let plan = vc::plan_setup(&dev.id, &dev.controls, None, Some(false))?;
-    plan.notes.iter().for_each(|n| debug!(camera = %dev.id, "{n}"));
-    dev.apply(&plan.writes)?;
-    let (exposure, locked) = match vc::find(&dev.controls, vc::EXPOSURE_ABSOLUTE) {
-        Some(abs) => {
-            let (max, _) = vc::exposure_max(vc::exposure_from_units(abs.max), interval, false);
-            let writes = vc::plan_exposure(&dev.id, &dev.controls, cfg.exposure(), max)?;
-            let read = dev.apply(&writes)?;
-            let units = read.last().copied().unwrap_or_default();
-            (vc::exposure_from_units(units), true)
-        }
-        None => {
-            warn!(
-                camera = %dev.id,
-                "no exposure_time_absolute control: exposure not lockable; frames are stamped with the configured {} ms",
-                cfg.exposure_ms
-            );
-            (cfg.exposure(), false)
-        }
-    };
-    let gain_desc = vc::find(&dev.controls, vc::GAIN).cloned();
-    let k = vc::unity_raw(None, gain_desc.as_ref().map(|g| g.default)).unwrap_or(1.0);
-    let gain = match (cfg.gain, gain_desc) {
-        (Some(g), _) => {
-            let writes = vc::plan_gain(&dev.id, &dev.controls, g, k)?;
-            let read = dev.apply(&writes)?;
-            vc::raw_to_gain(read.last().copied().unwrap_or_default(), k)
-        }
-        (None, Some(desc)) => desc.value.map_or(1.0, |v| vc::raw_to_gain(v, k)),
-        (None, None) => 1.0,
-    };
-    let stream = dev.call("allocate mmap buffers", |d| {
-        MmapStream::with_buffers(d, BufType::VideoCapture, BUFFERS)
-    })?;
-    let mut stream = stream;
-    stream.set_timeout(FIRST_FRAME);
-    debug!(camera = %dev.id, %card, ?format, ?interval, ?exposure, locked, gain, "opened for video");
-    Ok(Opened {
-        dev,
-        stream,
-        stride: applied.stride as usize,
-        interval,
-        exposure,
-        locked,
-        gain,
-    })
-}
-
-/// Sets `fps` (`VIDIOC_S_PARM`) and returns the interval the driver applied
-/// (what `VIDIOC_G_PARM` reads where the set fails or returns none).
-fn set_frame_rate(dev: &Dev, fps: u32) -> Duration {
-    let want = Duration::from_secs(1) / fps.max(1);
-    let interval = match dev.call("set frame rate", |d| d.set_params(&Parameters::with_fps(fps))) {
-        Ok(p) if p.interval.numerator > 0 && p.interval.denominator > 0 => {
-            let (n, d) = (u64::from(p.interval.numerator), u64::from(p.interval.denominator));
-            Duration::from_nanos(n * 1_000_000_000 / d)
-        }
-        Ok(_) => dev.frame_interval(),
-        Err(e) => {
-            warn!(camera = %dev.id, "{e}");
-            dev.frame_interval()
-        }
-    };
-    if interval.abs_diff(want) > want / 100 {
-        warn!(camera = %dev.id, "asked for {fps} fps, the driver runs at {:.2} fps", 1.0 / interval.as_secs_f64());
-    }
-    interval
-}
-
-/// The [`VideoSource::describe`] line.
-fn describe(cfg: &V4l2VideoConfig, opened: &[Opened], interval: Duration) -> String {
-    let names: Vec<String> = opened.iter().map(|o| o.dev.id.clone()).collect();
-    let layout = if cfg.side_by_side {
-        format!(" side by side (2 × {}×{})", cfg.width / 2, cfg.height)
-    } else {
-        String::new()
-    };
-    let fourcc = cfg.format.fourcc();
-    let fps = 1.0 / interval.as_secs_f64().max(1e-9);
-    let exposure = if opened.iter().all(|o| o.locked) {
-        format!("exposure {} locked", crate::units::fmt_exposure(opened[0].exposure))
-    } else {
-        format!(
-            "exposure not lockable ({} assumed)",
-            crate::units::fmt_exposure(cfg.exposure())
-        )
-    };
-    format!(
-        "{}{layout} {fourcc} {}×{} @ {fps:.1} fps, {exposure}",
-        names.join(" + "),
-        cfg.width,
-        cfg.height
-    )
-}
-
-/// What a device thread needs to turn a buffer into a [`Capture`].
-struct Job {
-    format: PixelFormat,
-    width: u32,
-    height: u32,
-    stride: usize,
-    side_by_side: bool,
-    exposure: Duration,
-    counters: Arc<Counters>,
-    seq: SeqTracker,
-}
-
-impl Job {
-    /// Decodes and stamps one dequeued buffer; `None` (counted) if the driver
-    /// flagged it corrupt or it does not decode.
-    fn frame(&mut self, id: &str, buf: &[u8], meta: &v4l::buffer::Metadata, dequeued: Duration) -> Option<Capture> {
-        let (sequence, gap) = self.seq.observe(meta.sequence);
-        if gap > 0 {
-            let total = self.counters.seq_gaps.fetch_add(gap, Ordering::Relaxed) + gap;
-            debug!(camera = id, sequence, dropped = gap, total, "the driver dropped frames");
-        }
-        let flags = meta.flags.bits();
-        // `time_t` is i32 on some targets.
-        #[allow(clippy::useless_conversion)]
-        let (sec, usec) = (i64::from(meta.timestamp.sec), i64::from(meta.timestamp.usec));
-        let (captured, from_buffer) = capture_time(sec, usec, flags, self.exposure, dequeued);
-        let data = &buf[..(meta.bytesused as usize).min(buf.len())];
-        let decoded = if meta.flags.contains(BufFlags::ERROR) || data.is_empty() {
-            Err(CameraError::BadData {
-                camera: id.into(),
-                detail: "the driver flagged the buffer corrupt or empty".into(),
-            })
-        } else {
-            decode(id, self.format, data, self.width, self.height, self.stride)
-        };
-        let eyes = decoded.and_then(|img| match self.side_by_side {
-            true => split_side_by_side(id, &img).map(Vec::from),
-            false => Ok(vec![img]),
-        });
-        let eyes = match eyes {
-            Ok(e) => e,
-            Err(e) => {
-                let n = self.counters.corrupt.fetch_add(1, Ordering::Relaxed) + 1;
-                if n.is_power_of_two() {
-                    warn!(camera = id, sequence, corrupt = n, "skipping a frame: {e}");
-                }
-                return None;
-            }
-        };
-        let timestamp = frames::timeval(sec, usec).unwrap_or_default();
-        let buffer = BufferStamp {
-            sequence,
-            timestamp,
-            flags,
-            dequeued,
-            from_buffer,
-        };
-        Some(Capture { eyes, captured, buffer })
-    }
-}
-
-/// A device thread: dequeue, decode, queue, until stopped or the device fails.
-fn run(dev: Dev, mut stream: MmapStream<'static>, mut job: Job, tx: DropOldest<Msg>, stop: Arc<AtomicBool>) {
-    let handle = stream.handle();
-    let mut streaming = false;
-    while !stop.load(Ordering::Relaxed) {
-        // Once streaming, wait here (waking to check `stop`): a dequeue only
-        // follows a ready buffer, so the stream's own wait never times out
-        // with a buffer requeued (which `v4l` could not undo).
-        if streaming {
-            match handle.poll(POLLIN, POLL_MS) {
-                Ok(0) => continue,
-                Ok(_) => {}
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => {
-                    tx.push(Msg::Failed(dev.err("wait for a frame", e)));
-                    break;
-                }
-            }
-        }
-        let frame = match CaptureStream::next(&mut stream) {
-            Ok((buf, meta)) => Ok(job.frame(&dev.id, buf, meta, monotonic_now())),
-            Err(e) => Err(e),
-        };
-        match frame {
-            Ok(Some(c)) => {
-                streaming = true;
-                if !tx.push(Msg::Frame(c)) {
-                    break;
-                }
-            }
-            Ok(None) => streaming = true,
-            // The first frame was late, or a signal came: STREAMOFF takes
-            // every buffer back, and the next call queues them and starts
-            // again.
-            Err(e) if matches!(e.kind(), io::ErrorKind::TimedOut | io::ErrorKind::Interrupted) => {
-                debug!(camera = %dev.id, "no frame yet ({e}); restarting the stream");
-                if let Err(e) = stream.stop() {
-                    tx.push(Msg::Failed(dev.err("stop the stream", e)));
-                    break;
-                }
-                if streaming {
-                    job.seq.restarted();
-                }
-                streaming = false;
-            }
-            Err(e) => {
-                tx.push(Msg::Failed(dev.err("capture", e)));
-                break;
-            }
-        }
-    }
-    // `v4l`'s stream panics in its drop if STREAMOFF fails other than with
-    // ENODEV: keep that inside this thread, logged.
-    let id = dev.id.clone();
-    if std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || drop(stream))).is_err() {
-        warn!(camera = %id, "stopping the stream failed");
-    }
-    drop(dev);
 }
