@@ -10,12 +10,19 @@
 //! colour bars with a text overlay that counts frames. `brightness`
 //! (0..=255, default 128) shifts the pixels; `gain` (0..=255, default 100)
 //! changes no pixel and is volatile while `gain_automatic` is on (writes are
-//! then ignored). It has no exposure control.
+//! then ignored). It has no exposure control. Its buffer timestamps are
+//! nominal: stream start + sequence × frame period, plus 0.9 of a period for
+//! its default "end of frame" source, so a stamp can run up to 0.9 of a
+//! frame ahead of the moment the buffer is dequeued.
+//!
+//! The live video source ([`V4l2Video`]) is tested here too: mono, and
+//! vivid's frame split side by side.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
-use lightprobe::camera::v4l2::{PixelFormat, V4l2Camera, V4l2Options};
+use lightprobe::camera::v4l2::{PixelFormat, V4l2Camera, V4l2Options, V4l2Video, V4l2VideoConfig};
+use lightprobe::camera::video::{mid_exposure, monotonic_now, EyeImage, StampOrigin, VideoFrame, VideoSource};
 use lightprobe::camera::Camera;
 use lightprobe::error::CameraError;
 use lightprobe::image::Frame;
@@ -279,4 +286,169 @@ fn bad_control_name_and_out_of_range_value_are_errors() {
     );
     assert_eq!(cam.set_raw_control("brightness", desc.default).unwrap(), desc.default);
     assert!(cam.next_frame().is_ok());
+}
+
+/// The live source on vivid: YUYV 640×480 at 30 fps, 10 ms nominal exposure.
+fn open_video(side_by_side: bool) -> V4l2Video {
+    let mut cfg = V4l2VideoConfig::mono(device(), 10.0);
+    cfg.side_by_side = side_by_side;
+    assert_eq!(
+        (cfg.format, cfg.width, cfg.height, cfg.fps),
+        (PixelFormat::Yuyv, 640, 480, 30)
+    );
+    V4l2Video::open(&cfg).unwrap_or_else(|e| panic!("open {} for video: {e}", device().display()))
+}
+
+/// `n` frames, each within 5 s (TCG is slow to start a stream).
+fn stream(video: &mut V4l2Video, n: usize) -> Vec<(VideoFrame, lightprobe::camera::v4l2::BufferStamp)> {
+    (0..n)
+        .map(|i| {
+            let f = video
+                .next_frame(Duration::from_secs(5))
+                .unwrap_or_else(|e| panic!("frame {i}: {e}"))
+                .unwrap_or_else(|| panic!("frame {i}: none within 5 s"));
+            let now = monotonic_now();
+            let b = video.last_buffers()[0];
+            assert!(b.dequeued <= now, "dequeued {:?} after now {now:?}", b.dequeued);
+            (f, b)
+        })
+        .collect()
+}
+
+/// Mean grey level of an eye.
+fn grey_mean(eye: &EyeImage) -> f64 {
+    let g = eye.grey8();
+    g.pixels.iter().map(|&p| f64::from(p)).sum::<f64>() / g.pixels.len() as f64
+}
+
+fn assert_not_constant(eye: &EyeImage, what: &str) {
+    let (lo, hi) = (eye.codes.iter().min().unwrap(), eye.codes.iter().max().unwrap());
+    assert!(hi - lo > 100, "{what}: codes only span {lo}..={hi}");
+}
+
+#[test]
+#[ignore = "needs the vivid driver: tools/vivid-test runs it in a VM"]
+fn live_video_gives_decoded_frames_stamped_at_mid_exposure() {
+    let mut video = open_video(false);
+    let what = video.describe();
+    println!("live video: {what}");
+    assert!(
+        what.contains("exposure not lockable"),
+        "vivid has no exposure control: {what}"
+    );
+    assert!(what.contains("YUYV 640×480"), "{what}");
+    assert_eq!((video.eyes(), video.size()), (1, (640, 480)));
+    let exposure = video.exposure();
+    assert_eq!(exposure, Duration::from_millis(10), "the configured exposure, nominal");
+    // vivid's nearest rate to 30 fps at 640×480 is 25 fps.
+    let interval = video.frame_interval();
+    println!("frame interval {interval:?}");
+    assert!(
+        interval >= Duration::from_secs(1) / 30 && interval <= Duration::from_secs(1) / 25,
+        "{interval:?}"
+    );
+
+    let frames = stream(&mut video, 30);
+    for (f, b) in &frames {
+        assert_eq!(f.eyes.len(), 1);
+        let eye = &f.eyes[0];
+        assert_eq!((eye.width, eye.height, eye.bit_depth), (640, 480, 8));
+        assert_eq!(eye.codes.len(), 3 * 640 * 480);
+        assert_not_constant(eye, &format!("frame {}", f.seq));
+        assert_eq!((f.exposure, f.gain > 0.0), (exposure, true));
+        // The stamp is the buffer's, on CLOCK_MONOTONIC, converted from its
+        // origin (vivid: end of frame) to mid-exposure.
+        assert_eq!(b.flags & 0xe000, 0x2000, "flags {:#x}: not CLOCK_MONOTONIC", b.flags);
+        assert!(b.from_buffer && b.timestamp > Duration::ZERO, "{b:?}");
+        let origin = StampOrigin::from_v4l2_flags(b.flags);
+        assert_eq!(f.captured, mid_exposure(b.timestamp, origin, exposure), "{b:?}");
+        assert_eq!(f.seq, b.sequence);
+        // On the dequeue's clock: no later than a frame ahead of it (vivid's
+        // nominal stamps), and not long before it (TCG is slow, so 1 s).
+        assert!(
+            f.captured <= b.dequeued + interval,
+            "captured {:?}, dequeued {:?}",
+            f.captured,
+            b.dequeued
+        );
+        assert!(
+            b.dequeued - f.captured.min(b.dequeued) < Duration::from_secs(1),
+            "{f:?} {b:?}"
+        );
+    }
+    for w in frames.windows(2) {
+        let ((a, _), (b, bb)) = (&w[0], &w[1]);
+        println!(
+            "seq {} captured {:?} (+{:?}), buffer {:?}, dequeued {:?}",
+            b.seq,
+            b.captured,
+            b.captured - a.captured.min(b.captured),
+            bb.timestamp,
+            bb.dequeued
+        );
+        assert!(b.seq > a.seq, "sequence {} after {}", b.seq, a.seq);
+        assert!(
+            b.captured > a.captured,
+            "captured {:?} after {:?}",
+            b.captured,
+            a.captured
+        );
+    }
+    // The stamps advance by one frame interval per sequence number.
+    let ((first, _), (last, _)) = (&frames[0], &frames[frames.len() - 1]);
+    let per_frame = (last.captured - first.captured) / u32::try_from(last.seq - first.seq).unwrap();
+    assert!(
+        per_frame.abs_diff(interval) < Duration::from_millis(2),
+        "{per_frame:?} per frame"
+    );
+    assert!(
+        frames.windows(2).any(|w| w[0].0.eyes != w[1].0.eyes),
+        "all frames are identical"
+    );
+    let stats = video.stats();
+    println!("stats: {stats:?}");
+    assert_eq!(stats.frames, 30);
+    assert_eq!(stats.unpaired + stats.corrupt, 0, "{stats:?}");
+    assert_eq!(stats.dropped, stats.seq_gaps + stats.queue_drops);
+    // The gaps in `seq` are the counted drops (driver gaps, and frames the
+    // queue dropped because this test read slower than the camera).
+    let span = last.seq - first.seq + 1;
+    assert!(
+        span - 30 <= stats.dropped,
+        "{span} sequence numbers for 30 frames, {stats:?}"
+    );
+}
+
+#[test]
+#[ignore = "needs the vivid driver: tools/vivid-test runs it in a VM"]
+fn live_video_splits_a_side_by_side_frame() {
+    let mut video = open_video(true);
+    println!("live video: {}", video.describe());
+    assert!(video.describe().contains("side by side (2 × 320×480)"));
+    assert_eq!((video.eyes(), video.size()), (2, (320, 480)));
+    let frames = stream(&mut video, 10);
+    for (f, b) in &frames {
+        assert_eq!(f.eyes.len(), 2);
+        let (l, r) = (&f.eyes[0], &f.eyes[1]);
+        for e in [l, r] {
+            assert_eq!((e.width, e.height, e.codes.len()), (320, 480, 3 * 320 * 480));
+            assert_not_constant(e, &format!("frame {}", f.seq));
+        }
+        // 75 % colour bars, white to black from left to right: the left eye
+        // holds white … green, the right magenta … black.
+        let (gl, gr) = (grey_mean(l), grey_mean(r));
+        println!("seq {}: left eye mean {gl:.1}, right eye {gr:.1}", f.seq);
+        assert!(gl > gr + 50.0, "left {gl:.1}, right {gr:.1}");
+        let (edge_l, edge_r) = (l.grey8().pixels[240 * 320 + 4], r.grey8().pixels[240 * 320 + 315]);
+        assert!(edge_l > 150 && edge_r < 30, "white bar {edge_l}, black bar {edge_r}");
+        assert_eq!(video.last_buffers().len(), 1, "one device");
+        assert_eq!(
+            f.captured,
+            mid_exposure(b.timestamp, StampOrigin::from_v4l2_flags(b.flags), f.exposure)
+        );
+    }
+    for w in frames.windows(2) {
+        assert!(w[1].0.seq > w[0].0.seq && w[1].0.captured > w[0].0.captured);
+    }
+    println!("stats: {:?}", video.stats());
 }

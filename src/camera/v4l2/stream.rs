@@ -102,6 +102,7 @@ pub struct V4l2Video {
     size: (u32, u32),
     eyes: usize,
     exposure: Duration,
+    interval: Duration,
     gain: f64,
     describe: String,
     frames: u64,
@@ -174,6 +175,7 @@ impl V4l2Video {
             size: cfg.eye_size(),
             eyes: cfg.eyes(),
             exposure,
+            interval,
             gain,
             describe,
             frames: 0,
@@ -208,6 +210,12 @@ impl V4l2Video {
     /// locked, the configured one otherwise.
     pub fn exposure(&self) -> Duration {
         self.exposure
+    }
+
+    /// The frame interval the driver applied (the longer of two devices'):
+    /// the nearest it has to `1 / fps` (vivid at 640×480: 1/25 s).
+    pub fn frame_interval(&self) -> Duration {
+        self.interval
     }
 
     /// Device `i`'s message, or the error it ended with.

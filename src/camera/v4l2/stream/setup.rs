@@ -143,6 +143,11 @@ pub(super) fn describe(cfg: &V4l2VideoConfig, opened: &[Opened], interval: Durat
     };
     let fourcc = cfg.format.fourcc();
     let fps = 1.0 / interval.as_secs_f64().max(1e-9);
+    let asked = if interval.abs_diff(cfg.frame_interval()) > cfg.frame_interval() / 100 {
+        format!(" (asked for {})", cfg.fps)
+    } else {
+        String::new()
+    };
     let exposure = if opened.iter().all(|o| o.locked) {
         format!("exposure {} locked", crate::units::fmt_exposure(opened[0].exposure))
     } else {
@@ -152,7 +157,7 @@ pub(super) fn describe(cfg: &V4l2VideoConfig, opened: &[Opened], interval: Durat
         )
     };
     format!(
-        "{}{layout} {fourcc} {}×{} @ {fps:.1} fps, {exposure}",
+        "{}{layout} {fourcc} {}×{} @ {fps:.1} fps{asked}, {exposure}",
         names.join(" + "),
         cfg.width,
         cfg.height
