@@ -5,7 +5,8 @@ use std::time::Duration;
 
 use super::frames::*;
 use super::*;
-use crate::camera::video::V4L2_TSTAMP_SRC_SOE;
+use crate::camera::v4l2::PixelFormat;
+use crate::camera::video::{EyeImage, V4L2_TSTAMP_SRC_SOE};
 use crate::error::ConfigError;
 
 fn ms(v: u64) -> Duration {
@@ -234,7 +235,8 @@ fn config_parses_with_defaults_and_refuses_unknown_keys() {
 
 #[test]
 fn config_checks_name_the_key_and_the_fix() {
-    let cases: Vec<(Box<dyn Fn(&mut V4l2VideoConfig)>, &str, &str)> = vec![
+    type Edit = Box<dyn Fn(&mut V4l2VideoConfig)>;
+    let cases: Vec<(Edit, &str, &str)> = vec![
         (Box::new(|c| c.devices.clear()), "video.devices", "one per eye"),
         (
             Box::new(|c| c.devices = vec!["/a".into(), "/b".into(), "/c".into()]),
