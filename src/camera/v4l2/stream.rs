@@ -267,7 +267,8 @@ impl VideoSource for V4l2Video {
     }
 
     /// The next frame. Two devices: the next pair within half a frame
-    /// interval. `seq` is the (first) device's sequence number.
+    /// interval, `captured` the mean of the two eyes' stamps. `seq` is the
+    /// (first) device's sequence number.
     fn next_frame(&mut self, timeout: Duration) -> Result<Option<VideoFrame>, CameraError> {
         let deadline = Instant::now() + timeout;
         if self.devices.len() == 1 {
