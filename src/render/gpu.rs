@@ -214,13 +214,24 @@ pub(crate) fn rgba_f32(bytes: &[u8]) -> impl Iterator<Item = [f32; 4]> + '_ {
 /// Submits `enc` (which copies into the MAP_READ buffer `buf`), waits for
 /// the GPU and returns the buffer's bytes.
 pub(crate) fn map_read(gpu: &Gpu, enc: wgpu::CommandEncoder, buf: &wgpu::Buffer) -> Result<Vec<u8>, Error> {
-    gpu.queue.submit([enc.finish()]);
+    map_read_on(&gpu.device, &gpu.queue, enc, buf)
+}
+
+/// [`map_read`] on a device and queue held apart from their [`Gpu`] (a
+/// source that lives on its own thread holds clones of them).
+pub(crate) fn map_read_on(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    enc: wgpu::CommandEncoder,
+    buf: &wgpu::Buffer,
+) -> Result<Vec<u8>, Error> {
+    queue.submit([enc.finish()]);
     let slice = buf.slice(..);
     let (tx, rx) = std::sync::mpsc::channel();
     slice.map_async(wgpu::MapMode::Read, move |r| {
         let _ = tx.send(r);
     });
-    gpu.device
+    device
         .poll(wgpu::PollType::wait_indefinitely())
         .map_err(|e| Error::gpu(format!("the GPU did not finish: {e}")))?;
     rx.recv()
