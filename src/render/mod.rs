@@ -28,7 +28,10 @@
 //! - [`warp`]: stereo output through the lens pre-distortion;
 //! - [`present`]: a window (`lightprobe view`);
 //! - [`capture_scene`]: a capture folder as a scene to render into;
-//! - [`session`]: a render session built from the command line's choices.
+//! - [`session`]: a render session built from the command line's choices;
+//! - [`simhmd`]: the simulated stereo HMD traced and exposed on the GPU, a
+//!   live `VideoSource` (the simulator's GPU half: the one part of `render`
+//!   that imports `camera::sim`).
 
 #[cfg(feature = "gpu")]
 mod accum;
@@ -54,6 +57,8 @@ pub mod session;
 pub mod shade;
 #[cfg(feature = "gpu")]
 pub mod shadow;
+#[cfg(feature = "gpu")]
+pub mod simhmd;
 pub mod video;
 #[cfg(feature = "gpu")]
 pub mod warp;
