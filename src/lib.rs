@@ -12,7 +12,9 @@
 //! module after it. `tests/integration/layering.rs` enforces the order (it
 //! fails on an import against it) and that no stage but `camera` itself
 //! imports the simulator (`camera::sim`) outside its tests: the pipeline
-//! never reads the simulator's truth.
+//! never reads the simulator's truth. One folder is the exception:
+//! `render::simhmd`, the simulated HMD traced on the GPU, is the
+//! simulator's GPU half and gives the live loop only a `VideoSource`.
 //!
 //! 1. **The ground:** [`error`], [`units`], [`rng`], [`linalg`], [`stats`],
 //!    [`geom`], [`image`], [`envmap`], and [`api`] (the daemon's protocol

@@ -1,6 +1,7 @@
 //! The stage order of `src/lib.rs`, as a test: every module of the library
 //! may use only the modules before it in [`ORDER`], and no pipeline stage
-//! imports the simulator (`camera::sim`) outside its tests.
+//! imports the simulator (`camera::sim`) outside its tests (but for the
+//! simulator's GPU half, [`SIM_GPU_HALF`]).
 //!
 //! The checker reads the source as text: it strips comments, strings and
 //! character literals, then resolves every path that starts at the crate
@@ -26,6 +27,18 @@ const ORDER: &[&str] = &[
 /// the camera stage itself, the configuration that describes it, and the
 /// layers that choose a camera.
 const KNOWS_SIM: &[&str] = &["camera", "config", "capture", "bench", "service"];
+
+/// The one folder outside [`KNOWS_SIM`] that may import the simulator: the
+/// simulated HMD rendered on the GPU (`render::simhmd`) is the simulator's
+/// GPU half — it traces `camera::sim`'s scene and sensor with wgpu, which
+/// `camera` (upstream of `render`) cannot use — and hands the loop only a
+/// `VideoSource`. The rest of `render` keeps the rule.
+const SIM_GPU_HALF: &str = "render/simhmd/";
+
+/// Whether the file at `rel` (under `src/`) may import `camera::sim`.
+fn may_know_sim(from: &str, rel: &Path) -> bool {
+    KNOWS_SIM.contains(&from) || rel.starts_with(SIM_GPU_HALF)
+}
 
 /// One offence: a reference from `file` (module `from`) to module `to`.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
@@ -317,12 +330,7 @@ fn offences(files: &[(PathBuf, String)]) -> (Vec<Offence>, Vec<Offence>) {
                     });
                 }
             }
-            if !in_test
-                && path.len() >= 2
-                && path[0] == "camera"
-                && path[1] == "sim"
-                && !KNOWS_SIM.contains(&from.as_str())
-            {
+            if !in_test && path.len() >= 2 && path[0] == "camera" && path[1] == "sim" && !may_know_sim(&from, rel) {
                 sim.insert(Offence {
                     from: from.clone(),
                     to: "camera::sim".into(),
@@ -443,6 +451,17 @@ fn a_planted_simulator_import_is_caught_outside_tests_only() {
     assert!(sim.is_empty(), "{sim:?}");
     let (_, sim) = planted_offences("capture/planted.rs", "use crate::camera::sim::Scene;");
     assert!(sim.is_empty(), "capture chooses the camera: {sim:?}");
+    // The simulator's GPU half may; the rest of render may not.
+    let (_, sim) = planted_offences("render/simhmd/planted.rs", "use crate::camera::sim::hmd::SimHmd;");
+    assert!(sim.is_empty(), "render::simhmd is the simulator on the GPU: {sim:?}");
+    for rel in [
+        "render/planted.rs",
+        "render/simhmd_planted.rs",
+        "render/shade/simhmd/x.rs",
+    ] {
+        let (_, sim) = planted_offences(rel, "use crate::camera::sim::hmd::SimHmd;");
+        assert_eq!(sim.len(), 1, "{rel}: {sim:?}");
+    }
 }
 
 #[test]
