@@ -115,6 +115,8 @@ pub struct GpuSimHmd {
     pipe: wgpu::ComputePipeline,
     eyes: Vec<Eye>,
     codes: wgpu::Buffer,
+    /// The codes' read-back (mapped and unmapped every frame).
+    staging: wgpu::Buffer,
     env_size: (u32, u32),
     /// k_c: mean electrons per unit radiance.
     k: [f64; 3],
@@ -129,13 +131,15 @@ impl GpuSimHmd {
         let (w, h, aa) = (p.width, p.height, p.antialias.max(1));
         let limits = gpu.device.limits();
         let ray_bytes = w as u64 * h as u64 * (aa * aa) as u64 * 16;
-        if ray_bytes > limits.max_storage_buffer_binding_size || ray_bytes > limits.max_buffer_size {
+        let code_bytes = 2 * w as u64 * h as u64 * 3 * 4;
+        let most = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
+        if ray_bytes.max(code_bytes) > most {
             return Err(Error::invalid(
                 "the simulated HMD",
                 format!(
-                    "its ray map of {w}×{h} pixels at {aa}×{aa} samples needs {ray_bytes} bytes, more than this \
-                     device's {}: lower sim.width/height or sim.antialias",
-                    limits.max_storage_buffer_binding_size
+                    "{w}×{h} pixels at {aa}×{aa} samples need a {} byte buffer, more than this device's {most}: \
+                     lower sim.width/height or sim.antialias",
+                    ray_bytes.max(code_bytes)
                 ),
             ));
         }
@@ -201,11 +205,16 @@ impl GpuSimHmd {
         let marker = storage("simhmd marker", &f32_bytes(&marker, 1), read_only);
         let table: Vec<u32> = sim.fast_sensor().table().iter().map(|&c| c as u32).collect();
         let table = storage("simhmd code table", &u32_bytes(&table), read_only);
-        let code_bytes = 2 * w as u64 * h as u64 * 3 * 4;
         let codes = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("simhmd codes"),
             size: code_bytes,
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("simhmd read-back"),
+            size: code_bytes,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
 
@@ -268,6 +277,7 @@ impl GpuSimHmd {
             pipe,
             eyes,
             codes,
+            staging,
             env_size,
             k,
         })
@@ -293,14 +303,8 @@ impl GpuSimHmd {
             pass.set_bind_group(0, &e.bind, &[]);
             pass.dispatch_workgroups(w.div_ceil(8), h.div_ceil(8), 1);
         }
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("simhmd read-back"),
-            size: 2 * per_eye,
-            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-            mapped_at_creation: false,
-        });
-        enc.copy_buffer_to_buffer(&self.codes, 0, &staging, 0, 2 * per_eye);
-        let bytes = map_read_on(&self.device, &self.queue, enc, &staging)?;
+        enc.copy_buffer_to_buffer(&self.codes, 0, &self.staging, 0, 2 * per_eye);
+        let bytes = map_read_on(&self.device, &self.queue, enc, &self.staging)?;
         let bit_depth = p.sensor.output_bits;
         let image = |eye: usize| EyeImage {
             width: w,
