@@ -2,8 +2,8 @@
 //! A moving head needs a new view every frame, which the CPU trace
 //! ([`SimHmd::radiance`]) cannot give at video rate, so each eye's frame is
 //! traced and exposed by one compute pass (`scene.wgsl`), and
-//! [`SimHmdSource`] streams the frames behind [`VideoSource`]
-//! (`crate::camera::video`).
+//! [`SimHmdSource`] streams the frames behind
+//! [`VideoSource`](crate::camera::video::VideoSource).
 //!
 //! This module imports the simulator (`camera::sim`) on purpose — it *is*
 //! the simulator, on another processor — and is the one part of `render`
@@ -50,7 +50,7 @@
 //!    aperture; mean electrons per unit radiance);
 //! 2. e = min(λ + √(λ + σ_r²) · z, W), z a standard normal;
 //! 3. a = ⌊clamp(e · s, 0, A) + ½⌋, s = g·A/(0.98 W), A = 2^b_adc − 1;
-//! 4. code = table[a].
+//! 4. code = table\[a\].
 //!
 //! With noise off z = 0, so the code is `FastSensor::mean_code(λ, g)`.
 //!
