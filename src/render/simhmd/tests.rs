@@ -102,17 +102,24 @@ fn mismatch(gpu: &[u16], cpu: &[u16]) -> (usize, u16) {
 
 #[test]
 fn noise_free_codes_match_the_cpu_reference_but_for_silhouette_pixels() {
-    // At rest, and at a frame of a swaying head (0.45 s in: turned, pitched
-    // and shifted).
-    for (motion, seq) in [(Motion::Still, 0), (sway(), 27)] {
-        let sim = sim(motion);
+    // At rest, at a frame of a swaying head (0.45 s in: turned, pitched and
+    // shifted), and at rest through a vignetting lens.
+    let mut vignetted = SimHmdParams::default();
+    vignetted.sensor.vignetting = 0.4;
+    for (motion, seq, params) in [
+        (Motion::Still, 0, SimHmdParams::default()),
+        (sway(), 27, SimHmdParams::default()),
+        (Motion::Still, 0, vignetted),
+    ] {
+        let sim = sim_with(motion, sky_map(), params);
         let hmd = GpuSimHmd::new(gpu(), sim.clone()).unwrap();
         let frame = hmd.render(seq, false).unwrap();
         for eye in EYES {
             let cpu = sim.codes(eye, seq, false);
             let (over, max) = mismatch(&frame[eye].codes, &cpu);
             let n = cpu.len() / 3;
-            println!("seq {seq} eye {eye}: {over} of {n} pixels over 1 code apart, max {max}");
+            let v = sim.params.sensor.vignetting;
+            println!("seq {seq} eye {eye} vignetting {v}: {over} of {n} pixels over 1 code apart, max {max}");
             // Measured on lavapipe: none (max 1 code, from f32 rounding at
             // ADC steps); bound at 0.05% for silhouettes, where f32 and f64
             // may put a subsample on either side of an edge.
