@@ -46,12 +46,14 @@ struct Frame {
 const PI: f32 = 3.14159265358979;
 const TAU: f32 = 6.28318530717959;
 
-// WGSL lets atan2 be 4096 ULP off and sin/cos 2⁻¹¹ (absolute), and
-// lavapipe's are of that order: enough to move a lat-long lookup by a
-// hundredth of a texel (two codes at a window's edge) and to shrink the
-// noise's variance by half a percent. So the shader carries its own, from
-// Cephes (S. L. Moshier, *Methods and Programs for Mathematical Functions*,
-// 1989; its single-precision atanf, sinf and cosf), good to about 1 ULP.
+// WGSL lets atan2 be 4096 ULP off and sin/cos 2⁻¹¹ (absolute). lavapipe's
+// atan2/acos moved lat-long lookups by about a hundredth of a texel: two
+// codes at a window's edge, on 0.1% of the pixels, where the shader's own
+// give none. So the shader carries its own, from Cephes (S. L. Moshier,
+// *Methods and Programs for Mathematical Functions*, 1989; its single-
+// precision atanf, sinf and cosf), good to about 1 ULP, so that neither the
+// lookups nor the normals depend on the driver's approximations (lavapipe's
+// sin/cos gave the same noisy frame to the code).
 
 // atan(x) for x ≥ 0: reduced to |t| ≤ tan(π/8), then Cephes's polynomial.
 fn atan_pos(x: f32) -> f32 {
