@@ -6,19 +6,21 @@
 //! runs the whole chain.
 //!
 //! Boards: a simulated operator holds the board in front of the head at
-//! poses of the left eye's sampler (`sample_poses_with`: 45–75% of its
+//! poses of the left eye's sampler (`sample_poses_with`: 50–80% of its
 //! width, tilted, rolled, slid over the image) that both eyes see whole,
 //! both eyes exposing the same instant through the same sensor, noise and
 //! lens as the live frames; the head is still.
-//! Bracket: the head still at its rest pose, frames at exposures spaced by
-//! a stop around the streaming one.
+//! Bracket: the head still, turned to the chrome ball from 0.25 m of it (the
+//! ball shows the whole environment: every radiance from the ground to the
+//! sky, which a response recovery needs), frames at exposures a stop apart
+//! around the streaming one.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
 use crate::calib::board::Board;
-use crate::camera::sim::hmd::{Shot, SimHmd, EYES};
+use crate::camera::sim::hmd::{looking_at, Shot, SimHmd, EYES};
 use crate::camera::sim::views::{sample_poses_with, PoseSampling};
 use crate::error::Error;
 use crate::image::Target;
@@ -53,7 +55,7 @@ pub fn write_board_pairs(hmd: &SimHmd, board: &Board, n: usize, dir: &Path) -> R
     // inside both eyes with a margin (the right eye sees the board shifted
     // by f·B/Z), the board a little smaller so that most are.
     let how = PoseSampling {
-        fill: (0.45, 0.75),
+        fill: (0.5, 0.8),
         ..PoseSampling::default()
     };
     let right_from_left = hmd.params.right_from_left();
@@ -62,9 +64,8 @@ pub fn write_board_pairs(hmd: &SimHmd, board: &Board, n: usize, dir: &Path) -> R
     let inside = |cam: &crate::geom::CameraModel, pose: &crate::geom::Rigid| {
         let m = 0.02 * cam.width as f64;
         corners.iter().all(|c| {
-            cam.project(pose.apply(*c)).is_some_and(|q| {
-                q.x > m && q.y > m && q.x < cam.width as f64 - m && q.y < cam.height as f64 - m
-            })
+            cam.project(pose.apply(*c))
+                .is_some_and(|q| q.x > m && q.y > m && q.x < cam.width as f64 - m && q.y < cam.height as f64 - m)
         })
     };
     let poses: Vec<crate::geom::Rigid> =
@@ -99,6 +100,9 @@ pub fn write_brackets(hmd: &SimHmd, stops: usize, dir: &Path) -> Result<[PathBuf
     check_8bit(hmd)?;
     let base = hmd.params.exposure_ms * 1e-3;
     let half = (stops as f64 - 1.0) / 2.0;
+    let rest = hmd.params.world_from_head(0.0).translation;
+    let ball = hmd.ball_centre_world;
+    let head = looking_at(ball + (rest - ball).normalize() * 0.25, ball);
     let mut lists = Vec::new();
     for eye in EYES {
         let d = dir.join(EYE_NAMES[eye]);
@@ -108,6 +112,7 @@ pub fn write_brackets(hmd: &SimHmd, stops: usize, dir: &Path) -> Result<[PathBuf
             let t = base * 2f64.powf(k as f64 - half);
             let shot = Shot {
                 exposure: Duration::from_secs_f64(t),
+                head: Some(head),
                 ..hmd.streaming(true)
             };
             // Each frame its own noise: seq k of a still head.

@@ -57,14 +57,22 @@ pub fn sim_hmd(
     let cfg = hmd_scene(scene)?;
     let mut scene = cfg.sim.clone();
     if scene.environment != "builtin" {
-        scene.environment = cfg.resolve(Path::new(&scene.environment)).to_string_lossy().into_owned();
+        scene.environment = cfg
+            .resolve(Path::new(&scene.environment))
+            .to_string_lossy()
+            .into_owned();
     }
     let env = Arc::new(load_environment(&scene)?);
     let texture = match &scene.marker {
         Some(m) => Some(sim_marker_texture(m)?),
         None => None,
     };
-    Ok(crate::camera::sim::hmd::SimHmd::new(params.clone(), &scene, env, texture)?)
+    Ok(crate::camera::sim::hmd::SimHmd::new(
+        params.clone(),
+        &scene,
+        env,
+        texture,
+    )?)
 }
 /// The texture of `[sim.marker]`, drawn by OpenCV (100 texels per marker
 /// cell of a 4 × 4 or 5 × 5 dictionary: far finer than the camera's pixels).

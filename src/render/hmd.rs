@@ -26,6 +26,7 @@ use glam::{DVec2, DVec3};
 use serde::Deserialize;
 
 pub use crate::camera::sim::hmd::SimHmdParams;
+pub use crate::camera::v4l2::V4l2VideoConfig;
 use crate::error::Error;
 use crate::geom::{CameraModel, Distortion, Rigid};
 use crate::hdr::Response;
@@ -106,6 +107,7 @@ struct RawProfile {
     cameras: Option<CameraFiles>,
     scene: Option<PathBuf>,
     sim: Option<SimHmdParams>,
+    video: Option<V4l2VideoConfig>,
     #[serde(default)]
     live: LiveParams,
 }
@@ -133,6 +135,9 @@ pub struct HmdProfile {
     pub scene: Option<PathBuf>,
     /// The simulated HMD (`[sim]`).
     pub sim: Option<SimHmdParams>,
+    /// Real HMD cameras (`[video]`, V4L2): one device per eye or one side by
+    /// side. When given, the live loop streams them instead of `[sim]`.
+    pub video: Option<V4l2VideoConfig>,
     /// The live loop's choices (`[live]`).
     pub live: LiveParams,
 }
@@ -166,9 +171,9 @@ impl HmdProfile {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io("reading the HMD profile", path, e))?;
         let raw: RawProfile = toml::from_str(&text)
             .map_err(|e| Error::bad_input(path, format!("not an HMD profile: {}", e.message())))?;
-        let sim = raw.sim.ok_or_else(|| {
-            Error::bad_input(path, "no [sim] section: this profile describes no simulated HMD")
-        })?;
+        let sim = raw
+            .sim
+            .ok_or_else(|| Error::bad_input(path, "no [sim] section: this profile describes no simulated HMD"))?;
         sim.validate().map_err(|e| Error::bad_input(path, e.to_string()))?;
         let base = path.parent().unwrap_or(Path::new("."));
         Ok((sim, raw.scene.map(|s| base.join(s))))
@@ -235,6 +240,15 @@ impl HmdProfile {
             }
         }
         raw.live.validate().map_err(|e| Error::bad_input(path, e.to_string()))?;
+        if let Some(v) = &raw.video {
+            v.validate().map_err(|e| Error::bad_input(path, e.to_string()))?;
+            if v.eyes() != 2 || v.eye_size() != (raw.eye.width, raw.eye.height) {
+                return bad(
+                    "video",
+                    "the cameras must give two eyes of the profile's eye size (two devices, or one side by side)",
+                );
+            }
+        }
         Ok(HmdProfile {
             name: raw.name,
             ipd_m: raw.ipd_m,
@@ -245,6 +259,7 @@ impl HmdProfile {
             measured,
             scene: raw.scene.map(|s| base.join(s)),
             sim: raw.sim,
+            video: raw.video,
             live: raw.live,
         })
     }

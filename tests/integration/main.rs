@@ -19,6 +19,8 @@ mod hmd;
 mod house;
 mod illum;
 mod layering;
+#[cfg(all(feature = "gpu", feature = "opencv"))]
+mod live;
 mod mesh;
 mod pipeline_score;
 #[cfg(feature = "gpu")]

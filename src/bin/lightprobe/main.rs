@@ -125,7 +125,7 @@ enum Command {
         #[arg(long, default_value_t = 24)]
         views: usize,
         /// The board held up (as for calibrate).
-        #[arg(long, default_value = "chessboard:9x6:0.02")]
+        #[arg(long, default_value = "chessboard:9x6:0.015")]
         board: String,
         /// Bracket frames, a stop apart around the streaming exposure.
         #[arg(long, default_value_t = 7)]

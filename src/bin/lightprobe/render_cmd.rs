@@ -112,8 +112,10 @@ impl From<BlendArg> for Blend {
 #[derive(Args)]
 pub struct RenderCmd {
     /// A capture folder (with camera.yml: a simulated or calibrated camera).
-    #[arg(long)]
-    pub capture: PathBuf,
+    /// With --live: the probe to start with (default: the newest complete
+    /// capture in --watch, or in `captures`).
+    #[arg(long, required_unless_present = "live")]
+    pub capture: Option<PathBuf>,
     /// More probes: capture folders taken at other positions (probe frame).
     #[arg(long = "probe")]
     pub probes: Vec<PathBuf>,
@@ -190,13 +192,15 @@ pub struct RenderCmd {
     /// Output PNG.
     #[arg(long, default_value = "render.png")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub live: crate::live_cmd::LiveArgs,
 }
 
 impl RenderCmd {
     /// The session these arguments describe (the library checks the values).
     pub fn options(&self) -> SessionOptions {
         SessionOptions {
-            capture: self.capture.clone(),
+            capture: self.capture.clone().unwrap_or_default(),
             probes: self.probes.clone(),
             probe_mode: self.probe_mode.into(),
             motion: self.motion.clone(),
@@ -224,6 +228,9 @@ impl RenderCmd {
 
 /// Runs `lightprobe render`.
 pub fn render(cmd: RenderCmd) -> Result<()> {
+    if cmd.live.live {
+        return crate::live_cmd::render_live(&cmd.live, &cmd);
+    }
     let frames = cmd.frames.unwrap_or(1);
     anyhow::ensure!((1..=10_000).contains(&frames), "--frames must be 1 to 10000");
     let opts = cmd.options();

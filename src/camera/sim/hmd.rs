@@ -292,13 +292,8 @@ impl SimHmdParams {
                 (yaw_deg.to_radians() * w.sin(), pitch_deg.to_radians() * (2.0 * w).sin())
             }
         };
-        // OpenCV axes looking along `forward`, world Y up: x = z × Y,
-        // y = z × x (down). Then yaw about world Y and pitch about the
-        // head's own x.
-        let z = forward;
-        let x = z.cross(DVec3::Y).normalize();
-        let y = z.cross(x);
-        let base = DMat3::from_cols(x, y, z);
+        // Then yaw about world Y and pitch about the head's own x.
+        let base = looking_at(position, position + forward).rotation;
         Rigid {
             rotation: DMat3::from_rotation_y(yaw) * base * DMat3::from_rotation_x(-pitch),
             translation: position,
@@ -313,6 +308,18 @@ impl SimHmdParams {
     /// Frame `seq`'s mid-exposure time, seconds: seq / fps + T/2.
     pub fn frame_time(&self, seq: u64) -> f64 {
         seq as f64 / self.fps + self.exposure_ms * 1e-3 / 2.0
+    }
+}
+
+/// world ← head for a head at `position` looking at `target` (world): OpenCV
+/// axes with world Y up, x = z × Y, y = z × x (down).
+pub fn looking_at(position: DVec3, target: DVec3) -> Rigid {
+    let z = (target - position).normalize();
+    let x = z.cross(DVec3::Y).normalize();
+    let y = z.cross(x);
+    Rigid {
+        rotation: DMat3::from_cols(x, y, z),
+        translation: position,
     }
 }
 
@@ -362,6 +369,8 @@ pub struct Shot {
     /// A card held in front of the eyes (a calibration board): its target
     /// and its pose in the left eye's frame.
     pub held: Option<(Arc<dyn crate::image::Target>, Rigid)>,
+    /// The head somewhere else than its path says (world ← head).
+    pub head: Option<Rigid>,
 }
 
 impl SimHmd {
@@ -426,9 +435,8 @@ impl SimHmd {
         }
     }
 
-    /// The scene eye `eye` sees at time `t`, with its cards.
-    fn scene_at(&self, eye: usize, t: f64) -> (Rigid, BallParams, Vec<Card>) {
-        let world_from_eye = self.params.world_from_eye(eye, t);
+    /// The scene eye `eye` sees at `world_from_eye`, with its cards.
+    fn scene_at(&self, world_from_eye: Rigid) -> (Rigid, BallParams, Vec<Card>) {
         let eye_from_world = world_from_eye.inverse();
         let c = eye_from_world.apply(self.ball_centre_world);
         let ball = BallParams {
@@ -447,7 +455,17 @@ impl SimHmd {
     /// Eye `eye`'s radiance at time `t` (the CPU reference), with a
     /// card held in front of the eyes (its pose in the left eye's frame).
     pub fn radiance(&self, eye: usize, t: f64, held: Option<&(Arc<dyn crate::image::Target>, Rigid)>) -> RadianceImage {
-        let (world_from_cam, ball, mut cards) = self.scene_at(eye, t);
+        self.radiance_from(eye, self.params.world_from_eye(eye, t), held)
+    }
+
+    /// Eye `eye`'s radiance from `world_from_eye`, with a held card.
+    fn radiance_from(
+        &self,
+        eye: usize,
+        world_from_eye: Rigid,
+        held: Option<&(Arc<dyn crate::image::Target>, Rigid)>,
+    ) -> RadianceImage {
+        let (world_from_cam, ball, mut cards) = self.scene_at(world_from_eye);
         if let Some((target, left_from_card)) = held {
             let eye_from_left = self
                 .params
@@ -475,6 +493,7 @@ impl SimHmd {
             gain: self.params.gain,
             noise,
             held: None,
+            head: None,
         }
     }
 
@@ -490,7 +509,11 @@ impl SimHmd {
     /// electrons, [`FastSensor::mean_code`]).
     pub fn expose(&self, eye: usize, seq: u64, shot: &Shot) -> Vec<u16> {
         let p = &self.params;
-        let radiance = self.radiance(eye, p.frame_time(seq), shot.held.as_ref());
+        let world_from_eye = match shot.head {
+            Some(h) => h.compose(&p.head_from_eye(eye)),
+            None => p.world_from_eye(eye, p.frame_time(seq)),
+        };
+        let radiance = self.radiance_from(eye, world_from_eye, shot.held.as_ref());
         if shot.noise {
             let seed = p.seed.wrapping_mul(2).wrapping_add(eye as u64);
             return SimImager::new(Arc::new(radiance), &self.cameras[eye], &p.sensor, seed).expose(

@@ -234,7 +234,17 @@ impl<'g> LiveLoop<'g> {
             };
             // 2. A new probe, between frames.
             let mut swapped = false;
-            if let Some(ill) = self.inputs.feed.as_ref().map(newest).transpose()?.flatten() {
+            let next = match self.inputs.feed.as_ref().map(newest) {
+                Some(Ok(ill)) => ill,
+                Some(Err(e)) => {
+                    // The feed closed: keep the probe we have.
+                    messages.push(format!("frame {k}: {e}; keeping the current probe"));
+                    self.inputs.feed = None;
+                    None
+                }
+                None => None,
+            };
+            if let Some(ill) = next {
                 for eye in [Eye::Left, Eye::Right] {
                     self.stereo.eye(eye).set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
                 }
@@ -394,7 +404,9 @@ impl<'g> LiveLoop<'g> {
         let exposure = frame.exposure.mul_f64(frame.gain);
         for (e, eye) in [Eye::Left, Eye::Right].into_iter().enumerate() {
             let img: &EyeImage = &frame.eyes[e];
-            self.stereo.eye(eye).set_background_video(&self.video[e], img, exposure)?;
+            self.stereo
+                .eye(eye)
+                .set_background_video(&self.video[e], img, exposure)?;
         }
         Ok(())
     }
