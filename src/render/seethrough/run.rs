@@ -22,7 +22,7 @@ use super::report::{FrameRecord, LiveReport, Spread};
 use super::tracker::{PoseTracker, TrackThread};
 use crate::camera::video::{Clock, EyeImage, VideoFrame, VideoSource};
 use crate::error::{CameraError, Error};
-use crate::geom::{rotation_angle_between, CameraModel, Rigid};
+use crate::geom::{CameraModel, Rigid};
 use crate::illum::lights::Light;
 use crate::render::gpu::Gpu;
 use crate::render::hmd::{Eye, HmdProfile, Measured};
@@ -45,6 +45,29 @@ pub struct Truth {
 
 /// The truth at a time (seconds on the loop's clock), for scoring only.
 pub type Scorer = Box<dyn Fn(f64) -> Option<Truth>>;
+
+/// One presented frame: the side-by-side image (after the lens
+/// pre-distortion, linear radiance) and its record.
+pub struct Step {
+    /// 2·width × height RGBA radiance.
+    pub image: Vec<[f32; 4]>,
+    /// What was measured.
+    pub record: FrameRecord,
+}
+
+/// What the loop keeps from frame to frame.
+#[derive(Default)]
+struct State {
+    started: Option<Instant>,
+    frame: u64,
+    records: Vec<FrameRecord>,
+    messages: Vec<String>,
+    last: Option<VideoFrame>,
+    dropped: u64,
+    swaps: Vec<u64>,
+    missing_since: Option<u64>,
+    latency_estimate: Duration,
+}
 
 /// What the loop is built from.
 pub struct LiveInputs {
@@ -86,6 +109,7 @@ pub struct LiveLoop<'g> {
     filter: PoseFilter,
     tracker: Option<TrackThread>,
     inputs: LiveInputs,
+    state: State,
 }
 
 impl<'g> LiveLoop<'g> {
@@ -172,213 +196,245 @@ impl<'g> LiveLoop<'g> {
             lights,
             tracker,
             inputs,
+            state: State::default(),
         })
     }
 
     /// Presents `frames` frames and reports on them.
     pub fn run(&mut self, frames: u64) -> Result<LiveReport, Error> {
-        let started = Instant::now();
+        for _ in 0..frames {
+            self.step()?;
+        }
+        Ok(self.report())
+    }
+
+    /// Presents the next frame: the new video (or the last, stale), the
+    /// newest probe and pose, the render; `None` while a source that has
+    /// sent frames sends none (the caller presents the last image again).
+    pub fn step(&mut self) -> Result<Option<Step>, Error> {
         let clock = self.inputs.clock.clone();
         let live = self.profile.live.clone();
         let timeout = Duration::from_secs_f64(live.frame_timeout_ms * 1e-3);
-        let mut records: Vec<FrameRecord> = Vec::new();
-        let mut messages: Vec<String> = Vec::new();
-        let mut last: Option<VideoFrame> = None;
-        let (mut dropped, mut swaps) = (0u64, Vec::new());
-        let mut missing_since: Option<u64> = None;
-        let mut latency_estimate = Duration::from_secs_f64(live.virtual_latency_ms * 1e-3);
-        for k in 0..frames {
-            // 1. Video: a new frame, or the last one again, marked stale.
-            let fresh = match self.inputs.source.next_frame(timeout) {
-                Ok(Some(f)) => {
-                    if let Some(l) = &last {
-                        dropped += f.seq.saturating_sub(l.seq + 1);
-                    }
-                    if let Some(from) = missing_since.take() {
-                        messages.push(format!("frame {k}: video back (missing since frame {from})"));
-                    }
-                    last = Some(f);
-                    true
-                }
-                Ok(None) => {
-                    if missing_since.is_none() {
-                        missing_since = Some(k);
-                        messages.push(format!(
-                            "frame {k}: no video for {} ms from {}: showing the last frame, marked stale",
-                            live.frame_timeout_ms,
-                            self.inputs.source.describe()
-                        ));
-                    }
-                    false
-                }
-                Err(e @ CameraError::Disconnected { .. }) => {
-                    if missing_since.is_none() {
-                        missing_since = Some(k);
-                        messages.push(format!("frame {k}: {e}; showing the last frame, marked stale"));
-                    }
-                    if !clock.is_virtual() {
-                        std::thread::sleep(timeout.min(Duration::from_millis(50)));
-                    }
-                    false
-                }
-                Err(e) => return Err(e.into()),
-            };
-            let Some(frame) = last.clone() else {
-                if k > 0 && !fresh {
-                    continue;
-                }
-                return Err(Error::invalid(
-                    "the video source",
-                    format!("{} sent no first frame", self.inputs.source.describe()),
-                ));
-            };
-            // 2. A new probe, between frames.
-            let mut swapped = false;
-            let next = match self.inputs.feed.as_ref().map(newest) {
-                Some(Ok(ill)) => ill,
-                Some(Err(e)) => {
-                    // The feed closed: keep the probe we have.
-                    messages.push(format!("frame {k}: {e}; keeping the current probe"));
-                    self.inputs.feed = None;
-                    None
-                }
-                None => None,
-            };
-            if let Some(ill) = next {
-                for eye in [Eye::Left, Eye::Right] {
-                    self.stereo.eye(eye).set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
-                }
-                self.lights = ill.lights.iter().take(live.max_shadow_lights).cloned().collect();
-                self.budget = Budget::new(live.target_hz, live.max_samples, self.lights.len());
-                self.inputs.illumination = ill;
-                swaps.push(k);
-                swapped = true;
-            }
-            // 3. Tracking (its own thread) and the video upload.
-            let upload_start = Instant::now();
-            if fresh {
-                if let Some(t) = &self.tracker {
-                    t.submit(frame.seq, frame.captured, frame.eyes[0].clone());
-                }
-                self.upload(&frame)?;
-            }
-            let upload_wall = upload_start.elapsed();
-            let mut tracking_ms = 0.0;
-            let mut pose_seq = None;
-            if let Some(t) = &self.tracker {
-                let r = if clock.is_virtual() {
-                    // Deterministic: this frame's result is waited for,
-                    // and the one `lag` frames back is used.
-                    if fresh {
-                        t.wait_for(frame.seq, Duration::from_secs(30));
-                    }
-                    t.result_of(frame.seq.saturating_sub(live.tracking_lag_frames))
-                } else {
-                    t.newest()
-                };
-                if let Some(r) = r {
-                    self.filter.update(r.tracked);
-                    tracking_ms = r.took.as_secs_f64() * 1e3;
-                    pose_seq = Some(r.tracked.seq);
-                }
-                if let Some(e) = t.take_error() {
-                    messages.push(format!("frame {k}: tracking failed: {e}"));
-                }
-            }
-            let present_target = frame.captured + latency_estimate;
-            let (state, pose) = match (&self.tracker, self.inputs.fixed_pose) {
-                (None, Some(p)) => (PoseState::Tracked, Some(p)),
-                _ => self.filter.pose(frame.captured, present_target),
-            };
-            // 4. Render, budgeted.
-            let (samples, nl) = self.budget.next();
-            let objects: Vec<Object> = pose
-                .iter()
-                .map(|p| Object {
-                    mesh: &self.model.mesh,
-                    cam_from_object: p.compose(&self.marker_from_object),
-                    world_from_object: self.object_rotation,
-                    albedo: [live.object.albedo; 3],
-                    specular: live.object.specular,
-                    texture: self.model.texture.as_ref(),
-                    probe: 0,
-                })
-                .collect();
-            match pose {
-                Some(p) if nl > 0 => {
-                    // The marker's plane catches the shadows; the probe's
-                    // frame is the marker's.
-                    let catcher = Catcher::plane(p.translation, p.rotate(DVec3::Z));
-                    self.stereo
-                        .set_shadows(&self.lights[..nl], p.rotation.transpose(), Some(catcher))?;
-                }
-                _ => self.stereo.set_shadows(&[], glam::DMat3::IDENTITY, None)?,
-            }
-            let render_start = Instant::now();
-            let image = self.stereo.render(&objects, samples)?;
-            let render_ms = render_start.elapsed().as_secs_f64() * 1e3 + self.inputs.slow_sample_ms * samples as f64;
-            self.budget.record(samples, nl, render_ms);
-            // 5. Present: the read-back is done; write the frame.
-            let present_start = Instant::now();
-            if let Some(dir) = &self.inputs.out_dir {
-                self.write(dir, k, &image, &frame)?;
-            }
-            let present_ms = present_start.elapsed().as_secs_f64() * 1e3;
-            let presented = match &clock {
-                Clock::Virtual(v) => {
-                    let t = frame.captured + Duration::from_secs_f64(live.virtual_latency_ms * 1e-3);
-                    v.set(t);
-                    t
-                }
-                Clock::Monotonic => clock.now(),
-            };
-            let latency = presented.saturating_sub(frame.captured);
-            if !clock.is_virtual() && fresh {
-                // The prediction's target: the latency so far, smoothed.
-                latency_estimate = latency_estimate.mul_f64(0.8) + latency.mul_f64(0.2);
-            }
-            let wall_ms = upload_wall.as_secs_f64() * 1e3 + render_ms + present_ms;
-            let (registration_px, world_px, head_deg_per_s) = self.score(pose, &frame, presented);
-            records.push(FrameRecord {
-                frame: k,
-                seq: frame.seq,
-                stale: !fresh,
-                captured_ms: frame.captured.as_secs_f64() * 1e3,
-                upload_ms: if clock.is_virtual() {
-                    upload_wall.as_secs_f64() * 1e3
-                } else {
-                    (frame.captured + upload_wall).as_secs_f64() * 1e3 - frame.captured.as_secs_f64() * 1e3
-                },
-                tracking_ms,
-                pose_seq,
-                render_ms,
-                present_ms,
-                latency_ms: latency.as_secs_f64() * 1e3,
-                late: self.budget.is_late(wall_ms),
-                pose: state,
-                samples,
-                lights: nl,
-                registration_px,
-                world_px,
-                head_deg_per_s,
-                swapped,
-            });
+        let mut st = std::mem::take(&mut self.state);
+        st.started.get_or_insert_with(Instant::now);
+        if st.records.is_empty() && st.last.is_none() {
+            st.latency_estimate = Duration::from_secs_f64(live.virtual_latency_ms * 1e-3);
         }
-        let wall = started.elapsed().as_secs_f64();
-        let spread = |f: &dyn Fn(&FrameRecord) -> f64| Spread::of(records.iter().map(f));
-        let per_eye = |f: &dyn Fn(&FrameRecord) -> Option<[f64; 2]>| {
-            [0, 1].map(|e| Spread::of(records.iter().filter_map(|r| f(r).map(|v| v[e]))))
+        let k = st.frame;
+        st.frame += 1;
+        let out = self.frame(&mut st, k, &clock, &live, timeout);
+        self.state = st;
+        out
+    }
+
+    fn frame(
+        &mut self,
+        st: &mut State,
+        k: u64,
+        clock: &Clock,
+        live: &super::options::LiveParams,
+        timeout: Duration,
+    ) -> Result<Option<Step>, Error> {
+        // 1. Video: a new frame, or the st.last one again, marked stale.
+        let fresh = match self.inputs.source.next_frame(timeout) {
+            Ok(Some(f)) => {
+                if let Some(l) = &st.last {
+                    st.dropped += f.seq.saturating_sub(l.seq + 1);
+                }
+                if let Some(from) = st.missing_since.take() {
+                    st.messages
+                        .push(format!("frame {k}: video back (missing since frame {from})"));
+                }
+                st.last = Some(f);
+                true
+            }
+            Ok(None) => {
+                if st.missing_since.is_none() {
+                    st.missing_since = Some(k);
+                    st.messages.push(format!(
+                        "frame {k}: no video for {} ms from {}: showing the st.last frame, marked stale",
+                        live.frame_timeout_ms,
+                        self.inputs.source.describe()
+                    ));
+                }
+                false
+            }
+            Err(e @ CameraError::Disconnected { .. }) => {
+                if st.missing_since.is_none() {
+                    st.missing_since = Some(k);
+                    st.messages
+                        .push(format!("frame {k}: {e}; showing the st.last frame, marked stale"));
+                }
+                if !clock.is_virtual() {
+                    std::thread::sleep(timeout.min(Duration::from_millis(50)));
+                }
+                false
+            }
+            Err(e) => return Err(e.into()),
         };
-        let count = |s: PoseState| records.iter().filter(|r| r.pose == s).count() as u64;
-        Ok(LiveReport {
+        let Some(frame) = st.last.clone() else {
+            if k > 0 && !fresh {
+                return Ok(None);
+            }
+            return Err(Error::invalid(
+                "the video source",
+                format!("{} sent no first frame", self.inputs.source.describe()),
+            ));
+        };
+        // 2. A new probe, between frames.
+        let mut swapped = false;
+        let next = match self.inputs.feed.as_ref().map(newest) {
+            Some(Ok(ill)) => ill,
+            Some(Err(e)) => {
+                // The feed closed: keep the probe we have.
+                st.messages.push(format!("frame {k}: {e}; keeping the current probe"));
+                self.inputs.feed = None;
+                None
+            }
+            None => None,
+        };
+        if let Some(ill) = next {
+            for eye in [Eye::Left, Eye::Right] {
+                self.stereo.eye(eye).set_probe(0, &ill.diffuse, ill.glossy.as_ref())?;
+            }
+            self.lights = ill.lights.iter().take(live.max_shadow_lights).cloned().collect();
+            self.budget = Budget::new(live.target_hz, live.max_samples, self.lights.len());
+            self.inputs.illumination = ill;
+            st.swaps.push(k);
+            swapped = true;
+        }
+        // 3. Tracking (its own thread) and the video upload.
+        let upload_start = Instant::now();
+        if fresh {
+            if let Some(t) = &self.tracker {
+                t.submit(frame.seq, frame.captured, frame.eyes[0].clone());
+            }
+            self.upload(&frame)?;
+        }
+        let upload_wall = upload_start.elapsed();
+        let mut tracking_ms = 0.0;
+        let mut pose_seq = None;
+        if let Some(t) = &self.tracker {
+            let r = if clock.is_virtual() {
+                // Deterministic: this frame's result is waited for,
+                // and the one `lag` frames back is used.
+                if fresh {
+                    t.wait_for(frame.seq, Duration::from_secs(30));
+                }
+                t.result_of(frame.seq.saturating_sub(live.tracking_lag_frames))
+            } else {
+                t.newest()
+            };
+            if let Some(r) = r {
+                self.filter.update(r.tracked);
+                tracking_ms = r.took.as_secs_f64() * 1e3;
+                pose_seq = Some(r.tracked.seq);
+            }
+            if let Some(e) = t.take_error() {
+                st.messages.push(format!("frame {k}: tracking failed: {e}"));
+            }
+        }
+        let present_target = frame.captured + st.latency_estimate;
+        let (state, pose) = match (&self.tracker, self.inputs.fixed_pose) {
+            (None, Some(p)) => (PoseState::Tracked, Some(p)),
+            _ => self.filter.pose(frame.captured, present_target),
+        };
+        // 4. Render, budgeted.
+        let (samples, nl) = self.budget.next();
+        let objects: Vec<Object> = pose
+            .iter()
+            .map(|p| Object {
+                mesh: &self.model.mesh,
+                cam_from_object: p.compose(&self.marker_from_object),
+                world_from_object: self.object_rotation,
+                albedo: [live.object.albedo; 3],
+                specular: live.object.specular,
+                texture: self.model.texture.as_ref(),
+                probe: 0,
+            })
+            .collect();
+        match pose {
+            Some(p) if nl > 0 => {
+                // The marker's plane catches the shadows; the probe's
+                // frame is the marker's.
+                let catcher = Catcher::plane(p.translation, p.rotate(DVec3::Z));
+                self.stereo
+                    .set_shadows(&self.lights[..nl], p.rotation.transpose(), Some(catcher))?;
+            }
+            _ => self.stereo.set_shadows(&[], glam::DMat3::IDENTITY, None)?,
+        }
+        let render_start = Instant::now();
+        let image = self.stereo.render(&objects, samples)?;
+        let render_ms = render_start.elapsed().as_secs_f64() * 1e3 + self.inputs.slow_sample_ms * samples as f64;
+        self.budget.record(samples, nl, render_ms);
+        // 5. Present: the read-back is done; write the frame.
+        let present_start = Instant::now();
+        if let Some(dir) = &self.inputs.out_dir {
+            self.write(dir, k, &image, &frame)?;
+        }
+        let present_ms = present_start.elapsed().as_secs_f64() * 1e3;
+        let presented = match &clock {
+            Clock::Virtual(v) => {
+                let t = frame.captured + Duration::from_secs_f64(live.virtual_latency_ms * 1e-3);
+                v.set(t);
+                t
+            }
+            Clock::Monotonic => clock.now(),
+        };
+        let latency = presented.saturating_sub(frame.captured);
+        if !clock.is_virtual() && fresh {
+            // The prediction's target: the latency so far, smoothed.
+            st.latency_estimate = st.latency_estimate.mul_f64(0.8) + latency.mul_f64(0.2);
+        }
+        let wall_ms = upload_wall.as_secs_f64() * 1e3 + render_ms + present_ms;
+        let (registration_px, world_px, head_deg_per_s) = self.score(pose, &frame, presented);
+        let record = FrameRecord {
+            frame: k,
+            seq: frame.seq,
+            stale: !fresh,
+            captured_ms: frame.captured.as_secs_f64() * 1e3,
+            upload_ms: if clock.is_virtual() {
+                upload_wall.as_secs_f64() * 1e3
+            } else {
+                (frame.captured + upload_wall).as_secs_f64() * 1e3 - frame.captured.as_secs_f64() * 1e3
+            },
+            tracking_ms,
+            pose_seq,
+            render_ms,
+            present_ms,
+            latency_ms: latency.as_secs_f64() * 1e3,
+            late: self.budget.is_late(wall_ms),
+            pose: state,
+            samples,
+            lights: nl,
+            registration_px,
+            world_px,
+            head_deg_per_s,
+            swapped,
+        };
+        st.records.push(record.clone());
+        Ok(Some(Step { image, record }))
+    }
+
+    /// The report on the frames so far.
+    pub fn report(&self) -> LiveReport {
+        let st = &self.state;
+        let clock = &self.inputs.clock;
+        let wall = st.started.map_or(0.0, |s| s.elapsed().as_secs_f64());
+        let spread = |f: &dyn Fn(&FrameRecord) -> f64| Spread::of(st.records.iter().map(f));
+        let per_eye = |f: &dyn Fn(&FrameRecord) -> Option<[f64; 2]>| {
+            [0, 1].map(|e| Spread::of(st.records.iter().filter_map(|r| f(r).map(|v| v[e]))))
+        };
+        let count = |s: PoseState| st.records.iter().filter(|r| r.pose == s).count() as u64;
+        LiveReport {
             source: self.inputs.source.describe(),
             adapter: self.gpu.name.clone(),
             virtual_clock: clock.is_virtual(),
-            frames: records.len() as u64,
-            fps: records.len() as f64 / wall.max(1e-9),
-            dropped,
-            stale: records.iter().filter(|r| r.stale).count() as u64,
-            late: records.iter().filter(|r| r.late).count() as u64,
+            frames: st.records.len() as u64,
+            fps: st.records.len() as f64 / wall.max(1e-9),
+            dropped: st.dropped,
+            stale: st.records.iter().filter(|r| r.stale).count() as u64,
+            late: st.records.iter().filter(|r| r.late).count() as u64,
             latency_ms: spread(&|r| r.latency_ms),
             upload_ms: spread(&|r| r.upload_ms),
             tracking_ms: spread(&|r| r.tracking_ms),
@@ -391,10 +447,10 @@ impl<'g> LiveLoop<'g> {
             tracked: count(PoseState::Tracked),
             held: count(PoseState::Held),
             hidden: count(PoseState::Hidden),
-            swaps,
-            messages,
-            per_frame: records,
-        })
+            swaps: st.swaps.clone(),
+            messages: st.messages.clone(),
+            per_frame: st.records.clone(),
+        }
     }
 
     /// Each eye's video into its renderer on the GPU ([`VideoPath`]):
@@ -410,89 +466,6 @@ impl<'g> LiveLoop<'g> {
         }
         Ok(())
     }
-
-    /// Registration against the truth of the video frame shown and of the
-    /// present (scoring only): the reference points through the drawn pose
-    /// and the measured lens, against the true pose and the true lens, in
-    /// the camera's own pixels; RMS over the points.
-    fn score(
-        &self,
-        pose: Option<Rigid>,
-        frame: &VideoFrame,
-        presented: Duration,
-    ) -> (Option<[f64; 2]>, Option<[f64; 2]>, Option<f64>) {
-        let (Some(scorer), Some(pose)) = (&self.inputs.scorer, pose) else {
-            return (None, None, None);
-        };
-        let drawn: [Vec<Option<glam::DVec2>>; 2] = [Eye::Left, Eye::Right].map(|eye| {
-            let e = if eye == Eye::Left { 0 } else { 1 };
-            let m = self.profile.eye_from_head(eye).compose(&pose);
-            self.reference_points
-                .iter()
-                .map(|p| self.measured.cameras[e].project(m.apply(*p)))
-                .collect()
-        });
-        let rms = |t: &Truth| -> Option<[f64; 2]> {
-            let mut out = [0.0; 2];
-            for e in 0..2 {
-                let mut sum = 0.0;
-                for (p, d) in self.reference_points.iter().zip(&drawn[e]) {
-                    let q = t.cameras[e].project(t.eye_from_marker[e].apply(*p))?;
-                    sum += (q - (*d)?).length_squared();
-                }
-                out[e] = (sum / self.reference_points.len() as f64).sqrt();
-            }
-            Some(out)
-        };
-        let tv = frame.captured.as_secs_f64();
-        let tp = presented.as_secs_f64();
-        let at_video = scorer(tv).and_then(|t| rms(&t));
-        let at_present = scorer(tp);
-        let speed = match (&at_present, scorer(tp + 1e-3)) {
-            (Some(a), Some(b)) => Some(
-                rotation_angle_between(&a.eye_from_marker[0].rotation, &b.eye_from_marker[0].rotation).to_degrees()
-                    / 1e-3,
-            ),
-            _ => None,
-        };
-        (at_video, at_present.and_then(|t| rms(&t)), speed)
-    }
-
-    /// Writes frame `k`'s two eyes (after the lens pre-distortion) as
-    /// 8-bit PNGs through each eye's response at the frame's exposure.
-    fn write(&self, dir: &std::path::Path, k: u64, image: &[[f32; 4]], frame: &VideoFrame) -> Result<(), Error> {
-        let (w, h) = (self.profile.eye.width as usize, self.profile.eye.height as usize);
-        let exposure = frame.exposure.as_secs_f64() * frame.gain;
-        for (e, name) in ["left", "right"].iter().enumerate() {
-            let r = &self.measured.responses[e];
-            let mid = (r.codes() / 2) as f64;
-            // Per channel, the code whose radiance is nearest (the
-            // response is monotone): the inverse of the linearisation.
-            let table: Vec<[f64; 3]> = (0..r.codes())
-                .map(|z| std::array::from_fn(|c| mid * r.exposure(c, z as u16) / exposure))
-                .collect();
-            let encode = |x: f32, c: usize| -> u8 {
-                let i = table.partition_point(|t| t[c] < x as f64);
-                let i = match i {
-                    0 => 0,
-                    i if i >= table.len() => table.len() - 1,
-                    i if (table[i][c] - x as f64).abs() < (x as f64 - table[i - 1][c]).abs() => i,
-                    i => i - 1,
-                };
-                (i * 255 / (table.len() - 1).max(1)) as u8
-            };
-            let mut bytes = Vec::with_capacity(w * h * 3);
-            for y in 0..h {
-                for x in 0..w {
-                    let p = image[y * 2 * w + e * w + x];
-                    bytes.extend([encode(p[0], 0), encode(p[1], 1), encode(p[2], 2)]);
-                }
-            }
-            let d = dir.join(name);
-            std::fs::create_dir_all(&d).map_err(|err| Error::io("creating the frames folder", &d, err))?;
-            let png = crate::io::png::encode_8bit(w as u32, h as u32, 3, &bytes)?;
-            crate::io::atomic::write_atomic(&d.join(format!("frame-{k:05}.png")), &png)?;
-        }
-        Ok(())
-    }
 }
+
+mod measure;
