@@ -68,10 +68,23 @@ struct Run {
 }
 
 fn run(p: &HmdProfile, frames: u64, tweak: impl FnOnce(&mut LiveInputs)) -> Run {
+    run_faulty(p, frames, |s| s, tweak)
+}
+
+/// [`run`] with faults injected into the simulated source.
+fn run_faulty(
+    p: &HmdProfile,
+    frames: u64,
+    faults: impl FnOnce(SimHmdSource) -> SimHmdSource,
+    tweak: impl FnOnce(&mut LiveInputs),
+) -> Run {
     let gpu = Gpu::headless().unwrap();
     let h = hmd(p);
     let clock = Clock::new_virtual();
-    let source = SimHmdSource::new(GpuSimHmd::new(&gpu, h.clone()).unwrap(), clock.clone());
+    let source = faults(SimHmdSource::new(
+        GpuSimHmd::new(&gpu, h.clone()).unwrap(),
+        clock.clone(),
+    ));
     let m = p.measured.as_ref().unwrap();
     let mut inputs = LiveInputs {
         source: Box::new(source),
@@ -297,4 +310,127 @@ fn the_simulated_eyes_see_the_marker_where_the_truth_puts_it_with_disparity_f_b_
             xl - xr
         );
     }
+}
+
+#[test]
+fn a_camera_that_stalls_or_disconnects_is_shown_stale_and_counted_and_the_loop_resumes() {
+    let mut p = profile(Motion::Still);
+    p.live.frame_timeout_ms = 20.0;
+    let r = run_faulty(&p, 16, |s| s.with_stall(3..6).with_disconnect(8..10), |_| {}).report;
+    let stale: Vec<u64> = r.per_frame.iter().filter(|f| f.stale).map(|f| f.frame).collect();
+    assert!(!stale.is_empty() && r.stale == stale.len() as u64, "{}", r.summary());
+    // Every stale frame shows the last good frame again, and fresh ones
+    // come after both faults.
+    for f in r.per_frame.iter().filter(|f| f.stale) {
+        let before = r
+            .per_frame
+            .iter()
+            .rev()
+            .find(|g| g.frame < f.frame && !g.stale)
+            .unwrap();
+        assert_eq!(
+            f.seq, before.seq,
+            "frame {} repeats video frame {}",
+            f.frame, before.seq
+        );
+    }
+    let seqs: Vec<u64> = r.per_frame.iter().filter(|f| !f.stale).map(|f| f.seq).collect();
+    assert!(
+        seqs.contains(&6) && seqs.contains(&10),
+        "video resumes after each fault: {seqs:?}"
+    );
+    assert!(
+        !seqs.iter().any(|s| (3..6).contains(s) || (8..10).contains(s)),
+        "{seqs:?}"
+    );
+    let text = r.messages.join("\n");
+    assert!(
+        text.contains("no video") && text.contains("disconnected") && text.contains("video back"),
+        "{text}"
+    );
+    assert_eq!(r.frames, 16);
+}
+
+#[test]
+fn a_capture_landing_mid_run_through_the_daemon_lights_the_next_frame_and_none_is_late() {
+    use std::sync::{Arc, Mutex};
+    let mut p = profile(Motion::Still);
+    // A generous budget: a frame is late only past it.
+    p.live.target_hz = 1.0;
+    let dir = tempfile::tempdir().unwrap();
+    let d = crate::service::Daemon::start(dir.path(), "");
+    let feed = lightprobe::render::live::subscribe(d.socket().to_path_buf(), None).unwrap();
+    let (tx, rx) = lightprobe::render::live::channel(2);
+    let arrived: Arc<Mutex<Option<Duration>>> = Arc::default();
+    let gpu: &'static Gpu = Box::leak(Box::new(Gpu::headless().unwrap()));
+    let h = hmd(&p);
+    let clock = Clock::new_virtual();
+    // The daemon's feed, with the virtual time each probe arrived at.
+    let (a, c) = (arrived.clone(), clock.clone());
+    std::thread::spawn(move || {
+        for ill in feed.iter() {
+            a.lock().unwrap().get_or_insert(c.now());
+            if tx.send(ill).is_err() {
+                return;
+            }
+        }
+    });
+    let m = p.measured.as_ref().unwrap();
+    let inputs = LiveInputs {
+        source: Box::new(SimHmdSource::new(GpuSimHmd::new(gpu, h.clone()).unwrap(), clock.clone()).with_noise(false)),
+        clock,
+        tracker: Some(Box::new(
+            ArucoTracker::new(m.cameras[0].clone(), &p.live.marker).unwrap(),
+        )),
+        fixed_pose: None,
+        illumination: probe("first", [2000.0; 3]),
+        feed: Some(rx),
+        scorer: None,
+        out_dir: None,
+        slow_sample_ms: 0.0,
+    };
+    let model: &'static Model = Box::leak(Box::new(Model::load(None).unwrap()));
+    let mut lp = LiveLoop::new(gpu, &p, model, inputs).unwrap();
+    let mut client = d.client();
+    let a = client.send(serde_json::json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"]}));
+    assert_eq!(a["ok"], true, "{a}");
+    let mut images = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(240);
+    while std::time::Instant::now() < deadline {
+        let step = lp.step().unwrap().expect("a frame");
+        let swapped = step.record.swapped;
+        images.push((step.record, step.image));
+        if swapped {
+            // Two more frames after the swap.
+            for _ in 0..2 {
+                let s = lp.step().unwrap().unwrap();
+                images.push((s.record, s.image));
+            }
+            break;
+        }
+    }
+    let k = images.iter().position(|(r, _)| r.swapped).expect("the capture landed");
+    assert!(k > 0, "it landed mid-run");
+    let arrival = arrived.lock().unwrap().expect("arrival recorded").as_secs_f64() * 1e3;
+    let interval = 1e3 / 60.0;
+    assert!(
+        images[k].0.captured_ms <= arrival + 2.0 * interval,
+        "swapped at the frame captured {} ms; the probe arrived at {arrival} ms",
+        images[k].0.captured_ms
+    );
+    // The still, noise-free video is the same before and after: what
+    // changed is the lighting of the object.
+    let diff = |a: &[[f32; 4]], b: &[[f32; 4]]| -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| (0..3).map(|c| (p[c] - q[c]).abs() as f64).sum::<f64>())
+            .sum::<f64>()
+    };
+    let before = diff(&images[k - 1].1, &images[k.saturating_sub(2).max(0)].1);
+    let after = diff(&images[k].1, &images[k - 1].1);
+    assert!(
+        after > 100.0 * before.max(1.0),
+        "the new probe changes the frame: {after} vs {before}"
+    );
+    assert!(images.iter().all(|(r, _)| !r.late), "no frame is late");
 }

@@ -27,6 +27,11 @@ pub(super) struct Daemon {
 }
 
 impl Daemon {
+    /// Its API socket.
+    pub(super) fn socket(&self) -> &Path {
+        &self.socket
+    }
+
     pub(super) fn start(dir: &Path, extra: &str) -> Daemon {
         Self::start_with(dir, extra, Under::Host)
     }

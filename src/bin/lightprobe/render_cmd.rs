@@ -240,14 +240,13 @@ pub fn render(cmd: RenderCmd) -> Result<()> {
     let run = s.run(frames)?;
     s.write_png(&run.image, &cmd.out)?;
     let (w, h) = s.size();
-    let (mut times, mut latency) = (run.times_ms, run.latency_ms);
+    let mut times = run.times_ms;
     let swaps = swap_report(&s, &times);
     let (median, p95) = stats(&mut times);
-    let (lat_median, lat_p95) = stats(&mut latency);
     println!(
-        "{frames} frames of {w}×{h} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms; \
-         latency (frame timestamp → frame read back) median {lat_median:.1} ms, p95 {lat_p95:.1} ms \
-         (each frame: the video upload, {}; set-up {:.0} ms; the first frame uploads the mesh); \
+        "{frames} frames of {w}×{h} ({} samples each) on {}: median {median:.1} ms ({:.1} fps), p95 {p95:.1} ms \
+         (a still frame, re-uploaded each frame, so no capture-to-present latency: `render --live` measures it; \
+         each frame: the video upload, {}; set-up {:.0} ms; the first frame uploads the mesh); \
          {} triangles, {} shadowing lights; probes: {}{}; wrote {}",
         cmd.samples,
         gpu.name,

@@ -70,11 +70,10 @@ impl Model {
 pub struct Run {
     /// The last frame, linear RGBA radiance, [`Session::size`].
     pub image: Vec<[f32; 4]>,
-    /// Each frame's time, ms: from its timestamp (when its video reaches
-    /// the renderer) to its render.
+    /// Each frame's time, ms: from the start of its video upload to its
+    /// read-back. (A still frame has no capture time, so no latency: the
+    /// live loop, `render::seethrough`, measures capture to present.)
     pub times_ms: Vec<f64>,
-    /// Each frame's latency, ms: from its timestamp to its read-back.
-    pub latency_ms: Vec<f64>,
 }
 
 /// A scene ready to render frame after frame.
@@ -289,7 +288,7 @@ impl<'a> Session<'a> {
         if frames == 0 {
             return Err(Error::invalid("--frames", "must be at least 1"));
         }
-        let (mut times_ms, mut latency_ms) = (Vec::new(), Vec::new());
+        let mut times_ms = Vec::new();
         let mut image = Vec::new();
         for f in 0..frames {
             // The video frame's timestamp: when it reaches the renderer.
@@ -301,13 +300,8 @@ impl<'a> Session<'a> {
             };
             image = self.frame(f, t)?;
             times_ms.push(stamp.elapsed().as_secs_f64() * 1e3);
-            latency_ms.push(stamp.elapsed().as_secs_f64() * 1e3);
         }
-        Ok(Run {
-            image,
-            times_ms,
-            latency_ms,
-        })
+        Ok(Run { image, times_ms })
     }
 
     /// `img` (a frame the session rendered) through the camera's response as an
