@@ -161,3 +161,73 @@ fn the_eyes_see_an_object_with_the_disparity_of_their_baseline() {
     assert!((l.x - r.x - want).abs() < 0.3, "{} vs {want}", l.x - r.x);
     assert!((l.y - r.y).abs() < 0.1);
 }
+
+/// The live profiles: the simulated HMD's reads its measured cameras (the
+/// head frame is the left eye's, the right eye at the measured extrinsics),
+/// the V4L2 example is valid once its calibration files exist, and bad
+/// values of the new sections name their key.
+#[test]
+fn live_profiles_read_their_measured_cameras_and_errors_name_the_key() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let p = HmdProfile::load(&root.join("configs/hmd-sim.toml")).unwrap();
+    let m = p.measured.as_ref().expect("[cameras] read");
+    assert_eq!((m.cameras[0].width, m.cameras[0].height), (320, 240));
+    assert_eq!(p.left.fx, m.cameras[0].fx, "the eye's pinhole is its calibration's");
+    assert_eq!(p.eye_from_head(Eye::Right), m.right_from_left);
+    let b = m.right_from_left.translation.length();
+    assert!((b - 0.064).abs() < 0.001, "measured baseline {b}");
+    assert!(p.sim.is_some() && p.video.is_none());
+    // The V4L2 example, with stand-in calibration files where it names them.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(root.join("configs/hmd-v4l2.toml"), dir.path().join("hmd-v4l2.toml")).unwrap();
+    let text = std::fs::read_to_string(root.join("configs/hmd-v4l2.toml")).unwrap();
+    let err = HmdProfile::load(&dir.path().join("hmd-v4l2.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("camera.yml"), "missing calibration named: {err}");
+    for e in ["left", "right"] {
+        let d = dir.path().join("hmd-v4l2").join(e);
+        std::fs::create_dir_all(&d).unwrap();
+        let yml = std::fs::read_to_string(root.join(format!("configs/hmd-sim/{e}/camera.yml"))).unwrap();
+        std::fs::write(
+            d.join("camera.yml"),
+            yml.replace("image_width: 320", "image_width: 640")
+                .replace("image_height: 240", "image_height: 480"),
+        )
+        .unwrap();
+        std::fs::copy(
+            root.join(format!("configs/hmd-sim/{e}/response.csv")),
+            d.join("response.csv"),
+        )
+        .unwrap();
+    }
+    std::fs::copy(
+        root.join("configs/hmd-sim/stereo.yml"),
+        dir.path().join("hmd-v4l2/stereo.yml"),
+    )
+    .unwrap();
+    let v = HmdProfile::load(&dir.path().join("hmd-v4l2.toml")).unwrap();
+    assert_eq!(v.video.as_ref().unwrap().devices.len(), 2);
+    let path = dir.path().join("hmd-v4l2.toml");
+    for (from, to, key) in [
+        ("fps = 30", "fps = 0", "video.fps"),
+        ("hold_ms = 100", "hold_ms = -1", "live.hold_ms"),
+        ("max_samples = 4", "max_samples = 0", "live.max_samples"),
+        ("side_m = 0.1", "side_m = 0", "live.marker.side_m"),
+        (
+            "width = 640\nheight = 480\nfps",
+            "width = 320\nheight = 480\nfps",
+            "video",
+        ),
+        (
+            "\n[cameras]",
+            "\n[left]\nfx = 1.0\nfy = 1.0\ncx = 0.0\ncy = 0.0\n[cameras]",
+            "not both",
+        ),
+    ] {
+        let changed = text.replacen(from, to, 1);
+        assert_ne!(changed, text, "{from}");
+        let err = HmdProfile::parse(&changed, &path).unwrap_err().to_string();
+        assert!(err.contains(key), "{key}: {err}");
+    }
+}

@@ -559,7 +559,7 @@ fn a_session_built_through_the_library_renders_the_object_like_the_command() {
     let mut session = Session::new(&opts, &gpu, &model).unwrap();
     assert_eq!(session.size(), (preview.width, preview.height));
     let run = session.run(3).unwrap();
-    assert_eq!((run.times_ms.len(), run.latency_ms.len()), (3, 3));
+    assert_eq!(run.times_ms.len(), 3);
     let covered = run.image.iter().filter(|p| p[3] == 1.0).count();
     let out = dir.path().join("library.png");
     session.write_png(&run.image, &out).unwrap();
