@@ -249,7 +249,7 @@ fn a_probe_swapped_in_mid_run_lights_the_next_frame() {
     .report;
     assert_eq!(r.swaps.len(), 1, "{}", r.summary());
     let k = r.swaps[0] as usize;
-    assert!(k >= 3 && k <= 5, "swapped at frame {k}");
+    assert!((3..=5).contains(&k), "swapped at frame {k}");
     // The object's pixels (the sphere sits over the marker's centre) turn red.
     let red = |f: usize| {
         let img = lightprobe::io::png::read_png(&dir.path().join(format!("left/frame-{f:05}.png"))).unwrap();
@@ -426,7 +426,7 @@ fn a_capture_landing_mid_run_through_the_daemon_lights_the_next_frame_and_none_i
             .map(|(p, q)| (0..3).map(|c| (p[c] - q[c]).abs() as f64).sum::<f64>())
             .sum::<f64>()
     };
-    let before = diff(&images[k - 1].1, &images[k.saturating_sub(2).max(0)].1);
+    let before = diff(&images[k - 1].1, &images[k.saturating_sub(2)].1);
     let after = diff(&images[k].1, &images[k - 1].1);
     assert!(
         after > 100.0 * before.max(1.0),
