@@ -84,6 +84,14 @@ pub trait VideoSource: Send {
     /// the device is gone ([`CameraError::Disconnected`]; the loop keeps
     /// presenting and asks again).
     fn next_frame(&mut self, timeout: Duration) -> Result<Option<VideoFrame>, CameraError>;
+
+    /// After [`CameraError::Disconnected`]: tries to open the device again,
+    /// `Ok(true)` once it is back. A source that recovers by itself (the
+    /// simulator) keeps the default, `Ok(false)`, and is simply asked for
+    /// frames again.
+    fn reconnect(&mut self) -> Result<bool, CameraError> {
+        Ok(false)
+    }
 }
 
 /// Where a V4L2 buffer's timestamp was taken (`V4L2_BUF_FLAG_TSTAMP_SRC_*`).

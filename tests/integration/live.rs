@@ -434,3 +434,75 @@ fn a_capture_landing_mid_run_through_the_daemon_lights_the_next_frame_and_none_i
     );
     assert!(images.iter().all(|(r, _)| !r.late), "no frame is late");
 }
+
+/// A camera that unplugs after its second frame and comes back only when
+/// the loop opens it again.
+struct Unplugged {
+    inner: SimHmdSource,
+    calls: u32,
+    reopened: bool,
+}
+
+impl VideoSource for Unplugged {
+    fn describe(&self) -> String {
+        "an unplugged camera".into()
+    }
+    fn eyes(&self) -> usize {
+        2
+    }
+    fn size(&self) -> (u32, u32) {
+        self.inner.size()
+    }
+    fn next_frame(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<lightprobe::camera::video::VideoFrame>, lightprobe::CameraError> {
+        self.calls += 1;
+        if self.calls > 2 && !self.reopened {
+            return Err(lightprobe::CameraError::Disconnected {
+                camera: "test".into(),
+                detail: "unplugged".into(),
+            });
+        }
+        self.inner.next_frame(timeout)
+    }
+    fn reconnect(&mut self) -> Result<bool, lightprobe::CameraError> {
+        self.reopened = true;
+        Ok(true)
+    }
+}
+
+#[test]
+fn a_real_camera_that_disconnects_is_opened_again_and_the_loop_resumes() {
+    let p = profile(Motion::Still);
+    let gpu: &'static Gpu = Box::leak(Box::new(Gpu::headless().unwrap()));
+    let h = hmd(&p);
+    // The real clock: reconnecting is for devices, not the virtual clock.
+    let clock = Clock::Monotonic;
+    let m = p.measured.as_ref().unwrap();
+    let inputs = LiveInputs {
+        source: Box::new(Unplugged {
+            inner: SimHmdSource::new(GpuSimHmd::new(gpu, h).unwrap(), clock.clone()),
+            calls: 0,
+            reopened: false,
+        }),
+        clock,
+        tracker: Some(Box::new(
+            ArucoTracker::new(m.cameras[0].clone(), &p.live.marker).unwrap(),
+        )),
+        fixed_pose: None,
+        illumination: probe("first", [2000.0; 3]),
+        feed: None,
+        scorer: None,
+        out_dir: None,
+        slow_sample_ms: 0.0,
+    };
+    let model: &'static Model = Box::leak(Box::new(Model::load(None).unwrap()));
+    let r = LiveLoop::new(gpu, &p, model, inputs).unwrap().run(6).unwrap();
+    let text = r.messages.join("\n");
+    assert!(
+        text.contains("disconnected") && text.contains("reopened") && text.contains("video back"),
+        "{text}"
+    );
+    assert!(r.per_frame[2].stale && !r.per_frame[5].stale, "{}", r.summary());
+}

@@ -107,6 +107,8 @@ pub struct V4l2Video {
     describe: String,
     frames: u64,
     last: Vec<BufferStamp>,
+    /// What it was opened with, to open it again after a disconnect.
+    config: V4l2VideoConfig,
 }
 
 impl V4l2Video {
@@ -180,6 +182,7 @@ impl V4l2Video {
             describe,
             frames: 0,
             last: Vec::new(),
+            config: cfg.clone(),
         })
     }
 
@@ -256,6 +259,23 @@ impl V4l2Video {
 impl VideoSource for V4l2Video {
     fn describe(&self) -> String {
         self.describe.clone()
+    }
+
+    /// Opens the devices again (a replugged camera comes back under the same
+    /// path, or the same `/dev/v4l/by-id` link); the old streams stop first.
+    fn reconnect(&mut self) -> Result<bool, CameraError> {
+        let cfg = self.config.clone();
+        self.stop.store(true, Ordering::Relaxed);
+        match V4l2Video::open(&cfg) {
+            Ok(v) => {
+                *self = v;
+                Ok(true)
+            }
+            Err(e) => {
+                tracing::debug!("reconnect: {e}");
+                Ok(false)
+            }
+        }
     }
 
     fn eyes(&self) -> usize {

@@ -67,6 +67,7 @@ struct State {
     swaps: Vec<u64>,
     missing_since: Option<u64>,
     latency_estimate: Duration,
+    last_reconnect: Option<Instant>,
 }
 
 /// What the loop is built from.
@@ -267,6 +268,17 @@ impl<'g> LiveLoop<'g> {
                 }
                 if !clock.is_virtual() {
                     std::thread::sleep(timeout.min(Duration::from_millis(50)));
+                    // A real device: open it again, at most twice a second.
+                    if st
+                        .last_reconnect
+                        .is_none_or(|t| t.elapsed() >= Duration::from_millis(500))
+                    {
+                        st.last_reconnect = Some(Instant::now());
+                        if self.inputs.source.reconnect()? {
+                            st.messages
+                                .push(format!("frame {k}: {} reopened", self.inputs.source.describe()));
+                        }
+                    }
                 }
                 false
             }
