@@ -17,6 +17,8 @@
 //! - [`pose`]: hold, hide and predict the marker pose;
 //! - [`budget`]: samples and shadow lights from measured pass times;
 //! - [`report`]: per-frame records and the summary;
+//! - [`encode`]: frames back to 8-bit codes through each eye's measured
+//!   response, for PNGs and the window;
 //! - `track` (features `opencv`): the ArUco tracker the thread runs;
 //! - `run` (feature `gpu`): the loop itself, [`run::LiveLoop`].
 //!
@@ -25,6 +27,7 @@
 //! source's truth) only fills the report's registration figures.
 
 pub mod budget;
+pub mod encode;
 pub mod options;
 pub mod pose;
 pub mod report;

@@ -53,6 +53,9 @@ pub struct Step {
     pub image: Vec<[f32; 4]>,
     /// What was measured.
     pub record: FrameRecord,
+    /// The effective exposure (time × gain, seconds) of the video frame
+    /// shown: what [`super::encode::DisplayEncoder`] encodes it back at.
+    pub exposure_s: f64,
 }
 
 /// What the loop keeps from frame to frame.
@@ -252,7 +255,7 @@ impl<'g> LiveLoop<'g> {
                 if st.missing_since.is_none() {
                     st.missing_since = Some(k);
                     st.messages.push(format!(
-                        "frame {k}: no video for {} ms from {}: showing the st.last frame, marked stale",
+                        "frame {k}: no video for {} ms from {}: showing the last frame, marked stale",
                         live.frame_timeout_ms,
                         self.inputs.source.describe()
                     ));
@@ -263,7 +266,7 @@ impl<'g> LiveLoop<'g> {
                 if st.missing_since.is_none() {
                     st.missing_since = Some(k);
                     st.messages
-                        .push(format!("frame {k}: {e}; showing the st.last frame, marked stale"));
+                        .push(format!("frame {k}: {e}; showing the last frame, marked stale"));
                 }
                 if !clock.is_virtual() {
                     std::thread::sleep(timeout.min(Duration::from_millis(50)));
@@ -413,7 +416,22 @@ impl<'g> LiveLoop<'g> {
             swapped,
         };
         st.records.push(record.clone());
-        Ok(Some(Step { image, record }))
+        Ok(Some(Step {
+            image,
+            record,
+            exposure_s: frame.exposure.as_secs_f64() * frame.gain,
+        }))
+    }
+
+    /// The messages for the operator so far (the report's `messages`),
+    /// oldest first.
+    pub fn messages(&self) -> &[String] {
+        &self.state.messages
+    }
+
+    /// The measured cameras the loop reads (`[cameras]` of its profile).
+    pub fn measured(&self) -> &Measured {
+        &self.measured
     }
 
     /// The report on the frames so far.

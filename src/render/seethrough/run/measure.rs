@@ -8,6 +8,7 @@ use crate::camera::video::VideoFrame;
 use crate::error::Error;
 use crate::geom::{rotation_angle_between, Rigid};
 use crate::render::hmd::Eye;
+use crate::render::seethrough::encode::{eye_half, DisplayEncoder};
 
 impl LiveLoop<'_> {
     /// Registration against the truth of the video frame shown and of the
@@ -58,7 +59,8 @@ impl LiveLoop<'_> {
     }
 
     /// Writes frame `k`'s two eyes (after the lens pre-distortion) as
-    /// 8-bit PNGs through each eye's response at the frame's exposure.
+    /// 8-bit PNGs through each eye's response at the frame's exposure
+    /// ([`DisplayEncoder`]).
     pub(super) fn write(
         &self,
         dir: &std::path::Path,
@@ -68,31 +70,9 @@ impl LiveLoop<'_> {
     ) -> Result<(), Error> {
         let (w, h) = (self.profile.eye.width as usize, self.profile.eye.height as usize);
         let exposure = frame.exposure.as_secs_f64() * frame.gain;
+        let rgb = DisplayEncoder::new(&self.measured.responses, exposure).encode(image, w, h)?;
         for (e, name) in ["left", "right"].iter().enumerate() {
-            let r = &self.measured.responses[e];
-            let mid = (r.codes() / 2) as f64;
-            // Per channel, the code whose radiance is nearest (the
-            // response is monotone): the inverse of the linearisation.
-            let table: Vec<[f64; 3]> = (0..r.codes())
-                .map(|z| std::array::from_fn(|c| mid * r.exposure(c, z as u16) / exposure))
-                .collect();
-            let encode = |x: f32, c: usize| -> u8 {
-                let i = table.partition_point(|t| t[c] < x as f64);
-                let i = match i {
-                    0 => 0,
-                    i if i >= table.len() => table.len() - 1,
-                    i if (table[i][c] - x as f64).abs() < (x as f64 - table[i - 1][c]).abs() => i,
-                    i => i - 1,
-                };
-                (i * 255 / (table.len() - 1).max(1)) as u8
-            };
-            let mut bytes = Vec::with_capacity(w * h * 3);
-            for y in 0..h {
-                for x in 0..w {
-                    let p = image[y * 2 * w + e * w + x];
-                    bytes.extend([encode(p[0], 0), encode(p[1], 1), encode(p[2], 2)]);
-                }
-            }
+            let bytes = eye_half(&rgb, w, h, e);
             let d = dir.join(name);
             std::fs::create_dir_all(&d).map_err(|err| Error::io("creating the frames folder", &d, err))?;
             let png = crate::io::png::encode_8bit(w as u32, h as u32, 3, &bytes)?;
