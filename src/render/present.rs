@@ -2,6 +2,7 @@
 //! encoded through the camera's response like `render`'s PNG, is uploaded as
 //! an 8-bit texture and drawn over the window's surface (`present.wgsl`).
 //! The same frames as `render`: only the last step differs.
+//! [`mark_stale`] marks a frame shown again because no new video came.
 
 use super::gpu::{bind, buffer_entry, colour_pass, layouts, shader, tex_entry, texture_desc, uniform, Gpu};
 use crate::error::Error;
@@ -155,5 +156,76 @@ impl Presenter {
         gpu.queue.submit([enc.finish()]);
         gpu.queue.present(out);
         Ok(())
+    }
+}
+
+/// The stale mark's red.
+pub const STALE_RED: [u8; 3] = [230, 20, 20];
+
+/// Marks the `width × height` 8-bit RGB frame `rgb` as stale (shown again
+/// because no new video came): a red border and, across its top, a red
+/// banner with `text` in black (without the font, `plot::FONT_PATH`, the
+/// banner is plain). Errors when `rgb` is not that size.
+pub fn mark_stale(rgb: &mut [u8], width: u32, height: u32, text: &str) -> Result<(), Error> {
+    let (w, h) = (width as usize, height as usize);
+    if rgb.len() != w * h * 3 {
+        return Err(Error::invalid(
+            "the frame to mark stale",
+            format!("{} bytes, not {w}×{h} RGB", rgb.len()),
+        ));
+    }
+    let border = (w.min(h) / 60).clamp(2, 16);
+    let banner = (h / 12).clamp(12, 48).min(h);
+    for y in 0..h {
+        for x in 0..w {
+            let edge = x < border || y < border || x + border >= w || y + border >= h;
+            if edge || y < banner {
+                rgb[3 * (y * w + x)..3 * (y * w + x) + 3].copy_from_slice(&STALE_RED);
+            }
+        }
+    }
+    if !text.is_empty() {
+        if let Ok(mut pen) = crate::plot::Pen::new(rgb, width, height) {
+            pen.text(
+                0.8 * banner as f32,
+                text,
+                (2.0 * border as f32, banner as f32 / 2.0),
+                (0.0, 0.5),
+                false,
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stale_frame_gets_a_red_border_and_banner_and_keeps_its_middle() {
+        let (w, h) = (640u32, 240u32);
+        let mut rgb = vec![100u8; (w * h * 3) as usize];
+        mark_stale(&mut rgb, w, h, "STALE: no video").unwrap();
+        let at = |x: u32, y: u32| {
+            let i = (3 * (y * w + x)) as usize;
+            [rgb[i], rgb[i + 1], rgb[i + 2]]
+        };
+        // The border on every side; the middle untouched.
+        for (x, y) in [(0, h / 2), (w - 1, h / 2), (w / 2, h - 1), (w - 1, 0), (w - 1, 19)] {
+            assert_eq!(at(x, y), STALE_RED, "({x}, {y})");
+        }
+        assert_eq!(at(w / 2, h / 2), [100; 3]);
+        // The banner's text, when the font is there, is dark on the red.
+        let banner: Vec<[u8; 3]> = (0..20)
+            .flat_map(|y| (0..w / 2).map(move |x| (x, y)))
+            .map(|(x, y)| at(x, y))
+            .collect();
+        let dark = banner.iter().filter(|p| p[0] < 100).count();
+        if std::path::Path::new(crate::plot::FONT_PATH).exists() {
+            assert!(dark > 50, "{dark} dark pixels of text");
+        }
+        assert!(banner.iter().all(|p| p[1] <= STALE_RED[1] && p[2] <= STALE_RED[2]));
+        assert!(mark_stale(&mut rgb[1..], w, h, "").is_err());
     }
 }
