@@ -39,6 +39,9 @@ use crate::error::ConfigError;
 use crate::geom::{CameraModel, Distortion, Rigid};
 use crate::image::ImageTarget;
 
+mod faults;
+pub use faults::SimFaults;
+
 /// How the head moves (`[sim.head] motion`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -123,6 +126,8 @@ pub struct SimHmdParams {
     pub head: HeadPath,
     /// Both eyes' sensor.
     pub sensor: SensorParams,
+    /// Injected video faults (a test hook; none by default).
+    pub faults: SimFaults,
 }
 
 impl Default for SimHmdParams {
@@ -150,6 +155,7 @@ impl Default for SimHmdParams {
             right: lens(258.5, 158.1, 121.3, [-0.11, 0.025, 0.0, 0.0, 0.0]),
             head: HeadPath::default(),
             sensor: SensorParams::default(),
+            faults: SimFaults::default(),
         }
     }
 }
@@ -232,6 +238,7 @@ impl SimHmdParams {
                 }
             }
         }
+        self.faults.validate()?;
         self.sensor
             .validate()
             .map_err(|(k, m)| ConfigError::invalid(format!("sim.sensor.{k}"), m))
