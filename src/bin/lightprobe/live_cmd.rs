@@ -58,19 +58,37 @@ fn newest_capture(dir: &Path) -> Option<std::path::PathBuf> {
     v.pop()
 }
 
-/// `lightprobe render --live`: the loop headless for `frames` frames.
+/// What [`LiveLoop::new`](lightprobe::render::seethrough::run::LiveLoop::new)
+/// is built from: the HMD profile, the model, and the inputs (source,
+/// clock, tracker, illumination, feed, scorer). `render --live` and
+/// `view --live` assemble it alike and differ in where the frames go.
 #[cfg(feature = "gpu")]
-pub fn render_live(args: &LiveArgs, cmd: &crate::render_cmd::RenderCmd) -> Result<()> {
+pub struct Assembled {
+    /// The HMD profile (with the flags' overrides).
+    pub profile: lightprobe::render::hmd::HmdProfile,
+    /// The object drawn on the marker.
+    pub model: lightprobe::render::session::Model,
+    /// The loop's inputs.
+    pub inputs: lightprobe::render::seethrough::run::LiveInputs,
+}
+
+/// Assembles the live loop of `args` and `cmd` on `gpu`: the profile
+/// (`--config`, default configs/hmd-sim.toml), its video source (`[video]`
+/// cameras, or the simulated HMD with its `[sim.faults]`) and scorer, the
+/// marker tracker, the starting illumination and the probe feed.
+#[cfg(feature = "gpu")]
+pub fn assemble(
+    args: &LiveArgs,
+    cmd: &crate::render_cmd::RenderCmd,
+    gpu: &lightprobe::render::gpu::Gpu,
+) -> Result<Assembled> {
     use anyhow::Context;
     use lightprobe::camera::video::{Clock, VideoSource};
-    use lightprobe::render::gpu::Gpu;
     use lightprobe::render::hmd::HmdProfile;
     use lightprobe::render::live::{subscribe, watch, Illumination};
-    use lightprobe::render::seethrough::run::{LiveInputs, LiveLoop, Scorer, Truth};
+    use lightprobe::render::seethrough::run::{LiveInputs, Scorer, Truth};
     use lightprobe::render::session::Model;
 
-    let frames = cmd.frames.unwrap_or(300) as u64;
-    anyhow::ensure!((1..=1_000_000).contains(&frames), "--frames must be 1 to 1000000");
     let path = args.config.clone().unwrap_or_else(|| "configs/hmd-sim.toml".into());
     let mut profile = HmdProfile::load(&path)
         .with_context(|| format!("the live loop's HMD profile {} (pass --config FILE)", path.display()))?;
@@ -93,7 +111,6 @@ pub fn render_live(args: &LiveArgs, cmd: &crate::render_cmd::RenderCmd) -> Resul
             })?
         }
     };
-    let gpu = Gpu::headless()?;
     let clock = if args.virtual_clock {
         Clock::new_virtual()
     } else {
@@ -125,11 +142,15 @@ pub fn render_live(args: &LiveArgs, cmd: &crate::render_cmd::RenderCmd) -> Resul
                     cameras: truth_hmd.cameras.clone(),
                 })
             });
-            let gpu_sim = lightprobe::render::simhmd::GpuSimHmd::new(&gpu, hmd)?;
-            (
-                Box::new(lightprobe::render::simhmd::SimHmdSource::new(gpu_sim, clock.clone())),
-                Some(scorer),
-            )
+            let gpu_sim = lightprobe::render::simhmd::GpuSimHmd::new(gpu, hmd)?;
+            let mut source = lightprobe::render::simhmd::SimHmdSource::new(gpu_sim, clock.clone());
+            if let Some(r) = sim.faults.stall_range() {
+                source = source.with_stall(r);
+            }
+            if let Some(r) = sim.faults.disconnect_range() {
+                source = source.with_disconnect(r);
+            }
+            (Box::new(source), Some(scorer))
         }
         (None, None) => anyhow::bail!(
             "{}: no [video] cameras and no [sim] HMD: configure one of them",
@@ -160,12 +181,32 @@ pub fn render_live(args: &LiveArgs, cmd: &crate::render_cmd::RenderCmd) -> Resul
         out_dir: args.out_dir.clone(),
         slow_sample_ms: 0.0,
     };
-    let mut lp = LiveLoop::new(&gpu, &profile, &model, inputs)?;
-    let report = lp.run(frames)?;
+    Ok(Assembled { profile, model, inputs })
+}
+
+#[cfg(feature = "gpu")]
+/// Writes `report` (JSON) to `--report FILE` when given.
+pub fn write_report(args: &LiveArgs, report: &impl serde::Serialize) -> Result<()> {
     if let Some(p) = &args.report {
-        let json = serde_json::to_vec_pretty(&report)?;
+        let json = serde_json::to_vec_pretty(report)?;
         lightprobe::io::atomic::write_atomic(p, &json)?;
     }
+    Ok(())
+}
+
+/// `lightprobe render --live`: the loop headless for `frames` frames.
+#[cfg(feature = "gpu")]
+pub fn render_live(args: &LiveArgs, cmd: &crate::render_cmd::RenderCmd) -> Result<()> {
+    use lightprobe::render::gpu::Gpu;
+    use lightprobe::render::seethrough::run::LiveLoop;
+
+    let frames = cmd.frames.unwrap_or(300) as u64;
+    anyhow::ensure!((1..=1_000_000).contains(&frames), "--frames must be 1 to 1000000");
+    let gpu = Gpu::headless()?;
+    let Assembled { profile, model, inputs } = assemble(args, cmd, &gpu)?;
+    let mut lp = LiveLoop::new(&gpu, &profile, &model, inputs)?;
+    let report = lp.run(frames)?;
+    write_report(args, &report)?;
     println!("{}", report.summary());
     if let Some(p) = &args.report {
         println!("report: {}", p.display());

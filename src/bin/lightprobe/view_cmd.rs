@@ -75,6 +75,42 @@ impl ApplicationHandler for App<'_, '_> {
     }
 }
 
+/// An X11 window titled `title`, its surface, and a GPU that can present
+/// to it (the frame's size is set later: [`sized_presenter`]).
+pub fn open_window(title: &str) -> Result<(EventLoop<()>, Arc<Window>, wgpu::Surface<'static>, Gpu)> {
+    let event_loop = EventLoop::new()
+        .context("cannot open a window: no X11 display (set DISPLAY; without a screen, run under `xvfb-run -a`)")?;
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
+        ..wgpu::InstanceDescriptor::new_with_display_handle(Box::new(event_loop.owned_display_handle()))
+    });
+    #[allow(deprecated)] // winit 0.30: windows are made before run_app here.
+    let window = Arc::new(
+        event_loop
+            .create_window(Window::default_attributes().with_title(title).with_visible(true))
+            .context("cannot create the window")?,
+    );
+    let surface = instance
+        .create_surface(window.clone())
+        .context("cannot draw into the window")?;
+    let gpu = Gpu::with(&instance, Some(&surface))?;
+    Ok((event_loop, window, surface, gpu))
+}
+
+/// Sizes `window` to frames of `frame` pixels (as far as the window
+/// manager lets it) and presents them on `surface`.
+pub fn sized_presenter(
+    gpu: &Gpu,
+    window: &Window,
+    surface: wgpu::Surface<'static>,
+    frame: (u32, u32),
+) -> Result<Presenter> {
+    let size = window
+        .request_inner_size(PhysicalSize::new(frame.0, frame.1))
+        .unwrap_or(window.inner_size());
+    Ok(Presenter::new(gpu, surface, (size.width, size.height), frame)?)
+}
+
 /// Runs `lightprobe view`.
 pub fn view(cmd: RenderCmd) -> Result<()> {
     if let Some(n) = cmd.frames {
@@ -85,34 +121,10 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
     }
     let opts = cmd.options();
     let model = Model::load(opts.mesh.as_deref())?;
-    let event_loop = EventLoop::new()
-        .context("cannot open a window: no X11 display (set DISPLAY; without a screen, run under `xvfb-run -a`)")?;
-    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-        backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY),
-        ..wgpu::InstanceDescriptor::new_with_display_handle(Box::new(event_loop.owned_display_handle()))
-    });
-    // The scene first (its size sizes the window), on a GPU that can
-    // present to the window.
-    #[allow(deprecated)] // winit 0.30: windows are made before run_app here.
-    let window = Arc::new(
-        event_loop
-            .create_window(
-                Window::default_attributes()
-                    .with_title("lightprobe view")
-                    .with_visible(true),
-            )
-            .context("cannot create the window")?,
-    );
-    let surface = instance
-        .create_surface(window.clone())
-        .context("cannot draw into the window")?;
-    let gpu = Gpu::with(&instance, Some(&surface))?;
+    let (event_loop, window, surface, gpu) = open_window("lightprobe view")?;
     let mut session = Session::new(&opts, &gpu, &model)?;
     let (w, h) = session.size();
-    let size = window
-        .request_inner_size(PhysicalSize::new(w, h))
-        .unwrap_or(window.inner_size());
-    let presenter = Presenter::new(&gpu, surface, (size.width, size.height), (w, h))?;
+    let presenter = sized_presenter(&gpu, &window, surface, (w, h))?;
     let mut app = App {
         session: &mut session,
         gpu: &gpu,
