@@ -21,6 +21,8 @@ mod illum;
 mod layering;
 #[cfg(all(feature = "gpu", feature = "opencv"))]
 mod live;
+#[cfg(all(feature = "gpu", feature = "opencv"))]
+mod live_view;
 mod mesh;
 mod pipeline_score;
 #[cfg(feature = "gpu")]

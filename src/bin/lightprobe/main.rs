@@ -25,6 +25,8 @@ mod render_session;
 mod serve_cmd;
 #[cfg(feature = "gpu")]
 mod view_cmd;
+#[cfg(feature = "gpu")]
+mod view_live;
 
 /// The default config, built in so that `lightprobe capture` works anywhere.
 const DEFAULT_CONFIG: &str = include_str!("../../../configs/sim.toml");

@@ -111,8 +111,11 @@ pub fn sized_presenter(
     Ok(Presenter::new(gpu, surface, (size.width, size.height), frame)?)
 }
 
-/// Runs `lightprobe view`.
+/// Runs `lightprobe view` (`--live`: [`crate::view_live::view_live`]).
 pub fn view(cmd: RenderCmd) -> Result<()> {
+    if cmd.live.live {
+        return crate::view_live::view_live(&cmd.live, &cmd);
+    }
     if let Some(n) = cmd.frames {
         anyhow::ensure!(
             n >= 1,
