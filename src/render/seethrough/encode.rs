@@ -4,14 +4,20 @@
 //! the inverse of the linearisation the video went through on its way in.
 //! `render --live`'s PNGs and `view --live`'s window both show these codes.
 
+use rayon::prelude::*;
+
 use crate::error::Error;
 use crate::hdr::Response;
 
 /// Each eye's inverse response at one exposure, ready to encode frames.
 #[derive(Clone, Debug)]
 pub struct DisplayEncoder {
-    /// Per eye, per code: the radiance of each channel that gives the code.
-    tables: [Vec<[f64; 3]>; 2],
+    /// Per eye, per channel: the radiances halfway between neighbouring
+    /// codes, ascending (the response is monotone): a value's code is the
+    /// number of cuts below it — the code of the nearest radiance.
+    cuts: [[Vec<f64>; 3]; 2],
+    /// Per eye: code → 8-bit.
+    bytes: [Vec<u8>; 2],
 }
 
 impl DisplayEncoder {
@@ -23,35 +29,31 @@ impl DisplayEncoder {
         } else {
             f64::MIN_POSITIVE
         };
-        DisplayEncoder {
-            tables: [0, 1].map(|e| {
-                let r = &responses[e];
-                let mid = (r.codes() / 2) as f64;
-                (0..r.codes())
-                    .map(|z| std::array::from_fn(|c| mid * r.exposure(c, z as u16) / exposure))
-                    .collect()
-            }),
-        }
+        let cuts = [0, 1].map(|e| {
+            let r = &responses[e];
+            let mid = (r.codes() / 2) as f64;
+            std::array::from_fn(|c| {
+                let x = |z: usize| mid * r.exposure(c, z as u16) / exposure;
+                (1..r.codes()).map(|z| 0.5 * (x(z - 1) + x(z))).collect()
+            })
+        });
+        let bytes = [0, 1].map(|e| {
+            let n = responses[e].codes();
+            (0..n).map(|i| (i * 255 / (n - 1).max(1)) as u8).collect()
+        });
+        DisplayEncoder { cuts, bytes }
     }
 
-    /// One channel's value of eye `e` as an 8-bit code: the code whose
-    /// radiance is nearest (the response is monotone), scaled to 0..=255.
+    /// One channel's value of eye `e` as an 8-bit code (NaN: 0).
     fn code(&self, e: usize, c: usize, x: f32) -> u8 {
-        let table = &self.tables[e];
         let x = x as f64;
-        let i = table.partition_point(|t| t[c] < x);
-        let i = match i {
-            0 => 0,
-            i if i >= table.len() => table.len() - 1,
-            i if (table[i][c] - x).abs() < (x - table[i - 1][c]).abs() => i,
-            i => i - 1,
-        };
-        (i * 255 / (table.len() - 1).max(1)) as u8
+        let i = self.cuts[e][c].partition_point(|m| *m < x);
+        self.bytes[e][i]
     }
 
     /// The side-by-side frame `image` (2·`eye_width` × `height` RGBA
     /// radiance, left eye first) as 8-bit RGB of the same size, each half
-    /// through its eye's response.
+    /// through its eye's response (rows in parallel).
     pub fn encode(&self, image: &[[f32; 4]], eye_width: usize, height: usize) -> Result<Vec<u8>, Error> {
         let w2 = 2 * eye_width;
         if image.len() != w2 * height {
@@ -60,13 +62,19 @@ impl DisplayEncoder {
                 format!("{} pixels, not 2×{eye_width}×{height}", image.len()),
             ));
         }
-        let mut bytes = Vec::with_capacity(w2 * height * 3);
-        for row in image.chunks_exact(w2.max(1)) {
-            for (x, p) in row.iter().enumerate() {
-                let e = usize::from(x >= eye_width);
-                bytes.extend([self.code(e, 0, p[0]), self.code(e, 1, p[1]), self.code(e, 2, p[2])]);
-            }
+        let mut bytes = vec![0u8; w2 * height * 3];
+        if w2 == 0 {
+            return Ok(bytes);
         }
+        bytes
+            .par_chunks_exact_mut(w2 * 3)
+            .zip(image.par_chunks_exact(w2))
+            .for_each(|(out, row)| {
+                for (x, (o, p)) in out.chunks_exact_mut(3).zip(row).enumerate() {
+                    let e = usize::from(x >= eye_width);
+                    o.copy_from_slice(&[self.code(e, 0, p[0]), self.code(e, 1, p[1]), self.code(e, 2, p[2])]);
+                }
+            });
         Ok(bytes)
     }
 }
@@ -118,5 +126,30 @@ mod tests {
         assert_eq!(right.len(), w * h * 3);
         assert_eq!(&right[..3], &rgb[3 * w..3 * w + 3]);
         assert!(enc.encode(&image[1..], w, h).is_err());
+    }
+
+    #[test]
+    fn each_value_gets_the_code_of_the_nearest_radiance() {
+        // A gamma curve in one eye, 10 bits in the other.
+        let responses = [Response::from_inverse(8, |y| y.powf(2.2)), Response::linear(10)];
+        let t = 0.008 * 8.0;
+        let enc = DisplayEncoder::new(&responses, t);
+        let values: Vec<f32> = (0..400).map(|i| (i as f32 * 0.37).powi(2) * 0.01).collect();
+        let image: Vec<[f32; 4]> = values.iter().map(|&v| [v, v * 0.5, v * 2.0, 1.0]).collect();
+        let rgb = enc.encode(&image, 200, 1).unwrap();
+        for (k, (p, px)) in image.iter().zip(rgb.chunks_exact(3)).enumerate() {
+            let r = &responses[usize::from(k >= 200)];
+            let mid = (r.codes() / 2) as f64;
+            for c in 0..3 {
+                let x = p[c] as f64;
+                let nearest = (0..r.codes())
+                    .min_by(|&a, &b| {
+                        let d = |z: usize| (mid * r.exposure(c, z as u16) / t - x).abs();
+                        d(a).total_cmp(&d(b))
+                    })
+                    .unwrap();
+                assert_eq!(px[c] as usize, nearest * 255 / (r.codes() - 1), "pixel {k} channel {c}");
+            }
+        }
     }
 }
