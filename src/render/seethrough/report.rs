@@ -91,7 +91,8 @@ pub struct LiveReport {
     pub adapter: String,
     /// Whether timings are on the virtual clock.
     pub virtual_clock: bool,
-    /// Frames presented.
+    /// Frames presented (the whole run; the spreads and `per_frame` cover
+    /// the last [`super::run::KEEP_RECORDS`] of them when it ran longer).
     pub frames: u64,
     /// Presented frames per second (wall).
     pub fps: f64,
@@ -130,7 +131,7 @@ pub struct LiveReport {
     pub swaps: Vec<u64>,
     /// Messages for the operator (a camera that stopped, a lost marker).
     pub messages: Vec<String>,
-    /// Every frame.
+    /// Every frame (the last [`super::run::KEEP_RECORDS`]).
     pub per_frame: Vec<FrameRecord>,
 }
 

@@ -58,12 +58,21 @@ pub struct Step {
     pub exposure_s: f64,
 }
 
+/// Frame records kept for the report (and its statistics): the last
+/// 20 000, about 4 MB, so a loop that runs for hours does not grow; the
+/// counts of frames, stale and late frames cover the whole run.
+pub const KEEP_RECORDS: usize = 20_000;
+
 /// What the loop keeps from frame to frame.
 #[derive(Default)]
 struct State {
     started: Option<Instant>,
     frame: u64,
-    records: Vec<FrameRecord>,
+    /// The last [`KEEP_RECORDS`] frames' records.
+    records: std::collections::VecDeque<FrameRecord>,
+    /// Frames stale and late over the whole run.
+    stale: u64,
+    late: u64,
     messages: Vec<String>,
     last: Option<VideoFrame>,
     dropped: u64,
@@ -427,7 +436,12 @@ impl<'g> LiveLoop<'g> {
             head_deg_per_s,
             swapped,
         };
-        st.records.push(record.clone());
+        st.stale += record.stale as u64;
+        st.late += record.late as u64;
+        st.records.push_back(record.clone());
+        if st.records.len() > KEEP_RECORDS {
+            st.records.pop_front();
+        }
         Ok(Some(Step {
             image,
             record,
@@ -460,11 +474,11 @@ impl<'g> LiveLoop<'g> {
             source: self.inputs.source.describe(),
             adapter: self.gpu.name.clone(),
             virtual_clock: clock.is_virtual(),
-            frames: st.records.len() as u64,
-            fps: st.records.len() as f64 / wall.max(1e-9),
+            frames: st.frame,
+            fps: st.frame as f64 / wall.max(1e-9),
             dropped: st.dropped,
-            stale: st.records.iter().filter(|r| r.stale).count() as u64,
-            late: st.records.iter().filter(|r| r.late).count() as u64,
+            stale: st.stale,
+            late: st.late,
             latency_ms: spread(&|r| r.latency_ms),
             upload_ms: spread(&|r| r.upload_ms),
             tracking_ms: spread(&|r| r.tracking_ms),
@@ -479,7 +493,7 @@ impl<'g> LiveLoop<'g> {
             hidden: count(PoseState::Hidden),
             swaps: st.swaps.clone(),
             messages: st.messages.clone(),
-            per_frame: st.records.clone(),
+            per_frame: st.records.iter().cloned().collect(),
         }
     }
 
