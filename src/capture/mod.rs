@@ -20,7 +20,7 @@ pub mod rig;
 mod simulated;
 pub mod truth;
 
-pub use simulated::{hmd_scene, sim_camera, sim_camera_and_environment, sim_hmd, BUILTIN_SCENE};
+pub use simulated::{hmd_scene, sim_camera, sim_camera_and_environment, sim_hmd, sim_hmd_unmarked, BUILTIN_SCENE};
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;

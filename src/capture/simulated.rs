@@ -54,6 +54,24 @@ pub fn sim_hmd(
     params: &crate::camera::sim::hmd::SimHmdParams,
     scene: Option<&Path>,
 ) -> Result<crate::camera::sim::hmd::SimHmd, Error> {
+    Ok(sim_hmd_in(params, scene, true)?.0)
+}
+
+/// [`sim_hmd`] with the scene's `[sim.marker]` left out (it needs OpenCV to
+/// draw; a build without it can still stream the ball and the sky), and
+/// world ← marker of the marker left out (none when the scene has none).
+pub fn sim_hmd_unmarked(
+    params: &crate::camera::sim::hmd::SimHmdParams,
+    scene: Option<&Path>,
+) -> Result<(crate::camera::sim::hmd::SimHmd, Option<crate::geom::Rigid>), Error> {
+    sim_hmd_in(params, scene, false)
+}
+
+fn sim_hmd_in(
+    params: &crate::camera::sim::hmd::SimHmdParams,
+    scene: Option<&Path>,
+    marked: bool,
+) -> Result<(crate::camera::sim::hmd::SimHmd, Option<crate::geom::Rigid>), Error> {
     let cfg = hmd_scene(scene)?;
     let mut scene = cfg.sim.clone();
     if scene.environment != "builtin" {
@@ -62,18 +80,19 @@ pub fn sim_hmd(
             .to_string_lossy()
             .into_owned();
     }
+    let mut left_out = None;
+    if !marked {
+        left_out = scene.marker.take().map(|m| m.world_from_marker());
+    }
     let env = Arc::new(load_environment(&scene)?);
     let texture = match &scene.marker {
         Some(m) => Some(sim_marker_texture(m)?),
         None => None,
     };
-    Ok(crate::camera::sim::hmd::SimHmd::new(
-        params.clone(),
-        &scene,
-        env,
-        texture,
-    )?)
+    let hmd = crate::camera::sim::hmd::SimHmd::new(params.clone(), &scene, env, texture)?;
+    Ok((hmd, left_out))
 }
+
 /// The texture of `[sim.marker]`, drawn by OpenCV (100 texels per marker
 /// cell of a 4 × 4 or 5 × 5 dictionary: far finer than the camera's pixels).
 #[cfg(feature = "opencv")]

@@ -99,6 +99,7 @@ pub const PROCEDURAL_LATLONG: (u32, u32, u32) = (2048, 1024, 2);
 const UNIFORM_BYTES: usize = 272;
 
 /// One eye's GPU state.
+#[derive(Clone)]
 struct Eye {
     uniform: wgpu::Buffer,
     bind: wgpu::BindGroup,
@@ -107,6 +108,11 @@ struct Eye {
 /// The simulated stereo HMD on the GPU: both eyes' frames, traced and
 /// exposed in one submit. Holds clones of the device and queue, so it is
 /// `Send` and may live on its own thread.
+///
+/// A clone shares the GPU state (ray maps, environment, the codes and their
+/// read-back): cheap, for several runs over one upload, but render from one
+/// clone at a time.
+#[derive(Clone)]
 pub struct GpuSimHmd {
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -365,6 +371,12 @@ impl GpuSimHmd {
         u.u32s([p.seed as u32, (p.seed >> 32) as u32, seq as u32, (seq >> 32) as u32]);
         debug_assert_eq!(u.0.len(), UNIFORM_BYTES);
         u.0
+    }
+
+    /// Moves the head along `motion` from now on (nothing uploaded depends
+    /// on the head's path: the next frame is drawn on the new one).
+    pub fn set_motion(&mut self, motion: crate::camera::sim::hmd::Motion) {
+        self.sim.params.head.motion = motion;
     }
 
     /// The simulator this renders (its truth is for scoring only).
