@@ -12,6 +12,8 @@ pub mod calibset;
 pub mod hdr;
 pub mod hmdset;
 pub mod illum;
+#[cfg(feature = "gpu")]
+pub mod live;
 pub mod pipeline;
 pub mod report;
 pub mod score;
