@@ -13,6 +13,8 @@ use lightprobe::bracket::{Progress, Roi};
 use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
 use lightprobe::config::Config;
 
+#[cfg(feature = "gpu")]
+mod bench_live_cmd;
 #[cfg(feature = "opencv")]
 mod calib_cmd;
 mod hdr_cmd;
@@ -177,6 +179,9 @@ enum BenchStage {
         #[arg(long, default_value = "target/bench-pipeline")]
         out: PathBuf,
     },
+    /// The live see-through loop on the simulated HMD: fps, latency, stages and registration for samples × shadow lights, or a soak.
+    #[cfg(feature = "gpu")]
+    Live(bench_live_cmd::BenchLiveArgs),
     /// The simulator: ms per frame, exact sensor against fast, and what each step of the exact one costs.
     Sim {
         /// Frames timed per exposure and sampler (the best and the median are reported).
@@ -352,6 +357,10 @@ fn main() -> ExitCode {
             .map(|b| lightprobe::bench::sim::table(&b))
             .and_then(|t| report(&out, "lightprobe bench sim", &t))
             .map_err(Into::into),
+        #[cfg(feature = "gpu")]
+        Command::Bench {
+            stage: BenchStage::Live(a),
+        } => bench_live_cmd::bench_live(a),
         Command::Merge(cmd) => hdr_cmd::merge(cmd),
         Command::Prefilter(cmd) => illum_cmd::prefilter(cmd),
         Command::Unwrap(cmd) => illum_cmd::unwrap(cmd),
