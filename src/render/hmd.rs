@@ -319,7 +319,7 @@ fn read_measured(files: &CameraFiles, base: &Path, eye: EyeSize) -> Result<Measu
     for (c, f) in cameras.iter().zip([&files.left, &files.right]) {
         if (c.width, c.height) != (eye.width, eye.height) {
             return Err(Error::bad_input(
-                &base.join(f),
+                base.join(f),
                 format!(
                     "calibrated at {}×{}, but the profile's eyes are {}×{}: calibrate at the eye size",
                     c.width, c.height, eye.width, eye.height

@@ -236,7 +236,7 @@ fn a_probe_swapped_in_mid_run_lights_the_next_frame() {
     .report;
     assert_eq!(r.swaps.len(), 1, "{}", r.summary());
     let k = r.swaps[0] as usize;
-    assert!(k >= 3 && k <= 5, "swapped at frame {k}");
+    assert!((3..=5).contains(&k), "swapped at frame {k}");
     // The object's pixels (the sphere sits over the marker's centre) turn red.
     let red = |f: usize| {
         let img = lightprobe::io::png::read_png(&dir.path().join(format!("left/frame-{f:05}.png"))).unwrap();
