@@ -193,10 +193,12 @@ fn tracker(
 }
 
 /// A profile without [cameras] cannot be tracked through.
+#[cfg(feature = "opencv")]
 trait ContextMissing<T> {
     fn context_missing(self) -> Result<T>;
 }
 
+#[cfg(feature = "opencv")]
 impl<T> ContextMissing<T> for Option<T> {
     fn context_missing(self) -> Result<T> {
         self.ok_or_else(|| anyhow::anyhow!("the HMD profile has no [cameras]: calibrate the eyes first"))
