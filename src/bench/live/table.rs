@@ -79,7 +79,7 @@ pub fn table(b: &LiveBench) -> String {
     let mut s = format!(
         "The live loop headless on {}: 2×{}×{} eyes, the simulator at {}×{} samples a pixel; {} frames \
          measured after {} warm-up frames per run, on the real clock. Every configuration forced (no budget); \
-         the probe: {} ({} lights). The head on {} (moving), then still (rest). Times in ms; latency is \
+         the probe: {} ({} lights). The head on {}{}. Times in ms; latency is \
          capture (mid-exposure) → read-back; stages are p50 (render includes the lens pre-distortion and \
          the read-back; present is writing frames out, none here); work is the p50 of upload + render + \
          present (the loop's own time a frame: the camera's 60 fps caps fps, 1000/work is what the loop \
@@ -95,11 +95,12 @@ pub fn table(b: &LiveBench) -> String {
         b.illumination.0,
         b.illumination.1,
         b.motion,
+        if b.tracking { " (moving), then still (rest)" } else { "" },
     );
     if !b.tracking {
         s += "**Tracking off**: the scene is streamed without its marker and the object is drawn at the \
               simulator's marker pose at rest, so the pose is the simulator's, not a measurement, and \
-              registration is not measured (no rest runs).\n\n";
+              registration is not measured (no rest runs; tracking and tracked say nothing).\n\n";
     }
     s += "samples | lights | fps | work | source | latency p50 / p99 / max | upload | tracking | render \
           | present | dropped | stale | tracked | moving L | moving R | rest L | rest R\n";
