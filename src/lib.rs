@@ -12,9 +12,12 @@
 //! module after it. `tests/integration/layering.rs` enforces the order (it
 //! fails on an import against it) and that no stage but `camera` itself
 //! imports the simulator (`camera::sim`) outside its tests: the pipeline
-//! never reads the simulator's truth. One folder is the exception:
+//! never reads the simulator's truth. Two exceptions, both in `render`:
 //! `render::simhmd`, the simulated HMD traced on the GPU, is the
-//! simulator's GPU half and gives the live loop only a `VideoSource`.
+//! simulator's GPU half and gives the live loop only a `VideoSource`; and
+//! `render::hmd` reads an HMD profile's `[sim]` keys (as `config` reads a
+//! capture config's), which the live loop (`render::seethrough`) is handed
+//! without.
 //!
 //! 1. **The ground:** [`error`], [`units`], [`rng`], [`linalg`], [`stats`],
 //!    [`geom`], [`image`], [`envmap`], and [`api`] (the daemon's protocol

@@ -35,9 +35,15 @@ const KNOWS_SIM: &[&str] = &["camera", "config", "capture", "bench", "service"];
 /// `VideoSource`. The rest of `render` keeps the rule.
 const SIM_GPU_HALF: &str = "render/simhmd/";
 
+/// The HMD profile's reader, which describes the simulated HMD's `[sim]`
+/// keys (`camera::sim::hmd::SimHmdParams`) as `config` describes a capture
+/// config's `[sim]`. The live loop is handed the profile without them
+/// (`LiveLoop::new` drops `sim`), so it cannot read the truth.
+const SIM_PROFILE: &str = "render/hmd.rs";
+
 /// Whether the file at `rel` (under `src/`) may import `camera::sim`.
 fn may_know_sim(from: &str, rel: &Path) -> bool {
-    KNOWS_SIM.contains(&from) || rel.starts_with(SIM_GPU_HALF)
+    KNOWS_SIM.contains(&from) || rel.starts_with(SIM_GPU_HALF) || rel == Path::new(SIM_PROFILE)
 }
 
 /// One offence: a reference from `file` (module `from`) to module `to`.

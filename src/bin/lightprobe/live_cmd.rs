@@ -86,7 +86,7 @@ pub fn assemble(
     use lightprobe::camera::video::{Clock, VideoSource};
     use lightprobe::render::hmd::HmdProfile;
     use lightprobe::render::live::{subscribe, watch, Illumination};
-    use lightprobe::render::seethrough::run::{LiveInputs, Scorer, Truth};
+    use lightprobe::render::seethrough::run::{LiveInputs, Scorer};
     use lightprobe::render::session::Model;
 
     let path = args.config.clone().unwrap_or_else(|| "configs/hmd-sim.toml".into());
@@ -126,22 +126,6 @@ pub fn assemble(
         }
         (None, Some(sim)) => {
             let hmd = lightprobe::capture::sim_hmd(sim, profile.scene.as_deref())?;
-            // Scoring only: the simulator's truth at any time.
-            let truth_hmd = hmd.clone();
-            let scorer: Scorer = Box::new(move |t: f64| {
-                let (world_from_marker, _, _) = truth_hmd.marker.as_ref()?;
-                let eye_from_marker = [0, 1].map(|e| {
-                    truth_hmd
-                        .params
-                        .world_from_eye(e, t)
-                        .inverse()
-                        .compose(world_from_marker)
-                });
-                Some(Truth {
-                    eye_from_marker,
-                    cameras: truth_hmd.cameras.clone(),
-                })
-            });
             let gpu_sim = lightprobe::render::simhmd::GpuSimHmd::new(gpu, hmd)?;
             let mut source = lightprobe::render::simhmd::SimHmdSource::new(gpu_sim, clock.clone());
             if let Some(r) = sim.faults.stall_range() {
@@ -150,6 +134,8 @@ pub fn assemble(
             if let Some(r) = sim.faults.disconnect_range() {
                 source = source.with_disconnect(r);
             }
+            // Scoring only: the simulator's truth, on the source's time.
+            let scorer = source.scorer();
             (Box::new(source), Some(scorer))
         }
         (None, None) => anyhow::bail!(

@@ -198,7 +198,12 @@ impl<'g> LiveLoop<'g> {
             gpu,
             budget: Budget::new(live.target_hz, live.max_samples, lights.len()),
             filter: PoseFilter::new(Duration::from_secs_f64(live.hold_ms * 1e-3), live.predict),
-            profile: profile.clone(),
+            // The loop keeps the profile without the simulator's truth
+            // (`[sim]`): it reads only what was measured.
+            profile: HmdProfile {
+                sim: None,
+                ..profile.clone()
+            },
             measured,
             stereo,
             video,

@@ -32,6 +32,8 @@ pub struct SimHmdSource {
     /// t₀ on the clock (zero on a virtual clock; set at the first frame on
     /// the monotonic one).
     origin: Option<Duration>,
+    /// The same origin, for the scorer ([`SimHmdSource::scorer`]).
+    shared_origin: std::sync::Arc<std::sync::OnceLock<Duration>>,
     dropped: u64,
     stall: Option<Range<u64>>,
     disconnect: Option<Range<u64>>,
@@ -50,10 +52,38 @@ impl SimHmdSource {
             noise: true,
             next: 0,
             origin,
+            shared_origin: Default::default(),
             dropped: 0,
             stall: None,
             disconnect: None,
         }
+    }
+
+    /// The truth at a time on the loop's clock — each eye ← marker and the
+    /// true lenses — for **scoring only**: the simulator's path is on its
+    /// own time from the source's origin (zero on a virtual clock, the first
+    /// frame's on the monotonic one), so the scorer takes that origin off.
+    pub fn scorer(&self) -> crate::render::seethrough::run::Scorer {
+        let sim = self.hmd.sim().clone();
+        let origin = self.shared_origin.clone();
+        let virtual_clock = self.clock.is_virtual();
+        Box::new(move |t: f64| {
+            let t0 = if virtual_clock {
+                0.0
+            } else {
+                origin.get()?.as_secs_f64()
+            };
+            let (world_from_marker, _, _) = sim.marker.as_ref()?;
+            Some(crate::render::seethrough::run::Truth {
+                eye_from_marker: [0, 1].map(|e| {
+                    sim.params
+                        .world_from_eye(e, t - t0)
+                        .inverse()
+                        .compose(world_from_marker)
+                }),
+                cameras: sim.cameras.clone(),
+            })
+        })
     }
 
     /// With the sensor's noise (the default) or without (every code at its
@@ -169,6 +199,7 @@ impl VideoSource for SimHmdSource {
     fn next_frame(&mut self, timeout: Duration) -> Result<Option<VideoFrame>, CameraError> {
         let now = self.clock.now();
         let origin = *self.origin.get_or_insert(now);
+        self.shared_origin.get_or_init(|| origin);
         // In a stall the next frame is the first after it; `next` stays
         // put, so every call until then sees the stall.
         let mut k = self.next;
