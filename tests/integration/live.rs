@@ -63,6 +63,25 @@ fn scorer(h: &SimHmd) -> Scorer {
     })
 }
 
+/// The loop's inputs on `source`: the ArUco tracker on the measured left
+/// lens, the grey first probe, no feed, no scorer.
+fn inputs(p: &HmdProfile, source: Box<dyn VideoSource>, clock: Clock) -> LiveInputs {
+    let m = p.measured.as_ref().unwrap();
+    LiveInputs {
+        source,
+        clock,
+        tracker: Some(Box::new(
+            ArucoTracker::new(m.cameras[0].clone(), &p.live.marker).unwrap(),
+        )),
+        fixed_pose: None,
+        illumination: probe("first", [2000.0; 3]),
+        feed: None,
+        scorer: None,
+        out_dir: None,
+        slow_sample_ms: 0.0,
+    }
+}
+
 struct Run {
     report: LiveReport,
 }
@@ -85,19 +104,9 @@ fn run_faulty(
         GpuSimHmd::new(&gpu, h.clone()).unwrap(),
         clock.clone(),
     ));
-    let m = p.measured.as_ref().unwrap();
     let mut inputs = LiveInputs {
-        source: Box::new(source),
-        clock,
-        tracker: Some(Box::new(
-            ArucoTracker::new(m.cameras[0].clone(), &p.live.marker).unwrap(),
-        )),
-        fixed_pose: None,
-        illumination: probe("first", [2000.0; 3]),
-        feed: None,
         scorer: Some(scorer(&h)),
-        out_dir: None,
-        slow_sample_ms: 0.0,
+        ..inputs(p, Box::new(source), clock)
     };
     tweak(&mut inputs);
     let model = Box::leak(Box::new(Model::load(None).unwrap()));
@@ -375,19 +384,10 @@ fn a_capture_landing_mid_run_through_the_daemon_lights_the_next_frame_and_none_i
             }
         }
     });
-    let m = p.measured.as_ref().unwrap();
+    let source = SimHmdSource::new(GpuSimHmd::new(gpu, h.clone()).unwrap(), clock.clone()).with_noise(false);
     let inputs = LiveInputs {
-        source: Box::new(SimHmdSource::new(GpuSimHmd::new(gpu, h.clone()).unwrap(), clock.clone()).with_noise(false)),
-        clock,
-        tracker: Some(Box::new(
-            ArucoTracker::new(m.cameras[0].clone(), &p.live.marker).unwrap(),
-        )),
-        fixed_pose: None,
-        illumination: probe("first", [2000.0; 3]),
         feed: Some(rx),
-        scorer: None,
-        out_dir: None,
-        slow_sample_ms: 0.0,
+        ..inputs(&p, Box::new(source), clock)
     };
     let model: &'static Model = Box::leak(Box::new(Model::load(None).unwrap()));
     let mut lp = LiveLoop::new(gpu, &p, model, inputs).unwrap();
@@ -479,24 +479,12 @@ fn a_real_camera_that_disconnects_is_opened_again_and_the_loop_resumes() {
     let h = hmd(&p);
     // The real clock: reconnecting is for devices, not the virtual clock.
     let clock = Clock::Monotonic;
-    let m = p.measured.as_ref().unwrap();
-    let inputs = LiveInputs {
-        source: Box::new(Unplugged {
-            inner: SimHmdSource::new(GpuSimHmd::new(gpu, h).unwrap(), clock.clone()),
-            calls: 0,
-            reopened: false,
-        }),
-        clock,
-        tracker: Some(Box::new(
-            ArucoTracker::new(m.cameras[0].clone(), &p.live.marker).unwrap(),
-        )),
-        fixed_pose: None,
-        illumination: probe("first", [2000.0; 3]),
-        feed: None,
-        scorer: None,
-        out_dir: None,
-        slow_sample_ms: 0.0,
+    let source = Unplugged {
+        inner: SimHmdSource::new(GpuSimHmd::new(gpu, h).unwrap(), clock.clone()),
+        calls: 0,
+        reopened: false,
     };
+    let inputs = inputs(&p, Box::new(source), clock);
     let model: &'static Model = Box::leak(Box::new(Model::load(None).unwrap()));
     let r = LiveLoop::new(gpu, &p, model, inputs).unwrap().run(6).unwrap();
     let text = r.messages.join("\n");

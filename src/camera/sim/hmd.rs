@@ -284,5 +284,36 @@ impl SimHmd {
     }
 }
 
+/// For tests (here and in `render::simhmd`): a printed marker without
+/// OpenCV — white, with a black square of half the side at its centre,
+/// laid like `track::marker_texture`'s (quiet zone of a quarter side).
+#[cfg(test)]
+pub(crate) fn test_marker(side_m: f64) -> Arc<ImageTarget> {
+    let px = 64u32;
+    let full = px + px / 2;
+    let pixels = (0..full * full)
+        .map(|i| {
+            let (x, y) = ((i % full) as i64 - full as i64 / 2, (i / full) as i64 - full as i64 / 2);
+            if x.abs() < px as i64 / 4 && y.abs() < px as i64 / 4 {
+                0
+            } else {
+                255
+            }
+        })
+        .collect();
+    let s = px as f64 / side_m;
+    let off = full as f64 / 2.0;
+    Arc::new(ImageTarget {
+        image: crate::image::Gray8 {
+            width: full,
+            height: full,
+            pixels,
+        },
+        px_per_metre: glam::DVec2::new(s, -s),
+        offset_px: glam::DVec2::new(off, off),
+        black_white: (0.05, 0.85),
+    })
+}
+
 #[cfg(test)]
 mod tests;
