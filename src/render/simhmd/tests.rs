@@ -3,7 +3,6 @@
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
-use glam::DVec2;
 
 use super::*;
 use crate::camera::sim::hmd::{Motion, SimHmd, SimHmdParams};
@@ -11,7 +10,6 @@ use crate::camera::sim::SimParams;
 use crate::camera::video::{Clock, VideoSource};
 use crate::envmap::ProceduralSky;
 use crate::error::CameraError;
-use crate::image::{Gray8, ImageTarget};
 
 /// One device for every test here.
 fn gpu() -> &'static Gpu {

@@ -1,10 +1,9 @@
 use std::sync::Arc;
 
-use glam::{DVec2, DVec3};
+use glam::DVec3;
 
 use super::*;
 use crate::envmap::ProceduralSky;
-use crate::image::Gray8;
 
 use super::test_marker as texture;
 
