@@ -3,7 +3,6 @@
 use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
-
 use super::*;
 use crate::camera::sim::hmd::{Motion, SimHmd, SimHmdParams};
 use crate::camera::sim::SimParams;
