@@ -51,23 +51,66 @@ impl App<'_, '_> {
     }
 }
 
-impl ApplicationHandler for App<'_, '_> {
+impl WindowApp for App<'_, '_> {
+    fn draw(&mut self) -> Result<()> {
+        App::draw(self)
+    }
+    fn done(&self) -> bool {
+        self.frames.is_some_and(|n| self.shown >= n)
+    }
+    fn window(&self) -> &Window {
+        &self.window
+    }
+    fn resize(&mut self, size: (u32, u32)) {
+        self.presenter.resize(self.gpu, size);
+    }
+    fn fail(&mut self, e: anyhow::Error) {
+        self.error = Some(e);
+    }
+}
+
+/// A window's frame loop, as `view` and `view --live` run it: redraw,
+/// present, redraw again until closed or done; a draw's error ends it.
+pub trait WindowApp {
+    /// Draws and presents one frame.
+    fn draw(&mut self) -> Result<()>;
+    /// Whether enough frames were shown (`--frames`).
+    fn done(&self) -> bool;
+    /// The window.
+    fn window(&self) -> &Window;
+    /// The window was resized to `size` pixels.
+    fn resize(&mut self, size: (u32, u32));
+    /// Keeps the error that ended the loop.
+    fn fail(&mut self, e: anyhow::Error);
+}
+
+/// Runs `app` in `event_loop` until the window closes or it is done.
+pub fn run_window<A: WindowApp>(event_loop: EventLoop<()>, app: &mut A) -> Result<()> {
+    event_loop
+        .run_app(&mut Handler(app))
+        .context("the window's event loop failed")
+}
+
+/// winit's side of [`run_window`].
+struct Handler<'a, A>(&'a mut A);
+
+impl<A: WindowApp> ApplicationHandler for Handler<'_, A> {
     fn resumed(&mut self, _: &ActiveEventLoop) {
-        self.window.request_redraw();
+        self.0.window().request_redraw();
     }
 
     fn window_event(&mut self, event_loop: &ActiveEventLoop, _: WindowId, event: WindowEvent) {
         match event {
             WindowEvent::CloseRequested => event_loop.exit(),
-            WindowEvent::Resized(size) => self.presenter.resize(self.gpu, (size.width, size.height)),
+            WindowEvent::Resized(size) => self.0.resize((size.width, size.height)),
             WindowEvent::RedrawRequested => {
-                if let Err(e) = self.draw() {
-                    self.error = Some(e);
+                if let Err(e) = self.0.draw() {
+                    self.0.fail(e);
                     event_loop.exit();
-                } else if self.frames.is_some_and(|n| self.shown >= n) {
+                } else if self.0.done() {
                     event_loop.exit();
                 } else {
-                    self.window.request_redraw();
+                    self.0.window().request_redraw();
                 }
             }
             _ => {}
@@ -139,7 +182,7 @@ pub fn view(cmd: RenderCmd) -> Result<()> {
         latency: Vec::new(),
         error: None,
     };
-    event_loop.run_app(&mut app).context("the window's event loop failed")?;
+    run_window(event_loop, &mut app)?;
     if let Some(e) = app.error.take() {
         return Err(e);
     }

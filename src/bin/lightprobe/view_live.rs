@@ -16,10 +16,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use winit::application::ApplicationHandler;
-use winit::event::WindowEvent;
-use winit::event_loop::ActiveEventLoop;
-use winit::window::{Window, WindowId};
+use winit::window::Window;
 
 use lightprobe::camera::video::Clock;
 use lightprobe::render::gpu::Gpu;
@@ -30,7 +27,7 @@ use lightprobe::render::seethrough::run::{LiveLoop, Step};
 
 use crate::live_cmd::{assemble, write_report, Assembled, LiveArgs};
 use crate::render_cmd::RenderCmd;
-use crate::view_cmd::{open_window, sized_presenter};
+use crate::view_cmd::{open_window, run_window, sized_presenter, WindowApp};
 
 /// The window's title while frames come.
 const TITLE: &str = "lightprobe view --live";
@@ -142,27 +139,21 @@ impl App<'_> {
     }
 }
 
-impl ApplicationHandler for App<'_> {
-    fn resumed(&mut self, _: &ActiveEventLoop) {
-        self.window.request_redraw();
+impl WindowApp for App<'_> {
+    fn draw(&mut self) -> Result<()> {
+        App::draw(self)
     }
-
-    fn window_event(&mut self, event_loop: &ActiveEventLoop, _: WindowId, event: WindowEvent) {
-        match event {
-            WindowEvent::CloseRequested => event_loop.exit(),
-            WindowEvent::Resized(size) => self.presenter.resize(self.gpu, (size.width, size.height)),
-            WindowEvent::RedrawRequested => {
-                if let Err(e) = self.draw() {
-                    self.error = Some(e);
-                    event_loop.exit();
-                } else if self.frames.is_some_and(|n| self.shown >= n) {
-                    event_loop.exit();
-                } else {
-                    self.window.request_redraw();
-                }
-            }
-            _ => {}
-        }
+    fn done(&self) -> bool {
+        self.frames.is_some_and(|n| self.shown >= n)
+    }
+    fn window(&self) -> &Window {
+        &self.window
+    }
+    fn resize(&mut self, size: (u32, u32)) {
+        self.presenter.resize(self.gpu, size);
+    }
+    fn fail(&mut self, e: anyhow::Error) {
+        self.error = Some(e);
     }
 }
 
@@ -198,7 +189,7 @@ pub fn view_live(args: &LiveArgs, cmd: &RenderCmd) -> Result<()> {
         present_ms: Vec::new(),
         error: None,
     };
-    event_loop.run_app(&mut app).context("the window's event loop failed")?;
+    run_window(event_loop, &mut app)?;
     if let Some(e) = app.error.take() {
         return Err(e);
     }
