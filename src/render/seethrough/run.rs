@@ -74,7 +74,9 @@ struct State {
     stale: u64,
     late: u64,
     messages: Vec<String>,
-    last: Option<VideoFrame>,
+    /// The newest video frame, shared (a stale frame shows it again
+    /// without copying both eyes' codes).
+    last: Option<std::sync::Arc<VideoFrame>>,
     dropped: u64,
     swaps: Vec<u64>,
     missing_since: Option<u64>,
@@ -253,7 +255,7 @@ impl<'g> LiveLoop<'g> {
         live: &super::options::LiveParams,
         timeout: Duration,
     ) -> Result<Option<Step>, Error> {
-        // 1. Video: a new frame, or the st.last one again, marked stale.
+        // 1. Video: a new frame, or the last one again, marked stale.
         let fresh = match self.inputs.source.next_frame(timeout) {
             Ok(Some(f)) => {
                 if let Some(l) = &st.last {
@@ -263,7 +265,7 @@ impl<'g> LiveLoop<'g> {
                     st.messages
                         .push(format!("frame {k}: video back (missing since frame {from})"));
                 }
-                st.last = Some(f);
+                st.last = Some(std::sync::Arc::new(f));
                 true
             }
             Ok(None) => {
