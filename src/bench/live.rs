@@ -40,10 +40,10 @@ pub mod soak;
 pub mod table;
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::camera::sim::hmd::{Motion, SimHmd};
+use crate::camera::sim::hmd::Motion;
 use crate::camera::video::{Clock, VideoFrame, VideoSource};
 use crate::error::{CameraError, Error};
 use crate::geom::Rigid;
@@ -51,7 +51,7 @@ use crate::render::gpu::Gpu;
 use crate::render::hmd::HmdProfile;
 use crate::render::live::Illumination;
 use crate::render::seethrough::report::{FrameRecord, Spread};
-use crate::render::seethrough::run::{LiveInputs, LiveLoop, Scorer, Truth};
+use crate::render::seethrough::run::{LiveInputs, LiveLoop};
 use crate::render::seethrough::PoseTracker;
 use crate::render::session::Model;
 use crate::render::simhmd::{GpuSimHmd, SimHmdSource};
@@ -268,12 +268,12 @@ impl Rig {
         profile.live.validate()?;
         let mut hmd = self.hmd.clone();
         hmd.set_motion(motion);
-        let truth = hmd.sim().clone();
-        let origin = Arc::new(OnceLock::new());
         let took = Arc::new(Mutex::new(Vec::new()));
-        let source = Origined {
-            inner: SimHmdSource::new(hmd, Clock::Monotonic),
-            origin: origin.clone(),
+        let inner = SimHmdSource::new(hmd, Clock::Monotonic);
+        // Scoring only: the simulator's truth on the source's own time.
+        let truth = self.tracking.then(|| inner.scorer());
+        let source = Timed {
+            inner,
             took: took.clone(),
         };
         let inputs = LiveInputs {
@@ -283,7 +283,7 @@ impl Rig {
             fixed_pose: self.fixed_pose,
             illumination: self.illumination.clone(),
             feed: None,
-            scorer: self.tracking.then(|| scorer(truth, origin)),
+            scorer: truth,
             out_dir: None,
             slow_sample_ms: 0.0,
         };
@@ -376,17 +376,14 @@ pub fn run(opts: &Options, out: &Path) -> Result<LiveBench, Error> {
     Ok(b)
 }
 
-/// The simulated source, telling the scorer its time origin: the loop's
-/// stamps are on `CLOCK_MONOTONIC`, the simulator's path on its own time
-/// from the first frame (t = stamp − origin).
-/// It also times each `next_frame` (ms).
-struct Origined {
+/// The simulated source, timing each `next_frame` (ms): the simulator
+/// renders in it, on the loop's thread.
+struct Timed {
     inner: SimHmdSource,
-    origin: Arc<OnceLock<Duration>>,
     took: Arc<Mutex<Vec<f64>>>,
 }
 
-impl VideoSource for Origined {
+impl VideoSource for Timed {
     fn describe(&self) -> String {
         self.inner.describe()
     }
@@ -402,26 +399,8 @@ impl VideoSource for Origined {
         if let Ok(mut t) = self.took.lock() {
             t.push(start.elapsed().as_secs_f64() * 1e3);
         }
-        let f = f?;
-        if let Some(f) = &f {
-            self.origin
-                .get_or_init(|| f.captured.saturating_sub(self.inner.frame_time(f.seq)));
-        }
-        Ok(f)
+        f
     }
-}
-
-/// The truth at loop time t (scoring only): each eye ← marker on the
-/// simulator's path at t − origin.
-fn scorer(sim: SimHmd, origin: Arc<OnceLock<Duration>>) -> Scorer {
-    Box::new(move |t: f64| {
-        let t = t - origin.get()?.as_secs_f64();
-        let (world_from_marker, _, _) = sim.marker.as_ref()?;
-        Some(Truth {
-            eye_from_marker: [0, 1].map(|e| sim.params.world_from_eye(e, t).inverse().compose(world_from_marker)),
-            cameras: sim.cameras.clone(),
-        })
-    })
 }
 
 /// The ArUco tracker on the left eye's measured lens.
