@@ -76,9 +76,14 @@ pub struct JobEvent {
     /// Why, with `failed`, and with `cancelled` once the job had started.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
-    /// Why, with `waiting` and `retrying`.
+    /// Why, with `waiting` and `retrying`; what to do, when the operator
+    /// must fit a filter (`fit ND 3.0 (transmission 1e-3)`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// With `waiting`: the ND filter the operator must fit, as an optical
+    /// density (0: take the filter off); the job waits for a `confirm`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nd_od: Option<f64>,
 }
 
 impl JobEvent {
@@ -90,6 +95,7 @@ impl JobEvent {
             capture: None,
             error: None,
             reason: None,
+            nd_od: None,
         }
     }
 }
@@ -102,7 +108,9 @@ pub enum JobStatus {
     Queued,
     /// It has the camera.
     Started,
-    /// The camera is off the USB bus; it waits for it (`reason`).
+    /// It waits: for the camera, off the USB bus (`reason`); or, with
+    /// `nd_od`, for the operator to fit that ND filter and `confirm` it
+    /// (`reason` says what to do). A confirmed job goes back to `started`.
     Waiting,
     /// An attempt failed; it runs once more (`reason`).
     Retrying,

@@ -20,6 +20,17 @@
 //! ← {"event":"job","id":"job-1","status":"started"}
 //! ```
 //!
+//! A job can wait for the operator: with an ND filter fitted by hand
+//! (`[filter] kind = "prompt"`) it is `waiting` with [`JobEvent::nd_od`]
+//! (and [`Running::nd_od`] in `status`) until a [`Request::Confirm`] for it:
+//!
+//! ```text
+//! ← {"event":"job","id":"job-1","nd_od":3.0,"reason":"fit ND 3.0 (transmission 1e-3)","status":"waiting"}
+//! → {"cmd":"confirm","id":"job-1"}
+//! ← {"confirmed":"job-1","ok":true}
+//! ← {"event":"job","id":"job-1","reason":"confirmed: fit ND 3.0 (transmission 1e-3)","status":"started"}
+//! ```
+//!
 //! Key order carries no meaning (the daemon writes keys sorted); a client
 //! must accept keys it does not know, so fields may be added to a reply or
 //! an event without breaking it.
@@ -32,5 +43,7 @@ mod request;
 pub(crate) mod tests;
 
 pub use event::{CalibrationResult, DeviceState, Event, JobEvent, JobStatus, Progress};
-pub use reply::{Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, Reply, Running};
+pub use reply::{
+    Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, Reply, Running, ShutterStatus,
+};
 pub use request::{Call, Req, Request};

@@ -62,6 +62,11 @@ pub enum Answer {
         /// Its id.
         cancelled: String,
     },
+    /// To `confirm`: the waiting job goes on.
+    Confirmed {
+        /// Its id.
+        confirmed: String,
+    },
     /// To `subscribe`: events follow on this connection.
     Subscribed {
         /// Always `true`.
@@ -98,6 +103,9 @@ pub struct DaemonStatus {
     pub failed: u64,
     /// The camera's USB device, when it is watched (`null` when not).
     pub camera: Option<CameraStatus>,
+    /// The serial shutter, for a DSLR (absent for a camera without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shutter: Option<ShutterStatus>,
     /// Seconds since the daemon started.
     pub uptime_s: f64,
     /// The daemon's version.
@@ -123,6 +131,39 @@ pub struct Running {
     pub id: String,
     /// Its latest [`Event::Progress`] (`null` before the first).
     pub progress: Option<Event>,
+    /// While it waits for the operator to fit an ND filter: that filter's
+    /// optical density (0: take it off), until a `confirm`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nd_od: Option<f64>,
+    /// While it waits for the operator: what to do, as its `waiting` event
+    /// says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waiting: Option<String>,
+}
+
+/// The serial shutter of a DSLR rig. Its port is opened once, at the
+/// daemon's start, and kept: opening it raises DTR and RTS, which fires a
+/// directly wired shutter and resets a DTR-reset trigger, so `opens` above
+/// 1 means the port was lost (an I/O error) and opened again.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShutterStatus {
+    /// The port (its path, or `sim-shutter`).
+    pub port: String,
+    /// Whether it is open now.
+    pub open: bool,
+    /// Times it was opened since the daemon started.
+    pub opens: u64,
+    /// Shots the daemon fired.
+    pub shots: u64,
+    /// Times the port was lost (an I/O error) and closed.
+    pub losses: u64,
+    /// The last failed opening's or loss's error (`null`: none since the
+    /// last opening).
+    pub error: Option<String>,
+    /// The simulated shutter only: the shots its simulated device saw, the
+    /// open glitches' included (absent on real hardware, which cannot tell).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device_shots: Option<u64>,
 }
 
 /// The camera's USB device as the daemon's watch sees it.

@@ -51,6 +51,13 @@ pub enum Request {
     /// Stream events (progress, captures, new illumination) on this
     /// connection from now on.
     Subscribe,
+    /// The operator did what a `waiting` job asked (the `nd_od` ND filter
+    /// is fitted, or taken off): the job goes on. An error for a job that
+    /// is not waiting for it.
+    Confirm {
+        /// The waiting job.
+        id: String,
+    },
 }
 
 /// A correlation value: any JSON string or number a client puts in a

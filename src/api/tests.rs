@@ -37,6 +37,18 @@ fn camera() -> CameraStatus {
     }
 }
 
+fn shutter() -> ShutterStatus {
+    ShutterStatus {
+        port: "sim-shutter".into(),
+        open: true,
+        opens: 1,
+        shots: 30,
+        losses: 0,
+        error: None,
+        device_shots: Some(31),
+    }
+}
+
 /// One of every event variant, and of every optional part.
 fn every_event() -> Vec<Event> {
     let job = |status, capture: Option<&str>, error: Option<&str>, reason: Option<&str>| {
@@ -52,6 +64,16 @@ fn every_event() -> Vec<Event> {
         job(JobStatus::Started, None, None, None),
         job(JobStatus::Waiting, None, None, Some("camera not on the USB bus")),
         job(JobStatus::Retrying, None, None, Some("the camera left the USB bus")),
+        Event::Job(JobEvent {
+            reason: Some("fit ND 3.0 (transmission 1e-3)".into()),
+            nd_od: Some(3.0),
+            ..JobEvent::new("job-2", JobStatus::Waiting)
+        }),
+        Event::Job(JobEvent {
+            reason: Some("remove the ND filter".into()),
+            nd_od: Some(0.0),
+            ..JobEvent::new("job-2", JobStatus::Waiting)
+        }),
         job(
             JobStatus::Processing,
             Some("capture-20261213T081158Z-sim-1"),
@@ -107,7 +129,7 @@ fn every_event() -> Vec<Event> {
 
 /// One of every answer, and of every optional part.
 fn every_answer() -> Vec<Answer> {
-    let status = |running, camera| {
+    let status = |running, camera, shutter| {
         Answer::Status(Box::new(DaemonStatus {
             state: DaemonState::Capturing,
             running,
@@ -116,29 +138,42 @@ fn every_answer() -> Vec<Answer> {
             done: 7,
             failed: 1,
             camera,
+            shutter,
             uptime_s: 12.5,
             version: "0.1.0".into(),
         }))
     };
+    let running = |progress, nd_od: Option<f64>| {
+        Some(Running {
+            id: "job-2".into(),
+            progress,
+            nd_od,
+            waiting: nd_od.map(|od| format!("fit ND {od:.1}")),
+        })
+    };
     vec![
-        status(None, None),
+        status(None, None, None),
+        status(running(None, None), Some(camera()), None),
         status(
-            Some(Running {
-                id: "job-2".into(),
-                progress: None,
-            }),
-            Some(camera()),
-        ),
-        status(
-            Some(Running {
-                id: "job-2".into(),
-                progress: Some(progress()),
-            }),
+            running(Some(progress()), None),
             Some(CameraStatus {
                 present: false,
                 device: None,
                 error: Some("libusb: no permission".into()),
                 ..camera()
+            }),
+            None,
+        ),
+        status(running(Some(progress()), Some(3.0)), None, Some(shutter())),
+        status(
+            None,
+            None,
+            Some(ShutterStatus {
+                open: false,
+                losses: 1,
+                error: Some("camera /dev/ttyUSB0 disconnected: EIO".into()),
+                device_shots: None,
+                ..shutter()
             }),
         ),
         Answer::Queued {
@@ -155,6 +190,9 @@ fn every_answer() -> Vec<Answer> {
         },
         Answer::Cancelled {
             cancelled: "job-2".into(),
+        },
+        Answer::Confirmed {
+            confirmed: "job-2".into(),
         },
         Answer::Subscribed { subscribed: true },
         Answer::error("no such job running or queued (status lists them)"),
@@ -226,6 +264,7 @@ fn every_request_survives_a_round_trip_as_a_call() {
             id: Some("job-2".into()),
         },
         Request::Subscribe,
+        Request::Confirm { id: "job-2".into() },
     ];
     for request in requests {
         assert_eq!(round_trip(&request), request);
@@ -270,6 +309,27 @@ fn the_wire_shapes_clients_read() {
         json!({"event": "progress", "id": "job-1", "stop": 1, "stops": 3, "label": "1/30 s"})
     );
     assert_eq!(v(&Event::Stopping), json!({"event": "stopping"}));
+    assert_eq!(
+        v(&Event::Job(JobEvent {
+            reason: Some("fit ND 3.0 (transmission 1e-3)".into()),
+            nd_od: Some(3.0),
+            ..JobEvent::new("job-4", JobStatus::Waiting)
+        })),
+        json!({"event": "job", "id": "job-4", "status": "waiting", "reason": "fit ND 3.0 (transmission 1e-3)", "nd_od": 3.0})
+    );
+    assert_eq!(
+        v(&Call::from(Request::Confirm { id: "job-4".into() })),
+        json!({"cmd": "confirm", "id": "job-4"})
+    );
+    assert_eq!(
+        v(&Reply::to(
+            None,
+            Answer::Confirmed {
+                confirmed: "job-4".into()
+            }
+        )),
+        json!({"ok": true, "confirmed": "job-4"})
+    );
     assert_eq!(
         v(&Call {
             req: Some(9u64.into()),

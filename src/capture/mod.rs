@@ -32,7 +32,7 @@ use crate::bracket::{
 };
 use crate::camera::sim::SimTruth;
 use crate::camera::Camera;
-use crate::config::{Backend, CameraProfile, Config};
+use crate::config::{CameraProfile, Config};
 use crate::error::{ConfigError, Error};
 use crate::io::png::write_frame_png;
 use crate::manifest::{iso8601, FrameRecord, Manifest, ProbePose, Status, Timing};
@@ -46,20 +46,12 @@ pub struct OpenedCamera {
     pub truth: Option<SimTruth>,
 }
 
-/// Opens the camera the config names.
+/// Opens the camera the config names, on a [`rig::Rig`] of its own: a
+/// DSLR's shutter port is opened now and closed with the camera, and an ND
+/// filter fitted by hand is asked for on the terminal. A daemon keeps one
+/// rig for its life instead ([`rig::Rig::open_camera`]).
 pub fn open_camera(cfg: &Config) -> Result<OpenedCamera, Error> {
-    match cfg.camera.backend {
-        Backend::Sim if cfg.sim.profile == crate::camera::sim::SimProfile::Dslr => rig::open_hardware(cfg),
-        Backend::Sim => {
-            let cam = sim_camera(cfg)?;
-            let truth = cam.truth();
-            Ok(OpenedCamera {
-                camera: Box::new(cam),
-                truth: Some(truth),
-            })
-        }
-        Backend::V4l2 | Backend::Dslr => rig::open_hardware(cfg),
-    }
+    rig::Rig::default().open_camera(cfg, rig::terminal_operator())
 }
 
 /// The inverse response named by the profile, for the settle ratio check:
@@ -470,3 +462,6 @@ fn write_hdr(
     }
     Ok(Some(map))
 }
+
+#[cfg(test)]
+mod tests;

@@ -45,13 +45,14 @@ fn mutate(rng: &mut Rng, seed: &[u8], dictionary: &[&[u8]]) -> Vec<u8> {
 
 #[test]
 fn the_request_parser_never_panics() {
-    let seeds: [&[u8]; 6] = [
+    let seeds: [&[u8]; 7] = [
         br#"{"cmd":"status"}"#,
         br#"{"cmd":"capture","auto":false,"stops":["1/200","1/30","2"]}"#,
         br#"{"cmd":"get","id":"capture-20261213T081158Z-sim-1"}"#,
         br#"{"cmd":"cancel","id":"job-3"}"#,
         br#"{"cmd":"subscribe"}"#,
         br#"{"cmd":"list"}"#,
+        br#"{"cmd":"confirm","id":"job-2"}"#,
     ];
     let dict: [&[u8]; 12] = [
         b"\"",

@@ -12,7 +12,8 @@ use crossbeam_channel::{bounded, Receiver};
 use super::devices::{run_recovering, Recovery};
 use super::server::{lock, Service};
 use crate::api::{CalibrationResult, Event, JobEvent, JobStatus, Progress};
-use crate::capture::{open_camera, process_shot, shoot_bracket, CaptureOptions, Shot};
+use crate::capture::rig::Rig;
+use crate::capture::{process_shot, shoot_bracket, CaptureOptions, Shot};
 use crate::config::Backend;
 use crate::error::Error;
 
@@ -51,11 +52,17 @@ impl Service {
         run_recovering(&r, attempt)
     }
 
-    /// The capture thread: owns the camera while a job runs. A capture's
-    /// bracket is then handed to the processing thread through a rendezvous
-    /// channel: the next job's bracket is shot while the last is processed,
-    /// and a processing stage that falls behind holds the camera back.
+    /// The capture thread: owns the camera while a job runs, and the rig
+    /// (a DSLR's shutter port, opened here once, at start-up, and kept: see
+    /// [`crate::capture::rig`]). A capture's bracket is then handed to the
+    /// processing thread through a rendezvous channel: the next job's
+    /// bracket is shot while the last is processed, and a processing stage
+    /// that falls behind holds the camera back.
     pub(super) fn work(&self, rx: Receiver<Job>) {
+        let mut rig = Rig::new(self.shutter.clone());
+        if let Err(e) = rig.open_shutter(&self.cfg) {
+            tracing::warn!("cannot open the shutter port at start-up ({e}); each job tries again");
+        }
         let (to_process, shots) = bounded::<(Job, Shot)>(0);
         let me = self.clone();
         let processing = std::thread::Builder::new()
@@ -74,7 +81,7 @@ impl Service {
             lock(&self.state).running = Some((job.id.clone(), job.cancel.clone(), None));
             self.publish(Event::Job(JobEvent::new(&job.id, JobStatus::Started)));
             match &job.kind {
-                Kind::Capture { .. } => match self.recovering(&job, || self.shoot(&job)) {
+                Kind::Capture { .. } => match self.recovering(&job, || self.shoot(&job, &mut rig)) {
                     Ok(shot) => {
                         let mut st = lock(&self.state);
                         st.running = None;
@@ -90,7 +97,7 @@ impl Service {
                 },
                 Kind::Calibrate { board, views } => {
                     let r = self
-                        .recovering(&job, || self.calibrate(&job, board, *views))
+                        .recovering(&job, || self.calibrate(&job, board, *views, &mut rig))
                         .map(|result| {
                             self.publish(Event::Calibration {
                                 id: job.id.clone(),
@@ -172,11 +179,21 @@ impl Service {
     /// A live calibration on the capture thread: camera.yml and the
     /// intrinsics, in `calibration-<job>/`.
     #[cfg(feature = "opencv")]
-    fn calibrate(&self, job: &Job, board: &str, views: usize) -> Result<CalibrationResult, Error> {
+    fn calibrate(&self, job: &Job, board: &str, views: usize, rig: &mut Rig) -> Result<CalibrationResult, Error> {
         use crate::calib::job::{collect_live, run};
         use crate::capture::calibrate::live_board_source as live_source;
         let board = crate::calib::Board::parse(board)?;
-        let mut next = live_source(&self.cfg, &board)?;
+        let mut next = if self.cfg.camera.backend == Backend::Dslr {
+            // On the held shutter port: a port opened per job fires a
+            // directly wired shutter ([`crate::capture::rig`]).
+            let mut opened = rig.open_camera(&self.cfg, self.operator(job))?;
+            Box::new(move || {
+                let f = opened.camera.next_frame()?;
+                Ok(crate::image::grey_of(f.width, f.height, f.bit_depth, &f.pixels))
+            })
+        } else {
+            live_source(&self.cfg, &board)?
+        };
         let cancel = job.cancel.clone();
         let mut frames = move || {
             if cancel.load(Ordering::SeqCst) {
@@ -221,15 +238,16 @@ impl Service {
     }
 
     #[cfg(not(feature = "opencv"))]
-    fn calibrate(&self, _: &Job, _: &str, _: usize) -> Result<CalibrationResult, Error> {
+    fn calibrate(&self, _: &Job, _: &str, _: usize, _: &mut Rig) -> Result<CalibrationResult, Error> {
         Err(Error::NotSupported {
             what: "live calibration".into(),
             fix: "build lightprobe with OpenCV (feature `opencv`, the default)".into(),
         })
     }
 
-    /// The camera stage of a capture job.
-    fn shoot(&self, job: &Job) -> Result<Shot, Error> {
+    /// The camera stage of a capture job, on the rig's held shutter; an ND
+    /// filter fitted by hand waits for a `confirm` ([`Service::operator`]).
+    fn shoot(&self, job: &Job, rig: &mut Rig) -> Result<Shot, Error> {
         let mut cfg = (*self.cfg).clone();
         let Kind::Capture { auto, stops } = &job.kind else {
             return Err(Error::invalid(
@@ -242,7 +260,7 @@ impl Service {
             cfg.bracket.nd_stops.clear();
         }
         let auto = auto.unwrap_or(cfg.bracket.auto);
-        let opened = open_camera(&cfg)?;
+        let opened = rig.open_camera(&cfg, self.operator(job))?;
         let id = job.id.clone();
         let mut on_progress = |p: crate::bracket::execute::Progress| {
             if let crate::bracket::execute::Progress::Stop { index, total, label } = p {

@@ -7,11 +7,14 @@
 //! - `connection`: the socket and one thread per client;
 //! - `replies`: the answer to each request;
 //! - `jobs`: the capture and processing threads;
+//! - `confirm`: a job waiting for the operator (an ND filter to fit) and
+//!   the `confirm` that ends the wait;
 //! - [`captures`]: `list` and `get`;
 //! - [`devices`]: the camera's USB watch, reconnect and hung-camera reset;
 //! - [`journal`]: crash recovery of the captures folder.
 
 pub mod captures;
+mod confirm;
 mod connection;
 pub mod devices;
 mod jobs;

@@ -15,8 +15,10 @@
 //! ← {"ahead":0,"job":"job-1","ok":true,"req":"a1"}
 //! → {"cmd":"cancel","id":"job-9","req":2}
 //! ← {"error":"no such job running or queued (status lists them)","ok":false,"req":2}
+//! → {"cmd":"confirm","id":"job-3"}
+//! ← {"confirmed":"job-3","ok":true}
 //! → {"cmd":"nope"}
-//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, cancel or subscribe","ok":false}
+//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, cancel, confirm or subscribe","ok":false}
 //! ```
 
 use serde::Serialize;
@@ -25,7 +27,7 @@ use serde_json::Value;
 use crate::api::{Answer, Call, Reply, Req, Request};
 
 /// The commands, for messages.
-pub const COMMANDS: &str = "status, capture, calibrate, list, get, cancel or subscribe";
+pub const COMMANDS: &str = "status, capture, calibrate, list, get, cancel, confirm or subscribe";
 
 /// A refused request line: why, and the `req` to echo when the line got far
 /// enough to have one.
@@ -81,7 +83,16 @@ pub fn parse_call(line: &[u8], limit: usize) -> Result<Call, Refusal> {
         Some(_) => return Err(refuse(&req, "\"cmd\" must be a string".into())),
         None => return Err(refuse(&req, format!("no \"cmd\": use {COMMANDS}"))),
     };
-    let known = ["status", "capture", "calibrate", "list", "get", "cancel", "subscribe"];
+    let known = [
+        "status",
+        "capture",
+        "calibrate",
+        "list",
+        "get",
+        "cancel",
+        "confirm",
+        "subscribe",
+    ];
     if !known.contains(&cmd.as_str()) {
         return Err(refuse(&req, format!("unknown command {cmd:?}: use {COMMANDS}")));
     }

@@ -1,13 +1,16 @@
 //! The answer to each request ([`Service::handle`]): `status` from the
 //! shared state, `capture` and `calibrate` queued for the job runner,
-//! `cancel`, and `list` and `get` from the captures folder.
+//! `cancel`, `confirm` (the operator's answer to a waiting job, in
+//! `confirm`), and `list` and `get` from the captures folder.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use super::jobs::{Job, Kind};
 use super::server::{lock, Service};
-use crate::api::{Answer, CameraStatus, DaemonState, DaemonStatus, Event, JobEvent, JobStatus, Request, Running};
+use crate::api::{
+    Answer, CameraStatus, DaemonState, DaemonStatus, Event, JobEvent, JobStatus, Request, Running, ShutterStatus,
+};
 
 impl Service {
     /// The answer to one request; for `subscribe` only the acknowledgement
@@ -39,6 +42,7 @@ impl Service {
                 Err(e) => Answer::error(e.to_string()),
             },
             Request::Subscribe => Answer::Subscribed { subscribed: true },
+            Request::Confirm { id } => self.confirm(id),
         }
     }
 
@@ -50,22 +54,41 @@ impl Service {
                 .inspect_err(|e| tracing::error!("the USB watch's status is not in the protocol: {e}"))
                 .ok()
         });
+        let shutter = crate::capture::rig::has_shutter(&self.cfg).then(|| {
+            let r = self.shutter.report();
+            ShutterStatus {
+                port: r.port,
+                open: r.open,
+                opens: r.opens,
+                shots: r.shots,
+                losses: r.losses,
+                error: r.error,
+                device_shots: r.device_shots,
+            }
+        });
         let st = lock(&self.state);
+        let waiting = st.waiting.as_ref();
         DaemonStatus {
             state: match (&st.running, st.processing.is_empty()) {
                 (Some(_), _) => DaemonState::Capturing,
                 (None, false) => DaemonState::Processing,
                 (None, true) => DaemonState::Idle,
             },
-            running: st.running.as_ref().map(|r| Running {
-                id: r.0.clone(),
-                progress: r.2.clone(),
+            running: st.running.as_ref().map(|r| {
+                let w = waiting.filter(|w| w.job == r.0);
+                Running {
+                    id: r.0.clone(),
+                    progress: r.2.clone(),
+                    nd_od: w.map(|w| w.nd_od),
+                    waiting: w.map(|w| w.prompt.clone()),
+                }
             }),
             processing: st.processing.iter().map(|p| p.0.clone()).collect(),
             queued: st.queued.iter().map(|q| q.0.clone()).collect(),
             done: st.done,
             failed: st.failed,
             camera,
+            shutter,
             uptime_s: self.started.elapsed().as_secs_f64(),
             version: env!("CARGO_PKG_VERSION").to_string(),
         }

@@ -9,15 +9,22 @@
 //!   backpressure the client sees) to one worker thread, which opens the
 //!   camera, runs the capture (bracket → HDR → illumination → preview, in
 //!   `capture::run_capture`, itself staged and atomic) and publishes events.
-//!   One job runs at a time; the rest queue; any can be cancelled.
+//!   One job runs at a time; the rest queue; any can be cancelled. A DSLR's
+//!   shutter port is opened once, when the worker starts, and kept for the
+//!   daemon's life (reopened only after it is lost): each opening can fire
+//!   a directly wired shutter or reset the trigger.
+//! - **The operator.** An ND filter fitted by hand (`[filter] kind =
+//!   "prompt"`) makes the running job `waiting` (with `nd_od`) until a
+//!   `confirm` request for it, or its cancel (`confirm`).
 //! - **Connections.** A thread each; a request line longer than
 //!   `service.max_request_bytes` is refused and skipped to its newline, and
 //!   every bad request gets an error reply on a connection that stays open.
 //! - **Events** (`subscribe`, [`Event`]): `progress`, `job` (queued,
-//!   started, processing, done, failed, cancelled, and the USB watch's
-//!   waiting and retrying), `illumination` (a new capture's maps, for the
-//!   renderer), `calibration`, `device` and `stopping`. A subscriber that
-//!   falls 256 events behind is dropped.
+//!   started, processing, done, failed, cancelled, the USB watch's waiting
+//!   and retrying, and waiting for the operator's `confirm`),
+//!   `illumination` (a new capture's maps, for the renderer),
+//!   `calibration`, `device` and `stopping`. A subscriber that falls 256
+//!   events behind is dropped.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -32,6 +39,7 @@ use super::jobs::Job;
 use crate::api::Event;
 use crate::config::Config;
 use crate::error::Error;
+use crate::shutter::held::ShutterMonitor;
 
 /// A job the daemon knows: its id and its cancel flag.
 pub(super) type Flagged = (String, Arc<AtomicBool>);
@@ -46,6 +54,8 @@ pub(super) struct State {
     /// the capture thread holds until the processing thread takes it.
     pub(super) processing: Vec<Flagged>,
     pub(super) queued: Vec<Flagged>,
+    /// The running job's wait for the operator (an ND filter), if it waits.
+    pub(super) waiting: Option<super::confirm::Waiting>,
     pub(super) next_id: u64,
     pub(super) done: u64,
     pub(super) failed: u64,
@@ -60,6 +70,8 @@ pub struct Service {
     pub(super) jobs: Sender<Job>,
     pub(super) subscribers: Arc<Subscribers>,
     pub(super) watch: Option<Arc<DeviceWatch>>,
+    /// The capture thread's shutter port: its openings and shots.
+    pub(super) shutter: ShutterMonitor,
     pub(super) started: Instant,
 }
 
@@ -117,6 +129,7 @@ impl Service {
             jobs: tx,
             subscribers,
             watch,
+            shutter: ShutterMonitor::default(),
             started: Instant::now(),
         };
         let worker = s.clone();

@@ -29,9 +29,11 @@
 //!   armed, and held open for the daemon's lifetime**. The DSLR backend
 //!   ([`crate::camera::dslr::DslrCamera`]) takes an already open shutter and
 //!   snapshots its watch folder only afterwards, so a frame fired by the
-//!   glitch is never taken as a bracket frame. Never reopen the port per shot,
-//!   and never let another program (a serial monitor, ModemManager) open it:
-//!   each open is a shot. udev rules give the port a stable name and
+//!   glitch is never taken as a bracket frame. Never reopen the port per shot
+//!   or per job (the daemon holds it in a [`held::HeldShutter`] and lends it
+//!   to each job's camera; it reopens only a port that was lost), and never
+//!   let another program (a serial monitor, ModemManager) open it: each open
+//!   is a shot. udev rules give the port a stable name and
 //!   permissions only; they never open it.
 //!
 //! # Timing
@@ -55,6 +57,7 @@ use tracing::{debug, info, warn};
 
 use crate::error::CameraError;
 
+pub mod held;
 pub mod serial;
 pub mod sim;
 

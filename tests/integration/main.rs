@@ -34,6 +34,7 @@ mod render;
 mod service;
 mod service_devices;
 mod service_pipeline;
+mod service_rig;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;

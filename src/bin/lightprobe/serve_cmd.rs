@@ -110,6 +110,12 @@ enum Ctl {
         /// The job id; none: the running one.
         id: Option<String>,
     },
+    /// Tell a waiting job that what it asked is done (the ND filter its
+    /// `waiting` event names is fitted, or taken off).
+    Confirm {
+        /// The waiting job's id.
+        id: String,
+    },
     /// Print events as they come.
     Subscribe {
         /// Stop after this many events.
@@ -152,6 +158,7 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
         Ctl::List => Request::List,
         Ctl::Get { id } => Request::Get { id: id.clone() },
         Ctl::Cancel { id } => Request::Cancel { id: id.clone() },
+        Ctl::Confirm { id } => Request::Confirm { id: id.clone() },
         Ctl::Subscribe { .. } => Request::Subscribe,
         Ctl::Raw { json } => {
             // Sent as typed (compacted to one line when it is JSON): the
@@ -219,9 +226,23 @@ fn capture_and_wait(socket: &std::path::Path, request: &str) -> Result<()> {
         if event.job_id() == Some(job.as_str()) || matches!(event, Event::Illumination { .. }) {
             println!("{line}");
         }
-        if let Event::Job(JobEvent { id, status, error, .. }) = &event {
+        if let Event::Job(JobEvent {
+            id,
+            status,
+            error,
+            reason,
+            nd_od,
+            ..
+        }) = &event
+        {
             if *id != job {
                 continue;
+            }
+            if let (JobStatus::Waiting, Some(_)) = (status, nd_od) {
+                eprintln!(
+                    "lightprobe: {job} waits for the operator: {}; then run `lightprobe ctl confirm {job}`",
+                    reason.as_deref().unwrap_or("fit the ND filter")
+                );
             }
             match status {
                 JobStatus::Done => return Ok(()),

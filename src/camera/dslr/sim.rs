@@ -13,7 +13,8 @@
 //! - [`SimBodyMode::Bulb`]: the hold plus seeded Gaussian jitter
 //!   ([`crate::rng::Rng`]), at least 100 µs;
 //! - [`SimBodyMode::Body`]: the next value of a shutter-speed sequence
-//!   (cycled, like AEB), whatever the hold.
+//!   (cycled, like AEB), whatever the hold; [`ModeDial`] sets a new one
+//!   between brackets, which starts again from its first speed.
 //!
 //! Exposures are quantised to what EXIF records (a rational exact to 1 µs,
 //! [`crate::io::exif::exposure_rational`]) and the truth log holds exactly the
@@ -113,6 +114,23 @@ pub struct SimDslrBody {
     rng: Rng,
     shots: u64,
     truth: TruthLog,
+    dial: ModeDial,
+    /// Shots since the mode was last set (where a speed sequence is).
+    cycle: u64,
+}
+
+/// The body's mode dial, for whoever sets the body up between brackets (an
+/// operator dialling in the next bracket's speeds or AEB): a new mode takes
+/// effect at the next shot, and a speed sequence starts again from its
+/// first speed.
+#[derive(Clone, Debug, Default)]
+pub struct ModeDial(Arc<Mutex<Option<SimBodyMode>>>);
+
+impl ModeDial {
+    /// Sets the mode for the shots from now on.
+    pub fn set(&self, mode: SimBodyMode) {
+        *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some(mode);
+    }
 }
 
 const BODY: &str = "sim-dslr-body";
@@ -143,13 +161,24 @@ impl SimDslrBody {
             rng,
             shots: 0,
             truth: truth.clone(),
+            dial: ModeDial::default(),
+            cycle: 0,
         };
         (body, truth)
+    }
+
+    /// The body's mode dial (its mode starts as [`SimBodyConfig::mode`]).
+    pub fn dial(&self) -> ModeDial {
+        self.dial.clone()
     }
 
     /// Handles one shot: renders, encodes with EXIF, writes the file.
     /// Returns its path.
     pub fn on_shot(&mut self, ev: ShotEvent) -> Result<PathBuf, CameraError> {
+        if let Some(mode) = self.dial.0.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            self.cfg.mode = mode;
+            self.cycle = 0;
+        }
         let wanted = match &self.cfg.mode {
             SimBodyMode::Bulb { jitter } => {
                 let j = self.rng.normal() * jitter.as_secs_f64();
@@ -162,13 +191,14 @@ impl SimDslrBody {
                         detail: "simulated body has no shutter speeds configured".into(),
                     })
                 }
-                n => speeds[(self.shots % n as u64) as usize],
+                n => speeds[(self.cycle % n as u64) as usize],
             },
         };
         let (num, den) = exif::exposure_rational(wanted);
         let actual = exif::rational_duration(num, den).unwrap_or(wanted);
         let number = self.cfg.first_number as u64 + self.shots;
         self.shots += 1;
+        self.cycle += 1;
         let frame = (self.render)(actual, self.cfg.iso)?;
         let (dt, ss) = exif::exif_datetime(SystemTime::now());
         let tiff = exif::build_exif(&ExifRecord {

@@ -185,3 +185,24 @@ fn corrupt_or_exif_less_files_are_clear_errors() {
     let e = cam.next_frame().expect_err("no exif").to_string();
     assert!(e.contains("IMG_0002.png") && e.contains("no EXIF"), "{e}");
 }
+
+#[test]
+fn the_mode_dial_sets_the_next_brackets_speeds_from_the_first() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (mut body, log) = SimDslrBody::new(SimBodyConfig::new(dir.path(), speeds(), BodyFormat::Png8), flat(8));
+    let dial = body.dial();
+    let shot = |i| ShotEvent {
+        index: i,
+        at: Duration::ZERO,
+        held: Duration::from_millis(100),
+    };
+    // A stray shot (an open glitch) takes the first speed…
+    body.on_shot(shot(0)).expect("shot");
+    // …and the dial starts the next bracket's sequence from its first.
+    let next = [Duration::from_secs(1), Duration::from_secs(2)];
+    dial.set(SimBodyMode::Body { speeds: next.to_vec() });
+    for i in 1..4 {
+        body.on_shot(shot(i)).expect("shot");
+    }
+    assert_eq!(truth(&log), [Duration::from_millis(5), next[0], next[1], next[0]]);
+}
