@@ -10,6 +10,7 @@ use std::sync::Arc;
 use crossbeam_channel::{bounded, Receiver};
 
 use super::devices::{run_recovering, Recovery};
+use super::notify::{self, capture_window, idle_while, PROCESSING_WINDOW};
 use super::server::{lock, Service};
 use crate::api::{CalibrationResult, Event, JobEvent, JobStatus, Progress};
 use crate::capture::{open_camera, process_shot, shoot_bracket, CaptureOptions, Shot};
@@ -56,6 +57,7 @@ impl Service {
     /// channel: the next job's bracket is shot while the last is processed,
     /// and a processing stage that falls behind holds the camera back.
     pub(super) fn work(&self, rx: Receiver<Job>) {
+        self.notify.liveness.register("capture", capture_window(&self.cfg));
         let (to_process, shots) = bounded::<(Job, Shot)>(0);
         let me = self.clone();
         let processing = std::thread::Builder::new()
@@ -65,7 +67,7 @@ impl Service {
             tracing::error!("cannot start the processing thread: {e}");
             return;
         }
-        for job in rx {
+        while let Some(job) = idle_while(|| rx.recv().ok()) {
             lock(&self.state).queued.retain(|(id, _)| *id != job.id);
             if job.cancel.load(Ordering::SeqCst) {
                 self.publish(Event::Job(JobEvent::new(&job.id, JobStatus::Cancelled)));
@@ -80,7 +82,12 @@ impl Service {
                         st.running = None;
                         st.processing.push((job.id.clone(), job.cancel.clone()));
                         drop(st);
-                        if let Err(e) = to_process.send((job, shot)) {
+                        // Blocked on the processing thread, whose own
+                        // heartbeat covers the wait.
+                        notify::idle();
+                        let sent = to_process.send((job, shot));
+                        notify::beat();
+                        if let Err(e) = sent {
                             let (job, shot) = e.into_inner();
                             let gone = Error::bad_input(self.captures(), "the processing thread is gone");
                             self.finish(&job, Err(shot.fail(gone)));
@@ -107,7 +114,8 @@ impl Service {
     /// The processing thread: HDR → illumination → preview for each shot
     /// bracket, then the capture's final events.
     fn process(&self, shots: Receiver<(Job, Shot)>) {
-        for (job, shot) in shots {
+        self.notify.liveness.register("process", PROCESSING_WINDOW);
+        while let Some((job, shot)) = idle_while(|| shots.recv().ok()) {
             self.publish(Event::Job(JobEvent {
                 capture: Some(shot.name().to_string()),
                 ..JobEvent::new(&job.id, JobStatus::Processing)
@@ -245,6 +253,7 @@ impl Service {
         let opened = open_camera(&cfg)?;
         let id = job.id.clone();
         let mut on_progress = |p: crate::bracket::execute::Progress| {
+            notify::beat();
             if let crate::bracket::execute::Progress::Stop { index, total, label } = p {
                 let event = Event::Progress {
                     id: id.clone(),

@@ -9,13 +9,16 @@
 //! - `jobs`: the capture and processing threads;
 //! - [`captures`]: `list` and `get`;
 //! - [`devices`]: the camera's USB watch, reconnect and hung-camera reset;
-//! - [`journal`]: crash recovery of the captures folder.
+//! - [`journal`]: crash recovery of the captures folder;
+//! - [`notify`]: systemd's READY, STATUS and watchdog, from the workers'
+//!   liveness.
 
 pub mod captures;
 mod connection;
 pub mod devices;
 mod jobs;
 pub mod journal;
+pub mod notify;
 pub mod proto;
 mod replies;
 pub mod server;

@@ -61,6 +61,7 @@ pub struct Service {
     pub(super) subscribers: Arc<Subscribers>,
     pub(super) watch: Option<Arc<DeviceWatch>>,
     pub(super) started: Instant,
+    pub(super) notify: Arc<super::notify::Notifier>,
 }
 
 /// Each subscribed connection's queue of event lines.
@@ -101,7 +102,7 @@ impl Service {
     /// Recovers the captures folder ([`super::journal::recover`]) and
     /// starts the worker.
     pub fn start(cfg: Config) -> Result<Service, Error> {
-        let out = cfg.resolve(&cfg.output.dir);
+        let out = cfg.daemon_output_dir();
         std::fs::create_dir_all(&out).map_err(|e| Error::io("cannot create the captures folder", &out, e))?;
         for r in super::journal::recover(&out)? {
             tracing::warn!("an interrupted capture was marked failed: {}", r.dir.display());
@@ -118,6 +119,7 @@ impl Service {
             subscribers,
             watch,
             started: Instant::now(),
+            notify: Default::default(),
         };
         let worker = s.clone();
         std::thread::Builder::new()
@@ -132,14 +134,20 @@ impl Service {
         &self.out
     }
 
-    /// Sends `event` to every subscriber.
+    /// Sends `event` to every subscriber (and to systemd's status line);
+    /// a worker thread's sign of life.
     pub(super) fn publish(&self, event: Event) {
+        super::notify::beat();
+        self.notify.saw(&event);
         publish_to(&self.subscribers, &event);
     }
 
     /// Sends an event the USB recovery built as JSON.
     pub(super) fn publish_json(&self, event: Value) {
-        publish_json_to(&self.subscribers, event);
+        match serde_json::from_value::<Event>(event.clone()) {
+            Ok(e) => self.publish(e),
+            Err(e) => tracing::error!("dropping an event that is not in the protocol ({event}): {e}"),
+        }
     }
 
     /// A new subscriber's queue of event lines.

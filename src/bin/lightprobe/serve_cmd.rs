@@ -42,7 +42,7 @@ pub fn serve(cmd: ServeCmd) -> Result<()> {
             while !stop.load(std::sync::atomic::Ordering::SeqCst) {
                 std::thread::sleep(std::time::Duration::from_millis(50));
             }
-            let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
+            // Publishes `stopping`: systemd gets STOPPING=1 (service::notify).
             let clean = service.stop(std::time::Duration::from_secs(8));
             let _ = std::fs::remove_file(&socket);
             tracing::info!(clean, "stopped");
@@ -51,16 +51,9 @@ pub fn serve(cmd: ServeCmd) -> Result<()> {
     }
     service.serve(|| {
         tracing::info!(socket = %socket.display(), captures = %service.captures().display(), "serving");
-        // systemd (Type=notify): ready, and the watchdog's pings.
-        let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
-        let mut usec = 0;
-        if sd_notify::watchdog_enabled(false, &mut usec) {
-            let every = std::time::Duration::from_micros(usec / 2);
-            std::thread::spawn(move || loop {
-                let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
-                std::thread::sleep(every);
-            });
-        }
+        // systemd (Type=notify): READY=1, STATUS=idle, and the watchdog's
+        // pings from the workers' liveness.
+        service.notify_ready();
     })?;
     Ok(())
 }
