@@ -2,7 +2,10 @@
 //! camera profile, bracket plan and probe placement.
 //!
 //! Unknown keys are errors (`deny_unknown_fields`), so a typo names its key.
-//! Relative paths are relative to the config file's folder.
+//! Relative paths are relative to the config file's folder, except
+//! `output.dir`: `lightprobe capture` takes it from the working folder, and
+//! the daemon from `$STATE_DIRECTORY` when systemd sets it
+//! ([`Config::daemon_output_dir`]).
 
 use std::path::{Path, PathBuf};
 
@@ -300,6 +303,31 @@ impl Config {
         }
     }
 
+    /// The daemon's captures folder: `output.dir` as is when absolute;
+    /// else under `$STATE_DIRECTORY`, which systemd sets from the unit's
+    /// `StateDirectory=` (`/var/lib/lightprobe`: the captures land in
+    /// `/var/lib/lightprobe/captures`, not beside the config in `/etc`);
+    /// else (run by hand) under the config file's folder.
+    pub fn daemon_output_dir(&self) -> PathBuf {
+        self.output_dir_under(std::env::var_os("STATE_DIRECTORY").as_deref())
+    }
+
+    /// [`Config::daemon_output_dir`] with `$STATE_DIRECTORY` given: its
+    /// first entry (systemd joins several `StateDirectory=` with `:`), when
+    /// that is an absolute path.
+    pub fn output_dir_under(&self, state_directory: Option<&std::ffi::OsStr>) -> PathBuf {
+        let dir = &self.output.dir;
+        let state = state_directory
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.split(':').next())
+            .map(Path::new)
+            .filter(|p| p.is_absolute());
+        match state {
+            Some(state) if dir.is_relative() => state.join(dir),
+            _ => self.resolve(dir),
+        }
+    }
+
     /// Checks values that parse but make no sense.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.service.validate()?;
@@ -441,6 +469,24 @@ mod tests {
         assert!(e.contains("stopz") && e.contains("test.toml"), "{e}");
         let e = parse("[sim.sensor]\nfull_wel_e = 3\n").unwrap_err().to_string();
         assert!(e.contains("full_wel_e"), "{e}");
+    }
+
+    #[test]
+    fn the_daemons_relative_output_dir_is_under_the_state_directory() {
+        let mut c = Config::parse("", Path::new("/etc/lightprobe/lightprobe.toml")).unwrap();
+        let under = |c: &Config, s: Option<&str>| c.output_dir_under(s.map(std::ffi::OsStr::new));
+        let state = Some("/var/lib/lightprobe");
+        assert_eq!(under(&c, state), Path::new("/var/lib/lightprobe/captures"));
+        assert_eq!(
+            under(&c, Some("/var/lib/a:/var/lib/b")),
+            Path::new("/var/lib/a/captures")
+        );
+        // Not under systemd (or a value that is no folder): beside the config.
+        for s in [None, Some(""), Some("relative/dir")] {
+            assert_eq!(under(&c, s), Path::new("/etc/lightprobe/captures"), "{s:?}");
+        }
+        c.output.dir = "/srv/captures".into();
+        assert_eq!(under(&c, state), Path::new("/srv/captures"));
     }
 
     #[test]
