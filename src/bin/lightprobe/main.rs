@@ -12,6 +12,7 @@ use lightprobe::bracket::latency::measure_latency;
 use lightprobe::bracket::{Progress, Roi};
 use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
 use lightprobe::config::Config;
+use lightprobe::error::ConfigError;
 
 #[cfg(feature = "gpu")]
 mod bench_live_cmd;
@@ -404,8 +405,30 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            exit_code(&e)
         }
+    }
+}
+
+/// `EX_CONFIG` (sysexits.h): the configuration is wrong. The unit's
+/// `RestartPreventExitStatus=78` keeps systemd from restarting a daemon
+/// whose config has a typo in a loop.
+const EX_CONFIG: u8 = 78;
+
+/// 78 for a config error (a [`ConfigError`] anywhere in the chain, also
+/// inside a stage's [`lightprobe::Error::Config`]), else 1.
+fn exit_code(e: &anyhow::Error) -> ExitCode {
+    let config = e.chain().any(|c| {
+        c.downcast_ref::<ConfigError>().is_some()
+            || matches!(
+                c.downcast_ref::<lightprobe::Error>(),
+                Some(lightprobe::Error::Config(_))
+            )
+    });
+    if config {
+        ExitCode::from(EX_CONFIG)
+    } else {
+        ExitCode::FAILURE
     }
 }
 
