@@ -18,6 +18,7 @@ mod hdr_memory;
 mod hmd;
 mod house;
 mod illum;
+mod install;
 mod layering;
 #[cfg(all(feature = "gpu", feature = "opencv"))]
 mod live;
@@ -33,6 +34,7 @@ mod probe_set;
 mod render;
 mod service;
 mod service_devices;
+mod service_notify;
 mod service_pipeline;
 #[cfg(feature = "gpu")]
 mod shadows;

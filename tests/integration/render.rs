@@ -590,6 +590,14 @@ fn a_session_built_through_the_library_renders_the_object_like_the_command() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A still frame has no capture time: no latency figure is printed (it
+    // once printed the frame time again as "latency … ms").
+    let said = String::from_utf8_lossy(&o.stdout);
+    let latency_ms = said
+        .split("latency")
+        .skip(1)
+        .any(|rest| rest.split(';').next().unwrap_or("").contains(" ms"));
+    assert!(!latency_ms, "a still render prints no latency: {said}");
     let cli = lightprobe::io::png::read_png(&cli).unwrap();
     let off = cli
         .pixels
