@@ -20,7 +20,7 @@
 //! scale. [`Precision::F32`] always writes scale 1.
 //!
 //! **Compression.** Reading supports what the `exr` crate decodes. Since
-//! version 1.74 that includes DWAA and DWAB (a port of OpenEXRCore's DWA
+//! version 1.74.1 that includes DWAA and DWAB (a port of OpenEXRCore's DWA
 //! decoder; tested against files written by OpenEXR 3.5). A file that still
 //! cannot be decoded gets an error that names its compression and the fix
 //! (re-save as ZIP or PIZ, e.g. `oiiotool in.exr --compression zip -o out.exr`).
