@@ -11,7 +11,9 @@
 //!   the `confirm` that ends the wait;
 //! - [`captures`]: `list` and `get`;
 //! - [`devices`]: the camera's USB watch, reconnect and hung-camera reset;
-//! - [`journal`]: crash recovery of the captures folder.
+//! - [`journal`]: crash recovery of the captures folder;
+//! - [`notify`]: systemd's READY, STATUS and watchdog, from the workers'
+//!   liveness.
 
 pub mod captures;
 mod confirm;
@@ -19,6 +21,7 @@ mod connection;
 pub mod devices;
 mod jobs;
 pub mod journal;
+pub mod notify;
 pub mod proto;
 mod replies;
 pub mod server;
