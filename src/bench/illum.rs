@@ -4,7 +4,14 @@
 //! - SH order (1, 2, 4, 8, 16) against irradiance nrmse and projection time;
 //! - glossy cube face size (16, 32, 64) × Phong exponent (10, 100) against
 //!   nrmse and filtering time;
-//! - the time of the brute-force diffuse reference.
+//! - the time of the brute-force diffuse reference;
+//! - `prefilter`'s error budget: per map, the model and diffuse size the
+//!   budget chooses, and the two figures of the `diffuse.exr` it writes
+//!   (RMS over the mean irradiance, worst direction over its own irradiance
+//!   floored at 10% of the mean; [`crate::illum::accuracy`]), recomputed
+//!   from the file read back against the full-resolution brute force
+//!   ([`reference::diffuse_map`] of the whole map, no box filter), beside
+//!   what `sh.json` reports. Those folders are left in `OUT/prefilter/`.
 //!
 //! Diffuse reference: [`reference::diffuse_map`] on 64×32 normals from the
 //! map box-filtered ×8 (128×64). SH error: nrmse of [`sh::diffuse_map`]
@@ -21,6 +28,8 @@ use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::illum::formats::CubeMap;
 use crate::illum::glossy::{glossy_cube, glossy_latlong_brute};
+use crate::illum::accuracy::{at_normals, figures, Figures, GRID};
+use crate::illum::outputs::{write_illumination, IllumOptions};
 use crate::illum::{reference, sh};
 use crate::plot::{palette, Plot, Scale, Series};
 
@@ -76,6 +85,47 @@ pub struct IllumBench {
     pub brute_ms: Vec<f64>,
     /// Brute-force glossy reference ms (128×64), per map and exponent.
     pub glossy_brute_ms: Vec<[f64; 2]>,
+    /// `prefilter`'s budget, per map.
+    pub prefilter: Vec<PrefilterRow>,
+}
+
+/// `prefilter` (default options, no glossy maps) on one map.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PrefilterRow {
+    /// The model chosen.
+    pub model: String,
+    /// `diffuse.exr` width × height.
+    pub size: (u32, u32),
+    /// The figures of `diffuse.exr` read back, against the full-resolution
+    /// brute force.
+    pub file: Figures,
+    /// What `sh.json` reports (against the budget's reference).
+    pub reported: Figures,
+    /// Whether `sh.json` says both targets are met.
+    pub within_budget: bool,
+    /// `write_illumination` seconds.
+    pub wall_s: f64,
+}
+
+/// Runs `prefilter` on `map` into `dir` and scores the file it writes.
+fn prefilter_row(map: &LatLongMap, dir: &Path) -> Result<PrefilterRow, Error> {
+    let o = IllumOptions {
+        glossy: vec![],
+        ..IllumOptions::default()
+    };
+    let t = Instant::now();
+    let r = write_illumination(dir, map, &o)?;
+    let wall_s = t.elapsed().as_secs_f64();
+    let back = crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?;
+    let truth = reference::diffuse_map(map, GRID.0, GRID.1);
+    Ok(PrefilterRow {
+        model: r.choice.describe(),
+        size: (back.width, back.height),
+        file: figures(&at_normals(&back, GRID.0, GRID.1), &truth),
+        reported: r.written,
+        within_budget: o.to_budget().targets.met(&r.written),
+        wall_s,
+    })
 }
 
 /// The real maps' folder (carried by the repository).
@@ -179,6 +229,7 @@ pub fn run(out: &Path) -> Result<IllumBench, Error> {
             }
         }
         b.glossy_brute_ms.push(brute_t);
+        b.prefilter.push(prefilter_row(map, &out.join("prefilter").join(name))?);
     }
     std::fs::create_dir_all(out).map_err(|e| Error::io("cannot create", out, e))?;
     plot(&b, out)?;
@@ -277,6 +328,20 @@ pub fn table(b: &IllumBench) -> String {
             "glossy_latlong_brute s={e} (128×64) | {:.0} | {:.0}\n",
             median(v.clone()),
             v.iter().copied().fold(0.0, f64::max)
+        );
+    }
+    s += "\nprefilter (default budget: RMS ≤ 1% of the mean, worst direction ≤ 5%), diffuse.exr read back against the full-resolution brute force at 64×32 normals\n\n";
+    s += "map | model | RMS / mean | worst direction | sh.json reports | met | s\n---|---|---|---|---|---|---\n";
+    for (m, r) in b.maps.iter().zip(&b.prefilter) {
+        s += &format!(
+            "{m} | {} | {} | {} | {} / {} | {} | {:.2}\n",
+            r.model,
+            pct(r.file.rms_over_mean),
+            pct(r.file.worst),
+            pct(r.reported.rms_over_mean),
+            pct(r.reported.worst),
+            if r.within_budget { "yes" } else { "**no**" },
+            r.wall_s
         );
     }
     s

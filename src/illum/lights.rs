@@ -30,6 +30,17 @@ mod dominant;
 mod median_cut;
 
 pub use dominant::{extract_dominant, Extraction};
+
+/// One texel of a light as it was taken out of the map: the texel's centre
+/// direction and what was subtracted there times its solid angle, s·dω
+/// (RGB). A light's emitters sum to its `irradiance`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Emitter {
+    /// Unit direction of the texel's centre (world frame).
+    pub dir: DVec3,
+    /// s·dω per channel (map radiance × sr).
+    pub power: [f64; 3],
+}
 pub use median_cut::median_cut;
 
 /// BT.709 luminance weights.
@@ -146,12 +157,36 @@ fn map_shape<'a>(map: &'a LatLongMap, caller: &str) -> Option<(usize, usize, Tex
 /// for n·ω ≤ 0 where this gives 0 (at n·ω = 0 the truth is about
 /// 2α/(3π) × irradiance for a small disc). Large lights (median-cut regions)
 /// have a wide such band and a shorter mean direction.
+///
+/// Measured on `sunrise` (a 1° region around a sun 8° above the horizon):
+/// across the sun's terminator this point model puts E/π at 0.0004 where the
+/// brute force gives 0.0033, 3.6% of the ground's irradiance there, so the
+/// diffuse map adds lights back with [`irradiance_from_emitters`] (their own
+/// texels, exact) and the point model serves only where a renderer needs a
+/// point (shadows).
 pub fn irradiance_from_lights(lights: &[Light], normal: DVec3) -> [f64; 3] {
     let mut e = [0.0; 3];
     for l in lights {
         let c = normal.dot(DVec3::from_array(l.direction)).max(0.0);
         for k in 0..3 {
             e[k] += l.irradiance[k] * c;
+        }
+    }
+    e
+}
+
+/// Irradiance at unit normal n from lights given by their own texels
+/// ([`Emitter`]): E = Σ power × max(0, n·dir), the brute force over exactly
+/// what was taken out of the map, so it is right across the horizon and the
+/// terminator, where [`irradiance_from_lights`]' point model is not.
+pub fn irradiance_from_emitters(emitters: &[Emitter], normal: DVec3) -> [f64; 3] {
+    let mut e = [0.0; 3];
+    for t in emitters {
+        let c = normal.dot(t.dir).max(0.0);
+        if c > 0.0 {
+            for k in 0..3 {
+                e[k] += t.power[k] * c;
+            }
         }
     }
     e

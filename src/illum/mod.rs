@@ -27,6 +27,7 @@
 //! exact solid angle and value, in a fixed order, serially or in parallel
 //! over rows with the rows reduced top to bottom.
 
+pub mod accuracy;
 pub mod budget;
 pub mod formats;
 pub mod formats_disc;

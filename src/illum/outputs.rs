@@ -5,10 +5,11 @@
 
 use std::path::{Path, PathBuf};
 
-use super::budget::{choose_against, diffuse_from, min_irradiance, reference_diffuse, Choice};
+use super::accuracy::{at_normals, figures, Figures, Targets, GRID};
+use super::budget::{choose_against, reference_diffuse, Budget, Choice};
 use super::formats::{CubeMap, DiscMap, DiscProjection, DualParaboloid};
 use super::glossy::glossy_cube;
-use super::sh::{clamp_negative, project};
+use super::sh::clamp_negative;
 use crate::envmap::LatLongMap;
 use crate::error::Error;
 use crate::image::Image;
@@ -52,8 +53,12 @@ pub fn write_all_formats(
 /// What [`write_illumination`] makes.
 #[derive(Clone, Debug)]
 pub struct IllumOptions {
-    /// Irradiance error budget (nrmse against brute force).
+    /// Target of the mean-relative RMS irradiance error
+    /// ([`super::accuracy`]; default 1%).
     pub budget: f64,
+    /// Target of the worst direction's error, relative to its own
+    /// irradiance floored at 10% of the mean (default 5%).
+    pub budget_worst: f64,
     /// Force this SH order instead of choosing by the budget.
     pub order: Option<usize>,
     /// At most this many dominant lights (0: none).
@@ -64,7 +69,8 @@ pub struct IllumOptions {
     pub glossy: Vec<f64>,
     /// Texels per cube face / paraboloid half.
     pub face: u32,
-    /// Lat-long width of the diffuse map.
+    /// The smallest lat-long width of the diffuse map; the budget may choose
+    /// a larger one ([`super::budget::SIZES`]).
     pub size: u32,
     /// Also write the brute-force `diffuse_reference.exr`.
     pub reference: bool,
@@ -74,6 +80,7 @@ impl Default for IllumOptions {
     fn default() -> Self {
         IllumOptions {
             budget: super::budget::DEFAULT_BUDGET,
+            budget_worst: super::budget::DEFAULT_BUDGET_WORST,
             order: None,
             max_lights: 4,
             threshold: 50.0,
@@ -85,12 +92,31 @@ impl Default for IllumOptions {
     }
 }
 
+impl IllumOptions {
+    /// The chooser's budget.
+    pub fn to_budget(&self) -> Budget {
+        Budget {
+            targets: Targets {
+                rms: self.budget,
+                worst: self.budget_worst,
+            },
+            max_lights: self.max_lights,
+            threshold: self.threshold,
+            min_size: self.size,
+            order: self.order,
+        }
+    }
+}
+
 /// The outcome of [`write_illumination`].
 #[derive(Clone, Debug)]
 pub struct IllumReport {
-    /// The model chosen.
+    /// The model chosen (with the chooser's estimate).
     pub choice: Choice,
-    /// Lowest irradiance over the normals before any clamp.
+    /// The error of `diffuse.exr` as written, read back from disk and
+    /// measured against the brute force (what `sh.json` records).
+    pub written: Figures,
+    /// Lowest irradiance over the diffuse map's normals before any clamp.
     pub min_irradiance: f64,
     /// Diffuse texels clamped at 0.
     pub clamped: usize,
@@ -98,27 +124,67 @@ pub struct IllumReport {
 
 /// Writes `sh.json`, `lights.json`, the diffuse and glossy maps (every
 /// format) for the environment `map` into `dir`.
+///
+/// `diffuse.exr` is written first, read back and measured
+/// ([`super::accuracy::figures`] at the 64 × 32 normals, reading it
+/// bilinearly as the renderer does, against the brute force); `sh.json`
+/// records that measurement under `error`.
 pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Result<IllumReport, Error> {
+    let budget = o.to_budget();
+    if let Some(p) = budget.targets.problem() {
+        return Err(Error::invalid("the error budget", p));
+    }
+    if !(8..=8192).contains(&o.size) || o.size % 2 != 0 {
+        return Err(Error::invalid(
+            "the diffuse map size",
+            format!("--size {} must be even and within 8..=8192 (e.g. 128)", o.size),
+        ));
+    }
+    if map.width < 2 || map.height < 1 || map.pixels.len() != (map.width * map.height) as usize {
+        return Err(Error::invalid(
+            "the environment map",
+            format!(
+                "a {}×{} lat-long map holding {} texels cannot be prefiltered",
+                map.width,
+                map.height,
+                map.pixels.len()
+            ),
+        ));
+    }
+    if let Some(k) = map.pixels.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+        return Err(Error::invalid(
+            "the environment map",
+            format!(
+                "texel {k} is {:?}; replace non-finite texels (e.g. by their neighbours) before prefiltering",
+                map.pixels[k]
+            ),
+        ));
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create output folder", dir, e))?;
-    // The brute-force reference, computed once: for the choice or the error
-    // report, and for `diffuse_reference.exr`.
+    // The brute-force reference, computed once: for the choice, the
+    // measurement of the written file, and `diffuse_reference.exr`.
     let truth = reference_diffuse(map);
-    let choice = match o.order {
-        None => choose_against(map, &truth, o.budget, o.max_lights, o.threshold),
-        Some(order) => {
-            let ex = super::lights::extract_dominant(map, o.max_lights, o.threshold);
-            let sh = project(&ex.residual, order);
-            let e = super::reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &truth);
-            Choice {
-                sh,
-                lights: ex.lights,
-                direct: None,
-                nrmse: e,
-                within_budget: e <= o.budget,
-                tried: vec![],
-            }
-        }
-    };
+    let choice = choose_against(map, &truth, &budget);
+    let mut diffuse = choice.diffuse(choice.size, choice.size / 2);
+    let min_e = diffuse.pixels.iter().flatten().fold(f64::INFINITY, |m, v| m.min(*v as f64)) * std::f64::consts::PI;
+    let clamped = clamp_negative(&mut diffuse);
+    write_all_formats(
+        dir,
+        "diffuse",
+        &diffuse,
+        o.face,
+        "diffuse: E(n)/pi, indexed by the normal",
+    )?;
+    let back = crate::io::exr::read_latlong(&dir.join("diffuse.exr"))?;
+    let written = figures(&at_normals(&back, GRID.0, GRID.1), &truth);
+    let within = budget.targets.met(&written);
+    if !within {
+        tracing::warn!(
+            rms = written.rms_over_mean,
+            worst = written.worst,
+            "diffuse.exr misses the error budget"
+        );
+    }
     let json = |v: serde_json::Value| serde_json::to_string_pretty(&v).unwrap_or_default();
     crate::io::atomic::write_atomic(
         &dir.join("sh.json"),
@@ -128,7 +194,23 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
             // directly filtered diffuse maps (the SH are then the best tried).
             v["model"] = serde_json::json!(if choice.direct.is_some() { "direct" } else { "sh" });
             v["model_description"] = serde_json::json!(choice.describe());
-            v["estimated_nrmse"] = serde_json::json!(choice.nrmse);
+            v["diffuse_size"] = serde_json::json!([choice.size, choice.size / 2]);
+            // Older readers: now the mean-relative RMS of the file written.
+            v["estimated_nrmse"] = serde_json::json!(written.rms_over_mean);
+            v["error"] = serde_json::json!({
+                "measured_on": "diffuse.exr as written, read back bilinearly at the 64x32 normals, against the brute-force irradiance",
+                "rms_over_mean": written.rms_over_mean,
+                "worst_direction": written.worst,
+                "worst_normal": written.worst_normal,
+                "worst_floor": super::accuracy::FLOOR,
+                "target_rms_over_mean": budget.targets.rms,
+                "target_worst_direction": budget.targets.worst,
+                "within_budget": within,
+                "chooser_estimate": {
+                    "rms_over_mean": choice.figures.rms_over_mean,
+                    "worst_direction": choice.figures.worst,
+                },
+            });
             v
         })
         .as_bytes(),
@@ -136,20 +218,6 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     crate::io::atomic::write_atomic(
         &dir.join("lights.json"),
         json(serde_json::json!({ "lights": choice.lights })).as_bytes(),
-    )?;
-    let mut diffuse = choice.diffuse(o.size, o.size / 2);
-    let min_e = match &choice.direct {
-        // A cosine-weighted sum of non-negative radiance.
-        Some(d) => d.pixels.iter().flatten().fold(f64::INFINITY, |m, v| m.min(*v as f64)) * std::f64::consts::PI,
-        None => min_irradiance(&choice.sh, &choice.lights, 64, 32),
-    };
-    let clamped = clamp_negative(&mut diffuse);
-    write_all_formats(
-        dir,
-        "diffuse",
-        &diffuse,
-        o.face,
-        "diffuse: E(n)/pi, indexed by the normal",
     )?;
     if !o.glossy.is_empty() {
         let cube = CubeMap::from_latlong(map, (4 * o.face).min(512))?;
@@ -171,6 +239,7 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     }
     Ok(IllumReport {
         choice,
+        written,
         min_irradiance: min_e,
         clamped,
     })

@@ -4,6 +4,16 @@
 //! [`Texels`]). O(texels) per normal, so large maps are first box-filtered
 //! with solid-angle weights ([`crate::envmap::downsample`]), which keeps
 //! Σ L Δω exactly. Used by the tests and by `prefilter --reference`.
+//!
+//! The budget's reference, [`diffuse_map_split`], box-filters only what is
+//! smooth: texels brighter than [`BRIGHT`] × the mean luminance (a sun, a
+//! lamp, a firefly) are summed at their own position and full resolution,
+//! and only the rest is box-filtered to at most [`SMOOTH_WIDTH`] texels
+//! wide. Box-filtering a sun moves its energy by up to half a coarse texel
+//! (0.7° at 256 wide) and so moves its terminator: on `sunrise` the fully
+//! box-filtered reference put the worst direction at 38.9% where the
+//! full-resolution brute force puts it at 42.8%. Split, it agrees with the
+//! full-resolution brute force (tested in `tests/integration/illum_budget.rs`).
 
 use glam::DVec3;
 
@@ -85,6 +95,84 @@ pub fn diffuse_map(map: &LatLongMap, width: u32, height: u32) -> LatLongMap {
         let pi = std::f64::consts::PI;
         [(e[0] / pi) as f32, (e[1] / pi) as f32, (e[2] / pi) as f32]
     })
+}
+
+/// Texels brighter than this multiple of the mean luminance are summed at
+/// full resolution by [`diffuse_map_split`].
+pub const BRIGHT: f64 = 50.0;
+/// At most this many bright texels are kept at full resolution (the
+/// brightest; the rest are box-filtered with the smooth part).
+pub const MAX_BRIGHT_TEXELS: usize = 1 << 16;
+/// The smooth part of [`diffuse_map_split`] is box-filtered to at most this
+/// width.
+pub const SMOOTH_WIDTH: u32 = 256;
+
+/// The power-of-two factor that box-filters `map` to at most `max_width`
+/// wide (while both sides stay divisible).
+pub fn box_factor(map: &LatLongMap, max_width: u32) -> u32 {
+    let mut f = 1;
+    while map.width / f > max_width && map.width.is_multiple_of(2 * f) && map.height.is_multiple_of(2 * f) {
+        f *= 2;
+    }
+    f
+}
+
+/// The brute-force diffuse map E(n)/π on a `width × height` grid of normals
+/// from the whole of `map`: the bright texels (> [`BRIGHT`] × the mean
+/// luminance, at most [`MAX_BRIGHT_TEXELS`]) at full resolution, the rest
+/// box-filtered to at most [`SMOOTH_WIDTH`] wide (module docs). Σ L Δω is
+/// kept exactly. Non-finite channels count as 0.
+pub fn diffuse_map_split(map: &LatLongMap, width: u32, height: u32) -> LatLongMap {
+    let finite = |v: f32| if v.is_finite() { v } else { 0.0 };
+    let mut rest = map.clone();
+    for p in &mut rest.pixels {
+        *p = p.map(finite);
+    }
+    let kept = bright_texels(&rest);
+    for t in &kept {
+        rest.pixels[t.k] = [0.0; 3];
+    }
+    let small = crate::envmap::downsample(&rest, box_factor(&rest, SMOOTH_WIDTH));
+    let mut soa = Soa::new(&small.texels());
+    for t in kept {
+        soa.x.push(t.dir.x);
+        soa.y.push(t.dir.y);
+        soa.z.push(t.dir.z);
+        for c in 0..3 {
+            soa.l[c].push(t.value[c] as f64 * t.solid_angle);
+        }
+    }
+    LatLongMap::from_texels(width, height, |normal| {
+        let e = irradiance_with(&soa, normal.dir);
+        let pi = std::f64::consts::PI;
+        [(e[0] / pi) as f32, (e[1] / pi) as f32, (e[2] / pi) as f32]
+    })
+}
+
+/// The texels of `map` brighter than [`BRIGHT`] × its mean luminance, at
+/// most [`MAX_BRIGHT_TEXELS`] of the brightest, in walk order.
+fn bright_texels(map: &LatLongMap) -> Vec<crate::envmap::Texel> {
+    let texels = map.texels();
+    let lum = |p: [f32; 3]| crate::envmap::luminance(p);
+    let (mut total, mut area) = (0.0, 0.0);
+    texels.for_each(|t| {
+        total += lum(t.value) * t.solid_angle;
+        area += t.solid_angle;
+    });
+    let cut = BRIGHT * total / area.max(1e-300);
+    let mut bright: Vec<(f64, usize)> = Vec::new();
+    if cut > 0.0 && cut.is_finite() {
+        texels.for_each(|t| {
+            let y = lum(t.value);
+            if y > cut {
+                bright.push((y, t.k));
+            }
+        });
+    }
+    bright.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    bright.truncate(MAX_BRIGHT_TEXELS);
+    bright.sort_by_key(|b| b.1);
+    bright.iter().map(|&(_, k)| texels.at(k)).collect()
 }
 
 /// Normalised RMS error of `approx` against `reference` (same size), over

@@ -59,50 +59,41 @@ fn sh_irradiance_against_brute_force_on_the_shared_maps() {
 
 #[test]
 fn the_sun_is_taken_out_so_low_order_sh_neither_rings_nor_goes_negative() {
-    use lightprobe::illum::budget::{choose, diffuse_from, min_irradiance, reference_diffuse};
+    use lightprobe::illum::accuracy::{figures, Targets};
+    use lightprobe::illum::budget::{choose_against, diffuse_from, min_irradiance, reference_diffuse, Budget};
     use lightprobe::illum::lights::extract_dominant;
     let map = read_latlong(&test_data("valid/envmaps/sunrise.exr")).unwrap();
     let truth = reference_diffuse(&map);
     // Plain SH: measured before any clamp.
     let plain = project(&map, 2);
     let plain_min = min_irradiance(&plain, &[], 64, 32);
-    let plain_err = reference::nrmse(&diffuse_from(&plain, &[], 64, 32), &truth);
-    // The sun out, SH of the residual, the sun added back analytically.
+    let plain_err = figures(&diffuse_from(&plain, &[], 64, 32), &truth);
+    // The sun out, SH of the residual, the sun added back from its texels.
     let ex = extract_dominant(&map, 4, 50.0);
     let sh = project(&ex.residual, 2);
-    let with_min = min_irradiance(&sh, &ex.lights, 64, 32);
-    let with_err = reference::nrmse(&diffuse_from(&sh, &ex.lights, 64, 32), &truth);
+    let with_min = min_irradiance(&sh, &ex.all_emitters(), 64, 32);
+    let with_err = figures(&diffuse_from(&sh, &ex.all_emitters(), 64, 32), &truth);
     println!(
-        "sunrise SH9: plain nrmse {:.2}%, min E {plain_min:.3e}; with {} light(s) out: nrmse {:.2}%, min E {with_min:.3e}",
-        plain_err * 100.0,
+        "sunrise SH9: plain {:.2}% of the mean, min E {plain_min:.3e}; with {} light(s) out: {:.2}%, min E {with_min:.3e}",
+        plain_err.rms_over_mean * 100.0,
         ex.lights.len(),
-        with_err * 100.0
+        with_err.rms_over_mean * 100.0
     );
     assert!(!ex.lights.is_empty());
     assert!(with_min >= 0.0, "irradiance goes negative: {with_min}");
-    assert!(with_err < plain_err / 3.0, "{with_err} vs {plain_err}");
-    // The budget picks the cheapest model within 1% and says so.
-    let c = choose(&map, 0.01, 4, 50.0);
-    println!(
-        "sunrise budget choice: order {} with {} lights, nrmse {:.3}%",
-        c.sh.order,
-        c.lights.len(),
-        c.nrmse * 100.0
-    );
-    assert!(c.within_budget && c.nrmse <= 0.01);
-    assert!(min_irradiance(&c.sh, &c.lights, 64, 32) >= 0.0);
-    // Every map meets the budget with a stated choice, never negative.
+    assert!(with_err.rms_over_mean < plain_err.rms_over_mean / 3.0);
+    // Every map meets both targets with a stated choice, never negative.
     for name in MAPS {
         let m = read_latlong(&test_data(&format!("valid/envmaps/{name}.exr"))).unwrap();
-        let c = choose(&m, 0.01, 4, 50.0);
+        let c = choose_against(&m, &reference_diffuse(&m), &Budget::default());
         println!(
-            "{name}: order {} + {} lights, nrmse {:.3}%",
-            c.sh.order,
-            c.lights.len(),
-            c.nrmse * 100.0
+            "{name}: {}: RMS {:.3}% of the mean, worst {:.2}%",
+            c.describe(),
+            c.figures.rms_over_mean * 100.0,
+            c.figures.worst * 100.0
         );
-        assert!(c.within_budget, "{name}: {:?}", c.tried);
-        assert!(min_irradiance(&c.sh, &c.lights, 64, 32) >= 0.0, "{name}");
+        assert!(c.within_budget && Targets::default().met(&c.figures), "{name}: {:?}", c.tried);
+        assert!(min_irradiance(&c.sh, &c.emitters, 64, 32) >= 0.0, "{name}");
     }
 }
 
@@ -141,7 +132,12 @@ fn prefilter_cli_writes_sh_diffuse_and_lights() {
     }
     let d = read_latlong(&dir.path().join("diffuse.exr")).unwrap();
     let r = read_latlong(&dir.path().join("diffuse_reference.exr")).unwrap();
-    assert_eq!((d.width, d.height), (128, 64));
+    let size = &sh["diffuse_size"];
+    assert_eq!(
+        (d.width as u64, d.height as u64),
+        (size[0].as_u64().unwrap(), size[1].as_u64().unwrap())
+    );
+    assert!(d.width >= 128 && sh["error"]["within_budget"] == true, "{stdout}");
     assert_eq!((r.width, r.height), (64, 32));
     // A map that is not an EXR gets a clear error.
     let bad = dir.path().join("bad.exr");
@@ -227,36 +223,33 @@ fn unwrap_cli_turns_a_simulated_ball_into_every_format() {
     }
 }
 
+/// With no lights allowed, nothing meets the budget on `sunrise` (SH rings
+/// around the sun up to order 16, direct filtering cannot follow its
+/// terminator): the chooser takes the candidate closest to the targets and
+/// says it missed.
 #[test]
-fn direct_filtering_is_chosen_where_sh_alone_cannot_meet_the_budget() {
-    use lightprobe::illum::budget::choose;
+fn a_missed_budget_takes_the_closest_candidate_and_says_so() {
+    use lightprobe::illum::budget::{choose, Budget};
     let map = read_latlong(&test_data("valid/envmaps/sunrise.exr")).unwrap();
-    // No lights allowed, and a tight budget: SH alone rings around the sun
-    // up to order 16.
-    let c = choose(&map, 0.004, 0, 50.0);
+    let b = Budget {
+        max_lights: 0,
+        ..Budget::default()
+    };
+    let c = choose(&map, &b);
     for t in &c.tried {
         println!(
-            "sunrise, no lights: {} ({} values): {:.3}%",
+            "sunrise, no lights: {} ({} values) at {}: RMS {:.3}%, worst {:.2}%",
             t.what,
             t.values,
-            t.nrmse * 100.0
+            t.size,
+            t.figures.rms_over_mean * 100.0,
+            t.figures.worst * 100.0
         );
     }
-    assert!(c.direct.is_some() && c.within_budget, "{}: {:?}", c.describe(), c.tried);
-    assert!(c
-        .tried
-        .iter()
-        .filter(|t| t.what.starts_with("SH"))
-        .all(|t| t.nrmse > 0.004));
-    // The estimate, checked against brute force on a finer grid of normals.
-    let fine = reference::diffuse_map(&lightprobe::envmap::downsample(&map, 2), 128, 64);
-    let e = reference::nrmse(&c.diffuse(128, 64), &fine);
-    println!(
-        "direct: estimated {:.3}%, against 128×64 brute force {:.3}%",
-        c.nrmse * 100.0,
-        e * 100.0
-    );
-    assert!(e <= 0.006 && e <= 2.0 * c.nrmse + 0.001, "estimate {} vs {e}", c.nrmse);
+    assert!(!c.within_budget, "{}", c.describe());
+    assert!(c.tried.iter().any(|t| t.what.starts_with("direct")));
+    let best = c.tried.iter().map(|t| t.figures.over(&b.targets)).fold(f64::INFINITY, f64::min);
+    assert_eq!(c.figures.over(&b.targets), best);
 }
 
 /// Bilinear lookups just inside the paraboloid's rim (the horizon) read

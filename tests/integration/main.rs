@@ -18,6 +18,7 @@ mod hdr_memory;
 mod hmd;
 mod house;
 mod illum;
+mod illum_budget;
 mod layering;
 #[cfg(all(feature = "gpu", feature = "opencv"))]
 mod live;

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use clap::ValueEnum;
-use lightprobe::illum::budget::DEFAULT_BUDGET;
+use lightprobe::illum::budget::{DEFAULT_BUDGET, DEFAULT_BUDGET_WORST};
 use lightprobe::illum::formats::CubeMap;
 use lightprobe::illum::lights::extract_dominant;
 use lightprobe::illum::outputs::{write_illumination, IllumOptions};
@@ -48,10 +48,14 @@ pub struct PrefilterCmd {
     /// (lat-long, cube cross, dual paraboloid, sphere map).
     #[arg(long)]
     out: PathBuf,
-    /// Irradiance error budget (nrmse against brute force) for choosing the
-    /// SH order and the lights.
+    /// Target of the RMS irradiance error over the sphere of normals,
+    /// relative to the mean irradiance, against brute force (0.01 = 1%).
     #[arg(long, default_value_t = DEFAULT_BUDGET)]
     budget: f64,
+    /// Target of the worst direction's irradiance error, relative to its own
+    /// irradiance floored at 10% of the mean (0.05 = 5%).
+    #[arg(long, default_value_t = DEFAULT_BUDGET_WORST)]
+    budget_worst: f64,
     /// Force this SH order instead of choosing by the budget.
     #[arg(long)]
     order: Option<usize>,
@@ -61,7 +65,8 @@ pub struct PrefilterCmd {
     /// A light is brighter than this multiple of the map's mean luminance.
     #[arg(long, default_value_t = 50.0)]
     threshold: f64,
-    /// Diffuse map size (width; height is half).
+    /// Smallest diffuse map width (height is half); the budget may choose
+    /// 256, 512 or 1024 where a sun's terminator needs it.
     #[arg(long, default_value_t = 128)]
     size: u32,
     /// Also write the brute-force diffuse map, diffuse_reference.exr (64 × 32).
@@ -80,6 +85,7 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
     let map = read_latlong(&cmd.env)?;
     let o = IllumOptions {
         budget: cmd.budget,
+        budget_worst: cmd.budget_worst,
         order: cmd.order,
         max_lights: cmd.max_lights,
         threshold: cmd.threshold,
@@ -90,16 +96,16 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
     };
     let r = write_illumination(&cmd.out, &map, &o)?;
     let choice = &r.choice;
+    let pct = |x: f64| format!("{:.2}%", x * 100.0);
+    let met = o.to_budget().targets.met(&r.written);
     println!(
-        "{}: irradiance nrmse {:.2}% against brute force (budget {:.2}%{}); lowest irradiance {:.4e}{}",
+        "{}: diffuse.exr as written, against brute force: RMS {} of the mean irradiance (target {}), worst direction {} (target {}){}; lowest irradiance {:.4e}{}",
         choice.describe(),
-        choice.nrmse * 100.0,
-        cmd.budget * 100.0,
-        if choice.within_budget {
-            ""
-        } else {
-            ", NOT met: the best candidate is used"
-        },
+        pct(r.written.rms_over_mean),
+        pct(cmd.budget),
+        pct(r.written.worst),
+        pct(cmd.budget_worst),
+        if met { "" } else { ", NOT met: the closest candidate is used" },
         r.min_irradiance,
         if r.clamped > 0 {
             format!(" ({} negative texels clamped)", r.clamped)
@@ -108,7 +114,15 @@ pub fn prefilter(cmd: PrefilterCmd) -> Result<()> {
         }
     );
     for t in &choice.tried {
-        println!("  tried: {} ({} values): {:.3}%", t.what, t.values, t.nrmse * 100.0);
+        println!(
+            "  tried: {} ({} values), diffuse {}×{}: RMS {}, worst {}",
+            t.what,
+            t.values,
+            t.size,
+            t.size / 2,
+            pct(t.figures.rms_over_mean),
+            pct(t.figures.worst)
+        );
     }
     println!("wrote {}", cmd.out.display());
     Ok(())

@@ -12,7 +12,7 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::{luminance, map_shape, texel, Light};
+use super::{luminance, map_shape, texel, Emitter, Light};
 use crate::envmap::{LatLongMap, Texels};
 
 /// What [`extract_dominant`] returns.
@@ -22,6 +22,16 @@ pub struct Extraction {
     pub lights: Vec<Light>,
     /// The map with the lights' excess over their background removed.
     pub residual: LatLongMap,
+    /// Per light (same order), the texels taken out: what the residual lost
+    /// there times the solid angle; they sum to the light's `irradiance`.
+    pub emitters: Vec<Vec<Emitter>>,
+}
+
+impl Extraction {
+    /// Every light's emitters, in one list.
+    pub fn all_emitters(&self) -> Vec<Emitter> {
+        self.emitters.iter().flatten().copied().collect()
+    }
 }
 
 /// Calls `f` on the 8 neighbours of texel k, wrapping in u (longitude is
@@ -46,7 +56,11 @@ fn median(v: Vec<f64>) -> f64 {
 
 /// Builds the light of one bright component; returns it with its power
 /// (luminance of irradiance) and the residual texels to write.
-fn component_light(texels: &Texels<'_>, members: &[usize], label: &[usize]) -> (f64, Light, Vec<(usize, [f32; 3])>) {
+fn component_light(
+    texels: &Texels<'_>,
+    members: &[usize],
+    label: &[usize],
+) -> (f64, Light, Vec<(usize, [f32; 3])>, Vec<Emitter>) {
     let map = texels.map();
     let (w, h) = (map.width as usize, map.height as usize);
     // The 1-texel ring: neighbours outside the component. A bright
@@ -65,6 +79,7 @@ fn component_light(texels: &Texels<'_>, members: &[usize], label: &[usize]) -> (
     let (mut irr, mut cen, mut sa) = ([0.0; 3], DVec3::ZERO, 0.0);
     let (mut best, mut best_dir) = (-1.0, DVec3::Y);
     let mut updates = Vec::with_capacity(members.len());
+    let mut emitters = Vec::with_capacity(members.len());
     for &k in members {
         let t = texels.at(k);
         let dw = t.solid_angle;
@@ -87,6 +102,12 @@ fn component_light(texels: &Texels<'_>, members: &[usize], label: &[usize]) -> (
         for c in 0..3 {
             irr[c] += sub[c] * dw;
         }
+        if sub != [0.0; 3] {
+            emitters.push(Emitter {
+                dir: d,
+                power: sub.map(|s| s * dw),
+            });
+        }
         cen += d * e;
         if e > best {
             (best, best_dir) = (e, d);
@@ -102,6 +123,7 @@ fn component_light(texels: &Texels<'_>, members: &[usize], label: &[usize]) -> (
             solid_angle: sa,
         },
         updates,
+        emitters,
     )
 }
 
@@ -133,12 +155,14 @@ pub fn extract_dominant(map: &LatLongMap, max_lights: usize, threshold: f64) -> 
         return Extraction {
             lights: Vec::new(),
             residual,
+            emitters: Vec::new(),
         };
     };
     if max_lights == 0 || !(threshold.is_finite() && threshold > 0.0) {
         return Extraction {
             lights: Vec::new(),
             residual,
+            emitters: Vec::new(),
         };
     }
     let lum: Vec<f64> = texels.par_map(|t| luminance(texel(t.value)));
@@ -148,6 +172,7 @@ pub fn extract_dominant(map: &LatLongMap, max_lights: usize, threshold: f64) -> 
         return Extraction {
             lights: Vec::new(),
             residual,
+            emitters: Vec::new(),
         };
     }
     let cut = threshold * mean;
@@ -177,16 +202,22 @@ pub fn extract_dominant(map: &LatLongMap, max_lights: usize, threshold: f64) -> 
     let mut found: Vec<_> = comps
         .par_iter()
         .map(|m| component_light(&texels, m, &label))
-        .filter(|(_, l, _)| l.irradiance != [0.0; 3])
+        .filter(|(_, l, _, _)| l.irradiance != [0.0; 3])
         .collect();
     found.sort_by(|a, b| b.0.total_cmp(&a.0));
     found.truncate(max_lights);
     let mut lights = Vec::with_capacity(found.len());
-    for (_, light, updates) in found {
+    let mut emitters = Vec::with_capacity(found.len());
+    for (_, light, updates, e) in found {
         for (k, r) in updates {
             residual.pixels[k] = r;
         }
         lights.push(light);
+        emitters.push(e);
     }
-    Extraction { lights, residual }
+    Extraction {
+        lights,
+        residual,
+        emitters,
+    }
 }

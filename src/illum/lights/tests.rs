@@ -307,3 +307,44 @@ fn malformed_maps_do_not_panic() {
     assert!(median_cut(&m, 8).is_empty());
     assert!(extract_dominant(&m, 2, 0.5).lights.is_empty());
 }
+
+/// The point model is wrong across the terminator (the test above stops at
+/// 85°); the emitters, the light's own texels, are the brute force over
+/// exactly what was taken out, at every angle.
+#[test]
+fn emitters_match_brute_force_across_the_terminator() {
+    let (d0, radius, l) = (dir(20.0, -60.0), 3f64.to_radians(), [100.0f32, 80.0, 60.0]);
+    let map = disc_map(256, 128, 0.0, &[(d0, radius, l)], 16);
+    let ex = extract_dominant(&map, 4, 1.0);
+    assert_eq!(ex.emitters.len(), 1);
+    let sum = ex.emitters[0].iter().fold([0.0; 3], |mut s, e| {
+        for c in 0..3 {
+            s[c] += e.power[c];
+        }
+        s
+    });
+    for c in 0..3 {
+        assert!((sum[c] - ex.lights[0].irradiance[c]).abs() < 1e-9 * sum[c], "{sum:?}");
+    }
+    let axis = d0.cross(DVec3::Y).normalize();
+    let texels = map.texels();
+    let mut point_worst = 0.0f64;
+    for beta in [0.0, 60.0, 85.0, 88.0, 90.0, 91.0, 92.0] {
+        let n = DQuat::from_axis_angle(axis, f64::to_radians(beta)) * d0;
+        let mut truth = [0.0; 3];
+        texels.for_each(|t| {
+            let c = n.dot(t.dir).max(0.0) * t.solid_angle;
+            for ch in 0..3 {
+                truth[ch] += t.value[ch] as f64 * c;
+            }
+        });
+        let e = irradiance_from_emitters(&ex.emitters[0], n);
+        let p = irradiance_from_lights(&ex.lights, n);
+        for c in 0..3 {
+            assert!((e[c] - truth[c]).abs() <= 1e-9 * truth[c].max(1e-3), "{beta}°: {e:?} vs {truth:?}");
+        }
+        point_worst = point_worst.max((p[1] - truth[1]).abs() / truth[1]);
+    }
+    // The point model misses most of it at and past 90°.
+    assert!(point_worst > 0.5, "{point_worst}");
+}
