@@ -26,9 +26,9 @@ use std::time::Instant;
 
 use crate::envmap::LatLongMap;
 use crate::error::Error;
+use crate::illum::accuracy::{at_normals, figures, Figures, GRID};
 use crate::illum::formats::CubeMap;
 use crate::illum::glossy::{glossy_cube, glossy_latlong_brute};
-use crate::illum::accuracy::{at_normals, figures, Figures, GRID};
 use crate::illum::outputs::{write_illumination, IllumOptions};
 use crate::illum::{reference, sh};
 use crate::plot::{palette, Plot, Scale, Series};

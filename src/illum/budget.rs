@@ -37,8 +37,9 @@
 //! clamped cosine; smoothed only over the sun's own width, about 1°). A
 //! lat-long map read bilinearly misses a kink by about slope × spacing / 4,
 //! and where the terminator crosses a dark ground that is large relative to
-//! the ground's irradiance: on `sunrise` the 128 × 64 map (2.8° spacing)
-//! alone put one direction 30–40% off. So the size is part of the choice.
+//! the ground's irradiance. Measured on `sunrise`, SH order 8 with the sun:
+//! worst direction 23.0% at 128 wide (2.8° spacing), 10.6% at 256, 4.7% at
+//! 512. So the size is part of the choice.
 //!
 //! The 64 × 32 direct grid of the older chooser is gone: its nodes are the
 //! measurement's normals, so the file would have looked exact there and
@@ -230,14 +231,12 @@ pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: &Budget) -> 
         None => ORDERS
             .iter()
             .flat_map(|&order| {
-                variants
-                    .iter()
-                    .map(move |&(map, lights, emitters)| Candidate::Sh {
-                        order,
-                        map,
-                        lights,
-                        emitters,
-                    })
+                variants.iter().map(move |&(map, lights, emitters)| Candidate::Sh {
+                    order,
+                    map,
+                    lights,
+                    emitters,
+                })
             })
             .chain(DIRECT_GRIDS.iter().map(|&(w, h)| Candidate::Direct { w, h }))
             .collect(),

@@ -166,7 +166,12 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     let truth = reference_diffuse(map);
     let choice = choose_against(map, &truth, &budget);
     let mut diffuse = choice.diffuse(choice.size, choice.size / 2);
-    let min_e = diffuse.pixels.iter().flatten().fold(f64::INFINITY, |m, v| m.min(*v as f64)) * std::f64::consts::PI;
+    let min_e = diffuse
+        .pixels
+        .iter()
+        .flatten()
+        .fold(f64::INFINITY, |m, v| m.min(*v as f64))
+        * std::f64::consts::PI;
     let clamped = clamp_negative(&mut diffuse);
     write_all_formats(
         dir,

@@ -92,7 +92,11 @@ fn the_sun_is_taken_out_so_low_order_sh_neither_rings_nor_goes_negative() {
             c.figures.rms_over_mean * 100.0,
             c.figures.worst * 100.0
         );
-        assert!(c.within_budget && Targets::default().met(&c.figures), "{name}: {:?}", c.tried);
+        assert!(
+            c.within_budget && Targets::default().met(&c.figures),
+            "{name}: {:?}",
+            c.tried
+        );
         assert!(min_irradiance(&c.sh, &c.emitters, 64, 32) >= 0.0, "{name}");
     }
 }
@@ -248,7 +252,11 @@ fn a_missed_budget_takes_the_closest_candidate_and_says_so() {
     }
     assert!(!c.within_budget, "{}", c.describe());
     assert!(c.tried.iter().any(|t| t.what.starts_with("direct")));
-    let best = c.tried.iter().map(|t| t.figures.over(&b.targets)).fold(f64::INFINITY, f64::min);
+    let best = c
+        .tried
+        .iter()
+        .map(|t| t.figures.over(&b.targets))
+        .fold(f64::INFINITY, f64::min);
     assert_eq!(c.figures.over(&b.targets), best);
 }
 

@@ -99,10 +99,16 @@ fn written_and_recomputed(map: &LatLongMap, o: &IllumOptions, what: &str) -> (se
     let sh: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("sh.json")).unwrap()).unwrap();
     let file = read_latlong(&dir.path().join("diffuse.exr")).unwrap();
-    assert!(file.pixels.iter().flatten().all(|v| v.is_finite() && *v >= 0.0), "{what}");
+    assert!(
+        file.pixels.iter().flatten().all(|v| v.is_finite() && *v >= 0.0),
+        "{what}"
+    );
     let (rms, worst) = figures_of(&file, &brute_force(map));
     let e = &sh["error"];
-    let (rep_rms, rep_worst) = (e["rms_over_mean"].as_f64().unwrap(), e["worst_direction"].as_f64().unwrap());
+    let (rep_rms, rep_worst) = (
+        e["rms_over_mean"].as_f64().unwrap(),
+        e["worst_direction"].as_f64().unwrap(),
+    );
     println!(
         "{what}: {} | reported RMS/mean {:.3}% worst {:.2}% | recomputed from diffuse.exr {:.3}% {:.2}%",
         r.choice.describe(),
@@ -140,36 +146,45 @@ fn sh_json_reports_the_error_of_the_diffuse_map_written() {
     assert_eq!(sh["coefficients"].as_array().unwrap().len(), (order + 1) * (order + 1));
 }
 
-/// A firefly — one texel 5000 × the mean — on a map without a sun: it is
-/// taken out as a light (its own texel added back exactly), so the SH do
-/// not ring, and the figures stay those of the file.
+/// A firefly — one texel 5000 × the mean — on the dark ground of a map
+/// without a sun. The reference keeps it at full resolution, so the figures
+/// stay those of the file, and the diffuse map does not ring past the
+/// targets: measured, plain SH of order 8 carries it within both (RMS 0.25%
+/// of the mean, worst 4.5%), so it is not worth a light. A firefly 10⁵ × the
+/// mean carries more than the rest of the map and is taken out as a light.
 #[test]
-fn a_firefly_is_taken_out_as_a_light_and_the_figures_stay_honest() {
+fn a_firefly_keeps_the_figures_honest_and_does_not_ring() {
     let full = read_latlong(&test_data("valid/envmaps/courtyard.exr")).unwrap();
-    let mut map = lightprobe::envmap::downsample(&full, 2);
+    let base = lightprobe::envmap::downsample(&full, 2);
     let mean = {
         let (mut s, mut a) = (0.0, 0.0);
-        map.texels().for_each(|t| {
+        base.texels().for_each(|t| {
             s += lightprobe::envmap::luminance(t.value) * t.solid_angle;
             a += t.solid_angle;
         });
         s / a
     };
     // Below the horizon, where the ground is dark: the worst place to ring.
-    let (i, j) = (100u32, 200u32);
-    let k = (j * map.width + i) as usize;
-    map.pixels[k] = [(5000.0 * mean) as f32; 3];
-    let (sh, rms, worst) = written_and_recomputed(&map, &no_glossy(), "courtyard/2 + firefly");
-    assert!(rms <= 0.01 && worst <= 0.05, "{rms} {worst}");
-    assert_eq!(sh["lights_subtracted"], true);
-    // Not taken out (no lights allowed), the SH must carry it: whatever the
-    // chooser then reaches, the figures it reports are the file's.
-    let o = IllumOptions {
-        max_lights: 0,
-        ..no_glossy()
-    };
-    let (sh, _, _) = written_and_recomputed(&map, &o, "courtyard/2 + firefly, no lights");
-    assert_eq!(sh["lights_subtracted"], false);
+    let k = (200 * base.width + 100) as usize;
+    for (times, met) in [(5000.0, true), (1e5, false)] {
+        let mut map = base.clone();
+        map.pixels[k] = [(times * mean) as f32; 3];
+        let what = format!("courtyard/2 + a firefly {times} × the mean");
+        let (sh, rms, worst) = written_and_recomputed(&map, &no_glossy(), &what);
+        if met {
+            assert!(rms <= 0.01 && worst <= 0.05, "{what}: {rms} {worst}");
+        } else {
+            assert_eq!(sh["lights_subtracted"], true, "{what}");
+        }
+        // Not taken out (no lights allowed), the SH must carry it: whatever
+        // the chooser then reaches, the figures it reports are the file's.
+        let o = IllumOptions {
+            max_lights: 0,
+            ..no_glossy()
+        };
+        let (sh, _, _) = written_and_recomputed(&map, &o, &format!("{what}, no lights"));
+        assert_eq!(sh["lights_subtracted"], false);
+    }
 }
 
 fn uniform(w: u32, h: u32, l: f32) -> LatLongMap {
@@ -182,10 +197,21 @@ fn extreme_maps_give_finite_honest_figures() {
     let dir = tempfile::tempdir().unwrap();
     let r = write_illumination(dir.path(), &uniform(256, 128, 2.0), &no_glossy()).unwrap();
     let file = read_latlong(&dir.path().join("diffuse.exr")).unwrap();
-    let off = file.pixels.iter().flatten().map(|v| (*v as f64 - 2.0).abs()).fold(0.0, f64::max);
+    let off = file
+        .pixels
+        .iter()
+        .flatten()
+        .map(|v| (*v as f64 - 2.0).abs())
+        .fold(0.0, f64::max);
     println!("uniform: {} off by {off:.2e}, {:?}", r.choice.describe(), r.written);
     assert!(off < 1e-5, "{off}");
-    assert!(r.written.rms_over_mean < 1e-5 && r.written.worst < 1e-5, "{:?}", r.written);
+    // What is left is the brute force's own quadrature error (the clamped
+    // cosine summed over 256 × 128 texel centres): 1.6e-5 and 3.3e-5.
+    assert!(
+        r.written.rms_over_mean < 1e-4 && r.written.worst < 1e-4,
+        "{:?}",
+        r.written
+    );
     assert_eq!((r.choice.sh.order, r.choice.size), (1, 128));
     // One sun texel on black: the light is that texel, added back exactly.
     let mut sun = uniform(256, 128, 0.0);
@@ -208,12 +234,16 @@ fn extreme_maps_give_finite_honest_figures() {
     // A map that cannot be prefiltered is a typed error, not a panic.
     let mut bad = uniform(16, 8, 1.0);
     bad.pixels[5][1] = f32::NAN;
-    let e = write_illumination(dir.path(), &bad, &no_glossy()).unwrap_err().to_string();
+    let e = write_illumination(dir.path(), &bad, &no_glossy())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("non-finite"), "{e}");
     let o = IllumOptions {
         budget_worst: 0.0,
         ..no_glossy()
     };
-    let e = write_illumination(dir.path(), &uniform(16, 8, 1.0), &o).unwrap_err().to_string();
+    let e = write_illumination(dir.path(), &uniform(16, 8, 1.0), &o)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--budget-worst"), "{e}");
 }

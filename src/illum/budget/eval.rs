@@ -67,7 +67,12 @@ pub fn file_figures(model: &(dyn Fn(DVec3) -> [f32; 3] + Sync), size: u32, truth
         return Figures::FAILED;
     }
     let mut file = LatLongMap::new(w, h, vec![[0.0; 3]; (w * h) as usize]);
-    let mut need: Vec<usize> = truth.texels().par_map(|t| taps(w, h, t.dir)).into_iter().flatten().collect();
+    let mut need: Vec<usize> = truth
+        .texels()
+        .par_map(|t| taps(w, h, t.dir))
+        .into_iter()
+        .flatten()
+        .collect();
     need.sort_unstable();
     need.dedup();
     let values: Vec<[f32; 3]> = {

@@ -341,7 +341,10 @@ fn emitters_match_brute_force_across_the_terminator() {
         let e = irradiance_from_emitters(&ex.emitters[0], n);
         let p = irradiance_from_lights(&ex.lights, n);
         for c in 0..3 {
-            assert!((e[c] - truth[c]).abs() <= 1e-9 * truth[c].max(1e-3), "{beta}°: {e:?} vs {truth:?}");
+            assert!(
+                (e[c] - truth[c]).abs() <= 1e-9 * truth[c].max(1e-3),
+                "{beta}°: {e:?} vs {truth:?}"
+            );
         }
         point_worst = point_worst.max((p[1] - truth[1]).abs() / truth[1]);
     }
