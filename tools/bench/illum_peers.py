@@ -194,9 +194,10 @@ def main():
         lc = np.array(sh["coefficients"])
         lp_e = np.einsum("hwk,kc->hwc", lp_basis(d), lc * a_hat()[:, None])
         row = {"map": name, "lightprobe_s": lp_t, "lightprobe_nrmse": nrmse(lp_e / math.pi, ref, dw)}
-        # Cross-check of this script's evaluation: the nrmse lightprobe prints itself.
-        said = re.search(r"irradiance nrmse ([0-9.]+)%", lp_run.stdout)
-        row["lightprobe_says_nrmse"] = float(said.group(1)) / 100 if said else None
+        # What lightprobe reports itself: sh.json's error of the diffuse.exr it
+        # wrote, RMS over the *mean* irradiance (not this script's nrmse, which
+        # divides by the RMS of the reference).
+        row["lightprobe_says_nrmse"] = sh.get("error", {}).get("rms_over_mean")
         if cmgen:
             for key, extra in [("cmgen", []), ("cmgen_nowindow", ["--sh-window=no"]),
                                ("cmgen_nowindow_1024", ["--sh-window=no", "--size=1024"])]:
@@ -247,7 +248,7 @@ def main():
                f"frame s = {CMGEN_FRAME.tolist()} · d. cmgen's coefficients are E_lm = Â_l L_lm (Â = π, 2π/3, π/4; "
                "no 1/π, no basis pre-scaling) in the z-polar real SH with the Condon–Shortley phase over s "
                "(tools/bench/illum_peers.py's docstring has the derivation and the checks).", ""]
-    head = "map | lightprobe nrmse (its own) | lightprobe s"
+    head = "map | lightprobe nrmse (its sh.json RMS/mean) | lightprobe s"
     sep = "---|---|---"
     if not skip:
         head += (" | cmgen nrmse | cmgen corr | cmgen s | cmgen --sh-window=no nrmse | s | time ratio cmgen/lightprobe"
