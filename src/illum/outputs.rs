@@ -134,7 +134,7 @@ pub fn write_illumination(dir: &Path, map: &LatLongMap, o: &IllumOptions) -> Res
     if let Some(p) = budget.targets.problem() {
         return Err(Error::invalid("the error budget", p));
     }
-    if !(8..=8192).contains(&o.size) || o.size % 2 != 0 {
+    if !(8..=8192).contains(&o.size) || !o.size.is_multiple_of(2) {
         return Err(Error::invalid(
             "the diffuse map size",
             format!("--size {} must be even and within 8..=8192 (e.g. 128)", o.size),

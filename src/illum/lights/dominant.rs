@@ -54,13 +54,16 @@ fn median(v: Vec<f64>) -> f64 {
     crate::stats::median(v).unwrap_or(0.0)
 }
 
+/// A component's power, light, residual texels to write and emitters.
+type ComponentLight = (f64, Light, Vec<(usize, [f32; 3])>, Vec<Emitter>);
+
 /// Builds the light of one bright component; returns it with its power
 /// (luminance of irradiance) and the residual texels to write.
 fn component_light(
     texels: &Texels<'_>,
     members: &[usize],
     label: &[usize],
-) -> (f64, Light, Vec<(usize, [f32; 3])>, Vec<Emitter>) {
+) -> ComponentLight {
     let map = texels.map();
     let (w, h) = (map.width as usize, map.height as usize);
     // The 1-texel ring: neighbours outside the component. A bright
