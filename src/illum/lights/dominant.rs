@@ -59,11 +59,7 @@ type ComponentLight = (f64, Light, Vec<(usize, [f32; 3])>, Vec<Emitter>);
 
 /// Builds the light of one bright component; returns it with its power
 /// (luminance of irradiance) and the residual texels to write.
-fn component_light(
-    texels: &Texels<'_>,
-    members: &[usize],
-    label: &[usize],
-) -> ComponentLight {
+fn component_light(texels: &Texels<'_>, members: &[usize], label: &[usize]) -> ComponentLight {
     let map = texels.map();
     let (w, h) = (map.width as usize, map.height as usize);
     // The 1-texel ring: neighbours outside the component. A bright
