@@ -127,6 +127,37 @@ impl Pipes {
     }
 }
 
+/// The live video and its differential shadow in one pass
+/// (`fs_video_shadowed`): the shading layout as group 0, a video path's
+/// (`video_gpu.wgsl`) as group 1.
+pub(crate) fn video_shadowed(
+    gpu: &Gpu,
+    shade: &wgpu::BindGroupLayout,
+    video: &wgpu::BindGroupLayout,
+) -> wgpu::RenderPipeline {
+    let source = concat!(
+        include_str!("shade.wgsl"),
+        include_str!("video_gpu.wgsl"),
+        include_str!("shade/video_shadowed.wgsl")
+    );
+    let module = shader(gpu, "video + shadows", source);
+    let pl = gpu.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("video + shadows"),
+        bind_group_layouts: &[Some(shade), Some(video)],
+        immediate_size: 0,
+    });
+    build_pipeline(
+        &gpu.device,
+        &pl,
+        &module,
+        ("vs_bg", "fs_video_shadowed"),
+        false,
+        false,
+        &[],
+        None,
+    )
+}
+
 /// One pipeline of the shading layout: `mesh` takes the vertex buffer and
 /// depth-tests (LESS and writes; EQUAL without writing when `blend` is set,
 /// as the paper's later passes redraw the same surface), `depth` attaches

@@ -127,6 +127,11 @@ pub struct Renderer<'g> {
     /// The video darkened by the shadows (differential rendering), made
     /// once per frame.
     shadowed: wgpu::Texture,
+    /// The GPU video ([`Renderer::set_background_video`]), made in the
+    /// frame's own passes; none when the background came from the CPU.
+    video: Option<video::LiveVideo>,
+    /// How the last frame made its GPU video (tests read it).
+    pub(crate) last_video_pass: Option<video::VideoPass>,
     accum: Option<Accumulator>,
     jitter: [f32; 2],
     blend: Blend,
@@ -195,6 +200,8 @@ impl<'g> Renderer<'g> {
                 TARGET,
                 wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
             )),
+            video: None,
+            last_video_pass: None,
             accum: None,
             jitter: [0.0; 2],
             blend: Blend::Physical,
@@ -335,6 +342,7 @@ impl<'g> Renderer<'g> {
         }
         // Alpha 0: the video is what no object covers.
         upload_alpha(self.gpu, &self.background, background, 0.0);
+        self.video = None;
         Ok(())
     }
 
@@ -449,4 +457,4 @@ fn refill(gpu: &Gpu, tex: &mut wgpu::Texture, label: &str, map: &crate::image::I
 }
 
 mod frame;
-mod video;
+pub(crate) mod video;

@@ -256,25 +256,26 @@ fn visibility(k: i32, x: vec3<f32>) -> f32 {
     return lit / 64.0;
 }
 
-// The video darkened by the ratio of shadowed to unshadowed irradiance
-// where the catcher disc is seen (differential rendering); once per frame,
-// then copied under every accumulation sample.
-@fragment
-fn fs_shadowed(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
-    let video = vec4<f32>(textureLoad(background, vec2<i32>(p.xy), 0).rgb, 0.0);
+// The factor by which the differential shadow darkens the video at the
+// pixel whose centre is pos: the ratio of shadowed to unshadowed
+// irradiance where the catcher disc is seen (Debevec 1998's differential
+// rendering, with the lights' share of the catcher's irradiance), 1
+// elsewhere.
+fn shadow_ratio(pos: vec2<f32>) -> vec3<f32> {
+    let one = vec3<f32>(1.0);
     let m = sh.info.yzw;
-    if m.z > 0.0 && distance(p.xy - vec2<f32>(0.5), m.xy) <= m.z {
-        return video;
+    if m.z > 0.0 && distance(pos - vec2<f32>(0.5), m.xy) <= m.z {
+        return one;
     }
-    let ray = vec3<f32>((p.x - 0.5 - u.intr.z) / u.intr.x, (p.y - 0.5 - u.intr.w) / u.intr.y, 1.0);
+    let ray = vec3<f32>((pos.x - 0.5 - u.intr.z) / u.intr.x, (pos.y - 0.5 - u.intr.w) / u.intr.y, 1.0);
     let nd = dot(sh.plane.xyz, ray);
     if abs(nd) < 1e-9 {
-        return video;
+        return one;
     }
     let t = sh.plane.w / nd;
     let x = ray * t;
     if t <= 0.0 || distance(x, sh.disc.xyz) > sh.disc.w {
-        return video;
+        return one;
     }
     let total = 3.1415927 * latlong(diffuse, (sh.world_from_cam * vec4<f32>(sh.plane.xyz, 0.0)).xyz);
     var lost = vec3<f32>(0.0);
@@ -284,8 +285,18 @@ fn fs_shadowed(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
             lost += sh.lights[k].e.rgb * c * (1.0 - visibility(k, x));
         }
     }
-    let r = clamp(vec3<f32>(1.0) - lost / max(total, vec3<f32>(1e-30)), vec3<f32>(0.0), vec3<f32>(1.0));
+    let r = clamp(one - lost / max(total, vec3<f32>(1e-30)), vec3<f32>(0.0), one);
     // Faded out over the disc's outer fifth: no hard edge where it ends.
     let fade = smoothstep(0.8 * sh.disc.w, sh.disc.w, distance(x, sh.disc.xyz));
-    return vec4<f32>(video.rgb * mix(r, vec3<f32>(1.0), fade), 0.0);
+    return mix(r, one, fade);
+}
+
+// The video (the background texture) darkened by the differential shadow;
+// once per frame, then copied under every accumulation sample. The live
+// loop's video takes `fs_video_shadowed` instead (video_shadowed.wgsl):
+// the same product with the video made in the same pass.
+@fragment
+fn fs_shadowed(@builtin(position) p: vec4<f32>) -> @location(0) vec4<f32> {
+    let video = textureLoad(background, vec2<i32>(p.xy), 0).rgb;
+    return vec4<f32>(video * shadow_ratio(p.xy), 0.0);
 }

@@ -31,7 +31,7 @@ use std::time::Duration;
 
 use glam::{DVec2, DVec3};
 
-use super::gpu::{bind, buffer_entry, layouts, read_back, shader, texture_desc, Gpu};
+use super::gpu::{bind, buffer_entry, read_back, shader, texture_desc, Gpu};
 use super::pipes::TARGET;
 use super::video::is_distorted;
 use crate::camera::video::EyeImage;
@@ -53,6 +53,7 @@ pub struct VideoPath {
     params: wgpu::Buffer,
     pipe: wgpu::RenderPipeline,
     bind: wgpu::BindGroup,
+    layout: wgpu::BindGroupLayout,
     // Kept alive for the bind group.
     _lut: wgpu::Buffer,
     _remap: wgpu::Texture,
@@ -145,6 +146,7 @@ impl VideoPath {
             params,
             pipe,
             bind,
+            layout,
             _lut: lut_buf,
             _remap: remap,
         })
@@ -172,6 +174,15 @@ impl VideoPath {
         exposure: Duration,
         target: &wgpu::TextureView,
     ) -> Result<(), Error> {
+        self.upload(gpu, img, exposure)?;
+        self.binding().record(enc, target);
+        Ok(())
+    }
+
+    /// Checks `img` and `exposure` and writes them into the path's code
+    /// and parameter buffers (through the queue: they land before any
+    /// command submitted after this call).
+    pub(crate) fn upload(&self, gpu: &Gpu, img: &EyeImage, exposure: Duration) -> Result<(), Error> {
         let exposure_s = self.check(img, exposure)?;
         let (w, h) = (self.camera.width, self.camera.height);
         gpu.queue.write_buffer(&self.codes, 0, &code_bytes(&img.codes));
@@ -181,11 +192,18 @@ impl VideoPath {
             params.extend(v.to_le_bytes());
         }
         gpu.queue.write_buffer(&self.params, 0, &params);
-        let mut pass = super::gpu::colour_pass(enc, "video: linearise + undistort", target, None);
-        pass.set_pipeline(&self.pipe);
-        pass.set_bind_group(0, &self.bind, &[]);
-        pass.draw(0..3, 0..1);
         Ok(())
+    }
+
+    /// What a pass needs to make the last uploaded frame: the standalone
+    /// pipeline, and the bind group (group 1) and its layout for a pass
+    /// that makes the video within its own shader (`video_at`).
+    pub(crate) fn binding(&self) -> VideoBinding {
+        VideoBinding {
+            pipe: self.pipe.clone(),
+            bind: self.bind.clone(),
+            layout: self.layout.clone(),
+        }
     }
 
     /// The frame linearised and undistorted on the GPU, read back: the
@@ -346,14 +364,36 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// The pass's pipeline and bind-group layout.
+/// A video path's GPU handles (shared, cheap to clone): what
+/// [`super::shade::Renderer`] keeps to remake the last uploaded frame,
+/// alone or inside its differential-shadow pass.
+#[derive(Clone)]
+pub(crate) struct VideoBinding {
+    /// The standalone pass (`fs_video`; group 0 unused).
+    pub pipe: wgpu::RenderPipeline,
+    /// Group 1 of `video_gpu.wgsl`: parameters, codes, table, remap.
+    pub bind: wgpu::BindGroup,
+    /// Its layout.
+    pub layout: wgpu::BindGroupLayout,
+}
+
+impl VideoBinding {
+    /// Records the standalone pass of the last uploaded frame into `target`.
+    pub(crate) fn record(&self, enc: &mut wgpu::CommandEncoder, target: &wgpu::TextureView) {
+        let mut pass = super::gpu::colour_pass(enc, "video: linearise + undistort", target, None);
+        pass.set_pipeline(&self.pipe);
+        pass.set_bind_group(1, &self.bind, &[]);
+        pass.draw(0..3, 0..1);
+    }
+}
+
+/// The pass's pipeline and bind-group layout (group 1; no group 0).
 fn pipeline(gpu: &Gpu) -> (wgpu::RenderPipeline, wgpu::BindGroupLayout) {
     let frag = wgpu::ShaderStages::FRAGMENT;
     let read = wgpu::BufferBindingType::Storage { read_only: true };
-    let (layout, pl) = layouts(
-        gpu,
-        "video",
-        &[
+    let layout = gpu.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("video"),
+        entries: &[
             buffer_entry(0, frag, wgpu::BufferBindingType::Uniform),
             buffer_entry(1, frag, read),
             buffer_entry(2, frag, read),
@@ -362,7 +402,12 @@ fn pipeline(gpu: &Gpu) -> (wgpu::RenderPipeline, wgpu::BindGroupLayout) {
                 ..super::gpu::tex_entry(3)
             },
         ],
-    );
+    });
+    let pl = gpu.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("video"),
+        bind_group_layouts: &[None, Some(&layout)],
+        immediate_size: 0,
+    });
     let module = shader(gpu, "video", include_str!("video_gpu.wgsl"));
     let pipe = gpu.device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
         label: Some("video"),

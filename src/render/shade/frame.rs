@@ -2,6 +2,7 @@
 //! the shadowed video (once per frame), then each sample's draw — the
 //! fused pass per object, or the paper's blended passes.
 
+use super::video::VideoPass;
 use super::{Blend, Object, Renderer};
 use crate::error::Error;
 use crate::render::gpu::{bind, colour_pass, rigid_mat4, uniform};
@@ -48,10 +49,38 @@ impl Renderer<'_> {
             self.jitter = [0.0; 2];
             let b = self.bind(&frame, &self.uniforms(None), 0, &self.white);
             let view = self.shadowed.create_view(&Default::default());
-            let mut pass = colour_pass(enc, "differential shadows", &view, Some(wgpu::Color::WHITE));
-            pass.set_pipeline(&self.pipes.shadowed);
+            // The GPU video is made inside this pass (video_shadowed.wgsl);
+            // a CPU background is read from its texture.
+            let fused = self.video.as_mut().map(|v| v.fused(gpu, &self.pipes.layout));
+            let label = if fused.is_some() {
+                "video + differential shadows"
+            } else {
+                "differential shadows"
+            };
+            let mut pass = colour_pass(enc, label, &view, Some(wgpu::Color::WHITE));
+            match (&fused, &self.video) {
+                (Some(pipe), Some(v)) => {
+                    pass.set_pipeline(pipe);
+                    pass.set_bind_group(1, &v.binding.bind, &[]);
+                }
+                _ => pass.set_pipeline(&self.pipes.shadowed),
+            }
             pass.set_bind_group(0, &b, &[]);
             pass.draw(0..3, 0..1);
+            self.last_video_pass = fused.map(|_| VideoPass::WithShadows);
+        } else if let Some(v) = self.video.as_mut() {
+            // No shadows: the video pass alone, into the background, once
+            // per uploaded frame.
+            if v.stale {
+                let view = self.background.create_view(&Default::default());
+                v.binding.record(enc, &view);
+                v.stale = false;
+                self.last_video_pass = Some(VideoPass::Alone);
+            } else {
+                self.last_video_pass = None;
+            }
+        } else {
+            self.last_video_pass = None;
         }
         Ok(frame)
     }

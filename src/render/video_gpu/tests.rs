@@ -295,3 +295,97 @@ fn video_errors_name_the_mismatch_and_the_fix() {
     bad.log_exposure[1].truncate(100);
     assert!(VideoPath::new(&gpu, &cam, &bad).is_err());
 }
+
+/// With shadows on, the renderer makes the GPU video inside the
+/// differential-shadow pass; the frame equals the two-pass frame of the CPU
+/// reference background (video, then `fs_shadowed`) to within a code, and
+/// the shadow is really there. Then, shadows off, the video pass alone
+/// refills the background that the one-pass frames never wrote.
+#[test]
+fn the_video_and_its_shadow_made_in_one_pass_match_the_two_pass_frame() {
+    use std::f64::consts::{PI, TAU};
+
+    use glam::DMat3;
+
+    use crate::geom::Rigid;
+    use crate::illum::lights::Light;
+    use crate::render::mesh::Mesh;
+    use crate::render::shade::video::VideoPass;
+    use crate::render::shade::{Object, Renderer};
+    use crate::render::shadow::Catcher;
+
+    let gpu = gpu();
+    let cam = camera(true);
+    let r = srgb(8);
+    let img = image(&cam, 8);
+    let dt = Duration::from_millis(20);
+    let path = VideoPath::new(&gpu, &cam, &r).expect("a video path");
+    // The camera 1.44 m from the origin, looking down at the ground (y = 0).
+    let eye = DVec3::new(0.0, 0.8, -1.2);
+    let world_from_cam = Rigid::looking_along(-eye.normalize()).rotation;
+    let cam_from_world = |p: DVec3| world_from_cam.transpose() * (p - eye);
+    let sphere = Mesh::sphere(0.1, 24, 48);
+    let obj = Object::new(
+        &sphere,
+        Rigid {
+            rotation: world_from_cam.transpose(),
+            translation: cam_from_world(DVec3::new(0.0, 0.1, 0.0)),
+        },
+        DMat3::IDENTITY,
+    );
+    let light = Light {
+        direction: DVec3::new(1.0, 1.0, 0.0).normalize().to_array(),
+        irradiance: [PI; 3],
+        solid_angle: TAU * (1.0 - 0.03f64.cos()),
+    };
+    let catcher = Catcher::plane(cam_from_world(DVec3::ZERO), world_from_cam.transpose() * DVec3::Y);
+    let diffuse = crate::image::Image {
+        width: 8,
+        height: 4,
+        pixels: vec![[1.0f32; 3]; 32],
+    }
+    .into();
+    let frame = |gpu_video: bool| {
+        let mut ren = Renderer::new(&gpu, &cam, &diffuse).expect("a renderer");
+        if gpu_video {
+            ren.set_background_video(&path, &img, dt).expect("the video");
+        } else {
+            let cpu = undistort(
+                &cam,
+                &linearise(&pixels(&img), &r, dt.as_secs_f64()).expect("codes in range"),
+            )
+            .expect("sizes agree");
+            ren.set_background(&cpu).expect("a background");
+        }
+        ren.set_shadows(std::slice::from_ref(&light), world_from_cam, Some(catcher))
+            .expect("shadows");
+        let out = ren.render(std::slice::from_ref(&obj)).expect("a frame");
+        let pass = ren.last_video_pass;
+        (ren, out, pass)
+    };
+    let (_, two, pass) = frame(false);
+    assert_eq!(pass, None, "a CPU background has no GPU video pass");
+    let (mut ren, one, pass) = frame(true);
+    assert_eq!(pass, Some(VideoPass::WithShadows));
+    let rgb = |f: &[[f32; 4]]| f.iter().map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>();
+    assert_eq!(misses(&cam, &r, &img, dt.as_secs_f64(), &rgb(&two), &rgb(&one)), 0);
+    // The same pixels are covered; and the catcher is darkened: more than
+    // 200 video pixels below half the unshadowed video.
+    assert!(one.iter().zip(&two).all(|(a, b)| a[3] == b[3]));
+    let video = path.read_back(&gpu, &img, dt).expect("the GPU frame");
+    let shadowed = one
+        .iter()
+        .zip(&video)
+        .filter(|(o, v)| o[3] == 0.0 && v[1] > 0.01 && o[1] < 0.5 * v[1])
+        .count();
+    assert!(shadowed > 200, "{shadowed} shadowed pixels");
+    // Shadows off: the video pass alone fills the background, once.
+    ren.set_background_video(&path, &img, dt).expect("the video");
+    ren.set_shadows(&[], DMat3::IDENTITY, None).expect("no shadows");
+    let plain = ren.render(&[]).expect("a frame");
+    assert_eq!(ren.last_video_pass, Some(VideoPass::Alone));
+    assert!(plain.iter().zip(&video).all(|(p, v)| [p[0], p[1], p[2]] == *v));
+    let again = ren.render(&[]).expect("a frame");
+    assert_eq!(ren.last_video_pass, None, "no new frame, no video pass");
+    assert_eq!(again, plain);
+}
