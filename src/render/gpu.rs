@@ -54,6 +54,10 @@ impl Gpu {
             required_limits: wgpu::Limits {
                 max_storage_buffer_binding_size: adapter.limits().max_storage_buffer_binding_size,
                 max_buffer_size: adapter.limits().max_buffer_size,
+                // WebGPU's default, 8 (downlevel's is 4): the simulated
+                // HMD's pass reads its per-frame values from a storage
+                // buffer too (scene.wgsl says why), five in all.
+                max_storage_buffers_per_shader_stage: adapter.limits().max_storage_buffers_per_shader_stage.min(8),
                 ..wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits())
             },
             ..Default::default()
@@ -167,6 +171,18 @@ pub(crate) fn uniform(gpu: &Gpu, values: &[f32]) -> wgpu::Buffer {
         label: Some("uniforms"),
         contents: &values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
         usage: wgpu::BufferUsages::UNIFORM,
+    })
+}
+
+/// A read-only storage buffer holding `values`: for values that bound a
+/// shader's loops (lavapipe recompiles a shader whose loop bounds come
+/// from uniforms at every draw; see `shade.wgsl`).
+pub(crate) fn storage(gpu: &Gpu, values: &[f32]) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("storage values"),
+        contents: &values.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+        usage: wgpu::BufferUsages::STORAGE,
     })
 }
 

@@ -50,7 +50,12 @@ impl Pipes {
                 tex_entry(2),
                 tex_entry(3),
                 tex_entry(4),
-                uniform_entry(5),
+                // The shadows (storage, not uniform: see shade.wgsl).
+                buffer_entry(
+                    5,
+                    wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    wgpu::BufferBindingType::Storage { read_only: true },
+                ),
                 wgpu::BindGroupLayoutEntry {
                     binding: 6,
                     visibility: wgpu::ShaderStages::FRAGMENT,

@@ -50,7 +50,14 @@ struct Shadows {
     disc: vec4<f32>,
     lights: array<ShadowLight, 4>,
 };
-@group(0) @binding(5) var<uniform> sh: Shadows;
+// A read-only storage buffer, not a uniform: lavapipe (Mesa 22) inlines
+// the uniforms that bound a loop or decide a branch and, with no variant
+// cache, compiles the shader anew at every draw that binds new uniforms
+// (`update_inline_shader_state`), never freeing the old one: the lights'
+// loop below made it recompile this pass every frame, 2.4 MiB of JIT code
+// and ~60 ms a frame at 320×240. Storage loads are never inlined; WGSL lays
+// the struct out the same in both address spaces.
+@group(0) @binding(5) var<storage, read> sh: Shadows;
 @group(0) @binding(6) var shadow_maps: texture_depth_2d_array;
 
 struct VOut {

@@ -5,7 +5,7 @@
 use super::video::VideoPass;
 use super::{Blend, Object, Renderer};
 use crate::error::Error;
-use crate::render::gpu::{bind, colour_pass, rigid_mat4, uniform};
+use crate::render::gpu::{bind, colour_pass, rigid_mat4, storage};
 use crate::render::pipes::variant;
 use crate::render::shadow::Caster;
 
@@ -42,7 +42,7 @@ impl Renderer<'_> {
         let values = self.shadows.encode(gpu, enc, &self.cache, &casters);
         let frame = Frame {
             shadowed: values[20] > 0.0,
-            shadows: uniform(gpu, &values),
+            shadows: storage(gpu, &values),
             slots,
         };
         if frame.shadowed {

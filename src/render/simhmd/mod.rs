@@ -224,6 +224,12 @@ impl GpuSimHmd {
             mapped_at_creation: false,
         });
 
+        let have = gpu.device.limits().max_storage_buffers_per_shader_stage;
+        if have < 5 {
+            return Err(Error::gpu(format!(
+                "the simulated HMD's pass reads 5 storage buffers, this device allows {have} per stage: use a GPU (or lavapipe) that allows 5"
+            )));
+        }
         let module = shader(gpu, "simhmd", include_str!("scene.wgsl"));
         let compute = wgpu::ShaderStages::COMPUTE;
         let ro = wgpu::BufferBindingType::Storage { read_only: true };
@@ -231,7 +237,8 @@ impl GpuSimHmd {
             gpu,
             "simhmd",
             &[
-                buffer_entry(0, compute, wgpu::BufferBindingType::Uniform),
+                // Storage, not uniform: see scene.wgsl.
+                buffer_entry(0, compute, ro),
                 buffer_entry(1, compute, ro),
                 wgpu::BindGroupLayoutEntry {
                     visibility: compute,
@@ -256,7 +263,7 @@ impl GpuSimHmd {
             let uniform = gpu.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("simhmd frame"),
                 size: UNIFORM_BYTES as u64,
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
             let bind = bind(

@@ -32,7 +32,11 @@ struct Frame {
     key: vec4<u32>,
 }
 
-@group(0) @binding(0) var<uniform> f: Frame;
+// Read-only storage, not a uniform: lavapipe (Mesa 22) recompiles, at
+// every dispatch with new uniforms, a shader whose loop bound (the
+// antialiasing samples below) is a uniform, and never frees the old one
+// (see shade.wgsl). WGSL lays the struct out the same in both.
+@group(0) @binding(0) var<storage, read> f: Frame;
 // Per pixel, aa² camera-frame unit rays (row-major subsamples); w: the
 // pixel's vignetting factor.
 @group(0) @binding(1) var<storage, read> rays: array<vec4<f32>>;
