@@ -50,7 +50,12 @@ impl Pipes {
                 tex_entry(2),
                 tex_entry(3),
                 tex_entry(4),
-                uniform_entry(5),
+                // The shadows (storage, not uniform: see shade.wgsl).
+                buffer_entry(
+                    5,
+                    wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    wgpu::BufferBindingType::Storage { read_only: true },
+                ),
                 wgpu::BindGroupLayoutEntry {
                     binding: 6,
                     visibility: wgpu::ShaderStages::FRAGMENT,
@@ -125,6 +130,37 @@ impl Pipes {
             layout,
         }
     }
+}
+
+/// The live video and its differential shadow in one pass
+/// (`fs_video_shadowed`): the shading layout as group 0, a video path's
+/// (`video_gpu.wgsl`) as group 1.
+pub(crate) fn video_shadowed(
+    gpu: &Gpu,
+    shade: &wgpu::BindGroupLayout,
+    video: &wgpu::BindGroupLayout,
+) -> wgpu::RenderPipeline {
+    let source = concat!(
+        include_str!("shade.wgsl"),
+        include_str!("video_gpu.wgsl"),
+        include_str!("shade/video_shadowed.wgsl")
+    );
+    let module = shader(gpu, "video + shadows", source);
+    let pl = gpu.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("video + shadows"),
+        bind_group_layouts: &[Some(shade), Some(video)],
+        immediate_size: 0,
+    });
+    build_pipeline(
+        &gpu.device,
+        &pl,
+        &module,
+        ("vs_bg", "fs_video_shadowed"),
+        false,
+        false,
+        &[],
+        None,
+    )
 }
 
 /// One pipeline of the shading layout: `mesh` takes the vertex buffer and
