@@ -437,7 +437,10 @@ fn a_capture_landing_mid_run_through_the_daemon_lights_the_next_frame_and_none_i
         .filter(|(r, _)| r.late)
         .map(|(r, _)| (r.frame, r.swapped, r.upload_ms, r.render_ms, r.present_ms))
         .collect();
-    assert!(late.is_empty(), "no frame is late: (frame, swapped, upload, render, present ms) {late:?}");
+    assert!(
+        late.is_empty(),
+        "no frame is late: (frame, swapped, upload, render, present ms) {late:?}"
+    );
 }
 
 /// A camera that unplugs after its second frame and comes back only when
