@@ -1,8 +1,11 @@
 //! Board detection through OpenCV 4.6.
 //!
 //! - **Chessboard.** `findChessboardCornersSB` (Duda & Frese 2018: a
-//!   localized Radon transform, sub-pixel by design). Where it fails, the
-//!   classic `findChessboardCorners` followed by `cornerSubPix`. The
+//!   localized Radon transform, sub-pixel by design), or the classic
+//!   `findChessboardCorners` followed by `cornerSubPix`. `--detector auto`
+//!   runs both and keeps, for a set of images, the one with the lower
+//!   held-out error ([`super::choose`]); a lone image takes SB, falling back
+//!   to classic. The
 //!   sub-pixel window must stay inside the squares around a corner, or the
 //!   neighbouring corners pull the estimate; OpenCV's `winSize` is a
 //!   *half*-width (w gives a (2w+1)² window), so w is sized from the square's
@@ -31,7 +34,8 @@ pub const SUBPIX_WINDOW_FRACTION: f64 = 0.2;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Detector {
-    /// `findChessboardCornersSB`, falling back to the classic detector.
+    /// Both detectors; a set of images takes the one with the lower held-out
+    /// error ([`super::choose`]), a lone image SB, falling back to classic.
     Auto,
     /// `findChessboardCornersSB` only.
     Sb,
@@ -144,6 +148,23 @@ fn sb(m: &Mat, size: Size) -> Result<Option<Vec<DVec2>>, Error> {
 /// Finds the board in `img`. `None` when it is not (fully) visible.
 pub fn detect(img: &Gray8, board: &Board, detector: Detector) -> Result<Option<Detection>, Error> {
     detect_with_window(img, board, detector, None)
+}
+
+/// Both chessboard detectors on one image, for `--detector auto`
+/// ([`super::choose`]): the SB detection and the classic one. A ChArUco
+/// board has one detector: its detection comes first, `None` second.
+pub fn detect_both(
+    img: &Gray8,
+    board: &Board,
+    half_window: Option<u32>,
+) -> Result<(Option<Detection>, Option<Detection>), Error> {
+    if let Board::Charuco { .. } = board {
+        return Ok((detect_with_window(img, board, Detector::Auto, half_window)?, None));
+    }
+    Ok((
+        detect_with_window(img, board, Detector::Sb, half_window)?,
+        detect_with_window(img, board, Detector::Classic, half_window)?,
+    ))
 }
 
 /// [`detect`], with the classic detector's `cornerSubPix` half-window fixed

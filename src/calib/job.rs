@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use super::board::Board;
-use super::detect::{detect, detect_with_window, load_gray, Detection, Detector};
+use super::choose::{choose, DetectorChoice};
+use super::detect::{detect_both, detect_with_window, load_gray, Detection, Detector};
 use super::output::{corners_vnl, write_camera_yml, Profile};
 use super::plots::{coverage_png, heatmap_png, residuals_png};
 use super::uncertainty::{uncertainty_map, view_residuals, ViewObs};
@@ -28,6 +29,80 @@ pub struct Input {
     pub name: String,
     /// The detection, if the board was found.
     pub detection: Option<Detection>,
+    /// Under `--detector auto`, the other detector's detection of the same
+    /// image, for [`resolve_detector`]; `None` once resolved.
+    pub alternative: Option<Detection>,
+}
+
+impl Input {
+    /// An image's detections by `detector`: under [`Detector::Auto`] both
+    /// chessboard detectors run, SB's detection first where it found the board.
+    fn detect(
+        name: String,
+        img: &Gray8,
+        board: &Board,
+        detector: Detector,
+        half_window: Option<u32>,
+    ) -> Result<Input, Error> {
+        let (detection, alternative) = if detector == Detector::Auto {
+            match detect_both(img, board, half_window)? {
+                (Some(a), b) => (Some(a), b),
+                (None, b) => (b, None),
+            }
+        } else {
+            (detect_with_window(img, board, detector, half_window)?, None)
+        };
+        Ok(Input {
+            name,
+            detection,
+            alternative,
+        })
+    }
+}
+
+/// `--detector auto` over a set: scores both detectors' corners on the
+/// images where both found the board by held-out error
+/// ([`super::choose`]) and gives every image the winner's corners (the
+/// other detector's where the winner missed it). `None` when no image has
+/// two detections (a fixed detector, or ChArUco).
+pub fn resolve_detector(
+    inputs: &mut [Input],
+    board: &Board,
+    size: (u32, u32),
+    opts: &CalibOptions,
+) -> Option<DetectorChoice> {
+    if inputs.iter().all(|i| i.alternative.is_none()) {
+        return None;
+    }
+    let by = |method: &str| -> Vec<Option<ViewObs>> {
+        inputs
+            .iter()
+            .map(|i| {
+                [&i.detection, &i.alternative]
+                    .into_iter()
+                    .flatten()
+                    .find(|d| d.method == method)
+                    .map(|d| view_of(board, &i.name, d))
+            })
+            .collect()
+    };
+    let lens = opts.lens.unwrap_or(super::LensModel::Pinhole5);
+    let choice = choose(&by("sb"), &by("classic"), size.0, size.1, lens, opts.fix_aspect);
+    apply_detector(inputs, &choice.chosen);
+    tracing::info!("--detector auto: {choice}");
+    Some(choice)
+}
+
+/// Gives every image `method`'s detection (`sb` or `classic`) where it has
+/// one, the other's otherwise, and drops the alternatives.
+pub fn apply_detector(inputs: &mut [Input], method: &str) {
+    for i in inputs.iter_mut() {
+        let alt = i.alternative.take();
+        let keep = i.detection.as_ref().is_some_and(|d| d.method == method);
+        if !keep && alt.is_some() {
+            i.detection = alt;
+        }
+    }
 }
 
 /// The observations of one detection.
@@ -60,14 +135,8 @@ pub fn detect_images(
         .par_iter()
         .map(|p| {
             let img = load_gray(p)?;
-            let detection = detect_with_window(&img, board, detector, half_window)?;
-            Ok((
-                Input {
-                    name: p.to_string_lossy().into_owned(),
-                    detection,
-                },
-                (img.width, img.height),
-            ))
+            let input = Input::detect(p.to_string_lossy().into_owned(), &img, board, detector, half_window)?;
+            Ok((input, (img.width, img.height)))
         })
         .collect();
     let mut inputs = Vec::new();
@@ -112,7 +181,8 @@ pub fn collect_live(
         }
         let img = next()?;
         size = (img.width, img.height);
-        let Some(d) = detect(&img, board, detector)? else {
+        let input = Input::detect(format!("live-{frame:05}"), &img, board, detector, None)?;
+        let Some(d) = &input.detection else {
             continue;
         };
         let n = d.corners.len() as f64;
@@ -124,10 +194,7 @@ pub fn collect_live(
             .all(|(kc, ks)| (c - *kc).length() > 0.08 * diag || (spread / ks - 1.0).abs() > 0.2);
         if distinct {
             kept.push((c, spread));
-            inputs.push(Input {
-                name: format!("live-{frame:05}"),
-                detection: Some(d),
-            });
+            inputs.push(input);
             on_view(inputs.len(), want);
         }
     }
@@ -151,6 +218,9 @@ pub struct Report {
     pub projection_sigma: (f64, f64),
     /// Files written.
     pub written: Vec<PathBuf>,
+    /// The inputs as calibrated: under `--detector auto`, each image's
+    /// detection by the chosen detector.
+    pub inputs: Vec<Input>,
 }
 
 /// Calibrates from detections and writes every output next to `out_yml`.
@@ -162,6 +232,9 @@ pub fn run(
     out_yml: &Path,
     source: &str,
 ) -> Result<Report, Error> {
+    let mut inputs = inputs.to_vec();
+    let choice = resolve_detector(&mut inputs, board, size, opts);
+    let inputs = &inputs[..];
     // Every detected board, outliers included: calibration screens them, and
     // mrcal (corners.vnl) rejects its own.
     let all_views: Vec<Option<ViewObs>> = inputs
@@ -170,7 +243,8 @@ pub fn run(
         .collect();
     let views: Vec<ViewObs> = all_views.iter().flatten().cloned().collect();
     let found = views.len();
-    let c = calibrate(views, size.0, size.1, opts)?;
+    let mut c = calibrate(views, size.0, size.1, opts)?;
+    c.detector = choice;
     let grid = uncertainty_map(&c.model, &c.covariance, 33, 25);
     let proj = (grid.max(), grid.rms());
     let dir = out_yml
@@ -218,5 +292,6 @@ pub fn run(
         images: (inputs.len(), found),
         projection_sigma: proj,
         written,
+        inputs: inputs.to_vec(),
     })
 }

@@ -17,13 +17,15 @@
 //! 2. flag views whose RMS exceeds [`OUTLIER_FACTOR`] × the median view RMS,
 //!    and refit without them;
 //! 3. with `--model auto`, choose the lens model by cross-validation
-//!    ([`select`]);
+//!    ([`select`]), and when it is not `pinhole5`, screen again (step 2)
+//!    with it;
 //! 4. fit the chosen model, then compute the covariance with
 //!    degrees-of-freedom scaling ([`uncertainty`]) and the warnings
 //!    ([`checks`]).
 
 pub mod board;
 pub mod checks;
+pub mod choose;
 pub mod model;
 pub mod output;
 pub mod plots;
@@ -102,6 +104,8 @@ pub struct Calibration {
     /// Cross-validation, when the model was chosen automatically.
     #[cfg(feature = "opencv")]
     pub selection: Option<select::Selection>,
+    /// What `--detector auto` chose (set by `job::run`; `None` for a fixed detector).
+    pub detector: Option<choose::DetectorChoice>,
     /// Reasons to distrust the result.
     pub warnings: Vec<Warning>,
 }
@@ -138,35 +142,40 @@ pub fn calibrate(
         ));
     }
     let first_lens = opts.lens.unwrap_or(LensModel::Pinhole5);
-    let first = solve::fit(&views, width, height, first_lens, opts.fix_aspect)?;
-    let flags = flag_outliers(&first.per_view_rms);
-    let screening: Vec<(String, f64, bool)> = views
-        .iter()
-        .zip(&first.per_view_rms)
-        .zip(&flags)
-        .map(|((v, r), f)| (v.name.clone(), *r, *f))
-        .collect();
-    let mut warnings = checks::data_warnings(&views, width, height);
-    let flagged: Vec<String> = screening.iter().filter(|s| s.2).map(|s| s.0.clone()).collect();
-    let kept: Vec<ViewObs> = if opts.reject_outliers && views.len() - flagged.len() >= MIN_VIEWS_TO_SOLVE {
-        views
+    // (the screening fit's model, each view's name, RMS and flag, the views kept)
+    type Screened = (CameraModel, Vec<(String, f64, bool)>, Vec<ViewObs>);
+    let screen = |lens: LensModel| -> Result<Screened, Error> {
+        let first = solve::fit(&views, width, height, lens, opts.fix_aspect)?;
+        let flags = flag_outliers(&first.per_view_rms);
+        let screening: Vec<(String, f64, bool)> = views
             .iter()
+            .zip(&first.per_view_rms)
             .zip(&flags)
-            .filter(|(_, f)| !**f)
-            .map(|(v, _)| v.clone())
-            .collect()
-    } else {
-        views.clone()
+            .map(|((v, r), f)| (v.name.clone(), *r, *f))
+            .collect();
+        let n_flagged = flags.iter().filter(|f| **f).count();
+        let kept: Vec<ViewObs> = if opts.reject_outliers && views.len() - n_flagged >= MIN_VIEWS_TO_SOLVE {
+            views
+                .iter()
+                .zip(&flags)
+                .filter(|(_, f)| !**f)
+                .map(|(v, _)| v.clone())
+                .collect()
+        } else {
+            views.clone()
+        };
+        Ok((first.model, screening, kept))
     };
-    if !flagged.is_empty() {
-        warnings.push(Warning::OutlierViews { views: flagged });
-    }
+    let (first_model, mut screening, mut kept) = screen(first_lens)?;
+    let mut warnings = checks::data_warnings(&views, width, height);
     let selection = match opts.lens {
         Some(_) => None,
         None if kept.len() >= 6 => {
+            // Simplest first, by the number of coefficients: a wide lens that
+            // fisheye4 (4) explains as well as rational8 (8) is a fisheye.
             let mut cands = vec![LensModel::Pinhole2, LensModel::Pinhole5, LensModel::Rational8];
-            if max_field_angle_deg(&first.model, &kept) > WIDE_ANGLE_DEG {
-                cands.push(LensModel::Fisheye4);
+            if max_field_angle_deg(&first_model, &kept) > WIDE_ANGLE_DEG {
+                cands.insert(1, LensModel::Fisheye4);
             }
             Some(select::select(&kept, width, height, &cands, opts.fix_aspect)?)
         }
@@ -177,6 +186,15 @@ pub fn calibrate(
         .map(|s| s.chosen)
         .or(opts.lens)
         .unwrap_or(LensModel::Pinhole5);
+    // pinhole5 misjudges a wide lens' views (its edge views fit the model
+    // badly, not the data): screen again with the chosen model.
+    if lens != first_lens {
+        (_, screening, kept) = screen(lens)?;
+    }
+    let flagged: Vec<String> = screening.iter().filter(|s| s.2).map(|s| s.0.clone()).collect();
+    if !flagged.is_empty() {
+        warnings.push(Warning::OutlierViews { views: flagged });
+    }
     let fit = solve::fit(&kept, width, height, lens, opts.fix_aspect)?;
     let layout = Layout {
         lens,
@@ -205,6 +223,7 @@ pub fn calibrate(
         covariance,
         opencv_stdev: fit.opencv_stdev,
         selection,
+        detector: None,
         warnings,
     })
 }

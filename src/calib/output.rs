@@ -69,10 +69,24 @@ fn yml_scalar<'a>(text: &'a str, key: &str) -> Option<&'a str> {
         .map(|v| v.trim().trim_matches('"'))
 }
 
+/// The byte offset of the line holding `key:` as a whole key: at the start
+/// of a line (after indentation), not as the tail of a longer key, so that
+/// `camera_matrix` does not match `new_camera_matrix:`.
+fn yml_key_line(text: &str, key: &str) -> Option<usize> {
+    let mut offset = 0;
+    for line in text.split_inclusive('\n') {
+        let body = line.trim_start();
+        if body.strip_prefix(key).is_some_and(|r| r.starts_with(':')) {
+            return Some(offset + (line.len() - body.len()));
+        }
+        offset += line.len();
+    }
+    None
+}
+
 fn yml_matrix(text: &str, key: &str, path: &Path) -> Result<Vec<f64>, Error> {
-    let start = text
-        .find(&format!("{key}:"))
-        .ok_or_else(|| Error::bad_input(path, format!("no `{key}` in this camera file")))?;
+    let start =
+        yml_key_line(text, key).ok_or_else(|| Error::bad_input(path, format!("no `{key}` in this camera file")))?;
     let rest = &text[start..];
     let open = rest
         .find("data:")
@@ -248,6 +262,8 @@ pub struct Profile {
     pub fix_aspect: bool,
     /// RMS reprojection error (px).
     pub rms_px: f64,
+    /// What `--detector auto` chose and the held-out errors it chose by.
+    pub detector: Option<super::choose::DetectorChoice>,
     /// The uncertainty.
     pub uncertainty: ProfileUncertainty,
     /// Per input view.
@@ -308,6 +324,7 @@ impl Profile {
             image_height: c.model.height,
             fix_aspect: c.fix_aspect,
             rms_px: c.rms,
+            detector: c.detector.clone(),
             uncertainty: ProfileUncertainty {
                 corner_sigma_px: cov.sigma_px,
                 dof: cov.dof,
@@ -392,6 +409,30 @@ mod tests {
             std::fs::write(&p, camera_yml(&m, 0.39, &[0.3, 1.18])).unwrap();
             assert_eq!(read_camera_yml(&p).unwrap(), m);
         }
+    }
+
+    #[test]
+    fn camera_matrix_is_not_read_from_new_camera_matrix() {
+        // OpenCV tools write the undistortion's `new_camera_matrix` too; before
+        // the whole-key match it was read as the camera matrix when it came first.
+        let text = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n\
+            new_camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n\
+               data: [ 400., 0., 320., 0., 400., 240., 0., 0., 1. ]\n\
+            camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n\
+               data: [ 535.9, 0., 342.3, 0., 535.8, 235.6, 0., 0., 1. ]\n\
+            distortion_coefficients: !!opencv-matrix\n   rows: 5\n   cols: 1\n   dt: d\n\
+               data: [ -0.28, 0.07, 1e-3, -2e-4, 0.01 ]\n";
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("camera.yml");
+        std::fs::write(&p, text).unwrap();
+        let m = read_camera_yml(&p).unwrap();
+        assert_eq!((m.fx, m.fy, m.cx, m.cy), (535.9, 535.8, 342.3, 235.6));
+        // Only a whole key at a line's start matches.
+        assert_eq!(
+            yml_key_line("xcamera_matrix: 1\n camera_matrix: 2\n", "camera_matrix"),
+            Some(19)
+        );
+        assert_eq!(yml_key_line("camera_matrix_2: 1\n", "camera_matrix"), None);
     }
 
     #[test]

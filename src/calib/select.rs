@@ -13,6 +13,12 @@
 //! mean(d) ≤ 2·se(d) (about a one-sided 2.5% level), or if its held-out RMS
 //! is within [`PRACTICAL_MARGIN`] of the best's, a difference no user could
 //! see.
+//!
+//! A candidate that cannot pose or project some held-out view (a polynomial
+//! lens model folding back on itself beyond the field it was fitted to, so
+//! that its inverse or its residuals are not finite) has an infinite held-out
+//! error: it is never acceptable and never the best. When no candidate is
+//! acceptable the best one is chosen.
 
 use super::model::LensModel;
 use super::solve::{fit, solve_pose};
@@ -97,13 +103,23 @@ pub fn select(
             Ok(((ra * ra + rb * rb) / 2.0, [ma, mb].concat()))
         });
         match r {
-            Ok((train_ms, mse)) => scores.push((lens, train_ms.sqrt(), mse)),
+            Ok((train_ms, mut mse)) => {
+                if mse.iter().any(|m| !m.is_finite()) {
+                    tracing::warn!(
+                        "model {} cannot reproject some held-out views (non-finite error): not a candidate",
+                        lens.name()
+                    );
+                    mse.iter_mut().for_each(|m| *m = f64::INFINITY);
+                }
+                scores.push((lens, train_ms.sqrt(), mse))
+            }
             Err(e) => tracing::warn!("model {} failed to fit in cross-validation: {e}", lens.name()),
         }
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let best = scores
         .iter()
+        .filter(|x| mean(&x.2).is_finite())
         .min_by(|x, y| mean(&x.2).total_cmp(&mean(&y.2)))
         .ok_or_else(|| {
             Error::invalid(
@@ -126,14 +142,15 @@ pub fn select(
                 lens: *lens,
                 train_rms: *train_rms,
                 test_rms,
-                acceptable: md <= 2.0 * se || test_rms <= best_rms * (1.0 + PRACTICAL_MARGIN),
+                acceptable: test_rms.is_finite() && (md <= 2.0 * se || test_rms <= best_rms * (1.0 + PRACTICAL_MARGIN)),
             }
         })
         .collect();
-    let chosen = candidates
+    let best_lens = candidates
         .iter()
-        .find(|c| c.acceptable)
-        .map(|c| c.lens)
-        .unwrap_or(LensModel::Pinhole5);
+        .filter(|c| c.test_rms.is_finite())
+        .min_by(|x, y| x.test_rms.total_cmp(&y.test_rms))
+        .map_or(LensModel::Pinhole5, |c| c.lens);
+    let chosen = candidates.iter().find(|c| c.acceptable).map_or(best_lens, |c| c.lens);
     Ok(Selection { candidates, chosen })
 }

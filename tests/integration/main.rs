@@ -4,6 +4,8 @@
 
 mod bracket;
 mod calib;
+#[cfg(feature = "opencv")]
+mod calib_models;
 mod calib_more;
 mod capture;
 mod cli;

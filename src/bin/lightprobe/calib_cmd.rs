@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use lightprobe::calib::detect::Detector;
-use lightprobe::calib::job::{collect_live, detect_images, run, view_of, Input};
+use lightprobe::calib::job::{apply_detector, collect_live, detect_images, resolve_detector, run, view_of, Input};
 use lightprobe::calib::stereo::stereo_calibrate;
 use lightprobe::calib::{Board, CalibOptions, LensModel};
 
@@ -28,7 +28,7 @@ pub struct CalibrateCmd {
     /// Hold fx = fy (OpenCV's CALIB_FIX_ASPECT_RATIO).
     #[arg(long)]
     fix_aspect: bool,
-    /// Chessboard detector: auto (SB, falling back to classic), sb, classic.
+    /// Chessboard detector: auto (both; the one with the lower held-out error), sb, classic.
     #[arg(long, default_value = "auto")]
     detector: String,
     /// Fix the classic detector's cornerSubPix half-window (default: sized from the squares).
@@ -165,6 +165,9 @@ pub fn calibrate(cmd: CalibrateCmd) -> Result<()> {
         "projection 1σ: max {:.3} px, rms {:.3} px; corner noise σ̂ {:.3} px (dof {})",
         r.projection_sigma.0, r.projection_sigma.1, c.covariance.sigma_px, c.covariance.dof
     );
+    if let Some(d) = &c.detector {
+        println!("{d}");
+    }
     if let Some(s) = &c.selection {
         for cand in &s.candidates {
             println!(
@@ -227,8 +230,14 @@ pub fn stereo(cmd: StereoCmd) -> Result<()> {
         );
     }
     let opts = options(cmd.model, false, false)?;
-    let (li, ls) = detect_images(&l, &board, Detector::Auto, None)?;
-    let (ri, rs) = detect_images(&r, &board, Detector::Auto, None)?;
+    let (mut li, ls) = detect_images(&l, &board, Detector::Auto, None)?;
+    let (mut ri, rs) = detect_images(&r, &board, Detector::Auto, None)?;
+    // One detector for both eyes (the left eye's choice), so that a pair's
+    // corners come from the same detector.
+    if let Some(choice) = resolve_detector(&mut li, &board, ls, &opts) {
+        println!("left eye: {choice}; the right eye uses the same detector");
+        apply_detector(&mut ri, &choice.chosen);
+    }
     let left = run(&li, ls, &board, &opts, &cmd.out.join("left/camera.yml"), &cmd.left)?;
     let right = run(&ri, rs, &board, &opts, &cmd.out.join("right/camera.yml"), &cmd.right)?;
     let mut pairs = Vec::new();
