@@ -111,16 +111,20 @@ pub fn write_probe(dir: &Path, map: &RadianceMap, manifest: &mut Manifest, cfg: 
     if let Err(e) = preview(dir, map, manifest, &opts, &circle, cfg) {
         manifest.warnings.push(format!("preview.png not written: {e}"));
     }
+    // The figures of the diffuse.exr written (sh.json's `error`).
+    let (rms, worst) = (r.written.rms_over_mean, r.written.worst);
     if !r.choice.within_budget {
         manifest.warnings.push(format!(
-            "irradiance budget not met: {} gives {:.2}% nrmse",
+            "irradiance budget not met: {} gives {:.2}% RMS of the mean irradiance and {:.1}% in the worst direction",
             r.choice.describe(),
-            r.choice.nrmse * 100.0
+            rms * 100.0,
+            worst * 100.0
         ));
     }
     tracing::info!(
         model = %r.choice.describe(),
-        nrmse = r.choice.nrmse,
+        rms_over_mean = rms,
+        worst_direction = worst,
         "illumination written"
     );
     Ok(())
