@@ -142,3 +142,35 @@ fn a_bad_fault_range_is_a_clear_error() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("sim.faults.stall"), "{err}");
 }
+
+/// `bench live --soak`: the loop's resident memory is flat once warm. Until
+/// the shadow pass and the simulated HMD's pass read their loop bounds
+/// from storage buffers, lavapipe compiled both again every frame and kept
+/// every compile (about 3.4 MiB a frame at 2×320×240 with one shadow light:
+/// some 270 MiB between this soak's first and last samples).
+#[test]
+fn a_soak_of_the_live_loop_keeps_its_memory_flat() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = profile(dir.path(), "");
+    let text = std::fs::read_to_string(&p)
+        .unwrap()
+        .replace("max_samples = 4", "max_samples = 1")
+        .replace("max_shadow_lights = 4", "max_shadow_lights = 1");
+    assert!(text.contains("max_shadow_lights = 1"), "the profile's [live] keys moved");
+    std::fs::write(&p, text).unwrap();
+    let out = dir.path().join("soak");
+    let run = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
+        .args(["bench", "live", "--soak", "100", "--every", "10", "--warmup", "40", "--no-tracking"])
+        .arg("--config")
+        .arg(&p)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("soak.json")).unwrap()).unwrap();
+    assert_eq!(s["config"], serde_json::json!([1, 1]), "one sample, one shadow light: {s}");
+    let (first, last) = (s["rss"]["first"].as_f64().unwrap(), s["rss"]["last"].as_f64().unwrap());
+    assert!(first > 50.0, "RSS was read: {first} MiB");
+    assert!(last - first < 30.0, "RSS grew from {first:.1} to {last:.1} MiB over 100 frames");
+}

@@ -22,9 +22,12 @@ pub struct BenchLiveArgs {
     #[arg(long, default_value_t = 10)]
     pub warmup: u64,
     /// Instead of the configurations, one long run of N frames: RSS and
-    /// frame time every 100 frames.
+    /// frame time every `--every` frames.
     #[arg(long, value_name = "N")]
     pub soak: Option<u64>,
+    /// With --soak: a sample every this many frames.
+    #[arg(long, default_value_t = 100)]
+    pub every: u64,
     /// No marker tracking (a build without OpenCV): the object is drawn at
     /// the simulator's marker pose at rest, the scene without its marker.
     #[arg(long)]
@@ -54,8 +57,14 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 pub fn bench_live(a: BenchLiveArgs) -> Result<()> {
     anyhow::ensure!((1..=10_000_000).contains(&a.frames), "--frames must be 1 to 10000000");
     if let Some(n) = a.soak {
-        anyhow::ensure!((100..=10_000_000).contains(&n), "--soak must be 100 to 10000000 frames");
+        anyhow::ensure!((20..=10_000_000).contains(&n), "--soak must be 20 to 10000000 frames");
+        anyhow::ensure!(
+            (1..=n / 10).contains(&a.every),
+            "--every must be 1 to a tenth of --soak ({}): the growth compares the first and last tenth of the samples",
+            n / 10
+        );
         let mut o = soak::SoakOptions::new(&a.config, n);
+        o.every = a.every;
         o.size = a.size.unwrap_or(live::SOAK_SIZE);
         o.warmup = a.warmup;
         o.tracking = !a.no_tracking;
