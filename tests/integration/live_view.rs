@@ -156,11 +156,24 @@ fn a_soak_of_the_live_loop_keeps_its_memory_flat() {
         .unwrap()
         .replace("max_samples = 4", "max_samples = 1")
         .replace("max_shadow_lights = 4", "max_shadow_lights = 1");
-    assert!(text.contains("max_shadow_lights = 1"), "the profile's [live] keys moved");
+    assert!(
+        text.contains("max_shadow_lights = 1"),
+        "the profile's [live] keys moved"
+    );
     std::fs::write(&p, text).unwrap();
     let out = dir.path().join("soak");
     let run = Command::new(env!("CARGO_BIN_EXE_lightprobe"))
-        .args(["bench", "live", "--soak", "100", "--every", "10", "--warmup", "40", "--no-tracking"])
+        .args([
+            "bench",
+            "live",
+            "--soak",
+            "100",
+            "--every",
+            "10",
+            "--warmup",
+            "40",
+            "--no-tracking",
+        ])
         .arg("--config")
         .arg(&p)
         .arg("--out")
@@ -169,8 +182,15 @@ fn a_soak_of_the_live_loop_keeps_its_memory_flat() {
         .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let s: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("soak.json")).unwrap()).unwrap();
-    assert_eq!(s["config"], serde_json::json!([1, 1]), "one sample, one shadow light: {s}");
+    assert_eq!(
+        s["config"],
+        serde_json::json!([1, 1]),
+        "one sample, one shadow light: {s}"
+    );
     let (first, last) = (s["rss"]["first"].as_f64().unwrap(), s["rss"]["last"].as_f64().unwrap());
     assert!(first > 50.0, "RSS was read: {first} MiB");
-    assert!(last - first < 30.0, "RSS grew from {first:.1} to {last:.1} MiB over 100 frames");
+    assert!(
+        last - first < 30.0,
+        "RSS grew from {first:.1} to {last:.1} MiB over 100 frames"
+    );
 }
