@@ -1,4 +1,4 @@
-//! The error budget a user can trust (issue 20, point 4): what `sh.json`
+//! The error budget a user can trust: what `sh.json`
 //! reports is the error of the `diffuse.exr` written, recomputed here from
 //! the file against a brute force written plainly, on real maps, with an
 //! injected firefly, and on extreme maps.
