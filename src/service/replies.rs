@@ -8,9 +8,7 @@ use std::sync::Arc;
 
 use super::jobs::{Job, Kind};
 use super::server::{lock, Service};
-use crate::api::{
-    Answer, CameraStatus, DaemonState, DaemonStatus, Event, JobEvent, JobStatus, Request, Running, ShutterStatus,
-};
+use crate::api::{Answer, CameraStatus, DaemonState, DaemonStatus, Event, JobEvent, JobStatus, Request, Running};
 
 impl Service {
     /// The answer to one request; for `subscribe` only the acknowledgement
@@ -54,18 +52,7 @@ impl Service {
                 .inspect_err(|e| tracing::error!("the USB watch's status is not in the protocol: {e}"))
                 .ok()
         });
-        let shutter = crate::capture::rig::has_shutter(&self.cfg).then(|| {
-            let r = self.shutter.report();
-            ShutterStatus {
-                port: r.port,
-                open: r.open,
-                opens: r.opens,
-                shots: r.shots,
-                losses: r.losses,
-                error: r.error,
-                device_shots: r.device_shots,
-            }
-        });
+        let shutter = crate::capture::rig::has_shutter(&self.cfg).then(|| self.shutter.report());
         let st = lock(&self.state);
         let waiting = st.waiting.as_ref();
         DaemonStatus {

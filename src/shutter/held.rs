@@ -23,6 +23,7 @@ use tracing::{info, warn};
 
 use super::sim::SimProbe;
 use super::Shutter;
+use crate::api::ShutterStatus;
 use crate::error::CameraError;
 
 /// Where an open shutter waits between jobs.
@@ -214,37 +215,16 @@ struct MonitorState {
     probes: Vec<SimProbe>,
 }
 
-/// A snapshot of a [`ShutterMonitor`].
-#[derive(Clone, Debug, PartialEq)]
-pub struct ShutterReport {
-    /// The port (its path, or `sim-shutter`); empty before the first try.
-    pub port: String,
-    /// Whether it is open now.
-    pub open: bool,
-    /// Times it was opened (each a possible spurious shot with direct
-    /// wiring, a reset with a microcontroller).
-    pub opens: u64,
-    /// Shots fired on request.
-    pub shots: u64,
-    /// Times it was lost (an I/O error) and closed.
-    pub losses: u64,
-    /// The last opening's or loss's error.
-    pub error: Option<String>,
-    /// The simulated port only: the shots its device saw, the open
-    /// glitches' included.
-    pub device_shots: Option<u64>,
-}
-
 impl ShutterMonitor {
     fn state(&self) -> MutexGuard<'_, MonitorState> {
         lock(&self.0)
     }
 
-    /// What it knows now.
-    pub fn report(&self) -> ShutterReport {
+    /// What it knows now, as the daemon's `status` reports it.
+    pub fn report(&self) -> ShutterStatus {
         let m = self.state();
         let device_shots = (!m.probes.is_empty()).then(|| m.probes.iter().map(|p| p.log().shots.len() as u64).sum());
-        ShutterReport {
+        ShutterStatus {
             port: m.port.clone(),
             open: m.open,
             opens: m.opens,
