@@ -46,6 +46,45 @@ pub fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
     [fin(y + C_RV * v), fin(y - C_GU * u - C_GV * v), fin(y + C_BU * u)]
 }
 
+/// Encodes 8-bit RGB samples (`3 × width × height`, row-major, `width`
+/// even) as YUYV: the inverse of [`yuyv_to_rgb`], BT.601 limited range,
+/// Y′ = Kr R + (1 − Kr − Kb) G + Kb B, Y = 16 + 219/255 Y′,
+/// Cb = 128 + 224/255 (B − Y′)/(2 − 2Kb), Cr = 128 + 224/255 (R − Y′)/(2 − 2Kr);
+/// each pair of pixels shares the chroma of their mean. `luma_offset` is
+/// added to Y (a camera's brightness control). Fixed point (16 fraction
+/// bits, rounded): integer arithmetic, cheap even under CPU emulation. Used
+/// by the simulated UVC camera ([`super::sim::uvc`]).
+pub fn rgb_to_yuyv(rgb: &[u16], luma_offset: i32) -> Vec<u8> {
+    const KR: f64 = 0.299;
+    const KB: f64 = 0.114;
+    const KG: f64 = 1.0 - KR - KB;
+    const ONE: f64 = 65536.0;
+    let fix = |x: f64| (x * ONE).round() as i64;
+    let (ys, cs) = (219.0 / 255.0, 224.0 / 255.0);
+    let y_k = [fix(KR * ys), fix(KG * ys), fix(KB * ys)];
+    // Cb and Cr of the R, G, B sums of a pair (hence the extra halving).
+    let cb_k = [-KR, -KG, 1.0 - KB].map(|k| fix(k * cs / (2.0 - 2.0 * KB) / 2.0));
+    let cr_k = [1.0 - KR, -KG, -KB].map(|k| fix(k * cs / (2.0 - 2.0 * KR) / 2.0));
+    let half = 1i64 << 15;
+    let y_base = (16 + i64::from(luma_offset)) << 16;
+    let dot = |k: &[i64; 3], p: [i64; 3]| k[0] * p[0] + k[1] * p[1] + k[2] * p[2];
+    let code = |x: i64| (x >> 16).clamp(0, 255) as u8;
+    let mut out = Vec::with_capacity(rgb.len() / 3 * 2);
+    for pair in rgb.chunks_exact(6) {
+        let a = [pair[0], pair[1], pair[2]].map(i64::from);
+        let b = [pair[3], pair[4], pair[5]].map(i64::from);
+        let sum = [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
+        let c = (128 << 16) + half;
+        out.extend([
+            code(y_base + half + dot(&y_k, a)),
+            code(c + dot(&cb_k, sum)),
+            code(y_base + half + dot(&y_k, b)),
+            code(c + dot(&cr_k, sum)),
+        ]);
+    }
+    out
+}
+
 /// Number of RGB samples for a `width × height` frame, or `BadData`.
 fn sample_count(camera: &str, width: u32, height: u32) -> Result<usize, CameraError> {
     if width == 0 || height == 0 {
@@ -249,6 +288,35 @@ mod tests {
         assert_eq!(yuv_to_rgb(255, 128, 128), [255, 255, 255]);
         assert_eq!(yuv_to_rgb(0, 128, 128), [0, 0, 0]);
         assert_eq!(yuv_to_rgb(255, 255, 255), [255, 125, 255]); // 480.98, 125.29, 534.48
+    }
+
+    #[test]
+    fn rgb_to_yuyv_inverts_the_decoder() {
+        // Flat colours survive the round trip within one code (8-bit
+        // limited range has 219 luma levels for 256 RGB codes).
+        for rgb in [
+            [0u16, 0, 0],
+            [255, 255, 255],
+            [128, 128, 128],
+            [200, 40, 90],
+            [10, 220, 30],
+        ] {
+            let pixels: Vec<u16> = rgb.iter().chain(&rgb).copied().collect();
+            let yuyv = rgb_to_yuyv(&pixels, 0);
+            let back = yuyv_to_rgb("t", &yuyv, 2, 1, 4).unwrap();
+            for (c, (&got, &want)) in back.iter().zip(pixels.iter()).enumerate() {
+                assert!(
+                    got.abs_diff(want) <= 1,
+                    "{rgb:?} channel {c}: {got} after the round trip"
+                );
+            }
+        }
+        assert_eq!(
+            rgb_to_yuyv(&[0; 6], 0),
+            vec![16, 128, 16, 128],
+            "black is Y 16, neutral chroma"
+        );
+        assert_eq!(rgb_to_yuyv(&[0; 6], 10)[0], 26, "the luma offset");
     }
 
     #[test]

@@ -5,10 +5,13 @@
 //! ([`UsbBus::list`]), a port reset ([`UsbBus::reset`]), and the USB device
 //! behind a V4L2 node ([`usb_of_v4l2_node`]).
 //!
-//! - **Presence** is read by listing the bus (`libusb_get_device_list`),
-//!   which the daemon does every `service.usb_poll_ms`
-//!   ([`crate::service::devices`]). Listing works without opening a device,
-//!   so it needs no permission on `/dev/bus/usb`.
+//! - **Presence** is read by listing the bus, which the daemon does every
+//!   `service.usb_poll_ms` ([`crate::service::devices`]): from sysfs
+//!   (`/sys/bus/usb/devices`, [`sysfs_usb_devices`]), else libusb
+//!   (`libusb_get_device_list`). Listing opens no device, so it needs no
+//!   permission on `/dev/bus/usb`. libusb alone goes stale without udevd
+//!   (its list follows udev's events): found with `lightprobe sim-uvc` in a
+//!   VM, where an unplugged camera stayed listed.
 //! - **Reset** is `libusb_reset_device` (`USBDEVFS_RESET`): the hub port is
 //!   reset and the kernel re-probes the drivers, so a UVC camera that has
 //!   stopped sending frames comes back as a fresh V4L2 node. libusb answers
@@ -117,8 +120,39 @@ fn usb_error(device: String, context: &str, e: rusb::Error) -> CameraError {
     }
 }
 
+/// The USB devices sysfs lists under `sys/bus/usb/devices` (each entry
+/// with `busnum`, `devnum`, `idVendor` and `idProduct`: devices, not
+/// interfaces), sorted by bus and address; `None` if the folder cannot be
+/// read (no sysfs).
+pub fn sysfs_usb_devices(sys: &Path) -> Option<Vec<UsbDevice>> {
+    let dir = sys.join("bus/usb/devices");
+    let mut out: Vec<UsbDevice> = std::fs::read_dir(&dir)
+        .ok()?
+        .flatten()
+        .filter_map(|e| {
+            let d = e.path();
+            let num = |n: &str, radix| read_attr(&d, n).and_then(|v| u32::from_str_radix(&v, radix).ok());
+            Some(UsbDevice {
+                bus: u8::try_from(num("busnum", 10)?).ok()?,
+                address: u8::try_from(num("devnum", 10)?).ok()?,
+                vendor: u16::try_from(num("idVendor", 16)?).ok()?,
+                product: u16::try_from(num("idProduct", 16)?).ok()?,
+            })
+        })
+        .collect();
+    out.sort_by_key(|d| (d.bus, d.address));
+    Some(out)
+}
+
 impl UsbBus for RusbBus {
+    /// From sysfs, what the kernel knows now; from libusb where there is no
+    /// sysfs. libusb's own list is kept current by udev's events, which a
+    /// system without udevd (an initramfs, a container) never sends: there
+    /// it would show an unplugged camera as present for ever.
     fn list(&self) -> Result<Vec<UsbDevice>, CameraError> {
+        if let Some(list) = sysfs_usb_devices(Path::new("/sys")) {
+            return Ok(list);
+        }
         let list = rusb::devices().map_err(|e| usb_error("*".into(), "list the USB bus", e))?;
         let mut out = Vec::with_capacity(list.len());
         for d in list.iter() {
@@ -222,9 +256,129 @@ pub fn v4l2_nodes(sys: &Path, dev: &Path) -> Vec<(std::path::PathBuf, Result<Usb
         .collect()
 }
 
+/// A V4L2 device named by its USB identity instead of its node:
+/// `usb:VID:PID` or `usb:VID:PID:SERIAL` (node numbers shift on every
+/// re-plug; this name does not).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UsbNodeSpec {
+    /// Vendor and product.
+    pub id: UsbId,
+    /// The USB serial number, when given.
+    pub serial: Option<String>,
+}
+
+impl UsbNodeSpec {
+    /// Parses `usb:VID:PID[:SERIAL]`; `None` for anything else (a path).
+    pub fn parse(path: &Path) -> Option<UsbNodeSpec> {
+        let rest = path.to_str()?.strip_prefix("usb:")?;
+        let mut parts = rest.splitn(3, ':');
+        let (v, p) = (parts.next()?, parts.next()?);
+        Some(UsbNodeSpec {
+            id: UsbId::parse(&format!("{v}:{p}"))?,
+            serial: parts.next().map(str::to_string),
+        })
+    }
+}
+
+/// The video-capture node (`/dev/videoN` under `dev`) of the USB camera
+/// `spec`, from sysfs under `sys`: the first `video4linux` entry with
+/// `index` 0 (UVC's second node carries metadata) below a USB device with
+/// that vendor, product (and serial).
+pub fn find_v4l2_node(spec: &UsbNodeSpec, sys: &Path, dev: &Path) -> Option<std::path::PathBuf> {
+    let class = sys.join("class/video4linux");
+    let mut names: Vec<String> = std::fs::read_dir(&class)
+        .ok()?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort_by_key(|n| (n.len(), n.clone()));
+    names.into_iter().find_map(|name| {
+        let entry = std::fs::canonicalize(class.join(&name)).ok()?;
+        if read_attr(&entry, "index").as_deref() != Some("0") {
+            return None;
+        }
+        let usb = entry.ancestors().skip(1).find(|a| a.join("idVendor").is_file())?;
+        let hex = |n: &str| read_attr(usb, n).and_then(|v| u16::from_str_radix(&v, 16).ok());
+        let ours = hex("idVendor") == Some(spec.id.vendor)
+            && hex("idProduct") == Some(spec.id.product)
+            && spec
+                .serial
+                .as_deref()
+                .is_none_or(|s| read_attr(usb, "serial").as_deref() == Some(s));
+        let node = dev.join(&name);
+        (ours && node.exists()).then_some(node)
+    })
+}
+
+/// The node a configured V4L2 device names: a `usb:VID:PID[:SERIAL]`
+/// looked up in `/sys` ([`find_v4l2_node`]), or the path as it is.
+pub fn resolve_v4l2_device(path: &Path) -> Result<std::path::PathBuf, CameraError> {
+    match UsbNodeSpec::parse(path) {
+        None => Ok(path.to_path_buf()),
+        Some(spec) => find_v4l2_node(&spec, Path::new("/sys"), Path::new("/dev")).ok_or_else(|| {
+            CameraError::Disconnected {
+                camera: path.display().to_string(),
+                detail: format!(
+                    "no V4L2 capture node belongs to USB device {}{}: is it plugged in and bound by uvcvideo                      (`lightprobe devices`)?",
+                    spec.id,
+                    spec.serial.map(|s| format!(" serial {s}")).unwrap_or_default()
+                ),
+            }
+        }),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sysfs_lists_devices_not_interfaces() {
+        let t = tempfile::tempdir().unwrap();
+        let d = t.path().join("bus/usb/devices");
+        let put = |name: &str, attrs: &[(&str, &str)]| {
+            std::fs::create_dir_all(d.join(name)).unwrap();
+            for (k, v) in attrs {
+                std::fs::write(d.join(name).join(k), format!("{v}\n")).unwrap();
+            }
+        };
+        put(
+            "usb1",
+            &[
+                ("busnum", "1"),
+                ("devnum", "1"),
+                ("idVendor", "1d6b"),
+                ("idProduct", "0002"),
+            ],
+        );
+        put(
+            "1-1",
+            &[
+                ("busnum", "1"),
+                ("devnum", "3"),
+                ("idVendor", "1209"),
+                ("idProduct", "0001"),
+            ],
+        );
+        put("1-1:1.0", &[("bInterfaceClass", "0e")]);
+        let list = sysfs_usb_devices(t.path()).unwrap();
+        assert_eq!(list.len(), 2, "{list:?}");
+        assert_eq!(list[1].to_string(), "1209:0001 (bus 1 address 3)");
+        assert!(sysfs_usb_devices(&t.path().join("none")).is_none());
+    }
+
+    #[test]
+    fn usb_node_specs_parse() {
+        let s = UsbNodeSpec::parse(Path::new("usb:1209:0001:sim-1")).unwrap();
+        assert_eq!(
+            (s.id.to_string(), s.serial.as_deref()),
+            ("1209:0001".into(), Some("sim-1"))
+        );
+        assert_eq!(UsbNodeSpec::parse(Path::new("usb:1209:0001")).unwrap().serial, None);
+        for bad in ["/dev/video0", "usb:1209", "usb:xyz:0001", "video0"] {
+            assert!(UsbNodeSpec::parse(Path::new(bad)).is_none(), "{bad}");
+        }
+    }
 
     #[test]
     fn ids_parse_and_print() {

@@ -20,7 +20,9 @@ pub mod rig;
 mod simulated;
 pub mod truth;
 
-pub use simulated::{hmd_scene, sim_camera, sim_camera_and_environment, sim_hmd, sim_hmd_unmarked, BUILTIN_SCENE};
+pub use simulated::{
+    hmd_scene, sim_camera, sim_camera_and_environment, sim_hmd, sim_hmd_unmarked, sim_uvc_options, BUILTIN_SCENE,
+};
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -280,6 +282,22 @@ pub fn process_shot(cfg: &Config, mut shot: Shot) -> Result<CaptureSummary, Erro
     if let Err(e) = result {
         return Err(shot.fail(e));
     }
+    finish(shot)
+}
+
+/// Keeps a shot as it was shot: the frames and the manifest, no HDR merge
+/// and no probe (`lightprobe capture --bracket-only`; merge it later with
+/// `lightprobe merge --list <capture>/manifest.json`).
+pub fn keep_bracket(mut shot: Shot) -> Result<CaptureSummary, Error> {
+    shot.manifest
+        .warnings
+        .push("bracket only: no HDR merge or probe; merge with `lightprobe merge --list manifest.json`".into());
+    finish(shot)
+}
+
+/// Marks the shot complete and moves its folder into place.
+fn finish(mut shot: Shot) -> Result<CaptureSummary, Error> {
+    let staging = shot.staging.clone();
     shot.manifest.timing.wall_s = shot.started_at.elapsed().as_secs_f64();
     shot.manifest.status = Status::Complete;
     if let Err(e) = shot.manifest.write(&staging) {

@@ -180,7 +180,7 @@ impl Rig {
 
     fn open_v4l2(&mut self, cfg: &Config, operator: Operator) -> Result<OpenedCamera, Error> {
         let v = &cfg.v4l2;
-        let mut opts = V4l2Options::new(cfg.resolve(&v.device));
+        let mut opts = V4l2Options::new(cfg.v4l2_device());
         opts.width = v.width;
         opts.height = v.height;
         opts.buffer_count = v.buffers;
@@ -321,6 +321,7 @@ impl Rig {
                 transmission: t,
                 flicker: 1.0,
                 dropped: false,
+                start: Duration::ZERO,
             });
             Ok(crate::image::Frame {
                 seq,

@@ -35,6 +35,37 @@ pub fn sim_camera_and_environment(cfg: &Config) -> Result<(SimCamera, Environmen
     Ok((SimCamera::with_marker(params, &env, texture)?, env))
 }
 
+/// The simulated UVC camera (`lightprobe sim-uvc`) of `[sim]`: its scene
+/// and sensor, the environment path resolved against the config's folder,
+/// the marker drawn by OpenCV. `marked = false` leaves `[sim.marker]` out
+/// (a build without OpenCV can still serve the ball and the sky).
+pub fn sim_uvc_options(cfg: &Config, marked: bool) -> Result<crate::camera::sim::uvc::SimUvcOptions, Error> {
+    let mut params = cfg.sim.clone();
+    if params.environment != "builtin" {
+        params.environment = cfg
+            .resolve(Path::new(&params.environment))
+            .to_string_lossy()
+            .into_owned();
+    }
+    if !marked {
+        params.marker = None;
+    }
+    let env = load_environment(&params)?;
+    let marker_texture = match &params.marker {
+        Some(m) => Some(sim_marker_texture(m)? as Arc<dyn crate::image::Target>),
+        None => None,
+    };
+    Ok(crate::camera::sim::uvc::SimUvcOptions {
+        serial: format!("sim-{}", params.seed),
+        sim: params,
+        env,
+        marker_texture,
+        record: None,
+        hang_after_frames: None,
+        detach_after_frames: None,
+    })
+}
+
 /// The capture config whose scene a simulated HMD stands in: `scene`, or
 /// the built-in `configs/sim.toml`.
 pub fn hmd_scene(scene: Option<&Path>) -> Result<Config, Error> {

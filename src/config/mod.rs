@@ -294,6 +294,17 @@ impl Config {
         Config::parse(&text, path)
     }
 
+    /// `[v4l2] device`: a node or udev link resolved against the config's
+    /// folder, or a `usb:VID:PID[:SERIAL]` name as it is (looked up in
+    /// sysfs when the camera opens: `camera::usb::resolve_v4l2_device`).
+    pub fn v4l2_device(&self) -> PathBuf {
+        if self.v4l2.device.to_str().is_some_and(|d| d.starts_with("usb:")) {
+            self.v4l2.device.clone()
+        } else {
+            self.resolve(&self.v4l2.device)
+        }
+    }
+
     /// Resolves a path from the config relative to the config's folder.
     pub fn resolve(&self, p: &Path) -> PathBuf {
         if p.is_absolute() {

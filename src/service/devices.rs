@@ -189,9 +189,13 @@ pub fn watch_camera(cfg: &Config, publish: Publish) -> Result<Option<Arc<DeviceW
         CameraUsb::Id(id) => id,
         CameraUsb::Auto if sim => SIM_USB_ID,
         CameraUsb::Auto if cfg.camera.backend == Backend::V4l2 => {
-            let node = cfg.resolve(&cfg.v4l2.device);
-            match usb_of_v4l2_node(&node, Path::new("/sys")) {
-                Ok(d) => d.id(),
+            let node = cfg.v4l2_device();
+            let spec = crate::camera::usb::UsbNodeSpec::parse(&node);
+            match spec.map_or_else(
+                || usb_of_v4l2_node(&node, Path::new("/sys")).map(|d| d.id()),
+                |s| Ok(s.id),
+            ) {
+                Ok(id) => id,
                 Err(e) => {
                     tracing::warn!(
                         "no USB watch: {e}; set service.camera_usb = \"VID:PID\" to watch a camera that is unplugged at start"
@@ -253,11 +257,14 @@ impl Recovery<'_> {
         let node_back = || match self.node {
             None => true,
             Some(node) => {
+                // A `usb:VID:PID` name is looked up anew: the node that comes
+                // back after a re-enumeration may have another number.
+                let here = || crate::camera::usb::resolve_v4l2_device(node).is_ok_and(|n| n.exists());
                 let end = Instant::now() + self.wait;
-                while !node.exists() && Instant::now() < end && !self.cancel.load(Ordering::SeqCst) {
+                while !here() && Instant::now() < end && !self.cancel.load(Ordering::SeqCst) {
                     std::thread::sleep(Duration::from_millis(50));
                 }
-                node.exists()
+                here()
             }
         };
         if self.cancel.load(Ordering::SeqCst) {

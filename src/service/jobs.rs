@@ -40,7 +40,7 @@ pub(super) enum Kind {
 impl Service {
     /// Runs a job's attempt with the USB recovery ([`run_recovering`]).
     fn recovering<T>(&self, job: &Job, attempt: impl FnMut() -> Result<T, Error>) -> Result<T, Error> {
-        let node = (self.cfg.camera.backend == Backend::V4l2).then(|| self.cfg.resolve(&self.cfg.v4l2.device));
+        let node = (self.cfg.camera.backend == Backend::V4l2).then(|| self.cfg.v4l2_device());
         let publish = |v| self.publish_json(v);
         let r = Recovery {
             watch: self.watch.as_deref(),

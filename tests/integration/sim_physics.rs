@@ -121,6 +121,12 @@ fn latency_queue_and_drain_follow_the_model() {
         p.queued_buffers = 2;
     });
     let truth = cam.truth();
+    // Before the stream starts: nothing queued, and the first frame has
+    // the value written (as uvcvideo shows with sim-uvc, tests/uvc.rs).
+    cam.set_exposure(Duration::from_millis(7)).unwrap();
+    assert_eq!(cam.drain().unwrap(), 0);
+    let first = cam.next_frame().unwrap();
+    assert_eq!(truth.frame(first.seq).unwrap().exposure, Duration::from_millis(7));
     cam.set_exposure(Duration::from_millis(5)).unwrap();
     assert_eq!(cam.drain().unwrap(), 2);
     let seqs: Vec<u64> = (0..5).map(|_| cam.next_frame().unwrap().seq).collect();

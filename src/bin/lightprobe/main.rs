@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use lightprobe::bracket::latency::measure_latency;
 use lightprobe::bracket::{Progress, Roi};
-use lightprobe::capture::{open_camera, run_capture, CaptureOptions};
+use lightprobe::capture::{keep_bracket, open_camera, run_capture, shoot_bracket, CaptureOptions};
 use lightprobe::config::Config;
 use lightprobe::error::ConfigError;
 
@@ -26,6 +26,7 @@ mod render_cmd;
 #[cfg(feature = "gpu")]
 mod render_session;
 mod serve_cmd;
+mod sim_uvc_cmd;
 #[cfg(feature = "gpu")]
 mod view_cmd;
 #[cfg(feature = "gpu")]
@@ -58,6 +59,10 @@ enum Command {
         /// Derive the stops from a metering frame instead of the config's list.
         #[arg(long)]
         auto: bool,
+        /// Keep the frames and manifest only: no HDR merge or probe (merge later
+        /// with `lightprobe merge --list <capture>/manifest.json`).
+        #[arg(long)]
+        bracket_only: bool,
     },
     /// Measure how many frames an exposure change takes to land, and store it in the profile.
     MeasureLatency {
@@ -89,6 +94,8 @@ enum Command {
     View(render_cmd::RenderCmd),
     /// Run the daemon: the NDJSON API on a Unix socket, captures queued one at a time.
     Serve(serve_cmd::ServeCmd),
+    /// Serve the simulated camera as a UVC webcam on this machine's USB/IP bus (`--attach`).
+    SimUvc(sim_uvc_cmd::SimUvcCmd),
     /// Talk to the daemon (status, capture, list, get, cancel, subscribe).
     Ctl(serve_cmd::CtlCmd),
     /// The V4L2 cameras sysfs shows, each with its USB device, and the USB
@@ -227,7 +234,7 @@ pub(crate) fn progress_bar() -> ProgressBar {
     pb
 }
 
-fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool) -> Result<()> {
+fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool, bracket_only: bool) -> Result<()> {
     let cfg = load_config(config.as_deref())?;
     let out = out.unwrap_or_else(|| cfg.output.dir.clone());
     tracing::info!(backend = ?cfg.camera.backend, "opening camera");
@@ -241,16 +248,16 @@ fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool) -> Result<
         }
         Progress::Frame => pb.tick(),
     };
-    let summary = run_capture(
-        &cfg,
-        opened,
-        &out,
-        CaptureOptions {
-            auto: auto || cfg.bracket.auto,
-            cancel: None,
-            progress: &mut on_progress,
-        },
-    )?;
+    let opts = CaptureOptions {
+        auto: auto || cfg.bracket.auto,
+        cancel: None,
+        progress: &mut on_progress,
+    };
+    let summary = if bracket_only {
+        keep_bracket(shoot_bracket(&cfg, opened, &out, opts)?)?
+    } else {
+        run_capture(&cfg, opened, &out, opts)?
+    };
     pb.finish_and_clear();
     let m = &summary.manifest;
     for w in &m.warnings {
@@ -329,7 +336,12 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Capture { config, out, auto } => capture(config, out, auto),
+        Command::Capture {
+            config,
+            out,
+            auto,
+            bracket_only,
+        } => capture(config, out, auto, bracket_only),
         Command::MeasureLatency {
             config,
             trials,
@@ -375,6 +387,7 @@ fn main() -> ExitCode {
         Command::Colour { probe, hmd, out } => colour(&probe, &hmd, &out),
         Command::Serve(cmd) => serve_cmd::serve(cmd),
         Command::Ctl(cmd) => serve_cmd::ctl(cmd),
+        Command::SimUvc(cmd) => sim_uvc_cmd::sim_uvc(cmd),
         Command::Devices { json } => serve_cmd::devices(json),
         #[cfg(feature = "opencv")]
         Command::Bench {

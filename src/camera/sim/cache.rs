@@ -62,6 +62,7 @@ impl TraceKey {
             flicker: d.flicker,
             faults: d.faults,
             realtime: d.realtime,
+            pixel_format: d.pixel_format,
             ..params.clone()
         };
         let env = match env {

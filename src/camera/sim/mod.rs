@@ -10,6 +10,9 @@
 //!   already captured and the sensor is exposing the next one; the new value
 //!   takes effect `latency_frames` frames after the queue. Draining discards
 //!   the queue, so after a drain exactly `latency_frames` stale frames remain.
+//!   Before the stream's first frame nothing is queued or exposing: a value
+//!   written then is the first frame's, and a drain discards nothing (as
+//!   `uvcvideo` behaves with `lightprobe sim-uvc`, [`uvc`]).
 //! - **Exposure** is quantised to 100 µs and limited to
 //!   `exposure_min_s..=exposure_max_s`; without dynamic frame rate also to the
 //!   frame interval. With it, a long exposure stretches the frame interval.
@@ -46,12 +49,13 @@ pub mod params;
 pub mod scene;
 pub mod sensor;
 pub mod usb;
+pub mod uvc;
 pub mod views;
 
 use crate::geom::Circle;
 use card::{Card, Irradiance};
 pub use imager::SimImager;
-pub use params::{SimMarker, SimParams, SimProfile};
+pub use params::{SimMarker, SimParams, SimPixelFormat, SimProfile};
 use scene::{RadianceImage, Scene};
 use sensor::SensorParams;
 use views::RayMap;
@@ -71,6 +75,9 @@ pub struct FrameTruth {
     pub flicker: f64,
     /// Dropped by the "driver" (never delivered).
     pub dropped: bool,
+    /// When its exposure started on the camera's clock (since the stream
+    /// started).
+    pub start: Duration,
 }
 
 /// Ground truth for tests. Cloning shares the per-frame log.
@@ -283,6 +290,18 @@ impl SimCamera {
         });
     }
 
+    /// Sets the exposure and gain the stream starts with, effective from
+    /// the next frame: for a camera that is not exposing yet (the simulated
+    /// UVC camera before its first frame). Clamped to the limits.
+    pub fn preset(&mut self, exposure: Duration, gain: f64) {
+        let lim = &self.info.limits;
+        let mut c = self.current();
+        c.exposure = quantize_100us(exposure).clamp(lim.exposure_min, lim.exposure_max);
+        c.gain = ((gain.clamp(lim.gain_min, lim.gain_max)) * 16.0).round() / 16.0;
+        self.timeline.retain(|(s, _)| *s < self.head);
+        self.timeline.push((self.head, c));
+    }
+
     /// Ground truth (radiance, response, ball circle, per-frame log).
     pub fn truth(&self) -> SimTruth {
         self.truth.clone()
@@ -307,7 +326,13 @@ impl SimCamera {
     }
 
     fn change(&mut self, delay: u64, f: impl FnOnce(&mut Controls)) {
-        let eff = self.head + self.params.queued_buffers + delay;
+        // Before the stream starts nothing is exposing or queued: the first
+        // frame has the value (what `uvcvideo` shows with sim-uvc).
+        let eff = if self.head == 0 {
+            0
+        } else {
+            self.head + self.params.queued_buffers + delay
+        };
         let mut c = self.current();
         f(&mut c);
         self.timeline.retain(|(s, _)| *s < eff);
@@ -347,6 +372,7 @@ impl SimCamera {
             transmission: c.transmission,
             flicker: self.flicker(self.clock, c.exposure),
             dropped,
+            start: self.clock,
         };
         if let Ok(mut log) = self.truth.frames.lock() {
             log.push(t.clone());
@@ -451,6 +477,9 @@ impl Camera for SimCamera {
 
     fn drain(&mut self) -> Result<usize, CameraError> {
         self.check_connected()?;
+        if self.head == 0 {
+            return Ok(0); // not streaming yet: no buffer is queued (V4L2 too)
+        }
         let n = self.params.queued_buffers;
         for _ in 0..n {
             self.produce();
@@ -467,6 +496,17 @@ impl Camera for SimCamera {
                     .expose_radiance(&radiance, t.seq, t.exposure, t.gain, t.transmission, t.flicker)
             }
             None => self.imager.expose(t.seq, t.exposure, t.gain, t.transmission, t.flicker),
+        };
+        let pixels = match self.params.pixel_format {
+            SimPixelFormat::Rgb => pixels,
+            // The webcam's wire format and the host's decoder, both ours.
+            SimPixelFormat::Yuyv => crate::camera::convert::yuyv_to_rgb(
+                &self.info.id,
+                &crate::camera::convert::rgb_to_yuyv(&pixels, 0),
+                self.info.width,
+                self.info.height,
+                self.info.width as usize * 2,
+            )?,
         };
         Ok(Frame {
             seq: t.seq,

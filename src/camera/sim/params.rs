@@ -18,6 +18,19 @@ pub enum SimProfile {
     Dslr,
 }
 
+/// How the simulated webcam's frames travel (`[sim] pixel_format`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SimPixelFormat {
+    /// The sensor's RGB codes as they are.
+    #[default]
+    Rgb,
+    /// Through YUYV 4:2:2 (BT.601 limited range) and back, as a UVC
+    /// webcam's frames reach the host (`lightprobe sim-uvc` streams them
+    /// so): chroma shared by pixel pairs, 219 luma levels. 8-bit output only.
+    Yuyv,
+}
+
 /// Lens intrinsics and distortion (OpenCV pinhole5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -200,6 +213,8 @@ pub struct SimParams {
     /// Pace frames in real time (sleep until the virtual clock), as a real
     /// camera would; off by default so tests run at compute speed.
     pub realtime: bool,
+    /// RGB as the sensor made it, or through YUYV as a webcam sends it.
+    pub pixel_format: SimPixelFormat,
 }
 
 impl Default for SimParams {
@@ -228,6 +243,7 @@ impl Default for SimParams {
             flicker: FlickerParams::default(),
             faults: FaultParams::default(),
             realtime: false,
+            pixel_format: SimPixelFormat::Rgb,
         }
     }
 }
@@ -318,6 +334,15 @@ impl SimParams {
             if !(0..1000).contains(&m.id) {
                 return bad("marker.id", format!("{} must be in 0..1000", m.id));
             }
+        }
+        if self.pixel_format == SimPixelFormat::Yuyv && self.sensor.output_bits != 8 {
+            return bad(
+                "pixel_format",
+                format!(
+                    "yuyv carries 8-bit samples, but sensor.output_bits is {}",
+                    self.sensor.output_bits
+                ),
+            );
         }
         self.sensor
             .validate()

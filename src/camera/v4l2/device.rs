@@ -81,6 +81,7 @@ impl Dev {
     /// starts empty. The path as given becomes the id.
     pub(super) fn open(path: &Path) -> Result<Dev, CameraError> {
         let id = path.display().to_string();
+        let path = &crate::camera::usb::resolve_v4l2_device(path)?;
         let node = crate::io::links::resolve(path).map_err(|e| match e.kind() {
             io::ErrorKind::NotFound => CameraError::Disconnected {
                 camera: id.clone(),
