@@ -38,6 +38,7 @@
 mod event;
 mod reply;
 mod request;
+mod summary;
 
 #[cfg(test)]
 pub(crate) mod tests;

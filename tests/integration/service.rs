@@ -794,11 +794,19 @@ fn ctl_sends_typed_requests_and_reads_typed_replies() {
         )
     };
     let reply = |line: &str| serde_json::from_str::<Reply>(line).unwrap_or_else(|e| panic!("{e}: {line}"));
-    let (ok, out, err) = ctl(&["status"]);
+    let (ok, out, err) = ctl(&["status", "--json"]);
     assert!(
         ok && matches!(reply(&out[0]).answer, Answer::Status(_)),
         "{out:?} {err}"
     );
+    // For people: a few lines, the state first.
+    let (ok, out, err) = ctl(&["status"]);
+    assert!(
+        ok && out[0].starts_with("lightprobe ") && out[0].ends_with(": idle"),
+        "{out:?} {err}"
+    );
+    assert!(out.iter().any(|l| l == "queued   none"), "{out:?}");
+    assert!(out.iter().any(|l| l.starts_with("since start: 0 done")), "{out:?}");
     let (ok, out, err) = ctl(&["capture", "--stops", "1/200,1/30,1/2", "--wait"]);
     assert!(ok, "{out:?} {err}");
     let Answer::Queued { job, .. } = reply(&out[0]).answer else {

@@ -74,8 +74,12 @@ pub struct CtlCmd {
 /// What to ask.
 #[derive(Subcommand)]
 enum Ctl {
-    /// The daemon's state.
-    Status,
+    /// The daemon's state, in a few lines (`--json`: the reply as it is).
+    Status {
+        /// The JSON reply, for scripts.
+        #[arg(long)]
+        json: bool,
+    },
     /// Queue a capture.
     Capture {
         /// Meter the stops (default: the daemon's bracket.auto).
@@ -141,7 +145,7 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream);
     let request = match &cmd.what {
-        Ctl::Status => Request::Status,
+        Ctl::Status { .. } => Request::Status,
         Ctl::Capture {
             auto, no_auto, stops, ..
         } => Request::Capture {
@@ -165,6 +169,7 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
         // Subscribe first on a second connection, so no event is missed.
         Ctl::Capture { wait: true, .. } => capture_and_wait(&socket, &line),
         Ctl::Subscribe { count } => exchange(&mut writer, &mut reader, &line, Some(count.unwrap_or(usize::MAX))),
+        Ctl::Status { json: false } => status_summary(&mut writer, &mut reader, &line),
         _ => exchange(&mut writer, &mut reader, &line, None),
     }
 }
@@ -190,6 +195,23 @@ fn exchange(
         }
     }
     Ok(())
+}
+
+/// `ctl status` for people: the reply as [`DaemonStatus::summary`] lines.
+fn status_summary(writer: &mut UnixStream, reader: &mut BufReader<UnixStream>, line: &str) -> Result<()> {
+    writeln!(writer, "{line}")?;
+    let mut reply = String::new();
+    reader.read_line(&mut reply)?;
+    let reply: Reply =
+        serde_json::from_str(&reply).with_context(|| format!("the daemon's reply is not a reply: {reply:?}"))?;
+    match reply.answer {
+        Answer::Status(s) => {
+            println!("{}", s.summary());
+            Ok(())
+        }
+        Answer::Error { error } => anyhow::bail!("the daemon refused status: {error}"),
+        other => anyhow::bail!("the daemon answered status with {other:?}"),
+    }
 }
 
 fn capture_and_wait(socket: &std::path::Path, request: &str) -> Result<()> {
