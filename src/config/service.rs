@@ -33,6 +33,14 @@ pub struct ServiceSection {
     /// port is reset and the job retried, seconds. (Raised to 3× the
     /// longest exposure plus a frame.)
     pub hung_camera_s: f64,
+    /// The HTTP API (`service::http`): empty (off, the default), or the
+    /// address to listen on, `127.0.0.1:8180`. Beyond loopback it needs
+    /// `http_token`.
+    pub http: String,
+    /// The HTTP API's token (16 characters or more). Empty: on loopback the
+    /// daemon makes one at start and writes it beside the socket
+    /// (`http-token`, mode 0600).
+    pub http_token: String,
 }
 
 impl Default for ServiceSection {
@@ -46,6 +54,8 @@ impl Default for ServiceSection {
             usb_poll_ms: 500,
             reconnect_wait_s: 30.0,
             hung_camera_s: 10.0,
+            http: String::new(),
+            http_token: String::new(),
         }
     }
 }
@@ -81,8 +91,37 @@ impl ServiceSection {
         Duration::from_secs_f64(self.reconnect_wait_s)
     }
 
+    /// `service.http` parsed: `None` when off.
+    pub fn http_addr(&self) -> Result<Option<std::net::SocketAddr>, ConfigError> {
+        let text = self.http.trim();
+        if text.is_empty() {
+            return Ok(None);
+        }
+        let addr: std::net::SocketAddr = text.parse().map_err(|_| {
+            ConfigError::invalid(
+                "service.http",
+                format!("{text:?} is not an address and port: use e.g. \"127.0.0.1:8180\""),
+            )
+        })?;
+        if !addr.ip().is_loopback() && self.http_token.is_empty() {
+            return Err(ConfigError::invalid(
+                "service.http_token",
+                format!("serving HTTP on {addr}, beyond loopback, needs a token: set service.http_token"),
+            ));
+        }
+        Ok(Some(addr))
+    }
+
     /// Checks values that parse but make no sense.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.http_addr()?;
+        let t = &self.http_token;
+        if !t.is_empty() && (t.len() < 16 || !t.chars().all(|c| c.is_ascii_graphic())) {
+            return Err(ConfigError::invalid(
+                "service.http_token",
+                "must be 16 or more printable ASCII characters (no spaces)",
+            ));
+        }
         if !(64..=16 << 20).contains(&self.max_request_bytes) {
             return Err(ConfigError::invalid(
                 "service.max_request_bytes",
@@ -117,5 +156,39 @@ impl ServiceSection {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(http: &str, token: &str) -> ServiceSection {
+        ServiceSection {
+            http: http.into(),
+            http_token: token.into(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn http_is_off_by_default_and_needs_a_token_beyond_loopback() {
+        assert_eq!(ServiceSection::default().http_addr().unwrap(), None);
+        assert!(
+            with("127.0.0.1:8180", "").validate().is_ok(),
+            "loopback: the daemon makes a token"
+        );
+        assert!(with("[::1]:8180", "").validate().is_ok());
+        let e = with("0.0.0.0:8180", "").validate().unwrap_err().to_string();
+        assert!(e.contains("service.http_token") && e.contains("beyond loopback"), "{e}");
+        assert!(with("192.168.1.5:8180", "0123456789abcdef").validate().is_ok());
+        for (http, token, key) in [
+            ("localhost", "", "service.http"),
+            ("127.0.0.1:8180", "short", "service.http_token"),
+            ("127.0.0.1:8180", "has a space in it!", "service.http_token"),
+        ] {
+            let e = with(http, token).validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{http} {token}: {e}");
+        }
     }
 }

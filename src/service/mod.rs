@@ -19,6 +19,7 @@ pub mod captures;
 mod confirm;
 mod connection;
 pub mod devices;
+pub mod http;
 mod jobs;
 pub mod journal;
 pub mod notify;

@@ -37,6 +37,7 @@ mod probe_set;
 mod render;
 mod service;
 mod service_devices;
+mod service_http;
 mod service_notify;
 mod service_pipeline;
 mod service_rig;

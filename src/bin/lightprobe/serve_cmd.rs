@@ -49,6 +49,7 @@ pub fn serve(cmd: ServeCmd) -> Result<()> {
             std::process::exit(if clean { 0 } else { 1 });
         });
     }
+    service.serve_http()?;
     service.serve(|| {
         tracing::info!(socket = %socket.display(), captures = %service.captures().display(), "serving");
         // systemd (Type=notify): READY=1, STATUS=idle, and the watchdog's
