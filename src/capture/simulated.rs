@@ -19,6 +19,15 @@ pub fn sim_camera(cfg: &Config) -> Result<SimCamera, Error> {
 /// [`sim_camera`] and the environment it sees (what lights a card a
 /// simulated operator holds up).
 pub fn sim_camera_and_environment(cfg: &Config) -> Result<(SimCamera, Environment), Error> {
+    let params = resolved_sim(cfg);
+    let env = load_environment(&params)?;
+    crate::camera::sim::usb::SimUsb::global().check_open(&format!("sim-{}", params.seed))?;
+    let texture = marker_target(&params)?;
+    Ok((SimCamera::with_marker(params, &env, texture)?, env))
+}
+
+/// `[sim]` with its environment path resolved against the config's folder.
+fn resolved_sim(cfg: &Config) -> crate::camera::sim::SimParams {
     let mut params = cfg.sim.clone();
     if params.environment != "builtin" {
         params.environment = cfg
@@ -26,13 +35,15 @@ pub fn sim_camera_and_environment(cfg: &Config) -> Result<(SimCamera, Environmen
             .to_string_lossy()
             .into_owned();
     }
-    let env = load_environment(&params)?;
-    crate::camera::sim::usb::SimUsb::global().check_open(&format!("sim-{}", params.seed))?;
-    let texture = match &params.marker {
-        Some(m) => Some(sim_marker_texture(m)? as Arc<dyn crate::image::Target>),
-        None => None,
-    };
-    Ok((SimCamera::with_marker(params, &env, texture)?, env))
+    params
+}
+
+/// The texture of `[sim.marker]`, when the scene has one.
+fn marker_target(params: &crate::camera::sim::SimParams) -> Result<Option<Arc<dyn crate::image::Target>>, Error> {
+    match &params.marker {
+        Some(m) => Ok(Some(sim_marker_texture(m)? as Arc<dyn crate::image::Target>)),
+        None => Ok(None),
+    }
 }
 
 /// The simulated UVC camera (`lightprobe sim-uvc`) of `[sim]`: its scene
@@ -40,21 +51,12 @@ pub fn sim_camera_and_environment(cfg: &Config) -> Result<(SimCamera, Environmen
 /// the marker drawn by OpenCV. `marked = false` leaves `[sim.marker]` out
 /// (a build without OpenCV can still serve the ball and the sky).
 pub fn sim_uvc_options(cfg: &Config, marked: bool) -> Result<crate::camera::sim::uvc::SimUvcOptions, Error> {
-    let mut params = cfg.sim.clone();
-    if params.environment != "builtin" {
-        params.environment = cfg
-            .resolve(Path::new(&params.environment))
-            .to_string_lossy()
-            .into_owned();
-    }
+    let mut params = resolved_sim(cfg);
     if !marked {
         params.marker = None;
     }
     let env = load_environment(&params)?;
-    let marker_texture = match &params.marker {
-        Some(m) => Some(sim_marker_texture(m)? as Arc<dyn crate::image::Target>),
-        None => None,
-    };
+    let marker_texture = marker_target(&params)?;
     Ok(crate::camera::sim::uvc::SimUvcOptions {
         serial: format!("sim-{}", params.seed),
         sim: params,
@@ -104,13 +106,7 @@ fn sim_hmd_in(
     marked: bool,
 ) -> Result<(crate::camera::sim::hmd::SimHmd, Option<crate::geom::Rigid>), Error> {
     let cfg = hmd_scene(scene)?;
-    let mut scene = cfg.sim.clone();
-    if scene.environment != "builtin" {
-        scene.environment = cfg
-            .resolve(Path::new(&scene.environment))
-            .to_string_lossy()
-            .into_owned();
-    }
+    let mut scene = resolved_sim(&cfg);
     let mut left_out = None;
     if !marked {
         left_out = scene.marker.take().map(|m| m.world_from_marker());
