@@ -177,7 +177,7 @@ impl SimUvc {
         std::thread::Builder::new()
             .name("sim-uvc usb".into())
             .spawn(move || {
-                let apply = |st: &server::State, name: &str, value: i32| sensor::apply(&camera, st, name, value);
+                let apply = |st: &server::State, name: &str| sensor::apply(&camera, st, name);
                 let result = shared.serve(sock, &apply);
                 let mut st = shared.lock();
                 server::Shared::stop_stream(&mut st, "connection closed");

@@ -102,9 +102,10 @@ pub(super) fn applied_exposure(st: &State, units: i32, interval: Duration) -> Du
     }
 }
 
-/// Carries a control write into the simulated sensor (called under the
-/// state lock by the connection thread).
-pub(super) fn apply(slot: &CameraSlot, st: &State, name: &str, _value: i32) {
+/// Carries the write of control `name` (its new value is in
+/// `st.controls`) into the simulated sensor; called under the state lock by
+/// the connection thread.
+pub(super) fn apply(slot: &CameraSlot, st: &State, name: &str) {
     let mut guard = lock_camera(slot);
     let Some((probe, cam)) = guard.as_mut() else {
         return; // not streaming yet: the stream starts with the stored values

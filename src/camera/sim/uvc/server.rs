@@ -109,7 +109,7 @@ impl Shared {
 
     /// Serves one connection until the host closes it. `apply` carries a
     /// control write to the simulated sensor.
-    pub fn serve(&self, mut sock: UnixStream, apply: &dyn Fn(&State, &str, i32)) -> io::Result<()> {
+    pub fn serve(&self, mut sock: UnixStream, apply: &dyn Fn(&State, &str)) -> io::Result<()> {
         loop {
             let cmd = match usbip::read_command(&mut sock)? {
                 Some(c) => c,
@@ -164,7 +164,7 @@ impl Shared {
 
     /// One control transfer on endpoint 0: the reply's data, or the UVC
     /// error code of a stall.
-    fn control(&self, st: &mut State, s: &Submit, apply: &dyn Fn(&State, &str, i32)) -> Result<Vec<u8>, RequestError> {
+    fn control(&self, st: &mut State, s: &Submit, apply: &dyn Fn(&State, &str)) -> Result<Vec<u8>, RequestError> {
         let [kind, request, v_lo, v_hi, i_lo, i_hi, ..] = s.setup;
         let value = u16::from_le_bytes([v_lo, v_hi]);
         let index = u16::from_le_bytes([i_lo, i_hi]);
@@ -239,7 +239,7 @@ impl Shared {
                         Outcome::Written { name, value } => {
                             self.record
                                 .event("control", serde_json::json!({ "name": name, "value": value }));
-                            apply(st, name, value);
+                            apply(st, name);
                             Ok(vec![])
                         }
                     },
