@@ -67,6 +67,11 @@ pub enum Answer {
         /// Its id.
         confirmed: String,
     },
+    /// To `delete`: the capture is gone.
+    Deleted {
+        /// Its folder name.
+        deleted: String,
+    },
     /// To `subscribe`: events follow on this connection.
     Subscribed {
         /// Always `true`.

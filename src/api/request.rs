@@ -58,6 +58,13 @@ pub enum Request {
         /// The waiting job.
         id: String,
     },
+    /// Delete a finished capture (complete or failed) by its folder name,
+    /// as `list` gives it. One still being shot or processed is not
+    /// finished, and cannot be deleted.
+    Delete {
+        /// Its folder name.
+        id: String,
+    },
 }
 
 /// A correlation value: any JSON string or number a client puts in a

@@ -265,6 +265,7 @@ fn every_request_survives_a_round_trip_as_a_call() {
         },
         Request::Subscribe,
         Request::Confirm { id: "job-2".into() },
+        Request::Delete { id: "capture-1".into() },
     ];
     for request in requests {
         assert_eq!(round_trip(&request), request);
@@ -316,6 +317,19 @@ fn the_wire_shapes_clients_read() {
             ..JobEvent::new("job-4", JobStatus::Waiting)
         })),
         json!({"event": "job", "id": "job-4", "status": "waiting", "reason": "fit ND 3.0 (transmission 1e-3)", "nd_od": 3.0})
+    );
+    assert_eq!(
+        v(&Call::from(Request::Delete { id: "capture-1".into() })),
+        json!({"cmd": "delete", "id": "capture-1"})
+    );
+    assert_eq!(
+        v(&Reply::to(
+            None,
+            Answer::Deleted {
+                deleted: "capture-1".into()
+            }
+        )),
+        json!({"ok": true, "deleted": "capture-1"})
     );
     assert_eq!(
         v(&Call::from(Request::Confirm { id: "job-4".into() })),

@@ -47,6 +47,22 @@ pub fn list(out: &Path) -> Result<Vec<Value>, Error> {
         .collect())
 }
 
+/// Deletes the finished capture `id` (one that [`list`] shows). It is
+/// first renamed to a hidden `.deleting-<id>`, so no listing ever shows a
+/// half-deleted capture, then removed.
+pub fn delete(out: &Path, id: &str) -> Result<(), Error> {
+    let listed = list(out)?.iter().any(|c| c["id"] == id);
+    if !listed {
+        return Err(Error::bad_input(
+            id,
+            "no finished capture of that name (list shows them; one still being shot or processed cannot be deleted)",
+        ));
+    }
+    let (dir, gone) = (out.join(id), out.join(format!(".deleting-{id}")));
+    std::fs::rename(&dir, &gone).map_err(|e| Error::io("cannot delete", &dir, e))?;
+    std::fs::remove_dir_all(&gone).map_err(|e| Error::io("cannot remove", &gone, e))
+}
+
 /// One capture's manifest (as JSON), by its folder name.
 pub fn get(out: &Path, id: &str) -> Result<Value, Error> {
     if id.is_empty() || id.contains('/') || id.starts_with('.') {

@@ -18,7 +18,7 @@
 //! → {"cmd":"confirm","id":"job-3"}
 //! ← {"confirmed":"job-3","ok":true}
 //! → {"cmd":"nope"}
-//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, cancel, confirm or subscribe","ok":false}
+//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, delete, cancel, confirm or subscribe","ok":false}
 //! ```
 
 use serde::Serialize;
@@ -27,7 +27,7 @@ use serde_json::Value;
 use crate::api::{Answer, Call, Reply, Req, Request};
 
 /// The commands, for messages.
-pub const COMMANDS: &str = "status, capture, calibrate, list, get, cancel, confirm or subscribe";
+pub const COMMANDS: &str = "status, capture, calibrate, list, get, delete, cancel, confirm or subscribe";
 
 /// A refused request line: why, and the `req` to echo when the line got far
 /// enough to have one.
@@ -89,6 +89,7 @@ pub fn parse_call(line: &[u8], limit: usize) -> Result<Call, Refusal> {
         "calibrate",
         "list",
         "get",
+        "delete",
         "cancel",
         "confirm",
         "subscribe",

@@ -1,7 +1,7 @@
 //! The answer to each request ([`Service::handle`]): `status` from the
 //! shared state, `capture` and `calibrate` queued for the job runner,
 //! `cancel`, `confirm` (the operator's answer to a waiting job, in
-//! `confirm`), and `list` and `get` from the captures folder.
+//! `confirm`), and `list`, `get` and `delete` on the captures folder.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -41,6 +41,13 @@ impl Service {
             },
             Request::Subscribe => Answer::Subscribed { subscribed: true },
             Request::Confirm { id } => self.confirm(id),
+            Request::Delete { id } => match super::captures::delete(&self.out, id) {
+                Ok(()) => {
+                    tracing::info!(capture = %id, "deleted");
+                    Answer::Deleted { deleted: id.clone() }
+                }
+                Err(e) => Answer::error(e.to_string()),
+            },
         }
     }
 

@@ -829,7 +829,7 @@ fn ctl_sends_typed_requests_and_reads_typed_replies() {
     let listed = reply(&out[0]);
     assert!(ok && listed.req == Some(Req::from("from-ctl")), "{out:?}");
     assert!(
-        matches!(listed.answer, Answer::List { captures } if captures.len() == 1),
+        matches!(&listed.answer, Answer::List { captures } if captures.len() == 1),
         "{out:?}"
     );
     let (ok, out, _) = ctl(&["subscribe", "--count", "0"]);
@@ -837,6 +837,25 @@ fn ctl_sends_typed_requests_and_reads_typed_replies() {
         ok && reply(&out[0]).answer == Answer::Subscribed { subscribed: true },
         "{out:?}"
     );
+    // Delete: asked first (no terminal here: refused, nothing deleted),
+    // refused for a name list does not show, then done with --yes.
+    let Answer::List { captures } = listed.answer else {
+        unreachable!()
+    };
+    let id = captures[0].id.clone();
+    let (ok, _, err) = ctl(&["delete", &id]);
+    assert!(!ok && err.contains("--yes"), "{err}");
+    assert!(d.caps.join(&id).is_dir(), "not deleted without a yes");
+    for bad in ["../caps", "capture-none", ".journal"] {
+        let (ok, out, _) = ctl(&["delete", bad, "--yes"]);
+        assert!(!ok && !reply(&out[0]).ok(), "{bad}: {out:?}");
+    }
+    let (ok, out, err) = ctl(&["delete", &id, "--yes"]);
+    assert!(
+        ok && reply(&out[0]).answer == Answer::Deleted { deleted: id.clone() },
+        "{out:?} {err}"
+    );
+    assert!(!d.caps.join(&id).exists() && names(&d).is_empty(), "{:?}", names(&d));
     // Refusals: a reply with "ok": false, and a non-zero exit.
     for args in [
         &["get", "capture-none"][..],

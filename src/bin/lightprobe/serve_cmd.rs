@@ -114,6 +114,14 @@ enum Ctl {
         /// The waiting job's id.
         id: String,
     },
+    /// Delete a finished capture (asks first on a terminal).
+    Delete {
+        /// Its name (from list).
+        id: String,
+        /// Do not ask.
+        #[arg(long)]
+        yes: bool,
+    },
     /// Print events as they come.
     Subscribe {
         /// Stop after this many events.
@@ -157,6 +165,12 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
         Ctl::Get { id } => Request::Get { id: id.clone() },
         Ctl::Cancel { id } => Request::Cancel { id: id.clone() },
         Ctl::Confirm { id } => Request::Confirm { id: id.clone() },
+        Ctl::Delete { id, yes } => {
+            if !yes && !confirmed_on_terminal(&format!("delete capture {id} and all its files?"))? {
+                anyhow::bail!("not deleted (`--yes` deletes without asking)");
+            }
+            Request::Delete { id: id.clone() }
+        }
         Ctl::Subscribe { .. } => Request::Subscribe,
         Ctl::Raw { json } => {
             // Sent as typed (compacted to one line when it is JSON): the
@@ -196,6 +210,19 @@ fn exchange(
         }
     }
     Ok(())
+}
+
+/// Asks `question` on the terminal; `y` or `yes` is a yes. Without a
+/// terminal there is no one to ask: an error naming `--yes`.
+fn confirmed_on_terminal(question: &str) -> Result<bool> {
+    use std::io::IsTerminal;
+    if !std::io::stdin().is_terminal() {
+        anyhow::bail!("{question} There is no terminal to ask on: pass --yes");
+    }
+    eprint!("{question} [y/N] ");
+    let mut answer = String::new();
+    std::io::stdin().read_line(&mut answer)?;
+    Ok(matches!(answer.trim().to_ascii_lowercase().as_str(), "y" | "yes"))
 }
 
 /// `ctl status` for people: the reply as [`DaemonStatus::summary`] lines.
