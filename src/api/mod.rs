@@ -45,6 +45,7 @@ pub(crate) mod tests;
 
 pub use event::{CalibrationResult, DeviceState, Event, JobEvent, JobStatus, Progress};
 pub use reply::{
-    Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, Reply, Running, ShutterStatus,
+    Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, DiskStatus, Reply, Running,
+    ShutterStatus,
 };
 pub use request::{Call, Req, Request};

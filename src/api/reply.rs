@@ -111,6 +111,9 @@ pub struct DaemonStatus {
     /// The serial shutter, for a DSLR (absent for a camera without one).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shutter: Option<ShutterStatus>,
+    /// The captures folder's disk (absent when it cannot be read).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disk: Option<DiskStatus>,
     /// Seconds since the daemon started.
     pub uptime_s: f64,
     /// The daemon's version.
@@ -169,6 +172,22 @@ pub struct ShutterStatus {
     /// open glitches' included (absent on real hardware, which cannot tell).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub device_shots: Option<u64>,
+}
+
+/// The captures folder's room, for `status`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DiskStatus {
+    /// Bytes free to the daemon on the folder's file system.
+    pub free_bytes: u64,
+    /// Finished captures in the folder (complete and failed).
+    pub captures: usize,
+    /// The mean size of the newest complete captures (up to five), bytes;
+    /// absent before the first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_bytes: Option<u64>,
+    /// How many more captures of that size fit (absent before the first).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<u64>,
 }
 
 /// The camera's USB device as the daemon's watch sees it.

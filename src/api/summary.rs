@@ -2,7 +2,7 @@
 //! lines an operator reads at a glance (`--json` prints the reply as it is).
 
 use super::event::{Event, Progress};
-use super::reply::{CameraStatus, DaemonState, DaemonStatus, ShutterStatus};
+use super::reply::{CameraStatus, DaemonState, DaemonStatus, DiskStatus, ShutterStatus};
 
 /// `2 h 03 min`, `4 min 10 s`, `12 s`.
 fn uptime(s: f64) -> String {
@@ -35,6 +35,29 @@ fn camera_line(c: &CameraStatus) -> String {
         line += &format!("; the bus cannot be listed: {e}");
     }
     line
+}
+
+/// `12.3 GB`, `88.0 MB`, `512 kB`: decimal units, as `df -H` prints.
+fn bytes(n: u64) -> String {
+    let n = n as f64;
+    match n {
+        _ if n >= 1e12 => format!("{:.1} TB", n / 1e12),
+        _ if n >= 1e9 => format!("{:.1} GB", n / 1e9),
+        _ if n >= 1e6 => format!("{:.1} MB", n / 1e6),
+        _ => format!("{:.0} kB", n / 1e3),
+    }
+}
+
+fn disk_line(d: &DiskStatus) -> String {
+    let room = match (d.fit, d.capture_bytes) {
+        (Some(fit), Some(each)) => format!(": room for about {fit} more captures of {}", bytes(each)),
+        _ => String::new(),
+    };
+    format!(
+        "disk     {} free{room} ({} so far)",
+        bytes(d.free_bytes),
+        count(d.captures as u64, "capture", "captures")
+    )
 }
 
 fn shutter_line(s: &ShutterStatus) -> String {
@@ -73,6 +96,9 @@ impl DaemonStatus {
         });
         if let Some(s) = &self.shutter {
             lines.push(shutter_line(s));
+        }
+        if let Some(d) = &self.disk {
+            lines.push(disk_line(d));
         }
         if let Some(r) = &self.running {
             let at = match &r.progress {
@@ -122,6 +148,7 @@ mod tests {
             failed: 1,
             camera: None,
             shutter: None,
+            disk: None,
             uptime_s: 7385.0,
             version: "0.1.0".into(),
         }
@@ -173,6 +200,12 @@ mod tests {
                 error: None,
                 device_shots: None,
             }),
+            disk: Some(DiskStatus {
+                free_bytes: 12_345_000_000,
+                captures: 4,
+                capture_bytes: Some(88_000_000),
+                fit: Some(140),
+            }),
             uptime_s: 250.0,
             ..idle()
         };
@@ -183,6 +216,7 @@ mod tests {
             "shutter  /dev/ttyUSB0 open; 1 opening, 12 shots, 0 losses",
             "running  job-4: stop 1 of 6 (1/200 s)",
             "WAITING for you: fit the ND 3.0 filter (then `lightprobe ctl confirm job-4`)",
+            "disk     12.3 GB free: room for about 140 more captures of 88.0 MB (4 captures so far)",
             "processing job-3",
             "queued   job-5, job-6",
         ] {

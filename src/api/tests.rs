@@ -139,6 +139,12 @@ fn every_answer() -> Vec<Answer> {
             failed: 1,
             camera,
             shutter,
+            disk: Some(DiskStatus {
+                free_bytes: 1_000_000_000,
+                captures: 2,
+                capture_bytes: Some(30_000_000),
+                fit: Some(33),
+            }),
             uptime_s: 12.5,
             version: "0.1.0".into(),
         }))

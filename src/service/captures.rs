@@ -63,6 +63,49 @@ pub fn delete(out: &Path, id: &str) -> Result<(), Error> {
     std::fs::remove_dir_all(&gone).map_err(|e| Error::io("cannot remove", &gone, e))
 }
 
+/// Bytes under `dir`, its files' sizes summed (links not followed).
+fn tree_bytes(dir: &Path) -> u64 {
+    std::fs::read_dir(dir).map_or(0, |d| {
+        d.flatten()
+            .map(|e| match e.file_type() {
+                Ok(t) if t.is_dir() => tree_bytes(&e.path()),
+                Ok(t) if t.is_file() => e.metadata().map_or(0, |m| m.len()),
+                _ => 0,
+            })
+            .sum()
+    })
+}
+
+/// The captures folder's room ([`crate::api::DiskStatus`]): free bytes
+/// (`statvfs`: blocks available to the daemon), the finished captures
+/// counted by name, and the mean size of the newest five complete ones.
+/// Cheap enough for every `status`: it reads no manifest.
+pub fn disk(out: &Path) -> Option<crate::api::DiskStatus> {
+    let vfs = nix::sys::statvfs::statvfs(out).ok()?;
+    let free_bytes = vfs.blocks_available().saturating_mul(vfs.fragment_size());
+    let mut names: Vec<String> = std::fs::read_dir(out)
+        .ok()?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("capture-"))
+        .collect();
+    names.sort();
+    let newest: Vec<u64> = names
+        .iter()
+        .rev()
+        .filter(|n| !n.ends_with(".failed"))
+        .take(5)
+        .map(|n| tree_bytes(&out.join(n)))
+        .collect();
+    let capture_bytes = (!newest.is_empty()).then(|| newest.iter().sum::<u64>() / newest.len() as u64);
+    Some(crate::api::DiskStatus {
+        free_bytes,
+        captures: names.len(),
+        capture_bytes,
+        fit: capture_bytes.filter(|&b| b > 0).map(|b| free_bytes / b),
+    })
+}
+
 /// One capture's manifest (as JSON), by its folder name.
 pub fn get(out: &Path, id: &str) -> Result<Value, Error> {
     if id.is_empty() || id.contains('/') || id.starts_with('.') {

@@ -134,6 +134,7 @@ fn replies_are_written_byte_for_byte_as_before() {
                     failed: 0,
                     camera: None,
                     shutter: None,
+                    disk: None,
                     uptime_s: 0.25,
                     version: "0.1.0".into(),
                 })),

@@ -60,6 +60,8 @@ impl Service {
                 .ok()
         });
         let shutter = crate::capture::rig::has_shutter(&self.cfg).then(|| self.shutter.report());
+        // The folder is read before the state is locked: no I/O under it.
+        let disk = super::captures::disk(&self.out);
         let st = lock(&self.state);
         let waiting = st.waiting.as_ref();
         DaemonStatus {
@@ -83,6 +85,7 @@ impl Service {
             failed: st.failed,
             camera,
             shutter,
+            disk,
             uptime_s: self.started.elapsed().as_secs_f64(),
             version: env!("CARGO_PKG_VERSION").to_string(),
         }

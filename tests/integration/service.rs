@@ -843,6 +843,27 @@ fn ctl_sends_typed_requests_and_reads_typed_replies() {
         unreachable!()
     };
     let id = captures[0].id.clone();
+    // The captures folder's room, against a brute-force count of its bytes.
+    let (_, out, _) = ctl(&["status", "--json"]);
+    let Answer::Status(st) = reply(&out[0]).answer else {
+        panic!("{out:?}")
+    };
+    let disk = st.disk.clone().unwrap_or_else(|| panic!("no disk in {st:?}"));
+    let on_disk: u64 = crate::common::files_under(&d.caps.join(&id))
+        .iter()
+        .map(|f| std::fs::metadata(f).unwrap().len())
+        .sum();
+    assert_eq!((disk.captures, disk.capture_bytes), (1, Some(on_disk)), "{disk:?}");
+    assert!(
+        disk.free_bytes > 0 && disk.fit == Some(disk.free_bytes / on_disk),
+        "{disk:?}"
+    );
+    let (_, out, _) = ctl(&["status"]);
+    assert!(
+        out.iter()
+            .any(|l| l.starts_with("disk ") && l.contains("1 capture so far")),
+        "{out:?}"
+    );
     let (ok, _, err) = ctl(&["delete", &id]);
     assert!(!ok && err.contains("--yes"), "{err}");
     assert!(d.caps.join(&id).is_dir(), "not deleted without a yes");
