@@ -103,6 +103,16 @@ impl ServiceSection {
                 format!("{text:?} is not an address and port: use e.g. \"127.0.0.1:8180\""),
             )
         })?;
+        if addr.ip().is_unspecified() {
+            return Err(ConfigError::invalid(
+                "service.http",
+                format!(
+                    "{addr} listens on every address, but the Host check must know the one browsers use: \
+                     give the rig's own address, e.g. \"192.168.1.5:{}\"",
+                    addr.port()
+                ),
+            ));
+        }
         if !addr.ip().is_loopback() && self.http_token.is_empty() {
             return Err(ConfigError::invalid(
                 "service.http_token",
@@ -179,8 +189,13 @@ mod tests {
             "loopback: the daemon makes a token"
         );
         assert!(with("[::1]:8180", "").validate().is_ok());
-        let e = with("0.0.0.0:8180", "").validate().unwrap_err().to_string();
+        let e = with("192.168.1.5:8180", "").validate().unwrap_err().to_string();
         assert!(e.contains("service.http_token") && e.contains("beyond loopback"), "{e}");
+        let e = with("0.0.0.0:8180", "0123456789abcdef")
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("every address") && e.contains("192.168.1.5:8180"), "{e}");
         assert!(with("192.168.1.5:8180", "0123456789abcdef").validate().is_ok());
         for (http, token, key) in [
             ("localhost", "", "service.http"),

@@ -92,6 +92,9 @@ fn token_of(service: &Service) -> Result<String, Error> {
         .map_err(|e| Error::io("cannot read random bytes for the HTTP token from", path, e))?;
     let token: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
     let file = token_file(service);
+    if let Some(dir) = file.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create the folder of the HTTP token", dir, e))?;
+    }
     let tmp = file.with_extension("tmp");
     {
         use std::io::Write;
