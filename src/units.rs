@@ -14,6 +14,18 @@ pub fn v4l2_units_from_duration(d: Duration) -> i64 {
     ((d.as_nanos() + 50_000) / 100_000) as i64
 }
 
+/// The longest exposure on the 100 µs grid that fits in `d` (rounded down,
+/// where [`quantize_100us`] rounds to nearest): what a camera holding its
+/// frame rate can expose in one frame interval.
+pub fn floor_100us(d: Duration) -> Duration {
+    let q = quantize_100us(d);
+    if q > d {
+        q - Duration::from_micros(100)
+    } else {
+        q
+    }
+}
+
 /// Converts V4L2 exposure units (100 µs) into a duration. Negative → zero.
 pub fn duration_from_v4l2_units(units: i64) -> Duration {
     Duration::from_micros(units.max(0) as u64 * 100)

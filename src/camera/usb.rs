@@ -235,9 +235,9 @@ pub fn usb_of_v4l2_node(node: &Path, sys: &Path) -> Result<UsbDevice, CameraErro
     })
 }
 
-/// The V4L2 nodes sysfs lists under `sys/class/video4linux`, sorted, each
-/// as its node under `dev` with its USB device (or why it has none).
-pub fn v4l2_nodes(sys: &Path, dev: &Path) -> Vec<(std::path::PathBuf, Result<UsbDevice, CameraError>)> {
+/// The names under `sys/class/video4linux` (`video0`, `video1`, …), in
+/// numeric order; none when it cannot be read.
+fn v4l2_names(sys: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(sys.join("class/video4linux"))
         .map(|d| {
             d.flatten()
@@ -247,6 +247,12 @@ pub fn v4l2_nodes(sys: &Path, dev: &Path) -> Vec<(std::path::PathBuf, Result<Usb
         .unwrap_or_default();
     names.sort_by_key(|n| (n.len(), n.clone()));
     names
+}
+
+/// The V4L2 nodes sysfs lists under `sys/class/video4linux`, sorted, each
+/// as its node under `dev` with its USB device (or why it has none).
+pub fn v4l2_nodes(sys: &Path, dev: &Path) -> Vec<(std::path::PathBuf, Result<UsbDevice, CameraError>)> {
+    v4l2_names(sys)
         .into_iter()
         .map(|n| {
             let node = dev.join(&n);
@@ -286,13 +292,7 @@ impl UsbNodeSpec {
 /// that vendor, product (and serial).
 pub fn find_v4l2_node(spec: &UsbNodeSpec, sys: &Path, dev: &Path) -> Option<std::path::PathBuf> {
     let class = sys.join("class/video4linux");
-    let mut names: Vec<String> = std::fs::read_dir(&class)
-        .ok()?
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
-    names.sort_by_key(|n| (n.len(), n.clone()));
-    names.into_iter().find_map(|name| {
+    v4l2_names(sys).into_iter().find_map(|name| {
         let entry = std::fs::canonicalize(class.join(&name)).ok()?;
         if read_attr(&entry, "index").as_deref() != Some("0") {
             return None;

@@ -76,6 +76,11 @@ struct Controls {
     transmission: f64,
 }
 
+/// UVC gain is an integer control; the simulator quantises to 1/16.
+fn quantize_gain(gain: f64) -> f64 {
+    (gain * 16.0).round() / 16.0
+}
+
 /// The simulated streaming camera (webcam profile).
 pub struct SimCamera {
     params: SimParams,
@@ -240,7 +245,7 @@ impl SimCamera {
         let lim = &self.info.limits;
         let mut c = self.current();
         c.exposure = quantize_100us(exposure).clamp(lim.exposure_min, lim.exposure_max);
-        c.gain = ((gain.clamp(lim.gain_min, lim.gain_max)) * 16.0).round() / 16.0;
+        c.gain = quantize_gain(gain.clamp(lim.gain_min, lim.gain_max));
         self.timeline.retain(|(s, _)| *s < self.head);
         self.timeline.push((self.head, c));
     }
@@ -393,8 +398,7 @@ impl Camera for SimCamera {
                 max: lim.gain_max.to_string(),
             });
         }
-        // UVC gain is an integer control; the simulator quantises to 1/16.
-        let applied = (gain * 16.0).round() / 16.0;
+        let applied = quantize_gain(gain);
         self.change(self.params.latency_frames, |c| c.gain = applied);
         Ok(applied)
     }

@@ -32,7 +32,7 @@ use crate::camera::convert::rgb_to_yuyv;
 use crate::camera::sim::{SimCamera, SimParams};
 use crate::camera::Camera;
 use crate::envmap::Environment;
-use crate::units::quantize_100us;
+use crate::units::floor_100us;
 
 /// The simulator's parameters for one streaming mode: the frame size and
 /// interval of `probe`, the lens of `base` scaled to the new width (the
@@ -93,12 +93,7 @@ pub(super) fn applied_exposure(st: &State, units: i32, interval: Duration) -> Du
     if st.controls.get("exposure_dynamic_framerate") == Some(1) {
         asked
     } else {
-        let fit = quantize_100us(interval);
-        asked.min(if fit > interval {
-            fit - Duration::from_micros(100)
-        } else {
-            fit
-        })
+        asked.min(floor_100us(interval))
     }
 }
 

@@ -195,11 +195,7 @@ pub fn exposure_max(device_max: Duration, frame_interval: Duration, dynamic_fram
     if dynamic_framerate || frame_interval.is_zero() {
         return (device_max, false);
     }
-    let mut units = v4l2_units_from_duration(frame_interval);
-    if exposure_from_units(units) > frame_interval {
-        units -= 1;
-    }
-    let fi = exposure_from_units(units);
+    let fi = crate::units::floor_100us(frame_interval);
     if fi < device_max {
         (fi, true)
     } else {
