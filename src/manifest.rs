@@ -122,6 +122,11 @@ pub struct ProbePose {
     /// `marker <id>`.
     #[serde(default)]
     pub pose_source: Option<String>,
+    /// `operator` when the capture was given its position (`capture
+    /// --position`, the daemon's `position_m`): that position is kept as
+    /// given, whatever the placement estimates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_source: Option<String>,
     /// Where the camera intrinsics the unwrap used came from: the
     /// `camera.yml` path, or `none` (orthographic unwrap).
     #[serde(default)]
@@ -215,6 +220,10 @@ pub struct Manifest {
     pub probe: ProbePose,
     /// Timing.
     pub timing: Timing,
+    /// The operator's name for the capture (`capture --label`, the
+    /// daemon's `capture` request).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
 }
 
 impl Manifest {

@@ -106,6 +106,18 @@ pub fn srgb_decode(v: f64) -> f64 {
     }
 }
 
+/// The sRGB transfer function (IEC 61966-2-1), linear → code fraction:
+/// x ≤ 0.0031308 ? 12.92·x : 1.055·x^(1/2.4) − 0.055; the inverse of
+/// [`srgb_decode`].
+pub fn srgb_encode(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    if x <= 0.0031308 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
 /// The paper's aperture.
 pub const PAPER_F_NUMBER: f64 = 2.4;
 

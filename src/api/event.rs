@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use super::aim::{Coverage, Landed};
+
 /// One event on a subscribed connection: `{"event":"job","id":"job-1",
 /// "status":"started"}`. Events carry no `"req"`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -136,6 +138,9 @@ impl JobStatus {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Progress {
+    /// A capture's stop has landed (its first frame is kept). First: a
+    /// starting stop's fields are a subset of these.
+    Landed(Box<Landed>),
     /// A capture starts stop `stop` (from 0) of `stops`.
     Stop {
         /// The stop's index.
@@ -151,6 +156,9 @@ pub enum Progress {
         views: usize,
         /// Views wanted.
         of: usize,
+        /// Where the board has been, and where the next view is needed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        coverage: Option<Coverage>,
     },
 }
 

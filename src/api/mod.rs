@@ -35,6 +35,7 @@
 //! must accept keys it does not know, so fields may be added to a reply or
 //! an event without breaking it.
 
+mod aim;
 mod event;
 mod reply;
 mod request;
@@ -43,6 +44,7 @@ mod summary;
 #[cfg(test)]
 pub(crate) mod tests;
 
+pub use aim::{Aim, AimSource, ClipAt, Coverage, Landed};
 pub use event::{CalibrationResult, DeviceState, Event, JobEvent, JobStatus, Progress};
 pub use reply::{
     Answer, CameraStatus, CaptureEntry, CaptureState, DaemonState, DaemonStatus, DiskStatus, Reply, Running,

@@ -5,6 +5,7 @@ use serde::de::{Deserializer, Error as _};
 use serde::{Deserialize, Serialize, Serializer};
 use serde_json::Value;
 
+use super::aim::Aim;
 use super::event::Event;
 use super::request::Req;
 
@@ -56,6 +57,15 @@ pub enum Answer {
         capture: String,
         /// Its `manifest.json`, as written.
         manifest: Value,
+        /// Its files (`GET /captures/ID/FILE` over HTTP), sorted; folders
+        /// as `frames/`.
+        #[serde(default)]
+        files: Vec<String>,
+    },
+    /// To `aim`: the live preview's latest measurement.
+    Aim {
+        /// It.
+        aim: Box<Aim>,
     },
     /// To `cancel`: the job whose cancel flag is now set.
     Cancelled {
@@ -114,6 +124,13 @@ pub struct DaemonStatus {
     /// The captures folder's disk (absent when it cannot be read).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disk: Option<DiskStatus>,
+    /// The camera as last opened (by a job or the preview): its identity,
+    /// size and control ranges (absent before the first opening).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controls: Option<Value>,
+    /// Clients following the events (socket and HTTP).
+    #[serde(default)]
+    pub subscribers: usize,
     /// Seconds since the daemon started.
     pub uptime_s: f64,
     /// The daemon's version.
@@ -224,6 +241,9 @@ pub struct CaptureEntry {
     pub frames: Option<usize>,
     /// A failed capture's error (`null` for a complete one).
     pub error: Option<String>,
+    /// The operator's label, when the capture was given one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<String>,
 }
 
 /// A finished capture's status.

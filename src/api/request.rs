@@ -23,6 +23,14 @@ pub enum Request {
         /// The stops, in the config's syntax.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         stops: Option<Vec<String>>,
+        /// The operator's name for the capture (at most 200 characters,
+        /// none of them control characters), kept in its manifest.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        label: Option<String>,
+        /// Where the probe stands for this capture (metres, in the probe's
+        /// frame), instead of the config's `probe.position_m`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        position_m: Option<[f64; 3]>,
     },
     /// Calibrate the camera live (queued like a capture; the camera is
     /// the capture thread's): `board` as `lightprobe calibrate --board`,
@@ -37,6 +45,11 @@ pub enum Request {
     },
     /// The captures on disk: complete and failed.
     List,
+    /// The live preview's latest [`crate::api::Aim`]: the ball's circle,
+    /// the focus, and the ball's clip at the plan's shortest and longest
+    /// stops. Asking keeps the preview running for 5 s more; it runs on the
+    /// capture thread while no job has the camera.
+    Aim,
     /// One capture's manifest.
     Get {
         /// Its folder name, as `list` gives it.

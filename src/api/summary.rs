@@ -107,7 +107,11 @@ impl DaemonStatus {
                     ..
                 }) => format!(": stop {} of {stops} ({label})", stop + 1),
                 Some(Event::Progress {
-                    progress: Progress::Views { views, of },
+                    progress: Progress::Landed(l),
+                    ..
+                }) => format!(": stop {} of {} ({}) landed", l.stop + 1, l.stops, l.label),
+                Some(Event::Progress {
+                    progress: Progress::Views { views, of, .. },
                     ..
                 }) => format!(": {views} of {of} calibration views"),
                 _ => String::new(),
@@ -149,6 +153,8 @@ mod tests {
             camera: None,
             shutter: None,
             disk: None,
+            controls: None,
+            subscribers: 0,
             uptime_s: 7385.0,
             version: "0.1.0".into(),
         }

@@ -88,7 +88,11 @@ fn every_event() -> Vec<Event> {
         progress(),
         Event::Progress {
             id: "job-3".into(),
-            progress: Progress::Views { views: 4, of: 20 },
+            progress: Progress::Views {
+                views: 4,
+                of: 20,
+                coverage: None,
+            },
         },
         Event::Illumination {
             capture: "capture-1".into(),
@@ -145,6 +149,8 @@ fn every_answer() -> Vec<Answer> {
                 capture_bytes: Some(30_000_000),
                 fit: Some(33),
             }),
+            controls: Some(json!({"id": "sim-1", "width": 1280})),
+            subscribers: 2,
             uptime_s: 12.5,
             version: "0.1.0".into(),
         }))
@@ -193,6 +199,7 @@ fn every_answer() -> Vec<Answer> {
         Answer::Get {
             capture: "capture-1".into(),
             manifest: json!({"status": "complete", "frames": [{"exposure_s": 0.005}]}),
+            files: vec!["env.png".into(), "frames/".into(), "manifest.json".into()],
         },
         Answer::Cancelled {
             cancelled: "job-2".into(),
@@ -250,11 +257,16 @@ fn every_request_survives_a_round_trip_as_a_call() {
         Request::Capture {
             auto: None,
             stops: None,
+            label: None,
+            position_m: None,
         },
         Request::Capture {
             auto: Some(true),
             stops: Some(vec!["1/200".into(), "1/30".into()]),
+            label: Some("kitchen, east wall".into()),
+            position_m: Some([1.5, 0.0, -2.25]),
         },
+        Request::Aim,
         Request::Calibrate {
             board: "chessboard:9x6:0.025".into(),
             views: Some(8),
@@ -422,12 +434,14 @@ pub(crate) fn sample_captures() -> Vec<CaptureEntry> {
             created_utc: Some("2026-12-13T08:11:58Z".into()),
             frames: Some(5),
             error: None,
+            label: Some("hall".into()),
         },
         CaptureEntry {
             id: "capture-2.failed".into(),
             status: CaptureState::Failed,
             created_utc: None,
             frames: None,
+            label: None,
             error: Some("interrupted".into()),
         },
     ]

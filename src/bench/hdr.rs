@@ -196,6 +196,8 @@ pub fn run(plots: &Path) -> Result<HdrBench, Error> {
             auto: false,
             cancel: None,
             progress: &mut |_| {},
+            label: None,
+            position_m: None,
         },
     )?;
     let stack = ExposureStack::from_manifest(&cap.manifest, &cap.dir);

@@ -185,6 +185,8 @@ fn one(out: &Path, half: bool, nd: bool) -> Result<(Row, std::path::PathBuf, cra
             auto: false,
             cancel: None,
             progress: &mut |_| {},
+            label: None,
+            position_m: None,
         },
     )?;
     let wall_s = t.elapsed().as_secs_f64();

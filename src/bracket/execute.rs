@@ -68,8 +68,7 @@ pub struct KeptFrame {
 }
 
 /// Progress events.
-#[derive(Clone, Debug)]
-pub enum Progress {
+pub enum Progress<'a> {
     /// Starting stop `index` of `total`.
     Stop {
         /// Index.
@@ -78,9 +77,12 @@ pub enum Progress {
         total: usize,
         /// Label.
         label: String,
+        /// The plan's warnings for it (clamped, stacked).
+        warnings: Vec<String>,
     },
-    /// A frame was kept.
-    Frame,
+    /// A frame is kept (before it goes to the bracket's sink): the
+    /// operator's page shows each stop's first as it lands.
+    Kept(&'a KeptFrame),
 }
 
 /// What the executor did.
@@ -144,7 +146,7 @@ pub fn execute_bracket(
     plan: &Plan,
     opts: &ExecOptions<'_>,
     sink: &mut dyn FnMut(KeptFrame) -> Result<(), Error>,
-    progress: &mut dyn FnMut(Progress),
+    progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<BracketReport, Error> {
     let start = Instant::now();
     let on_demand = cam.info().on_demand;
@@ -162,6 +164,7 @@ pub fn execute_bracket(
             index: i,
             total: plan.stops.len(),
             label: stop.label(),
+            warnings: stop.warnings.clone(),
         });
         let transmission = if stop.od != od || i == 0 {
             od = stop.od;
@@ -219,7 +222,7 @@ fn shoot_streaming(
     transmission: f64,
     prev: Option<&Previous>,
     sink: &mut dyn FnMut(KeptFrame) -> Result<(), Error>,
-    progress: &mut dyn FnMut(Progress),
+    progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<Previous, Error> {
     let n = ctx.opts.settle_frames;
     let mut skipped = 0;
@@ -279,7 +282,7 @@ fn keep_frames(
     stats: Vec<FrameStats>,
     median: f64,
     sink: &mut dyn FnMut(KeptFrame) -> Result<(), Error>,
-    progress: &mut dyn FnMut(Progress),
+    progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<FrameStats, Error> {
     let wanted = k.stop.frames as usize;
     // Keep the newest window frames first, then read more.
@@ -306,7 +309,7 @@ fn keep_frames(
             queue.remove(0)
         };
         last = Some(st.clone());
-        sink(KeptFrame {
+        let kept = KeptFrame {
             frame,
             stop: k.index,
             stack_index: stack_index as u32,
@@ -316,8 +319,9 @@ fn keep_frames(
             settle_skipped: k.skipped,
             attempts: k.attempt,
             stats: st,
-        })?;
-        progress(Progress::Frame);
+        };
+        progress(Progress::Kept(&kept));
+        sink(kept)?;
     }
     last.ok_or_else(|| Error::NotSettled {
         stop: k.stop.label(),
@@ -332,7 +336,7 @@ fn shoot_on_demand(
     gain: f64,
     transmission: f64,
     sink: &mut dyn FnMut(KeptFrame) -> Result<(), Error>,
-    progress: &mut dyn FnMut(Progress),
+    progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<(), Error> {
     let asked = ctx.cam.set_exposure(stop.exposure)?;
     for stack_index in 0..stop.frames {
@@ -348,7 +352,7 @@ fn shoot_on_demand(
             ));
         }
         let stats = ctx.stats(&frame);
-        sink(KeptFrame {
+        let kept = KeptFrame {
             frame,
             stop: index,
             stack_index,
@@ -358,8 +362,9 @@ fn shoot_on_demand(
             settle_skipped: 0,
             attempts: 1,
             stats,
-        })?;
-        progress(Progress::Frame);
+        };
+        progress(Progress::Kept(&kept));
+        sink(kept)?;
     }
     Ok(())
 }

@@ -18,6 +18,7 @@ use super::output::{corners_vnl, write_camera_yml, Profile};
 use super::plots::{coverage_png, heatmap_png, residuals_png};
 use super::uncertainty::{uncertainty_map, view_residuals, ViewObs};
 use super::{calibrate, CalibOptions, Calibration};
+use crate::api::Coverage;
 use crate::error::Error;
 use crate::image::Gray8;
 use crate::io::atomic::write_atomic;
@@ -163,15 +164,18 @@ pub fn detect_images(
 /// Detects frames one at a time until `want` distinct views are found, for
 /// the live mode. A view is distinct when its board centre lies more than
 /// 8% of the image diagonal from every kept view's, or its apparent size
-/// differs by more than 20%: a hand-held board sweeping the image.
+/// differs by more than 20%: a hand-held board sweeping the image. Each
+/// kept view is reported with the count so far and the corners' coverage
+/// of the image ([`Coverage`]: where the next view is needed).
 pub fn collect_live(
     next: &mut dyn FnMut() -> Result<Gray8, Error>,
     board: &Board,
     detector: Detector,
     want: usize,
     max_frames: usize,
-    on_view: &mut dyn FnMut(usize, usize),
+    on_view: &mut dyn FnMut(usize, usize, &Coverage),
 ) -> Result<(Vec<Input>, (u32, u32)), Error> {
+    let mut corners: Vec<[f64; 2]> = Vec::new();
     let mut kept: Vec<(glam::DVec2, f64)> = Vec::new();
     let mut inputs = Vec::new();
     let mut size = (0, 0);
@@ -194,8 +198,13 @@ pub fn collect_live(
             .all(|(kc, ks)| (c - *kc).length() > 0.08 * diag || (spread / ks - 1.0).abs() > 0.2);
         if distinct {
             kept.push((c, spread));
+            corners.extend(d.corners.iter().map(|q| [q.x, q.y]));
             inputs.push(input);
-            on_view(inputs.len(), want);
+            on_view(
+                inputs.len(),
+                want,
+                &Coverage::of(corners.iter().copied(), size.0, size.1),
+            );
         }
     }
     if inputs.len() < want {

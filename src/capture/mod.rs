@@ -11,6 +11,7 @@
 //! bounded channel) and [`process_shot`] (HDR, illumination, preview, the
 //! rename). [`run_capture`] runs both in turn.
 
+pub mod aim;
 pub mod calibrate;
 pub mod placement;
 #[cfg(feature = "gpu")]
@@ -18,6 +19,7 @@ pub mod preview;
 pub mod probe;
 pub mod rig;
 mod simulated;
+pub mod thumbnail;
 pub mod truth;
 
 pub use simulated::{
@@ -111,7 +113,12 @@ pub struct CaptureOptions<'a> {
     /// Cancellation flag.
     pub cancel: Option<&'a AtomicBool>,
     /// Progress callback.
-    pub progress: &'a mut dyn FnMut(Progress),
+    pub progress: &'a mut dyn FnMut(Progress<'_>),
+    /// The operator's name for the capture, kept in its manifest.
+    pub label: Option<String>,
+    /// Where the probe stands (metres, the probe's frame) instead of the
+    /// config's `probe.position_m`.
+    pub position_m: Option<[f64; 3]>,
 }
 
 /// A finished capture.
@@ -224,7 +231,7 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
         warnings: Vec::new(),
         probe: ProbePose {
             frame: cfg.probe.frame,
-            position_m: cfg.probe.position_m,
+            position_m: opts.position_m.unwrap_or(cfg.probe.position_m),
             orientation_deg: cfg.probe.orientation_deg,
             ball_diameter_m: cfg.probe.ball_diameter_m,
             ball_circle: circle,
@@ -232,11 +239,13 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
             reflectance: None,
             reflectance_source: None,
             pose_source: None,
+            position_source: opts.position_m.map(|_| "operator".into()),
             intrinsics_source: None,
             ball_cam_m: None,
             world_from_cam_rvec: None,
         },
         timing: Timing::default(),
+        label: opts.label.clone(),
     };
     if !profile.settle_measured && !camera.info().on_demand {
         manifest.warnings.push(format!(
@@ -481,5 +490,7 @@ fn write_hdr(
     Ok(Some(map))
 }
 
+#[cfg(test)]
+mod aim_tests;
 #[cfg(test)]
 mod tests;

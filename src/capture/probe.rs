@@ -3,7 +3,8 @@
 //! `env_cube.exr`, `env_paraboloid.exr`, `env_sphere.exr`),
 //! `env_reliability.exr` (per-texel reliability, 0 where masked and filled),
 //! and [`crate::illum::outputs::write_illumination`]'s `sh.json`,
-//! `lights.json`, diffuse and glossy maps.
+//! `lights.json`, diffuse and glossy maps, and `env.png` (the environment
+//! tone-mapped, its lights ringed: [`super::thumbnail`]).
 //!
 //! The ball's circle is the config's `probe.ball_circle`, the simulator's,
 //! or detected. The camera's own reflection is masked (on the simulator,
@@ -54,7 +55,15 @@ pub fn write_probe(dir: &Path, map: &RadianceMap, manifest: &mut Manifest, cfg: 
         (None, Some(_)) => "config (probe.intrinsics)".into(),
         (None, None) => "none (orthographic unwrap)".into(),
     });
-    manifest.probe.position_m = place.position_m;
+    if manifest.probe.position_source.as_deref() == Some("operator") {
+        let [x, y, z] = place.position_m;
+        manifest.warnings.push(format!(
+            "the probe's position is the operator's, {:?} m; the placement ({}) puts it at [{x:.3}, {y:.3}, {z:.3}] m",
+            manifest.probe.position_m, place.source
+        ));
+    } else {
+        manifest.probe.position_m = place.position_m;
+    }
     manifest.probe.frame = cfg.probe.frame;
     manifest.probe.pose_source = Some(place.source.clone());
     manifest.probe.ball_cam_m = place.ball_cam_m;
@@ -108,6 +117,7 @@ pub fn write_probe(dir: &Path, map: &RadianceMap, manifest: &mut Manifest, cfg: 
         "per-texel reliability in [0, 1]; 0 = masked and filled",
     )?;
     let r = write_illumination(dir, &u.map, &IllumOptions::default())?;
+    super::thumbnail::write_env_png(dir, &u.map, &crate::illum::lights::read_lights_in(dir)?)?;
     if let Err(e) = preview(dir, map, manifest, &opts, &circle, cfg) {
         manifest.warnings.push(format!("preview.png not written: {e}"));
     }

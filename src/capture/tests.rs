@@ -62,6 +62,8 @@ fn a_v4l2_device_path_names_one_capture_folder() {
             auto: false,
             cancel: None,
             progress: &mut |_| {},
+            label: None,
+            position_m: None,
         },
     )
     .unwrap();

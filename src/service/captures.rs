@@ -33,6 +33,7 @@ pub fn list(out: &Path) -> Result<Vec<Value>, Error> {
                     "created_utc": m.created_utc,
                     "frames": m.frames.len(),
                     "error": m.error,
+                    "label": m.label,
                 }),
                 // Interrupted before its manifest: the journal's note.
                 Err(_) => {
@@ -106,8 +107,9 @@ pub fn disk(out: &Path) -> Option<crate::api::DiskStatus> {
     })
 }
 
-/// One capture's manifest (as JSON), by its folder name.
-pub fn get(out: &Path, id: &str) -> Result<Value, Error> {
+/// One capture's manifest (as JSON), by its folder name, and its files
+/// (sorted; a folder as `frames/`).
+pub fn get(out: &Path, id: &str) -> Result<(Value, Vec<String>), Error> {
     if id.is_empty() || id.contains('/') || id.starts_with('.') {
         return Err(Error::bad_input(id, "not a capture name: use one that list returns"));
     }
@@ -116,5 +118,21 @@ pub fn get(out: &Path, id: &str) -> Result<Value, Error> {
         return Err(Error::bad_input(id, "no such capture (list shows them)"));
     }
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::bad_input(&path, format!("unreadable manifest: {e}")))
+    let manifest =
+        serde_json::from_str(&text).map_err(|e| Error::bad_input(&path, format!("unreadable manifest: {e}")))?;
+    let dir = out.join(id);
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .map_err(|e| Error::io("cannot read", &dir, e))?
+        .flatten()
+        .map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if e.path().is_dir() {
+                name + "/"
+            } else {
+                name
+            }
+        })
+        .collect();
+    files.sort();
+    Ok((manifest, files))
 }

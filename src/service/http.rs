@@ -11,6 +11,15 @@
 //! - `GET /captures/ID/FILE`: a file of a capture, only inside the captures
 //!   folder ([`guard::capture_file`]).
 //! - `GET /login`, `POST /login`: a form that sets the token cookie.
+//! - `GET /`, `/style.css` and the page's scripts (`/common.js`, …): the
+//!   operator's page (static files embedded in the binary, `http/page/`;
+//!   they hold no data, so they need no token: the page's API calls do,
+//!   with the cookie).
+//! - `GET /api/aim`: the live preview's [`crate::api::Aim`] (as the `aim`
+//!   request); `GET /api/aim.jpg`: its picture. Either keeps the preview
+//!   running ([`super::preview`]).
+//! - `GET /api/jobs/JOB/stops/N.jpg`: a running (or the last) capture's
+//!   stop thumbnail, once the stop has landed.
 //!
 //! **Security** ([`guard`]): loopback unless configured (beyond loopback
 //! `service.http_token` is required; on loopback without one the daemon
@@ -21,21 +30,27 @@
 //! `service.max_request_bytes`; each client gets 50 requests a second
 //! (bursts of 100); at most 64 requests are served at once.
 //!
-//! Crate: `tiny_http` (synchronous, a thread per request, as the socket's
-//! connections are; the daemon has no async runtime). It buffers a streamed
-//! body and never flushes it, so the event stream is written on the raw
-//! connection (`into_writer`), flushed after each event.
+//! The wire ([`wire`]): `httparse` reads each request; a thread per
+//! connection, one request each (`Connection: close`), as the socket's
+//! connections are threads (the daemon has no async runtime). `tiny_http`
+//! served this first and was dropped: its connection pool can leave an
+//! accepted connection unread until another closes (two connections
+//! accepted before a waiting worker wakes share one wake-up), which a
+//! browser loading the page's ten files over six connections met every
+//! few loads, for minutes; and an event stream's socket could not be
+//! closed from the daemon's side.
 
 mod guard;
+mod wire;
 
 use std::io::Read;
-use std::net::SocketAddr;
+use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tiny_http::{Header, Method, Request as HttpRequest, Response, ResponseBox};
+use self::wire::{read_request, ReadError, Request as HttpRequest, Response};
 
 pub use self::guard::{capture_file, Guard, Rate, Refusal, COOKIE};
 use super::proto::{self, reply_line};
@@ -46,36 +61,55 @@ use crate::error::Error;
 /// Requests served at once.
 const MAX_ACTIVE: usize = 64;
 
-fn header(name: &str, value: &str) -> Header {
-    // Names and values here are ours and ASCII.
-    Header::from_bytes(name.as_bytes(), value.as_bytes())
-        .unwrap_or_else(|()| Header::from_bytes(&b"X-Invalid-Header"[..], &b"1"[..]).expect("a constant header"))
+/// The send buffer of every connection (the kernel doubles it): what a
+/// client that stops reading can hold of its event stream before the
+/// daemon's writes to it block and its 256-event queue fills, which drops
+/// it. Without it Linux grows a loopback socket's buffer to megabytes.
+const SEND_BUFFER: usize = 32 * 1024;
+
+/// How long a connection may take to send its request, or block a write
+/// (its peer takes nothing), before it is closed: a client that stops
+/// reading its event stream is dropped after this long even before its
+/// queue fills.
+const STALL: Duration = Duration::from_secs(30);
+
+/// TCP keepalive on every connection (inherited from the listener): a
+/// client that has gone (a tablet out of Wi-Fi range) is found after
+/// 60 s idle + 3 probes 10 s apart, and its connection and thread freed.
+const KEEPALIVE: (u32, u32, u32) = (60, 10, 3);
+
+/// The operator's page: (path, media type, body). The scripts share one
+/// global scope and load in `index.html`'s order.
+const PAGE: [(&str, &str, &str); 10] = {
+    const JS: &str = "text/javascript; charset=utf-8";
+    [
+        ("/", "text/html; charset=utf-8", include_str!("http/page/index.html")),
+        (
+            "/style.css",
+            "text/css; charset=utf-8",
+            include_str!("http/page/style.css"),
+        ),
+        ("/common.js", JS, include_str!("http/page/common.js")),
+        ("/events.js", JS, include_str!("http/page/events.js")),
+        ("/status.js", JS, include_str!("http/page/status.js")),
+        ("/aim.js", JS, include_str!("http/page/aim.js")),
+        ("/capture.js", JS, include_str!("http/page/capture.js")),
+        ("/check.js", JS, include_str!("http/page/check.js")),
+        ("/calibrate.js", JS, include_str!("http/page/calibrate.js")),
+        ("/main.js", JS, include_str!("http/page/main.js")),
+    ]
+};
+
+fn text(status: u16, body: &str) -> Response {
+    Response::bytes(status, "text/plain; charset=utf-8", body.as_bytes().to_vec())
 }
 
-fn text(status: u16, body: &str) -> ResponseBox {
-    Response::from_string(body.to_string())
-        .with_status_code(status)
-        .with_header(header("Content-Type", "text/plain; charset=utf-8"))
-        .boxed()
+fn json(status: u16, body: String) -> Response {
+    Response::bytes(status, "application/json", body.into_bytes())
 }
 
-fn json(status: u16, body: String) -> ResponseBox {
-    Response::from_string(body)
-        .with_status_code(status)
-        .with_header(header("Content-Type", "application/json"))
-        .boxed()
-}
-
-fn refused(r: &Refusal) -> ResponseBox {
+fn refused(r: &Refusal) -> Response {
     json(r.status, reply_line(&Reply::to(None, Answer::error(r.why.clone()))))
-}
-
-/// A header's value.
-fn get<'a>(req: &'a HttpRequest, name: &str) -> Option<&'a str> {
-    req.headers()
-        .iter()
-        .find(|h| h.field.as_str().as_str().eq_ignore_ascii_case(name))
-        .map(|h| h.value.as_str())
 }
 
 /// The token the daemon's HTTP API checks: the configured one, or (on
@@ -123,7 +157,7 @@ pub fn token_file(service: &Service) -> std::path::PathBuf {
 /// What a request gets: a response, or the event stream (written on the
 /// raw connection: tiny_http buffers a streamed body and never flushes it).
 enum Answered {
-    Response(ResponseBox),
+    Response(Response),
     Events,
 }
 
@@ -148,7 +182,8 @@ fn stream_events(mut w: Box<dyn std::io::Write + Send>, rx: crossbeam_channel::R
     }
 }
 
-const LOGIN_FORM: &str = "<!doctype html><html><head><meta charset=utf-8><title>lightprobe: log in</title></head>\
+const LOGIN_FORM: &str = "<!doctype html><html><head><meta charset=utf-8><title>lightprobe: log in</title>\
+<link rel=icon href=\"data:,\"></head>\
 <body><form method=post action=/login><label>Token (<code>service.http_token</code>, or the daemon's \
 <code>http-token</code> file) <input name=token type=password autofocus></label> <button>Log in</button></form></body></html>";
 
@@ -160,11 +195,25 @@ impl Service {
             return Ok(None);
         };
         let token = token_of(self)?;
-        let server = tiny_http::Server::http(addr).map_err(|e| Error::Invalid {
+        let cannot = |e: &dyn std::fmt::Display| Error::Invalid {
             what: "service.http".into(),
             detail: format!("cannot listen on {addr}: {e} (is the port taken?)"),
-        })?;
-        let local = server.server_addr().to_ip().unwrap_or(addr);
+        };
+        let listener = std::net::TcpListener::bind(addr).map_err(|e| cannot(&e))?;
+        // Accepted connections inherit the listener's send buffer and
+        // keepalive.
+        {
+            use nix::sys::socket::{setsockopt, sockopt};
+            let fd = std::os::fd::AsRawFd::as_raw_fd(&listener);
+            let (idle, interval, count) = KEEPALIVE;
+            setsockopt(fd, sockopt::SndBuf, &SEND_BUFFER)
+                .and_then(|()| setsockopt(fd, sockopt::KeepAlive, &true))
+                .and_then(|()| setsockopt(fd, sockopt::TcpKeepIdle, &idle))
+                .and_then(|()| setsockopt(fd, sockopt::TcpKeepInterval, &interval))
+                .and_then(|()| setsockopt(fd, sockopt::TcpKeepCount, &count))
+                .map_err(|e| cannot(&e))?;
+        }
+        let local = listener.local_addr().unwrap_or(addr);
         let guard = Arc::new(Guard::new(local, token));
         let rate = Arc::new(Rate::new(50.0, 100.0));
         let active = Arc::new(AtomicUsize::new(0));
@@ -172,19 +221,29 @@ impl Service {
         std::thread::Builder::new()
             .name("http".into())
             .spawn(move || {
-                for req in server.incoming_requests() {
+                for conn in listener.incoming() {
+                    let mut conn = match conn {
+                        Ok(c) => c,
+                        Err(e) => {
+                            // Out of file descriptors, say: wait, go on.
+                            tracing::warn!("cannot accept an HTTP connection: {e}");
+                            std::thread::sleep(Duration::from_millis(100));
+                            continue;
+                        }
+                    };
                     if active.fetch_add(1, Ordering::SeqCst) >= MAX_ACTIVE {
                         active.fetch_sub(1, Ordering::SeqCst);
-                        let _ = req.respond(text(503, "busy: too many requests at once"));
+                        let _ = conn.set_write_timeout(Some(Duration::from_secs(1)));
+                        let _ = text(503, "busy: too many requests at once").write_to(&mut conn);
                         continue;
                     }
                     let (s, guard, rate, active) = (s.clone(), guard.clone(), rate.clone(), active.clone());
                     let spawned = std::thread::Builder::new().name("http client".into()).spawn(move || {
-                        s.http_request(&guard, &rate, req);
+                        s.http_connection(&guard, &rate, conn);
                         active.fetch_sub(1, Ordering::SeqCst);
                     });
                     if spawned.is_err() {
-                        tracing::warn!("cannot start a thread for an HTTP request");
+                        tracing::warn!("cannot start a thread for an HTTP connection");
                     }
                 }
             })
@@ -196,39 +255,96 @@ impl Service {
         Ok(Some(local))
     }
 
-    fn http_request(&self, guard: &Guard, rate: &Rate, mut req: HttpRequest) {
-        let response = match self.route(guard, rate, &mut req) {
+    /// One connection: its request read (within [`STALL`]), answered,
+    /// and the connection closed; or the event stream, until it ends.
+    fn http_connection(&self, guard: &Guard, rate: &Rate, mut conn: TcpStream) {
+        let _ = conn.set_read_timeout(Some(STALL));
+        let _ = conn.set_write_timeout(Some(STALL));
+        // Each answer, and each event, is written whole: Nagle's wait for
+        // an ACK (up to the peer's 40 ms delayed ACK) would only delay it.
+        let _ = conn.set_nodelay(true);
+        let limit = self.cfg.service.max_request_bytes.max(LOGIN_LIMIT);
+        let req = match read_request(&conn, limit) {
+            Ok(req) => req,
+            Err(ReadError::Gone) => return,
+            Err(ReadError::Bad(why)) => {
+                let _ = refused(&Refusal { status: 400, why }).write_to(&mut conn);
+                return;
+            }
+            Err(ReadError::TooLarge(limit)) => {
+                let _ = refused(&too_big(limit)).write_to(&mut conn);
+                // Read what the client still sends, so that closing does
+                // not reset the connection before it reads the answer.
+                let _ = conn.shutdown(std::net::Shutdown::Write);
+                let _ = conn.set_read_timeout(Some(Duration::from_secs(1)));
+                let _ = std::io::copy(&mut (&conn).take(1 << 20), &mut std::io::sink());
+                return;
+            }
+        };
+        let t = Instant::now();
+        tracing::debug!(method = %req.method, url = %req.url, peer = ?req.peer, "HTTP request");
+        let response = match self.route(guard, rate, &req) {
             Ok(Answered::Response(r)) => r,
             Ok(Answered::Events) => {
                 let rx = self.subscribe();
-                return stream_events(req.into_writer(), rx);
+                return stream_events(Box::new(conn), rx);
             }
             Err(r) => refused(&r),
         };
-        if let Err(e) = req.respond(response) {
+        let status = response.status;
+        if let Err(e) = response.write_to(&mut conn) {
             tracing::debug!("HTTP client gone: {e}");
         }
+        tracing::debug!(method = %req.method, url = %req.url, status, ms = t.elapsed().as_millis() as u64, "HTTP answered");
     }
 
-    fn route(&self, guard: &Guard, rate: &Rate, req: &mut HttpRequest) -> Result<Answered, Refusal> {
-        if let Some(ip) = req.remote_addr().map(|a| a.ip()) {
+    fn route(&self, guard: &Guard, rate: &Rate, req: &HttpRequest) -> Result<Answered, Refusal> {
+        if let Some(ip) = req.peer.map(|a| a.ip()) {
             rate.allow(ip, Instant::now())?;
         }
-        guard.host(get(req, "Host"))?;
-        let path = req.url().split('?').next().unwrap_or("").to_string();
-        let method = req.method().clone();
+        guard.host(req.header("Host"))?;
+        let (method, path) = (req.method.as_str(), req.path());
         if path == "/login" {
-            return self.login(guard, req, method).map(Answered::Response);
+            return self.login(guard, req).map(Answered::Response);
         }
-        guard.token(get(req, "Authorization"), get(req, "Cookie"))?;
-        let call = match (&method, path.as_str()) {
-            (Method::Get, "/api/status") => Request::Status,
-            (Method::Get, "/api/list") => Request::List,
-            (Method::Get, "/api/events") => return Ok(Answered::Events),
-            (Method::Post, "/api") => {
-                guard.origin(get(req, "Origin"))?;
+        if path == "/favicon.ico" {
+            // The page's icon is inline; a browser asks anyway.
+            return Ok(Answered::Response(Response::empty(204)));
+        }
+        if let Some((_, kind, body)) = PAGE
+            .iter()
+            .find(|(p, _, _)| *p == path || (*p == "/" && path == "/index.html"))
+        {
+            return Ok(Answered::Response(
+                Response::bytes(200, kind, body.as_bytes().to_vec()).with_header("Cache-Control", "no-cache"),
+            ));
+        }
+        guard.token(req.header("Authorization"), req.header("Cookie"))?;
+        let call = match (method, path) {
+            ("GET", "/api/status") => Request::Status,
+            ("GET", "/api/list") => Request::List,
+            ("GET", "/api/events") => return Ok(Answered::Events),
+            ("GET", "/api/aim") => Request::Aim,
+            ("GET", "/api/aim.jpg") => {
+                self.preview.want();
+                let jpeg = self.preview.jpeg().ok_or_else(|| Refusal {
+                    status: 404,
+                    why: "no preview picture yet: the preview starts when asked (GET /api/aim)".into(),
+                })?;
+                return Ok(Answered::Response(jpeg_response(&jpeg)));
+            }
+            ("GET", p) if p.starts_with("/api/jobs/") => {
+                let thumb = thumbnail_path(p).and_then(|(job, stop)| self.preview.thumb(job, stop));
+                let jpeg = thumb.ok_or_else(|| Refusal {
+                    status: 404,
+                    why: format!("no thumbnail at {p} (GET /api/jobs/JOB/stops/N.jpg, once stop N has landed)"),
+                })?;
+                return Ok(Answered::Response(jpeg_response(&jpeg)));
+            }
+            ("POST", "/api") => {
+                guard.origin(req.header("Origin"))?;
                 let body = body(req, self.cfg.service.max_request_bytes)?;
-                match proto::parse_call(&body, self.cfg.service.max_request_bytes) {
+                match proto::parse_call(body, self.cfg.service.max_request_bytes) {
                     Ok(call) if call.request == Request::Subscribe => {
                         return Err(Refusal {
                             status: 400,
@@ -243,7 +359,7 @@ impl Service {
                     Err(refusal) => return Ok(Answered::Response(json(400, reply_line(&refusal.reply())))),
                 }
             }
-            (Method::Get, p) if p.starts_with("/captures/") => {
+            ("GET", p) if p.starts_with("/captures/") => {
                 let mut parts = p["/captures/".len()..].splitn(2, '/');
                 let (id, file) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
                 let path = capture_file(&self.out, id, file)?;
@@ -251,13 +367,16 @@ impl Service {
                     status: 404,
                     why: format!("{file}: {e}"),
                 })?;
+                let response = Response::file(f, content_type(file)).map_err(|e| Refusal {
+                    status: 404,
+                    why: format!("{file}: {e}"),
+                })?;
+                // A finished capture's files never change.
                 return Ok(Answered::Response(
-                    Response::from_file(f)
-                        .with_header(header("Content-Type", content_type(file)))
-                        .boxed(),
+                    response.with_header("Cache-Control", "private, max-age=86400"),
                 ));
             }
-            (_, "/api" | "/api/status" | "/api/list" | "/api/events") => {
+            (_, "/api" | "/api/status" | "/api/list" | "/api/events" | "/api/aim" | "/api/aim.jpg") => {
                 return Err(Refusal {
                     status: 405,
                     why: format!("{method} is not served at {path}"),
@@ -275,14 +394,16 @@ impl Service {
     }
 
     /// The login form, and its answer: the token cookie.
-    fn login(&self, guard: &Guard, req: &mut HttpRequest, method: Method) -> Result<ResponseBox, Refusal> {
-        let form = || Response::from_string(LOGIN_FORM).with_header(header("Content-Type", "text/html; charset=utf-8"));
-        match method {
-            Method::Get => Ok(form().boxed()),
-            Method::Post => {
-                guard.origin(get(req, "Origin"))?;
-                let body = body(req, 4096)?;
-                let text = String::from_utf8_lossy(&body);
+    fn login(&self, guard: &Guard, req: &HttpRequest) -> Result<Response, Refusal> {
+        match req.method.as_str() {
+            "GET" => Ok(Response::bytes(
+                200,
+                "text/html; charset=utf-8",
+                LOGIN_FORM.as_bytes().to_vec(),
+            )),
+            "POST" => {
+                guard.origin(req.header("Origin"))?;
+                let text = String::from_utf8_lossy(body(req, LOGIN_LIMIT)?);
                 let token = text
                     .split('&')
                     .filter_map(|kv| kv.split_once('='))
@@ -291,11 +412,9 @@ impl Service {
                     .unwrap_or_default();
                 guard.token(Some(&format!("Bearer {token}")), None)?;
                 let cookie = format!("{COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/");
-                Ok(Response::from_string("")
-                    .with_status_code(303)
-                    .with_header(header("Location", "/"))
-                    .with_header(header("Set-Cookie", &cookie))
-                    .boxed())
+                Ok(Response::empty(303)
+                    .with_header("Location", "/")
+                    .with_header("Set-Cookie", &cookie))
             }
             _ => Err(Refusal {
                 status: 405,
@@ -305,27 +424,34 @@ impl Service {
     }
 }
 
-/// The request body, at most `limit` bytes (413 beyond).
-fn body(req: &mut HttpRequest, limit: usize) -> Result<Vec<u8>, Refusal> {
-    let too_big = || Refusal {
+/// The login form's body limit (bytes).
+const LOGIN_LIMIT: usize = 4096;
+
+fn too_big(limit: usize) -> Refusal {
+    Refusal {
         status: 413,
         why: format!("request body over the {limit}-byte limit (service.max_request_bytes)"),
-    };
-    if req.body_length().is_some_and(|n| n > limit) {
-        return Err(too_big());
     }
-    let mut body = Vec::new();
-    req.as_reader()
-        .take(limit as u64 + 1)
-        .read_to_end(&mut body)
-        .map_err(|e| Refusal {
-            status: 400,
-            why: format!("reading the body: {e}"),
-        })?;
-    if body.len() > limit {
-        return Err(too_big());
+}
+
+/// The request body, at most `limit` bytes (413 beyond).
+fn body(req: &HttpRequest, limit: usize) -> Result<&[u8], Refusal> {
+    if req.body.len() > limit {
+        return Err(too_big(limit));
     }
-    Ok(body)
+    Ok(&req.body)
+}
+
+fn jpeg_response(jpeg: &[u8]) -> Response {
+    Response::bytes(200, "image/jpeg", jpeg.to_vec()).with_header("Cache-Control", "no-store")
+}
+
+/// (job, stop) of `/api/jobs/JOB/stops/N.jpg`.
+fn thumbnail_path(path: &str) -> Option<(&str, usize)> {
+    let rest = path.strip_prefix("/api/jobs/")?;
+    let (job, stop) = rest.split_once("/stops/")?;
+    let stop = stop.strip_suffix(".jpg")?.parse().ok()?;
+    (job.starts_with("job-") && job[4..].bytes().all(|b| b.is_ascii_digit())).then_some((job, stop))
 }
 
 /// A capture file's media type by its extension.

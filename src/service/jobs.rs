@@ -12,7 +12,7 @@ use crossbeam_channel::{bounded, Receiver};
 use super::devices::{run_recovering, Recovery};
 use super::notify::{self, capture_window, idle_while, PROCESSING_WINDOW};
 use super::server::{lock, Service};
-use crate::api::{CalibrationResult, Event, JobEvent, JobStatus, Progress};
+use crate::api::{CalibrationResult, Event, JobEvent, JobStatus, Landed, Progress};
 use crate::capture::rig::Rig;
 use crate::capture::{process_shot, shoot_bracket, CaptureOptions, Shot};
 use crate::config::Backend;
@@ -30,6 +30,8 @@ pub(super) enum Kind {
     Capture {
         auto: Option<bool>,
         stops: Option<Vec<String>>,
+        label: Option<String>,
+        position_m: Option<[f64; 3]>,
     },
     Calibrate {
         board: String,
@@ -74,7 +76,7 @@ impl Service {
             tracing::error!("cannot start the processing thread: {e}");
             return;
         }
-        while let Some(job) = idle_while(|| rx.recv().ok()) {
+        while let Some(job) = self.next_job(&mut rig, &rx) {
             lock(&self.state).queued.retain(|(id, _)| *id != job.id);
             if job.cancel.load(Ordering::SeqCst) {
                 self.publish(Event::Job(JobEvent::new(&job.id, JobStatus::Cancelled)));
@@ -216,10 +218,14 @@ impl Service {
             crate::calib::detect::Detector::parse("auto")?,
             views,
             views * 30,
-            &mut |n, _| {
+            &mut |n, _, coverage| {
                 self.publish(Event::Progress {
                     id: id.clone(),
-                    progress: Progress::Views { views: n, of: views },
+                    progress: Progress::Views {
+                        views: n,
+                        of: views,
+                        coverage: Some(coverage.clone()),
+                    },
                 })
             },
         )?;
@@ -257,7 +263,13 @@ impl Service {
     /// filter fitted by hand waits for a `confirm` ([`Service::operator`]).
     fn shoot(&self, job: &Job, rig: &mut Rig) -> Result<Shot, Error> {
         let mut cfg = (*self.cfg).clone();
-        let Kind::Capture { auto, stops } = &job.kind else {
+        let Kind::Capture {
+            auto,
+            stops,
+            label,
+            position_m,
+        } = &job.kind
+        else {
             return Err(Error::invalid(
                 "the job",
                 "not a capture job (internal: please report this)",
@@ -269,23 +281,53 @@ impl Service {
         }
         let auto = auto.unwrap_or(cfg.bracket.auto);
         let opened = rig.open_camera(&cfg, self.operator(job))?;
+        self.preview.set_controls(opened.camera.info());
         let id = job.id.clone();
+        // The stop under way: its label, the count, its warnings.
+        let mut current = (String::new(), 0usize, Vec::new());
         let mut on_progress = |p: crate::bracket::execute::Progress| {
+            use crate::bracket::execute::Progress as P;
             notify::beat();
-            if let crate::bracket::execute::Progress::Stop { index, total, label } = p {
-                let event = Event::Progress {
-                    id: id.clone(),
-                    progress: Progress::Stop {
+            let progress = match p {
+                P::Stop {
+                    index,
+                    total,
+                    label,
+                    warnings,
+                } => {
+                    current = (label.clone(), total, warnings);
+                    Progress::Stop {
                         stop: index,
                         stops: total,
                         label,
-                    },
-                };
-                if let Some(r) = lock(&self.state).running.as_mut() {
-                    r.2 = Some(event.clone());
+                    }
                 }
-                self.publish(event);
+                // Each stop's first frame: its thumbnail and histogram.
+                P::Kept(k) if k.stack_index == 0 => {
+                    self.preview.set_thumb(&id, k.stop, current.1, &k.frame);
+                    Progress::Landed(Box::new(Landed {
+                        stop: k.stop,
+                        stops: current.1,
+                        label: current.0.clone(),
+                        landed: true,
+                        exposure_s: k.exposure.as_secs_f64(),
+                        histogram: crate::capture::aim::histogram(&k.frame, 64),
+                        clipped: k.stats.clipped,
+                        dark: k.stats.dark,
+                        attempts: k.attempts,
+                        warnings: current.2.clone(),
+                    }))
+                }
+                P::Kept(_) => return,
+            };
+            let event = Event::Progress {
+                id: id.clone(),
+                progress,
+            };
+            if let Some(r) = lock(&self.state).running.as_mut() {
+                r.2 = Some(event.clone());
             }
+            self.publish(event);
         };
         shoot_bracket(
             &cfg,
@@ -295,6 +337,8 @@ impl Service {
                 auto,
                 cancel: Some(&job.cancel),
                 progress: &mut on_progress,
+                label: label.clone(),
+                position_m: *position_m,
             },
         )
     }

@@ -13,7 +13,10 @@
 //! - [`devices`]: the camera's USB watch, reconnect and hung-camera reset;
 //! - [`journal`]: crash recovery of the captures folder;
 //! - [`notify`]: systemd's READY, STATUS and watchdog, from the workers'
-//!   liveness.
+//!   liveness;
+//! - [`preview`]: the live preview for aiming, a mode of the capture
+//!   thread while no job has the camera;
+//! - [`http`]: the HTTP API and the operator's page.
 
 pub mod captures;
 mod confirm;
@@ -23,6 +26,7 @@ pub mod http;
 mod jobs;
 pub mod journal;
 pub mod notify;
+pub mod preview;
 pub mod proto;
 mod replies;
 pub mod server;

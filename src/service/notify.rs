@@ -182,7 +182,8 @@ impl Activity {
                     c.waiting = false;
                     c.at = Some(match progress {
                         Progress::Stop { stop, stops, .. } => (stop + 1, *stops, "stop"),
-                        Progress::Views { views, of } => (*views, *of, "view"),
+                        Progress::Landed(l) => (l.stop + 1, l.stops, "stop"),
+                        Progress::Views { views, of, .. } => (*views, *of, "view"),
                     });
                 }
             }

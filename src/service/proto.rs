@@ -18,7 +18,7 @@
 //! → {"cmd":"confirm","id":"job-3"}
 //! ← {"confirmed":"job-3","ok":true}
 //! → {"cmd":"nope"}
-//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, delete, cancel, confirm or subscribe","ok":false}
+//! ← {"error":"unknown command \"nope\": use status, capture, calibrate, list, get, delete, cancel, confirm, aim or subscribe","ok":false}
 //! ```
 
 use serde::Serialize;
@@ -27,7 +27,7 @@ use serde_json::Value;
 use crate::api::{Answer, Call, Reply, Req, Request};
 
 /// The commands, for messages.
-pub const COMMANDS: &str = "status, capture, calibrate, list, get, delete, cancel, confirm or subscribe";
+pub const COMMANDS: &str = "status, capture, calibrate, list, get, delete, cancel, confirm, aim or subscribe";
 
 /// A refused request line: why, and the `req` to echo when the line got far
 /// enough to have one.
@@ -92,6 +92,7 @@ pub fn parse_call(line: &[u8], limit: usize) -> Result<Call, Refusal> {
         "delete",
         "cancel",
         "confirm",
+        "aim",
         "subscribe",
     ];
     if !known.contains(&cmd.as_str()) {
@@ -108,8 +109,19 @@ pub fn parse(line: &[u8], limit: usize) -> Result<Request, String> {
     parse_call(line, limit).map(|c| c.request).map_err(|r| r.message)
 }
 
-/// What serde cannot check: the stops parse, the view count, the board.
+/// What serde cannot check: the stops parse, the label, the position, the
+/// view count, the board.
 fn check(request: &Request) -> Result<(), String> {
+    if let Request::Capture { label, position_m, .. } = request {
+        if let Some(l) = label {
+            if l.chars().count() > 200 || l.chars().any(char::is_control) {
+                return Err("capture: label must be at most 200 characters, none of them control characters".into());
+            }
+        }
+        if position_m.is_some_and(|p| p.iter().any(|v| !v.is_finite() || v.abs() > 1e6)) {
+            return Err("capture: position_m must be three finite numbers (metres)".into());
+        }
+    }
     if let Request::Capture { stops: Some(stops), .. } = request {
         if stops.is_empty() || stops.len() > 64 {
             return Err("capture: stops must list 1 to 64 exposures".into());

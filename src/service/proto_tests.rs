@@ -94,9 +94,10 @@ fn replies_are_written_byte_for_byte_as_before() {
                 Answer::Get {
                     capture: "c".into(),
                     manifest: json!({"status": "complete", "b": [1, 2]}),
+                    files: vec!["manifest.json".into()],
                 },
             ),
-            json!({"ok": true, "capture": "c", "manifest": {"status": "complete", "b": [1, 2]}}),
+            json!({"ok": true, "capture": "c", "manifest": {"status": "complete", "b": [1, 2]}, "files": ["manifest.json"]}),
         ),
         (
             Reply::to(
@@ -106,7 +107,7 @@ fn replies_are_written_byte_for_byte_as_before() {
                 },
             ),
             json!({"ok": true, "captures": [
-                {"id": "capture-1", "status": "complete", "created_utc": "2026-12-13T08:11:58Z", "frames": 5, "error": null},
+                {"id": "capture-1", "status": "complete", "created_utc": "2026-12-13T08:11:58Z", "frames": 5, "error": null, "label": "hall"},
                 {"id": "capture-2.failed", "status": "failed", "error": "interrupted"},
             ]}),
         ),
@@ -135,6 +136,8 @@ fn replies_are_written_byte_for_byte_as_before() {
                     camera: None,
                     shutter: None,
                     disk: None,
+                    controls: None,
+                    subscribers: 0,
                     uptime_s: 0.25,
                     version: "0.1.0".into(),
                 })),
@@ -144,7 +147,7 @@ fn replies_are_written_byte_for_byte_as_before() {
                 "running": {"id": "job-1", "progress":
                     {"event": "progress", "id": "job-1", "stop": 0, "stops": 3, "label": "1/200 s"}},
                 "processing": [], "queued": ["job-2"], "done": 0, "failed": 0, "camera": null,
-                "uptime_s": 0.25, "version": "0.1.0",
+                "subscribers": 0, "uptime_s": 0.25, "version": "0.1.0",
             }),
         ),
     ];
@@ -195,7 +198,11 @@ fn events_are_written_byte_for_byte_as_before() {
         (
             Event::Progress {
                 id: "job-3".into(),
-                progress: Progress::Views { views: 2, of: 8 },
+                progress: Progress::Views {
+                    views: 2,
+                    of: 8,
+                    coverage: None,
+                },
             },
             json!({"event": "progress", "id": "job-3", "views": 2, "of": 8}),
         ),
@@ -223,5 +230,31 @@ fn events_are_written_byte_for_byte_as_before() {
     ];
     for (event, old) in cases {
         assert_eq!(line(&event).unwrap(), old.to_string());
+    }
+}
+
+#[test]
+fn aim_and_a_labelled_capture_parse_and_bad_labels_and_positions_are_refused() {
+    use super::proto::parse;
+    use crate::api::Request;
+    assert_eq!(parse(br#"{"cmd":"aim"}"#, 4096), Ok(Request::Aim));
+    assert_eq!(
+        parse(br#"{"cmd":"capture","label":"hall","position_m":[1,0,-2.5]}"#, 4096),
+        Ok(Request::Capture {
+            auto: None,
+            stops: None,
+            label: Some("hall".into()),
+            position_m: Some([1.0, 0.0, -2.5]),
+        })
+    );
+    let long = format!(r#"{{"cmd":"capture","label":"{}"}}"#, "x".repeat(201));
+    for (line, why) in [
+        (long.as_str(), "200 characters"),
+        (r#"{"cmd":"capture","label":"a\nb"}"#, "control characters"),
+        (r#"{"cmd":"capture","position_m":[1,2]}"#, "length 3"),
+        (r#"{"cmd":"capture","position_m":[1,2,1e300]}"#, "finite"),
+    ] {
+        let e = parse(line.as_bytes(), 4096).unwrap_err();
+        assert!(e.contains(why), "{line}: {e}");
     }
 }

@@ -16,10 +16,20 @@ impl Service {
     pub fn handle(&self, request: &Request) -> Answer {
         match request {
             Request::Status => Answer::Status(Box::new(self.status())),
-            Request::Capture { auto, stops } => self.queue(Kind::Capture {
+            Request::Capture {
+                auto,
+                stops,
+                label,
+                position_m,
+            } => self.queue(Kind::Capture {
                 auto: *auto,
                 stops: stops.clone(),
+                label: label.clone(),
+                position_m: *position_m,
             }),
+            Request::Aim => Answer::Aim {
+                aim: Box::new(self.aim()),
+            },
             Request::Calibrate { board, views } => self.queue(Kind::Calibrate {
                 board: board.clone(),
                 views: views.unwrap_or(20),
@@ -33,9 +43,10 @@ impl Service {
                 Err(e) => Answer::error(e.to_string()),
             },
             Request::Get { id } => match super::captures::get(&self.out, id) {
-                Ok(manifest) => Answer::Get {
+                Ok((manifest, files)) => Answer::Get {
                     capture: id.clone(),
                     manifest,
+                    files,
                 },
                 Err(e) => Answer::error(e.to_string()),
             },
@@ -86,6 +97,8 @@ impl Service {
             camera,
             shutter,
             disk,
+            controls: self.preview.controls(),
+            subscribers: lock(&self.subscribers).len(),
             uptime_s: self.started.elapsed().as_secs_f64(),
             version: env!("CARGO_PKG_VERSION").to_string(),
         }

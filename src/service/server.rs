@@ -74,6 +74,8 @@ pub struct Service {
     pub(super) shutter: ShutterMonitor,
     pub(super) started: Instant,
     pub(super) notify: Arc<super::notify::Notifier>,
+    /// The live preview and the running capture's stop thumbnails.
+    pub(super) preview: Arc<super::preview::Preview>,
 }
 
 /// Each subscribed connection's queue of event lines.
@@ -133,6 +135,7 @@ impl Service {
             shutter: ShutterMonitor::default(),
             started: Instant::now(),
             notify: Default::default(),
+            preview: Default::default(),
         };
         let worker = s.clone();
         std::thread::Builder::new()

@@ -165,6 +165,8 @@ fn auto_capture_records_its_decisions() {
             auto: true,
             cancel: None,
             progress: &mut |_| {},
+            label: None,
+            position_m: None,
         },
     )
     .unwrap();
@@ -190,6 +192,8 @@ fn cancel_fails_the_capture_cleanly() {
             auto: false,
             cancel: Some(&cancel),
             progress: &mut |_| {},
+            label: None,
+            position_m: None,
         },
     )
     .err()

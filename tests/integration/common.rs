@@ -120,6 +120,8 @@ pub fn capture(
             auto: false,
             cancel: None,
             progress: &mut |_| {},
+            label: None,
+            position_m: None,
         },
     )?;
     Ok((s, truth))

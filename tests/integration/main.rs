@@ -39,8 +39,10 @@ mod service;
 mod service_devices;
 mod service_http;
 mod service_notify;
+mod service_page;
 mod service_pipeline;
 mod service_rig;
+mod service_viewers;
 #[cfg(feature = "gpu")]
 mod shadows;
 mod sim_physics;
@@ -48,3 +50,4 @@ mod sim_scene;
 mod truth;
 mod udev;
 mod video;
+mod webdriver;

@@ -101,7 +101,7 @@ impl Daemon {
         }
     }
 
-    fn rss_kib(&self) -> u64 {
+    pub(super) fn rss_kib(&self) -> u64 {
         let s = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).unwrap_or_default();
         s.lines()
             .find_map(|l| l.strip_prefix("VmRSS:"))
@@ -736,7 +736,9 @@ fn what_the_daemon_writes_parses_as_the_apis_replies_and_events() {
         other => panic!("{other:?}"),
     }
     match c.typed(json!({"cmd": "get", "id": capture})).answer {
-        Answer::Get { capture: got, manifest } => {
+        Answer::Get {
+            capture: got, manifest, ..
+        } => {
             assert_eq!(&got, capture);
             assert_eq!(manifest["status"], "complete");
         }

@@ -12,7 +12,7 @@ use serde_json::{json, Value};
 use super::service::Daemon;
 
 /// A free loopback port (bound, read, released).
-fn free_port() -> u16 {
+pub(super) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -24,13 +24,19 @@ fn free_port() -> u16 {
 /// path, headers, body).
 type Case<'a> = (&'a str, u16, (&'a str, &'a str, Vec<(&'a str, &'a str)>, &'a [u8]));
 
-struct Api {
-    port: u16,
-    token: String,
+pub(super) struct Api {
+    pub(super) port: u16,
+    pub(super) token: String,
 }
 
 /// (status, head, body) of one request; `headers` may override `Host`.
-fn request(port: u16, method: &str, path: &str, headers: &[(&str, &str)], body: &[u8]) -> (u16, String, Vec<u8>) {
+pub(super) fn request(
+    port: u16,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> (u16, String, Vec<u8>) {
     let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
     let mut head = format!(
@@ -51,7 +57,24 @@ fn request(port: u16, method: &str, path: &str, headers: &[(&str, &str)], body: 
     let split = raw.windows(4).position(|w| w == b"\r\n\r\n").expect("an HTTP response");
     let head = String::from_utf8_lossy(&raw[..split]).into_owned();
     let status = head.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    (status, head, raw[split + 4..].to_vec())
+    let body = &raw[split + 4..];
+    let chunked = head.to_ascii_lowercase().contains("transfer-encoding: chunked");
+    (status, head, if chunked { dechunk(body) } else { body.to_vec() })
+}
+
+/// The data of a chunked body (tiny_http chunks a body over 32 KiB).
+fn dechunk(mut rest: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    while let Some(eol) = rest.windows(2).position(|w| w == b"\r\n") {
+        let size = String::from_utf8_lossy(&rest[..eol]);
+        let n = usize::from_str_radix(size.split(';').next().unwrap_or("").trim(), 16).expect("a chunk size");
+        if n == 0 {
+            break;
+        }
+        out.extend_from_slice(&rest[eol + 2..eol + 2 + n]);
+        rest = &rest[eol + 4 + n..];
+    }
+    out
 }
 
 impl Api {
@@ -70,10 +93,10 @@ impl Api {
         }
         panic!("the daemon does not listen on HTTP port {port}");
     }
-    fn bearer(&self) -> String {
+    pub(super) fn bearer(&self) -> String {
         format!("Bearer {}", self.token)
     }
-    fn call(&self, v: Value) -> (u16, Value) {
+    pub(super) fn call(&self, v: Value) -> (u16, Value) {
         let auth = self.bearer();
         let (status, _, body) = request(
             self.port,
@@ -84,7 +107,7 @@ impl Api {
         );
         (status, serde_json::from_slice(&body).unwrap_or(Value::Null))
     }
-    fn status(&self) -> Value {
+    pub(super) fn status(&self) -> Value {
         let auth = self.bearer();
         let (code, _, body) = request(self.port, "GET", "/api/status", &[("Authorization", &auth)], b"");
         assert_eq!(code, 200);
@@ -92,11 +115,51 @@ impl Api {
     }
 }
 
-fn daemon(dir: &std::path::Path) -> (Daemon, Api) {
+/// A daemon serving HTTP; `extra`: more `[service]` keys.
+pub(super) fn daemon_with(dir: &std::path::Path, extra: &str) -> (Daemon, Api) {
     let port = free_port();
-    let d = Daemon::start(dir, &format!("http = \"127.0.0.1:{port}\"\n"));
+    let d = Daemon::start(dir, &format!("http = \"127.0.0.1:{port}\"\n{extra}"));
     let api = Api::start(dir, port);
     (d, api)
+}
+
+fn daemon(dir: &std::path::Path) -> (Daemon, Api) {
+    daemon_with(dir, "")
+}
+
+/// The daemon's event stream (`GET /api/events`), each event's JSON sent on
+/// the channel by a reader thread; subscribed when this returns.
+pub(super) fn event_stream(api: &Api) -> std::sync::mpsc::Receiver<Value> {
+    let mut s = TcpStream::connect(("127.0.0.1", api.port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
+    write!(
+        s,
+        "GET /api/events HTTP/1.1\r\nHost: 127.0.0.1:{}\r\nAuthorization: {}\r\n\r\n",
+        api.port,
+        api.bearer()
+    )
+    .unwrap();
+    let mut reader = BufReader::new(s);
+    let mut first = String::new();
+    reader.read_line(&mut first).unwrap();
+    assert!(first.contains(" 200 "), "the event stream: {first}");
+    let (tx, rx) = std::sync::mpsc::channel::<Value>();
+    std::thread::spawn(move || {
+        for line in reader.lines().map_while(Result::ok) {
+            // Headers and comments are not events.
+            if let Some(data) = line.strip_prefix("data: ") {
+                if let Ok(v) = serde_json::from_str::<Value>(data) {
+                    if tx.send(v).is_err() {
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    // The subscription is made once the head is written; a moment more
+    // for the daemon to have registered it before the caller acts.
+    std::thread::sleep(Duration::from_millis(100));
+    rx
 }
 
 #[test]
@@ -234,30 +297,8 @@ fn bad_tokens_origins_hosts_paths_and_sizes_are_refused_and_nothing_is_queued() 
 fn a_capture_through_http_streams_its_events_and_serves_its_files() {
     let dir = tempfile::tempdir().unwrap();
     let (_d, api) = daemon(dir.path());
-    // The event stream first, on its own connection, read by a thread.
-    let mut s = TcpStream::connect(("127.0.0.1", api.port)).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
-    write!(
-        s,
-        "GET /api/events HTTP/1.1\r\nHost: 127.0.0.1:{}\r\nAuthorization: {}\r\n\r\n",
-        api.port,
-        api.bearer()
-    )
-    .unwrap();
-    let (tx, rx) = std::sync::mpsc::channel::<Value>();
-    std::thread::spawn(move || {
-        for line in BufReader::new(s).lines().map_while(Result::ok) {
-            // Chunked framing lines and comments are not events.
-            if let Some(data) = line.strip_prefix("data: ") {
-                if let Ok(v) = serde_json::from_str::<Value>(data) {
-                    if tx.send(v).is_err() {
-                        return;
-                    }
-                }
-            }
-        }
-    });
-    std::thread::sleep(Duration::from_millis(300)); // subscribed before the capture
+    // The event stream first, on its own connection.
+    let rx = event_stream(&api);
     let (code, reply) = api.call(json!({"cmd": "capture", "stops": ["1/200", "1/30", "1/2"], "req": "http-1"}));
     assert_eq!(
         (code, reply["ok"].as_bool(), reply["req"].as_str()),

@@ -130,9 +130,14 @@ pub fn calibrate(cmd: CalibrateCmd) -> Result<()> {
         let mut next = live_source(cmd.config.as_deref(), &board)?;
         let bar = crate::progress_bar();
         bar.set_length(cmd.views as u64);
-        let (inputs, size) = collect_live(&mut *next, &board, detector, cmd.views, cmd.views * 30, &mut |n, _| {
-            bar.set_position(n as u64)
-        })?;
+        let (inputs, size) = collect_live(
+            &mut *next,
+            &board,
+            detector,
+            cmd.views,
+            cmd.views * 30,
+            &mut |n, _, _| bar.set_position(n as u64),
+        )?;
         bar.finish_and_clear();
         (inputs, size, "live".into())
     } else {

@@ -63,6 +63,13 @@ enum Command {
         /// with `lightprobe merge --list <capture>/manifest.json`).
         #[arg(long)]
         bracket_only: bool,
+        /// A name for the capture, kept in its manifest.
+        #[arg(long)]
+        label: Option<String>,
+        /// Where the probe stands, X,Y,Z in metres (the probe's frame), instead
+        /// of the config's probe.position_m.
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        position: Option<Vec<f64>>,
     },
     /// Measure how many frames an exposure change takes to land, and store it in the profile.
     MeasureLatency {
@@ -234,24 +241,46 @@ pub(crate) fn progress_bar() -> ProgressBar {
     pb
 }
 
-fn capture(config: Option<PathBuf>, out: Option<PathBuf>, auto: bool, bracket_only: bool) -> Result<()> {
+fn capture(
+    config: Option<PathBuf>,
+    out: Option<PathBuf>,
+    auto: bool,
+    bracket_only: bool,
+    label: Option<String>,
+    position: Option<Vec<f64>>,
+) -> Result<()> {
+    let position_m = match position.as_deref() {
+        None => None,
+        Some(&[x, y, z]) if [x, y, z].iter().all(|v| v.is_finite()) => Some([x, y, z]),
+        Some(p) => anyhow::bail!("--position takes X,Y,Z: three finite numbers in metres (got {p:?})"),
+    };
+    if label
+        .as_ref()
+        .is_some_and(|l| l.chars().count() > 200 || l.chars().any(char::is_control))
+    {
+        anyhow::bail!("--label must be at most 200 characters, none of them control characters");
+    }
     let cfg = load_config(config.as_deref())?;
     let out = out.unwrap_or_else(|| cfg.output.dir.clone());
     tracing::info!(backend = ?cfg.camera.backend, "opening camera");
     let opened = open_camera(&cfg)?;
     let pb = progress_bar();
     let mut on_progress = |p: Progress| match p {
-        Progress::Stop { index, total, label } => {
+        Progress::Stop {
+            index, total, label, ..
+        } => {
             pb.set_length(total as u64);
             pb.set_position(index as u64);
             pb.set_message(label);
         }
-        Progress::Frame => pb.tick(),
+        Progress::Kept(_) => pb.tick(),
     };
     let opts = CaptureOptions {
         auto: auto || cfg.bracket.auto,
         cancel: None,
         progress: &mut on_progress,
+        label,
+        position_m,
     };
     let summary = if bracket_only {
         keep_bracket(shoot_bracket(&cfg, opened, &out, opts)?)?
@@ -341,7 +370,9 @@ fn main() -> ExitCode {
             out,
             auto,
             bracket_only,
-        } => capture(config, out, auto, bracket_only),
+            label,
+            position,
+        } => capture(config, out, auto, bracket_only, label, position),
         Command::MeasureLatency {
             config,
             trials,

@@ -92,6 +92,13 @@ enum Ctl {
         /// The stops, e.g. 1/200,1/30,1/2.
         #[arg(long, value_delimiter = ',')]
         stops: Option<Vec<String>>,
+        /// A name for the capture, kept in its manifest.
+        #[arg(long)]
+        label: Option<String>,
+        /// Where the probe stands, X,Y,Z in metres (the probe's frame),
+        /// instead of the config's probe.position_m.
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+        position: Option<Vec<f64>>,
         /// Wait for the job to finish, printing its events.
         #[arg(long)]
         wait: bool,
@@ -156,10 +163,24 @@ pub fn ctl(cmd: CtlCmd) -> Result<()> {
     let request = match &cmd.what {
         Ctl::Status { .. } => Request::Status,
         Ctl::Capture {
-            auto, no_auto, stops, ..
+            auto,
+            no_auto,
+            stops,
+            label,
+            position,
+            ..
         } => Request::Capture {
             auto: auto_choice(*auto, *no_auto),
             stops: stops.clone(),
+            label: label.clone(),
+            position_m: match position.as_deref() {
+                None => None,
+                Some(&[x, y, z]) => Some([x, y, z]),
+                Some(p) => anyhow::bail!(
+                    "--position takes X,Y,Z (three numbers, metres), not {} numbers",
+                    p.len()
+                ),
+            },
         },
         Ctl::List => Request::List,
         Ctl::Get { id } => Request::Get { id: id.clone() },
