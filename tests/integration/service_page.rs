@@ -215,6 +215,10 @@ fn the_page_in_chromium_aims_captures_and_checks_with_no_console_error() {
         Duration::from_secs(60),
     );
     b.screenshot(&shots.join("2-capture-progress.png"));
+    // A stop has landed: the job line has followed it past `queued`, even
+    // when its first events came before the start's answer.
+    let line = b.eval("return document.getElementById('job-state').textContent", json!([]));
+    assert!(!line.as_str().unwrap().contains("queued"), "{line}");
     b.wait_for(
         "three stops landed and the job done",
         "return document.querySelectorAll('#progress .stop.landed').length === 3
@@ -361,6 +365,8 @@ fn the_page_runs_a_live_calibration_and_shows_its_coverage_and_result() {
         Duration::from_secs(120),
     );
     b.screenshot(&shots.join("8-calibrate-progress.png"));
+    let line = b.eval("return document.getElementById('calib-state').textContent", json!([]));
+    assert!(!line.as_str().unwrap().contains("queued"), "views have come: {line}");
     let fx = b.wait_for(
         "the calibration's result",
         "const r = document.getElementById('calib-result').textContent;

@@ -52,6 +52,11 @@ async function startCalibration(e) {
   $("calib-result").replaceChildren();
   setCalibState("queued", r.ahead > 0 ? `queued, ${plural(r.ahead, "job", "jobs")} ahead` : "queued");
   drawCoverage();
+  // Its first events may have come before this answer.
+  for (const ev of recentEventsOf(r.job)) {
+    if (ev.event === "job") calibJobEvent(ev);
+    else if (num(ev.views) !== null) calibProgress(ev);
+  }
   pollStatusSoon();
 }
 

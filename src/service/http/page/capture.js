@@ -87,8 +87,16 @@ async function startCapture(e) {
     showMessage(error, `The capture was not started: ${r.error}`);
     return;
   }
-  followCapture(r.job);
-  setJobState("queued", r.ahead > 0 ? `queued, ${plural(r.ahead, "job", "jobs")} ahead` : "queued");
+  // Its first events may have come before this answer (and a stop's
+  // progress may already have made the page follow it).
+  if (cap.job !== r.job) {
+    followCapture(r.job);
+    setJobState("queued", r.ahead > 0 ? `queued, ${plural(r.ahead, "job", "jobs")} ahead` : "queued");
+    for (const ev of recentEventsOf(r.job)) {
+      if (ev.event === "job") captureJobEvent(ev);
+      else if (num(ev.stop) !== null) captureProgress(ev);
+    }
+  }
   pollStatusSoon();
 }
 

@@ -124,8 +124,22 @@ function setLive(live) {
   dot.textContent = live ? "live updates: on" : "live updates: off";
 }
 
+/**
+ * The latest job events, kept so that a job this page just started can
+ * catch up: the stream often brings its first events before the POST's
+ * answer names the job.
+ */
+const recentJobEvents = [];
+
+/** The kept events of job `id`, in order. */
+const recentEventsOf = (id) => recentJobEvents.filter((ev) => ev.id === id);
+
 /** One event from the daemon. */
 function handleEvent(ev) {
+  if (ev.event === "job" || ev.event === "progress") {
+    recentJobEvents.push(ev);
+    if (recentJobEvents.length > 64) recentJobEvents.shift();
+  }
   switch (ev.event) {
     case "job":
       onJobEvent(ev);
