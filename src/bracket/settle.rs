@@ -363,7 +363,7 @@ mod tests {
         // well-exposed pixels fall to codes 0–3, whose ratios are off by up
         // to 2×. The ratio is not checked rather than read wrong.
         let lin = Linearizer::srgb(8);
-        let code = |x: f64| (srgb_encode(x.min(1.0)) * 255.0).round() as u16;
+        let code = |x: f64| (crate::units::srgb_encode(x) * 255.0).round() as u16;
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for k in 0..30_000 {
             let x = 10f64.powf(-3.0 + 3.0 * (k / 3) as f64 / 10_000.0);
@@ -378,15 +378,6 @@ mod tests {
             .collect();
         let r = pixel_ratio(&lin, &frame(a), &frame(c), 1.0 / 15.0).expect("observable");
         assert!((r * 15.0 - 1.0).abs() < 0.05, "measured 1/{:.2} for 1/15", 1.0 / r);
-    }
-
-    /// The sRGB encoding (IEC 61966-2-1), the inverse of `srgb_decode`.
-    fn srgb_encode(x: f64) -> f64 {
-        if x <= 0.003_130_8 {
-            12.92 * x
-        } else {
-            1.055 * x.powf(1.0 / 2.4) - 0.055
-        }
     }
 
     #[test]

@@ -21,12 +21,10 @@ use crate::bracket::settle::{frame_stats, Roi};
 use crate::bracket::{plan_bracket, Stop};
 use crate::camera::CameraInfo;
 use crate::config::Config;
+use crate::envmap::LUMA_709;
 use crate::error::Error;
 use crate::geom::Circle;
 use crate::image::Frame;
-
-/// Rec. 709 luma weights.
-const LUMA: [f64; 3] = [0.2126, 0.7152, 0.0722];
 
 /// The ball in a frame: (cx, cy, r) in pixels, or why none was found.
 /// `hint`: the last circle found (or the config's), which makes the search
@@ -55,7 +53,7 @@ pub fn find_ball(frame: &Frame, hint: Option<[f64; 3]>) -> Result<[f64; 3], Stri
 
 /// The luma of pixel (x, y) as a fraction of full scale.
 fn luma(frame: &Frame, x: u32, y: u32, max: f64) -> f64 {
-    (0..3).map(|c| LUMA[c] * frame.at(x, y, c) as f64).sum::<f64>() / max
+    (0..3).map(|c| LUMA_709[c] * frame.at(x, y, c) as f64).sum::<f64>() / max
 }
 
 /// Variance of the 4-neighbour Laplacian `4·Y(x,y) − Y(x±1,y) − Y(x,y±1)`

@@ -15,7 +15,7 @@ use std::path::Path;
 
 use glam::DVec3;
 
-use crate::envmap::{dir_to_latlong_uv, LatLongMap};
+use crate::envmap::{dir_to_latlong_uv, LatLongMap, LUMA_709};
 use crate::error::Error;
 use crate::illum::lights::Light;
 use crate::units::srgb_encode;
@@ -26,10 +26,11 @@ pub const WIDTH: u32 = 512;
 /// The ring's colour: magenta, which no sky or interior has.
 const RING: [u8; 3] = [255, 0, 255];
 
-/// Luminance, Rec. 709 weights, of a finite non-negative texel.
+/// Luminance ([`LUMA_709`]) of a texel, its non-finite and negative
+/// channels as 0.
 fn luminance(p: [f32; 3]) -> f64 {
     let c = p.map(|v| if v.is_finite() { v.max(0.0) as f64 } else { 0.0 });
-    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+    (0..3).map(|i| LUMA_709[i] * c[i]).sum()
 }
 
 /// The map box-filtered to `w × w/2` (a lat-long map is twice as wide as

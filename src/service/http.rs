@@ -164,7 +164,7 @@ enum Answered {
 /// Streams `rx` as server-sent events on `w` until the subscriber is
 /// dropped (too far behind), the daemon stops, or the client goes; a
 /// comment every 15 s finds a client that has gone.
-fn stream_events(mut w: Box<dyn std::io::Write + Send>, rx: crossbeam_channel::Receiver<String>) {
+fn stream_events(mut w: impl std::io::Write, rx: crossbeam_channel::Receiver<String>) {
     let head = "HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-cache\r\n\
                 Connection: close\r\n\r\n: subscribed\n\n";
     if w.write_all(head.as_bytes()).and_then(|()| w.flush()).is_err() {
@@ -287,7 +287,7 @@ impl Service {
             Ok(Answered::Response(r)) => r,
             Ok(Answered::Events) => {
                 let rx = self.subscribe();
-                return stream_events(Box::new(conn), rx);
+                return stream_events(conn, rx);
             }
             Err(r) => refused(&r),
         };

@@ -35,8 +35,7 @@ impl ResponseCurve {
         let x = x.clamp(0.0, 1.0);
         match *self {
             ResponseCurve::Linear => x,
-            ResponseCurve::Srgb if x <= 0.003_130_8 => 12.92 * x,
-            ResponseCurve::Srgb => 1.055 * x.powf(1.0 / 2.4) - 0.055,
+            ResponseCurve::Srgb => crate::units::srgb_encode(x),
             ResponseCurve::Gamma { gamma } => x.powf(1.0 / gamma),
             ResponseCurve::Film { gamma, shoulder: a } => {
                 let s = x.powf(1.0 / gamma);
