@@ -109,6 +109,14 @@ pub struct RecoveryReport {
     pub samples: usize,
     /// Time the solve took (samples already drawn).
     pub elapsed: std::time::Duration,
+    /// The response model fitted: `free-form`, `spline/M`, `linear` or
+    /// `robertson` ([`super::choose::Model`]).
+    pub model: String,
+    /// Why the model was chosen (`--method auto`), one line.
+    pub choice: Option<String>,
+    /// What the user should know about the curve (a deep stack that is not
+    /// linear, say).
+    pub warnings: Vec<String>,
 }
 
 impl RecoveryReport {
@@ -124,6 +132,9 @@ impl RecoveryReport {
             span_stops: [0.0; 3],
             samples,
             elapsed: std::time::Duration::ZERO,
+            model: "free-form".into(),
+            choice: None,
+            warnings: Vec::new(),
         }
     }
 }

@@ -12,12 +12,20 @@
 //!   L = Σ w_j L_j / Σ w_j,     var L = 1 / Σ w_j.
 //! The hat option is Debevec's log-domain merge, ln L = Σ w(z)(g − ln Δt)/Σ w.
 //!
-//! Codes at or above the clip level, or at or below the dark level, carry no
-//! estimate. A pixel clipped in every frame gets the *lower bound* x_clip /
-//! Δt_min (the saturation level at the shortest exposure) and
-//! [`FLAG_CLIPPED`]; one dark in every frame gets the *upper bound*
-//! x_dark / Δt_max and [`FLAG_DARK`]. Bounded values get variance L², so they
-//! are never 0, NaN or infinite.
+//! Codes at or above the clip level (default 98% of full scale: the
+//! shoulder where a sensor leaves linearity and the curve is least sure),
+//! or at or below the dark level, carry no estimate. A pixel clipped in
+//! every frame gets the *lower bound* of its own code: the exposure at the
+//! lower edge of code z, x_edge(z) = z_mid · exp((g(z − 1) + g(z)) / 2),
+//! over Δt, the largest over its frames (the shortest frame's, for a sun):
+//! a code z can only come from an exposure at or above that edge, so at
+//! full scale the bound is the radiance at which the shortest frame clips,
+//! as tight as the codes allow. It is flagged [`FLAG_CLIPPED`], and its
+//! variance is the bound's own uncertainty: a measurement's relative
+//! variance at full scale under the noise model (the largest over the
+//! frames' gains), times the bound². One dark in every frame gets the
+//! *upper bound* x_dark / Δt_max, [`FLAG_DARK`] and variance L². Bounded
+//! values are never 0, NaN or infinite.
 //!
 //! Memory: 39 bytes a pixel of accumulators (reused for the map) plus the
 //! frame being folded in.
@@ -76,10 +84,14 @@ impl Default for MergeOptions {
     }
 }
 
-/// Per-code tables for one frame: (L, w) per channel and code.
+/// Per-code tables for one frame: (L, w) per channel and code, the lower
+/// edge of each code as a radiance (the bound a clipped code gives), and
+/// the relative variance of a measurement at full scale.
 pub(super) struct Tables {
     pub(super) value: [Vec<f32>; 3],
     pub(super) weight: [Vec<f32>; 3],
+    pub(super) edge: [Vec<f32>; 3],
+    pub(super) top_rel_var: [f32; 3],
 }
 
 /// Per-code (L, w) tables of one frame: the estimate L = x/Δt and its
@@ -91,10 +103,26 @@ pub(super) fn frame_tables(r: &Response, opts: &MergeOptions, frame: &StackFrame
     let (clip, dark) = code_limits(r, opts);
     let mut value: [Vec<f32>; 3] = Default::default();
     let mut weight: [Vec<f32>; 3] = Default::default();
+    let mut edge: [Vec<f32>; 3] = Default::default();
+    let mut top_rel_var = [1e-4f32; 3];
     for c in 0..3 {
-        let x: Vec<f64> = (0..n).map(|z| mid * r.log_exposure[c][z].exp()).collect();
+        let g = &r.log_exposure[c];
+        let x: Vec<f64> = (0..n).map(|z| mid * g[z].exp()).collect();
         let full = x[n - 1];
         value[c] = (0..n).map(|z| (x[z] / t) as f32).collect();
+        edge[c] = (0..n)
+            .map(|z| (mid * ((g[z.saturating_sub(1)] + g[z]) / 2.0).exp() / t) as f32)
+            .collect();
+        if let MergeWeighting::NoiseOptimal {
+            full_well_e,
+            read_noise_e,
+        } = opts.weighting
+        {
+            let (k, gain) = (full_well_e / full, frame.gain);
+            let dx = x[n - 1] - x[n - 2];
+            let var_x = gain * full / k + (gain * read_noise_e / k).powi(2) + dx * dx / 12.0;
+            top_rel_var[c] = (var_x / (full * full)) as f32;
+        }
         weight[c] = (0..n)
             .map(|z| {
                 if z as u32 >= clip || z as u32 <= dark {
@@ -116,7 +144,12 @@ pub(super) fn frame_tables(r: &Response, opts: &MergeOptions, frame: &StackFrame
             })
             .collect();
     }
-    Tables { value, weight }
+    Tables {
+        value,
+        weight,
+        edge,
+        top_rel_var,
+    }
 }
 
 /// The clip and dark codes for `opts` on `r`'s code range.
@@ -140,6 +173,8 @@ pub struct Merger {
     bound: Vec<[f32; 3]>,
     count: Vec<[u8; 3]>,
     exposures: Vec<f64>,
+    /// The largest relative variance at full scale over the frames so far.
+    top_rel_var: [f32; 3],
 }
 
 impl Merger {
@@ -156,6 +191,7 @@ impl Merger {
             bound: vec![[0.0; 3]; n],
             count: vec![[0; 3]; n],
             exposures: Vec::new(),
+            top_rel_var: [0.0; 3],
         }
     }
 
@@ -180,7 +216,6 @@ impl Merger {
         let t = frame_tables(&self.response, &self.opts, frame);
         let (clip, dark) = code_limits(&self.response, &self.opts);
         let hat = matches!(self.opts.weighting, MergeWeighting::Hat);
-        let lo_clip: [f32; 3] = std::array::from_fn(|c| t.value[c][clip as usize]);
         let hi_dark: [f32; 3] = std::array::from_fn(|c| t.value[c][dark as usize]);
         // Chunks of 16 Ki pixels: enough work per task for rayon, and a
         // plain inner loop the compiler can keep in registers.
@@ -203,7 +238,7 @@ impl Merger {
                             sw[k][c] += w;
                             count[k][c] = count[k][c].saturating_add(1);
                         } else if z as u32 >= clip {
-                            bound[k][c] = bound[k][c].max(lo_clip[c]);
+                            bound[k][c] = bound[k][c].max(t.edge[c][z]);
                         } else if z as u32 <= dark && bound[k][c] <= 0.0 {
                             let b = bound[k][c];
                             bound[k][c] = -(if b < 0.0 { (-b).min(hi_dark[c]) } else { hi_dark[c] });
@@ -212,6 +247,9 @@ impl Merger {
                 }
             });
         self.exposures.push(frame.effective_s());
+        for c in 0..3 {
+            self.top_rel_var[c] = self.top_rel_var[c].max(t.top_rel_var[c]);
+        }
         Ok(())
     }
 
@@ -226,6 +264,7 @@ impl Merger {
             bound,
             count,
             exposures,
+            top_rel_var,
             ..
         } = self;
         let n = sum_wl.len();
@@ -239,7 +278,7 @@ impl Merger {
             .for_each(|(((l, w), (b, k)), (v, f))| {
                 *v = u8::MAX;
                 for c in 0..3 {
-                    let (val, var, flag) = finalize(l[c], w[c], b[c], k[c], hat);
+                    let (val, var, flag) = finalize(l[c], w[c], b[c], k[c], hat, top_rel_var[c]);
                     l[c] = val;
                     w[c] = var;
                     *f |= flag;
@@ -264,9 +303,10 @@ impl Merger {
     }
 }
 
-/// Turns one pixel channel's sums into (radiance, variance, flag).
+/// Turns one pixel channel's sums into (radiance, variance, flag); a
+/// clipped bound's variance is `top_rel_var` × bound².
 #[inline]
-pub(super) fn finalize(sum_wl: f32, sum_w: f32, bound: f32, count: u8, hat: bool) -> (f32, f32, u8) {
+pub(super) fn finalize(sum_wl: f32, sum_w: f32, bound: f32, count: u8, hat: bool, top_rel_var: f32) -> (f32, f32, u8) {
     if count > 0 && sum_w > 0.0 {
         let r = 1.0 / sum_w;
         let m = sum_wl * r;
@@ -278,7 +318,7 @@ pub(super) fn finalize(sum_wl: f32, sum_w: f32, bound: f32, count: u8, hat: bool
             (m, r, 0)
         }
     } else if bound > 0.0 {
-        (bound, bound * bound, FLAG_CLIPPED)
+        (bound, bound * bound * top_rel_var, FLAG_CLIPPED)
     } else if bound < 0.0 {
         (-bound, bound * bound, FLAG_DARK)
     } else {

@@ -43,10 +43,7 @@ pub fn merge_images(
     }
     let tables: Vec<Tables> = frames.iter().map(|f| frame_tables(response, opts, f)).collect();
     let (clip, dark) = code_limits(response, opts);
-    let lo_clip: Vec<[f32; 3]> = tables
-        .iter()
-        .map(|t| std::array::from_fn(|c| t.value[c][clip as usize]))
-        .collect();
+    let top_rel_var: [f32; 3] = std::array::from_fn(|c| tables.iter().map(|t| t.top_rel_var[c]).fold(0.0, f32::max));
     let hi_dark: Vec<[f32; 3]> = tables
         .iter()
         .map(|t| std::array::from_fn(|c| t.value[c][dark as usize]))
@@ -115,7 +112,7 @@ pub fn merge_images(
                             for (j, px) in pixels.iter().enumerate() {
                                 let z = px[start + i] as u32;
                                 if z >= clip {
-                                    bound = bound.max(lo_clip[j][c]);
+                                    bound = bound.max(tables[j].edge[c][z as usize]);
                                 } else if z <= dark && bound <= 0.0 {
                                     bound = -(if bound < 0.0 {
                                         (-bound).min(hi_dark[j][c])
@@ -125,7 +122,7 @@ pub fn merge_images(
                                 }
                             }
                         }
-                        let (val, variance, flag) = finalize(swl, sw, bound, count, hat);
+                        let (val, variance, flag) = finalize(swl, sw, bound, count, hat, top_rel_var[c]);
                         rgb[k][c] = val;
                         var[k][c] = variance;
                         f |= flag;

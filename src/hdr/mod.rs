@@ -13,6 +13,7 @@
 //! Hasinoff, Durand & Freeman, "Noise-optimal capture for high dynamic range
 //! photography", CVPR 2010 (variance-optimal merge weights).
 
+pub mod choose;
 pub mod debevec;
 pub mod debias;
 pub mod merge;
@@ -22,6 +23,7 @@ pub mod prior;
 pub mod response;
 pub mod robertson;
 pub mod samples;
+pub mod spline;
 pub mod stack;
 
 pub use response::Response;

@@ -13,7 +13,16 @@ use crate::image::RgbImage;
 /// Response-recovery methods.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
-    /// Debevec & Malik (default).
+    /// The model the data choose (the default): linear, a spline or
+    /// Debevec–Malik's free-form curve, by held-out residual
+    /// ([`super::choose`]).
+    Auto {
+        /// Data weights.
+        weighting: Weighting,
+        /// Smoothness of the free-form candidate.
+        lambda: Lambda,
+    },
+    /// Debevec & Malik's free-form curve.
     Debevec {
         /// Data weights.
         weighting: Weighting,
@@ -38,7 +47,7 @@ pub struct RecoverOptions {
 impl Default for RecoverOptions {
     fn default() -> Self {
         RecoverOptions {
-            method: Method::Debevec {
+            method: Method::Auto {
                 weighting: Weighting::Noise {
                     full_well_e: 11_760.0,
                     read_noise_e: 4.0,
@@ -145,6 +154,21 @@ fn solve(
         )
     };
     match opts.method {
+        Method::Auto { weighting, lambda } => {
+            let (r, mut rep, choice) = super::choose::recover(samples, weighting, lambda).ok_or_else(unusable)?;
+            rep.elapsed += selection;
+            if samples.bits > 8 && choice.model != super::choose::Model::Linear {
+                rep.warnings.push(format!(
+                    "this {}-bit stack's response is not linear: it departs from a linear one by {:.1}% at code {}, more than its noise allows. Deep codes are usually a sensor's linear output: if these frames are RAW, check the converter for a tone curve or a black level left in; --method linear forces a linear response",
+                    samples.bits,
+                    choice.from_linear.0 * 100.0,
+                    choice.from_linear.1
+                ));
+            }
+            tracing::debug!("{}", choice.why);
+            rep.choice = Some(choice.why);
+            Ok((r, Some(rep)))
+        }
         Method::Debevec { weighting, lambda } => {
             let (r, mut rep) = debevec::recover(samples, weighting, lambda).ok_or_else(unusable)?;
             rep.elapsed += selection;

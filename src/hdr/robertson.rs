@@ -36,6 +36,7 @@ pub const MAX_ROUNDS: usize = 1000;
 pub fn recover(s: &Samples, iterations: usize) -> Option<(Response, RecoveryReport)> {
     let started = std::time::Instant::now();
     let mut report = RecoveryReport::new(s.len());
+    report.model = "robertson".into();
     let n = s.bins;
     let t: Vec<f64> = s.log_t.iter().map(|l| l.exp()).collect();
     let w: Vec<f64> = (0..n).map(|z| hat(z, n)).collect();

@@ -9,7 +9,7 @@
 //! the short — however unevenly the scene's pixels are distributed.
 //!
 //! Frames with the same effective exposure (a bracket that repeats a stop)
-//! give one observation per sample: their mean code, kept to 1/16 of a code.
+//! give one observation per sample: their mean code, kept exactly.
 //! Kept apart they would tie g across the codes their noise spreads over (a
 //! pull towards a flat curve), and the conditional-mean bias near black,
 //! ∝ σ², falls k-fold with an average of k frames. A pixel whose 4-neighbour code difference
@@ -31,17 +31,31 @@ pub struct Samples {
     pub log_t: Vec<f64>,
     /// Frames averaged into each distinct exposure's observations.
     pub repeats: Vec<usize>,
-    /// `codes[(i * frames + j) * 3 + c]`: the bin of sample i in exposure j,
-    /// in fixed point (× [`SUB`]).
-    codes: Vec<u16>,
+    /// `codes[(i * frames + j) * 3 + c]`: the code of sample i in exposure
+    /// j, exact (the mean of repeated frames; f32 holds every mean of up to
+    /// 256 16-bit codes exactly, and any mean to 2⁻⁸ of a code).
+    codes: Vec<f32>,
+    /// Codes per bin, as a power of two (0 for 8-bit: a bin is a code).
+    shift: u32,
+    /// The code step the data use: a 12-bit sensor's codes in a 16-bit
+    /// PNG are left-aligned, multiples of 16 (the largest power of two
+    /// dividing every candidate's code in every frame).
+    pub step: u32,
     frames: usize,
     /// Image coordinates (x, y) of each sample.
     pixels: Vec<(u32, u32)>,
 }
 
 const BINS: usize = 32;
-/// Fixed-point steps per bin in the stored codes (1024 bins × 16 fit u16).
-const SUB: usize = 16;
+
+/// Codes this few steps above black are left out of the spline fit and
+/// the model choice: rounding there is a bias, not noise. Pixels whose true
+/// value is spread evenly in ln x over a code's interval average to
+/// E[ln x | z] below ln z by several percent at one or two steps, and a
+/// curve would bend to it (a linear 10-bit stack chose a bent spline). At
+/// 8 steps the bias is under 0.1%. The merge's default dark level (1% of
+/// full scale) starts at 2.5 codes at 8 bits and 10 steps at 10 bits.
+pub const MIN_STEPS: u32 = 8;
 
 /// Candidates on a grid of about this many pixels: plenty for a few thousand
 /// samples, and it keeps selection fast on big frames.
@@ -132,6 +146,8 @@ fn select_from(grids: &[&[u16]], mid: &RgbImage, effective_s: &[f64], count: usi
     let bins = (1usize << bits).min(1024);
     let shift = bits as u32 - bins.trailing_zeros();
     let full = ((1u32 << bits) - 1) as i64;
+    let used_bits = grids.iter().flat_map(|g| g.iter()).fold(0u16, |a, &z| a | z);
+    let code_step = 1u32 << used_bits.trailing_zeros().min(bits as u32 - 1);
     // Grid point g is pixel (x, y) = (g mod gw, g div gw) × step.
     let edge = |g: usize| -> bool {
         let (x, y) = ((g % gw) * step, (g / gw) * step);
@@ -207,10 +223,7 @@ fn select_from(grids: &[&[u16]], mid: &RgbImage, effective_s: &[f64], count: usi
         for g in &groups {
             for c in 0..3 {
                 let sum: u32 = g.iter().map(|&j| grids[j][p * 3 + c] as u32).sum();
-                let k = g.len() as u32;
-                // Fixed point with SUB steps a bin: mean code / 2^shift.
-                let fixed = ((sum as u64 * SUB as u64) << 1) / ((k as u64) << shift);
-                codes.push(fixed.div_ceil(2) as u16);
+                codes.push((f64::from(sum) / g.len() as f64) as f32);
             }
         }
     }
@@ -220,6 +233,8 @@ fn select_from(grids: &[&[u16]], mid: &RgbImage, effective_s: &[f64], count: usi
         log_t: groups.iter().map(|g| effective_s[g[0]].ln()).collect(),
         repeats: groups.iter().map(Vec::len).collect(),
         codes,
+        shift,
+        step: code_step,
         frames,
         pixels: chosen
             .iter()
@@ -244,6 +259,35 @@ impl Samples {
         self.len() == 0
     }
 
+    /// The samples `keep` admits (for cross-validation).
+    pub fn subset(&self, keep: &dyn Fn(usize) -> bool) -> Samples {
+        let per = self.frames * 3;
+        let kept: Vec<usize> = (0..self.len()).filter(|&i| keep(i)).collect();
+        Samples {
+            codes: kept
+                .iter()
+                .flat_map(|&i| self.codes[i * per..][..per].iter().copied())
+                .collect(),
+            pixels: kept.iter().map(|&i| self.pixels[i]).collect(),
+            log_t: self.log_t.clone(),
+            repeats: self.repeats.clone(),
+            ..*self
+        }
+    }
+
+    /// The top code the data can reach: full scale less the unused low
+    /// bits of a left-aligned code (65520 for 12 bits in 16).
+    pub fn top(&self) -> f64 {
+        ((1u32 << self.bits) - self.step) as f64
+    }
+
+    /// Whether code `z` carries a ratio for the spline and the model
+    /// choice: at least [`MIN_STEPS`] steps above black, and below 99.5%
+    /// of the top (clipped, or the shoulder where sensors leave linearity).
+    pub fn usable(&self, z: f64) -> bool {
+        z >= (MIN_STEPS * self.step) as f64 && z < 0.995 * self.top()
+    }
+
     /// Number of frames.
     pub fn frames(&self) -> usize {
         self.frames
@@ -252,13 +296,20 @@ impl Samples {
     /// Bin of sample `i` in frame `j`, channel `c` (the nearest, for an
     /// average of repeated frames).
     pub fn bin(&self, i: usize, j: usize, c: usize) -> usize {
-        ((self.codes[(i * self.frames + j) * 3 + c] as usize + SUB / 2) / SUB).min(self.bins - 1)
+        (self.position(i, j, c).round() as usize).min(self.bins - 1)
     }
 
     /// Fractional bin of sample `i` in frame `j`, channel `c`: repeated
-    /// frames average to a code between bins.
+    /// frames average to a code between bins, and a deep code sits inside
+    /// its bin (code / 2^shift).
     pub fn position(&self, i: usize, j: usize, c: usize) -> f64 {
-        (self.codes[(i * self.frames + j) * 3 + c] as f64 / SUB as f64).min((self.bins - 1) as f64)
+        (self.code(i, j, c) / f64::from(1u32 << self.shift)).min((self.bins - 1) as f64)
+    }
+
+    /// The code of sample `i` in frame `j`, channel `c`, at full resolution
+    /// (the mean of repeated frames).
+    pub fn code(&self, i: usize, j: usize, c: usize) -> f64 {
+        f64::from(self.codes[(i * self.frames + j) * 3 + c])
     }
 
     /// How often each bin occurs in channel `c`.

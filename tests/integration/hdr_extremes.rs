@@ -244,7 +244,9 @@ fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds
     let map = merge_stack(&stack, &r, &MergeOptions::default()).unwrap();
     clean(&map);
     assert!(map.flags.iter().all(|f| f & FLAG_CLIPPED != 0));
-    // The bound is the saturation level at the shortest exposure: x_clip / 0.01.
+    // The bound is the radiance at which the shortest frame clips: code 255
+    // begins at 254.5 / 255 of full scale, x = (254.5 / 128)^2.2 against the
+    // middle code, over 0.01 s (the clip level, 98%, would be 4.3% low).
     let bound_is = |map: &RadianceMap, want: f64| {
         assert!(
             (map.pixels[0][1] as f64 / want - 1.0).abs() < 1e-5,
@@ -252,7 +254,12 @@ fn every_frame_clipped_gives_flagged_lower_bounds_every_frame_black_upper_bounds
             map.pixels[0][1]
         );
     };
-    bound_is(&map, 128.0 * r.exposure(1, 250) / 0.01);
+    bound_is(&map, 128.0 * (254.5f64 / 128.0).powf(2.2) / 0.01);
+    // Its variance is the bound's own uncertainty: a measurement's at full
+    // scale under the default noise model (1/11760 shot, the top code's
+    // quantum 2.2/255): σ = 0.96%.
+    let rel = (map.variance[0][1] as f64).sqrt() / map.pixels[0][1] as f64;
+    assert!((rel - 0.0096).abs() < 0.0005, "σ/bound = {rel}");
     let d = tempfile::tempdir().unwrap();
     let black = vec![0.0; (W * H) as usize];
     let stack = ExposureStack::read(&write_stack(d.path(), &black, &[0.01, 0.1], 8, gamma)).unwrap();

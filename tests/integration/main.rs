@@ -14,6 +14,7 @@ mod common;
 mod files;
 mod hdr;
 mod hdr_cli;
+mod hdr_deep;
 mod hdr_extremes;
 mod hdr_memory;
 #[cfg(feature = "gpu")]

@@ -14,7 +14,9 @@ use lightprobe::io::exr::{write_radiance_exr_with, ExrCompression, Precision};
 /// Recovery methods on the command line.
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum MethodArg {
-    /// Debevec & Malik 1997.
+    /// The model the data choose: linear, a spline in ln z, or Debevec & Malik's free-form curve.
+    Auto,
+    /// Debevec & Malik 1997 (free-form).
     Debevec,
     /// Robertson et al. 2003.
     Robertson,
@@ -35,7 +37,7 @@ pub enum WeightsArg {
 #[derive(Args, Debug)]
 pub struct RecoverArgs {
     /// Response-recovery method.
-    #[arg(long, value_enum, default_value_t = MethodArg::Debevec)]
+    #[arg(long, value_enum, default_value_t = MethodArg::Auto)]
     pub method: MethodArg,
     /// Smoothness λ (a number ≥ 0), or `auto` (5-fold cross-validation).
     #[arg(long, default_value_t = Lambda::Fixed(debevec::DEFAULT_LAMBDA), value_parser = parse_lambda)]
@@ -80,6 +82,7 @@ impl RecoverArgs {
             },
         };
         let method = match self.method {
+            MethodArg::Auto => Method::Auto { weighting, lambda },
             MethodArg::Debevec => Method::Debevec { weighting, lambda },
             MethodArg::Robertson => Method::Robertson(lightprobe::hdr::robertson::MAX_ROUNDS),
             MethodArg::Linear => Method::Linear,
@@ -144,9 +147,13 @@ pub fn response(cmd: ResponseCmd) -> Result<()> {
     lightprobe::hdr::response::plot(&r, &plot)?;
     if let Some(rep) = report {
         let mid = r.codes() / 2;
+        if let Some(why) = &rep.choice {
+            println!("{why}");
+        }
         println!(
-            "{}: {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}, residual (ln) {}, condition {}",
+            "{}: {} {} codes from {} samples × {} frames in {:.1} ms (frames already decoded), λ = {}, residual (ln) {}, condition {}",
             cmd.out.display(),
+            rep.model,
             r.codes(),
             rep.samples,
             stack.frames.len(),
@@ -161,6 +168,9 @@ pub fn response(cmd: ResponseCmd) -> Result<()> {
             r.codes() - 2,
             triple(rep.span_stops, |v| format!("{v:.2}")),
         );
+        for w in &rep.warnings {
+            tracing::warn!("{w}");
+        }
     } else {
         println!("{}: {} codes", cmd.out.display(), r.codes());
     }
@@ -200,7 +210,15 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
         clip: cmd.clip,
         dark: cmd.dark,
     };
-    let (map, _, _) = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
+    let (map, _, report) = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
+    if let Some(rep) = &report {
+        if let Some(why) = &rep.choice {
+            println!("{why}");
+        }
+        for w in &rep.warnings {
+            tracing::warn!("{w}");
+        }
+    }
     if exr {
         let precision = if cmd.half { Precision::Half } else { Precision::F32 };
         write_radiance_exr_with(&cmd.out, &map, precision, cmd.compression.unwrap_or_default())?
