@@ -224,6 +224,33 @@ pub struct Manifest {
     /// daemon's `capture` request).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<String>,
+    /// How the radiance map was made: the response model and the noise
+    /// model, with their sources.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hdr: Option<HdrRecord>,
+}
+
+/// How a capture's radiance map was made.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct HdrRecord {
+    /// The response model (`free-form`, `spline/4`, `linear`).
+    pub response_model: String,
+    /// Why the data chose it.
+    pub response_choice: Option<String>,
+    /// `measured` (from the capture's repeated stops), `profile` (the
+    /// camera profile's), or `assumed` (the simulator's default sensor).
+    pub noise_source: String,
+    /// Electrons at full scale the merge used.
+    pub full_well_e: Option<f64>,
+    /// Its standard error, when measured.
+    pub full_well_se: Option<f64>,
+    /// Read noise, electrons, the merge used.
+    pub read_noise_e: Option<f64>,
+    /// Its standard error, when measured.
+    pub read_noise_se: Option<f64>,
+    /// The noise model, in a line.
+    pub noise: String,
 }
 
 impl Manifest {

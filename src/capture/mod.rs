@@ -246,6 +246,7 @@ pub fn shoot_bracket(cfg: &Config, opened: OpenedCamera, out: &Path, opts: Captu
         },
         timing: Timing::default(),
         label: opts.label.clone(),
+        hdr: None,
     };
     if !profile.settle_measured && !camera.info().on_demand {
         manifest.warnings.push(format!(
@@ -453,8 +454,7 @@ fn write_hdr(
     truth: Option<&SimTruth>,
     compression: crate::io::exr::ExrCompression,
 ) -> Result<Option<crate::image::RadianceMap>, Error> {
-    use crate::hdr::merge::MergeOptions;
-    use crate::hdr::pipeline::{stack_to_radiance, RecoverOptions};
+    use crate::hdr::pipeline::stack_to_radiance;
     use crate::hdr::stack::ExposureStack;
     let stack = ExposureStack::from_manifest(manifest, dir);
     let distinct = {
@@ -469,13 +469,19 @@ fn write_hdr(
             .push("fewer than two distinct exposures: no radiance map (merge with a known --response)".into());
         return Ok(None);
     }
-    let (map, response, report) =
-        stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default())?;
+    // The camera profile's noise model where it has one; else measured from
+    // the capture's repeated stops, else the default sensor's.
+    let profile: crate::config::CameraProfile = serde_json::from_value(manifest.profile.clone()).unwrap_or_default();
+    let (recover, merge) = crate::hdr::pipeline::options_with_noise(profile.full_well_e.zip(profile.read_noise_e));
+    let made = stack_to_radiance(&stack, None, &recover, &merge)?;
+    manifest.hdr = Some(made.record());
+    let (map, response, report) = (made.map, made.response, made.report);
     response.write_csv(&dir.join("response.csv"))?;
     crate::hdr::response::plot(&response, &dir.join("response.png"))?;
     use crate::io::exr::{write_radiance_exr_with, Precision};
     write_radiance_exr_with(&dir.join("radiance.exr"), &map, Precision::F32, compression)?;
     if let Some(r) = report {
+        manifest.warnings.extend(r.warnings.iter().cloned());
         manifest.warnings.extend(
             r.monotone_fixes
                 .iter()

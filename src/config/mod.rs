@@ -96,6 +96,13 @@ pub struct CameraProfile {
     /// follow), `linear` (RAW), or a CSV path (`code,r,g,b`, g = ln
     /// exposure, e.g. a capture's `response.csv`). None: no ratio check.
     pub response: Option<String>,
+    /// The sensor's electrons at full scale (gain 1), for the merge's
+    /// noise model: a capture's `manifest.json` `hdr.full_well_e` measures
+    /// it. None: measured from each capture's repeated stops, where it has
+    /// them, else the simulator's default sensor.
+    pub full_well_e: Option<f64>,
+    /// Read noise, electrons RMS (with `full_well_e`).
+    pub read_noise_e: Option<f64>,
 }
 
 impl Default for CameraProfile {
@@ -104,6 +111,8 @@ impl Default for CameraProfile {
             settle_frames: 3,
             settle_measured: false,
             response: None,
+            full_well_e: None,
+            read_noise_e: None,
         }
     }
 }

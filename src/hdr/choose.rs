@@ -68,6 +68,9 @@ pub struct Choice {
     pub why: String,
 }
 
+/// One (sample, channel)'s held-out squared residual and weight, if scored.
+type Unit = Option<(f64, f64)>;
+
 /// Width of the radiance bands that make the folds, in ln E.
 const FOLD_BAND: f64 = 0.1;
 
@@ -170,9 +173,42 @@ fn fit(s: &Samples, model: Model, weighting: Weighting, lambda: Lambda) -> Optio
     }
 }
 
-/// Chooses the model and fits it on every sample. `None` if no candidate
-/// can be fitted (no pixel well exposed in two frames).
+/// Chooses the model and fits it on every sample. A stack too thin to
+/// cross-validate (a candidate cannot be fitted on some fold) gets the
+/// default model for its depth: the free-form curve at 8 bits, a
+/// 4-interval spline deeper. `None` if that cannot be fitted either (no
+/// pixel well exposed in two frames).
 pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport, Choice)> {
+    if let Some(chosen) = cross_validated(s, weighting, lambda) {
+        return Some(chosen);
+    }
+    let started = std::time::Instant::now();
+    let model = if s.bits == 8 { Model::FreeForm } else { Model::Spline(4) };
+    let (r, mut rep) = fit(s, model, weighting, lambda)?;
+    let from_linear = departure(s, &r, &Response::linear(s.bits));
+    rep.elapsed = started.elapsed();
+    rep.model = model.to_string();
+    let why = format!(
+        "response model {model}: too few samples well exposed in two frames to compare models by held-out error ({} samples), so the default for {}-bit codes; it departs from linear by {:.2}% at code {}",
+        s.len(),
+        s.bits,
+        from_linear.0 * 100.0,
+        from_linear.1
+    );
+    Some((
+        r,
+        rep,
+        Choice {
+            model,
+            tried: Vec::new(),
+            from_linear,
+            why,
+        },
+    ))
+}
+
+/// [`recover`] by cross-validation; `None` if the stack is too thin.
+fn cross_validated(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport, Choice)> {
     let started = std::time::Instant::now();
     let linear = Response::linear(s.bits);
     // Folds: bands of ln E under the linear curve, from the first channel a
@@ -224,26 +260,29 @@ pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Res
         .collect::<Option<_>>()?;
     let zmax = ((1u32 << s.bits) - 1) as f64;
     // errors[m][i * 3 + c]: held-out squared residual and weight.
-    let errors: Vec<Vec<Option<(f64, f64)>>> = candidates
+    let errors: Vec<Option<Vec<Unit>>> = candidates
         .par_iter()
         .map(|&model| {
             let mut e = vec![None; s.len() * 3];
             for k in 0..5 {
-                let train = |i: usize| fold[i].is_some_and(|f| f != k);
-                let Some(curves) = fit_curves(s, &obs, &w, &train, model, weighting, lambda) else {
+                if !fold.contains(&Some(k)) {
                     continue;
-                };
+                }
+                let train = |i: usize| fold[i].is_some_and(|f| f != k);
+                let curves = fit_curves(s, &obs, &w, &train, model, weighting, lambda)?;
                 for i in (0..s.len()).filter(|&i| fold[i] == Some(k)) {
                     for c in 0..3 {
                         e[i * 3 + c] = spline::sample_error(&obs[c].samples[i], &w[c][i], &|u| curves.g(c, u, zmax));
                     }
                 }
             }
-            e
+            Some(e)
         })
         .collect();
-    // Score on the units every candidate scored (a fit that failed on a
-    // fold leaves its units out of every comparison).
+    // A candidate that cannot be fitted on some fold (too few samples) ends
+    // the comparison: the caller falls back to the default model.
+    let errors: Vec<Vec<Unit>> = errors.into_iter().collect::<Option<_>>()?;
+    // Score on the units every candidate scored.
     let units: Vec<usize> = (0..s.len() * 3)
         .filter(|&u| errors.iter().all(|e| e[u].is_some()))
         .collect();

@@ -72,6 +72,10 @@ pub struct MergeOptions {
     pub clip: f64,
     /// Codes ≤ dark · max are dark.
     pub dark: f64,
+    /// Measure the noise model from the stack's repeated exposures
+    /// ([`super::noise`]) and use it in place of `weighting`'s, where the
+    /// stack has them ([`super::pipeline::stack_to_radiance`] only).
+    pub measure_noise: bool,
 }
 
 impl Default for MergeOptions {
@@ -80,6 +84,7 @@ impl Default for MergeOptions {
             weighting: MergeWeighting::default(),
             clip: 0.98,
             dark: 0.01,
+            measure_noise: true,
         }
     }
 }

@@ -18,6 +18,7 @@ pub mod debevec;
 pub mod debias;
 pub mod merge;
 pub mod merge_tiled;
+pub mod noise;
 pub mod pipeline;
 pub mod prior;
 pub mod response;

@@ -1,8 +1,9 @@
 //! Stack → response → radiance map, as the CLI and `capture` run it.
 
 use super::debevec::{self, Lambda, RecoveryReport, Weighting};
-use super::merge::{fits_in_memory, merge_stack, MergeOptions};
+use super::merge::{fits_in_memory, merge_stack, MergeOptions, MergeWeighting};
 use super::merge_tiled::merge_images;
+use super::noise::{estimate, NoiseEstimate};
 use super::response::Response;
 use super::samples::{SampleSource, Samples};
 use super::stack::ExposureStack;
@@ -183,33 +184,167 @@ fn solve(
     }
 }
 
-/// Recovers (unless given) the response and merges the stack. When the
-/// response is recovered the frames are already decoded, so a stack that
-/// fits in memory is merged from them rather than decoded a second time.
+/// What [`stack_to_radiance`] made.
+#[derive(Clone, Debug)]
+pub struct Radiance {
+    /// The radiance map.
+    pub map: RadianceMap,
+    /// The response used.
+    pub response: Response,
+    /// The recovery's report (`None` for a given response).
+    pub report: Option<RecoveryReport>,
+    /// The noise model the merge used, and where it came from.
+    pub noise: NoiseUsed,
+}
+
+/// The merge's noise model and its source.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NoiseUsed {
+    /// Electrons at full scale (`None` for hat weights).
+    pub full_well_e: Option<f64>,
+    /// Read noise, electrons.
+    pub read_noise_e: Option<f64>,
+    /// `measured` (from the stack), `given` (the caller's) or `assumed`
+    /// (the caller's, because the stack repeats no exposure), or `hat`.
+    pub source: &'static str,
+    /// The measurement, when there is one.
+    pub estimate: Option<NoiseEstimate>,
+    /// One line for the report.
+    pub line: String,
+}
+
+/// The default options, with a known noise model (a camera profile's
+/// electrons at full scale and read noise) where there is one: then used
+/// by the recovery's weights and the merge, and not measured.
+pub fn options_with_noise(known: Option<(f64, f64)>) -> (RecoverOptions, MergeOptions) {
+    let (mut recover, mut merge) = (RecoverOptions::default(), MergeOptions::default());
+    if let Some((full_well_e, read_noise_e)) = known {
+        merge.weighting = MergeWeighting::NoiseOptimal {
+            full_well_e,
+            read_noise_e,
+        };
+        merge.measure_noise = false;
+        if let Method::Auto { lambda, .. } = recover.method {
+            recover.method = Method::Auto {
+                weighting: Weighting::Noise {
+                    full_well_e,
+                    read_noise_e,
+                },
+                lambda,
+            };
+        }
+    }
+    (recover, merge)
+}
+
+impl Radiance {
+    /// What a capture's manifest records of how the map was made.
+    pub fn record(&self) -> crate::manifest::HdrRecord {
+        let rep = self.report.as_ref();
+        let n = &self.noise;
+        crate::manifest::HdrRecord {
+            response_model: rep.map_or_else(|| "given".into(), |r| r.model.clone()),
+            response_choice: rep.and_then(|r| r.choice.clone()),
+            noise_source: if n.source == "given" { "profile" } else { n.source }.into(),
+            full_well_e: n.full_well_e,
+            full_well_se: n.estimate.as_ref().map(|e| e.full_well_se[1]),
+            read_noise_e: n.read_noise_e,
+            read_noise_se: n.estimate.as_ref().map(|e| e.read_noise_se[1]),
+            noise: n.line.clone(),
+        }
+    }
+}
+
+/// Chooses the merge's noise model: measured from the stack when `opts`
+/// asks and the frames repeat an exposure, else `opts`' own.
+fn noise_model(
+    images: Option<&[RgbImage]>,
+    stack: &ExposureStack,
+    r: &Response,
+    opts: &MergeOptions,
+) -> (MergeOptions, NoiseUsed) {
+    let MergeWeighting::NoiseOptimal {
+        full_well_e,
+        read_noise_e,
+    } = opts.weighting
+    else {
+        let used = NoiseUsed {
+            full_well_e: None,
+            read_noise_e: None,
+            source: "hat",
+            estimate: None,
+            line: "hat weights: no noise model".into(),
+        };
+        return (opts.clone(), used);
+    };
+    let estimate = match images {
+        Some(im) if opts.measure_noise => estimate(im, &stack.frames, r),
+        _ => None,
+    };
+    if let Some(e) = estimate {
+        let (w, s) = e.model();
+        let mut o = opts.clone();
+        o.weighting = MergeWeighting::NoiseOptimal {
+            full_well_e: w,
+            read_noise_e: s,
+        };
+        let used = NoiseUsed {
+            full_well_e: Some(w),
+            read_noise_e: Some(s),
+            source: "measured",
+            line: e.describe(),
+            estimate: Some(e),
+        };
+        return (o, used);
+    }
+    let (source, line) = if opts.measure_noise {
+        (
+            "assumed",
+            format!("noise model assumed: {full_well_e:.0} e⁻ at full scale, {read_noise_e:.1} e⁻ read noise; no exposure is repeated at one gain to measure it from (frames_per_stop ≥ 2, or any stop shot twice, measures it; --full-well-e and --read-noise-e give it)"),
+        )
+    } else {
+        (
+            "given",
+            format!("noise model given: {full_well_e:.0} e⁻ at full scale, {read_noise_e:.1} e⁻ read noise"),
+        )
+    };
+    let used = NoiseUsed {
+        full_well_e: Some(full_well_e),
+        read_noise_e: Some(read_noise_e),
+        source,
+        estimate: None,
+        line,
+    };
+    (opts.clone(), used)
+}
+
+/// Recovers (unless given) the response, measures the noise model where
+/// the stack repeats an exposure ([`MergeOptions::measure_noise`]) and
+/// merges the stack. A stack that fits in memory is decoded once, for all
+/// three; a bigger one is sampled and merged one frame at a time (and keeps
+/// `merge`'s noise model: measuring needs the repeated frames together).
 pub fn stack_to_radiance(
     stack: &ExposureStack,
     response: Option<Response>,
     recover: &RecoverOptions,
     merge: &MergeOptions,
-) -> Result<(RadianceMap, Response, Option<RecoveryReport>), Error> {
-    let (map, response, report) = match response {
-        Some(r) => (merge_stack(stack, &r, merge)?, r, None),
-        None => {
-            let first = stack.load(0, None)?;
-            if fits_in_memory(&first, stack.frames.len()) {
-                let images = stack.load_rest(first)?;
-                let (r, report) = recover_from_images(&images, stack, recover)?;
-                (
-                    merge_images(&images, &stack.frames, &r, merge, &stack.camera_id)?,
-                    r,
-                    report,
-                )
-            } else {
-                // Too big to hold decoded: sampled, then merged, one frame at a time.
-                let (r, report) = recover_streaming(stack, first, recover)?;
-                (merge_stack(stack, &r, merge)?, r, report)
-            }
-        }
+) -> Result<Radiance, Error> {
+    let first = stack.load(0, None)?;
+    let images = if fits_in_memory(&first, stack.frames.len()) {
+        Some(stack.load_rest(first)?)
+    } else {
+        None
+    };
+    let (response, report) = match (response, &images) {
+        (Some(r), _) => (r, None),
+        (None, Some(im)) => recover_from_images(im, stack, recover)?,
+        // Too big to hold decoded: sampled, then merged, one frame at a time.
+        (None, None) => recover_streaming(stack, stack.load(0, None)?, recover)?,
+    };
+    let (opts, noise) = noise_model(images.as_deref(), stack, &response, merge);
+    let map = match &images {
+        Some(im) => merge_images(im, &stack.frames, &response, &opts, &stack.camera_id)?,
+        None => merge_stack(stack, &response, &opts)?,
     };
     if let Some((i, what)) = map.audit() {
         return Err(Error::invalid(
@@ -217,5 +352,10 @@ pub fn stack_to_radiance(
             format!("internal: pixel {i} has {what}; please report this"),
         ));
     }
-    Ok((map, response, report))
+    Ok(Radiance {
+        map,
+        response,
+        report,
+        noise,
+    })
 }

@@ -113,7 +113,8 @@ fn run(
     let d = tempfile::tempdir().unwrap();
     let stack = ExposureStack::read(&write_stack(d.path(), bits, curve, noisy)).unwrap();
     let t = std::time::Instant::now();
-    let (map, r, rep) = stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default()).unwrap();
+    let made = stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default()).unwrap();
+    let (map, r, rep) = (made.map, made.response, made.report);
     let rep = rep.unwrap();
     println!(
         "{bits}-bit: {} in {:.0} ms (recovery {:.1} ms)",
@@ -178,7 +179,8 @@ fn deep_srgb_on_the_papers_stops() {
         false,
     ))
     .unwrap();
-    let (map, _, rep) = stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default()).unwrap();
+    let made = stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default()).unwrap();
+    let (map, rep) = (made.map, made.report);
     let rep = rep.unwrap();
     let e = errors(&map);
     let floor = errors(&merge_stack(&stack, &Response::from_inverse(16, srgb_inv), &MergeOptions::default()).unwrap());

@@ -17,6 +17,7 @@ mod hdr_cli;
 mod hdr_deep;
 mod hdr_extremes;
 mod hdr_memory;
+mod hdr_noise;
 #[cfg(feature = "gpu")]
 mod hmd;
 mod house;

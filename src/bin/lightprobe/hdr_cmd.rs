@@ -48,12 +48,14 @@ pub struct RecoverArgs {
     /// Pixels sampled for recovery.
     #[arg(long, default_value_t = 2000)]
     pub samples: usize,
-    /// Sensor electrons at full scale (noise model).
-    #[arg(long, default_value_t = 11_760.0)]
-    pub full_well_e: f64,
-    /// Sensor read noise, electrons (noise model).
-    #[arg(long, default_value_t = 4.0)]
-    pub read_noise_e: f64,
+    /// Sensor electrons at full scale (noise model). Default: `merge`
+    /// measures it from the stack's repeated exposures, else 11760 (the
+    /// simulator's sensor).
+    #[arg(long)]
+    pub full_well_e: Option<f64>,
+    /// Sensor read noise, electrons (noise model). Default: as --full-well-e, else 4.
+    #[arg(long)]
+    pub read_noise_e: Option<f64>,
 }
 
 /// `--lambda`: a finite number ≥ 0, or `auto`.
@@ -69,16 +71,23 @@ fn parse_lambda(s: &str) -> std::result::Result<Lambda, String> {
 }
 
 impl RecoverArgs {
-    fn options(&self) -> Result<RecoverOptions> {
-        if !(self.full_well_e > 0.0 && self.read_noise_e >= 0.0) {
+    /// The noise model given (or the default sensor's) and whether it was given.
+    fn noise(&self) -> Result<(f64, f64, bool)> {
+        let (w, r) = (self.full_well_e.unwrap_or(11_760.0), self.read_noise_e.unwrap_or(4.0));
+        if !(w > 0.0 && r >= 0.0) {
             bail!("--full-well-e must be positive and --read-noise-e non-negative");
         }
+        Ok((w, r, self.full_well_e.is_some() || self.read_noise_e.is_some()))
+    }
+
+    fn options(&self) -> Result<RecoverOptions> {
+        let (full_well_e, read_noise_e, _) = self.noise()?;
         let lambda = self.lambda;
         let weighting = match self.weights {
             WeightsArg::Hat => Weighting::Hat,
             WeightsArg::Noise => Weighting::Noise {
-                full_well_e: self.full_well_e,
-                read_noise_e: self.read_noise_e,
+                full_well_e,
+                read_noise_e,
             },
         };
         let method = match self.method {
@@ -198,19 +207,23 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
     }
     let stack = ExposureStack::read(&cmd.list)?;
     let response = cmd.response.as_deref().map(Response::read_csv).transpose()?;
+    let (full_well_e, read_noise_e, given) = cmd.recover.noise()?;
     let weighting = match cmd.recover.weights {
         WeightsArg::Hat => MergeWeighting::Hat,
         WeightsArg::Noise => MergeWeighting::NoiseOptimal {
-            full_well_e: cmd.recover.full_well_e,
-            read_noise_e: cmd.recover.read_noise_e,
+            full_well_e,
+            read_noise_e,
         },
     };
     let opts = MergeOptions {
         weighting,
         clip: cmd.clip,
         dark: cmd.dark,
+        measure_noise: !given,
     };
-    let (map, _, report) = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
+    let made = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
+    let (map, report) = (made.map, made.report);
+    println!("{}", made.noise.line);
     if let Some(rep) = &report {
         if let Some(why) = &rep.choice {
             println!("{why}");
