@@ -251,6 +251,9 @@ pub struct HdrRecord {
     pub read_noise_se: Option<f64>,
     /// The noise model, in a line.
     pub noise: String,
+    /// Observations left out as outliers, per frame, in a line (empty:
+    /// none).
+    pub outliers: String,
 }
 
 impl Manifest {

@@ -475,6 +475,7 @@ fn write_hdr(
     let (recover, merge) = crate::hdr::pipeline::options_with_noise(profile.full_well_e.zip(profile.read_noise_e));
     let made = stack_to_radiance(&stack, None, &recover, &merge)?;
     manifest.hdr = Some(made.record());
+    manifest.warnings.extend(made.warnings.iter().cloned());
     let (map, response, report) = (made.map, made.response, made.report);
     response.write_csv(&dir.join("response.csv"))?;
     crate::hdr::response::plot(&response, &dir.join("response.png"))?;

@@ -303,6 +303,7 @@ impl Merger {
                 units: super::UNITS.into(),
                 exposures_s: exposures,
                 camera_id: camera_id.into(),
+                outliers: Vec::new(),
             },
         }
     }

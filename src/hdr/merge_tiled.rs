@@ -7,6 +7,8 @@
 //! read-modify-write of 39 bytes a pixel per frame — the streaming merge is
 //! bound by that traffic. Used when the decoded stack fits in memory.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use rayon::prelude::*;
 
 use super::merge::{code_limits, finalize, frame_tables, MergeOptions, MergeWeighting, Tables};
@@ -14,7 +16,7 @@ use super::response::Response;
 use super::stack::StackFrame;
 use crate::error::Error;
 use crate::image::RgbImage;
-use crate::image::{RadianceMap, RadianceMeta};
+use crate::image::{RadianceMap, RadianceMeta, FLAG_OUTLIER};
 
 /// Merges decoded frames (all the same size and depth as the response).
 pub fn merge_images(
@@ -58,7 +60,9 @@ pub fn merge_images(
                 .map(|z| {
                     std::array::from_fn(|c| {
                         let (l, wt) = (t.value[c][z], t.weight[c][z]);
-                        [wt * if hat { l.ln() } else { l }, wt, (wt > 0.0) as u8 as f32, 0.0]
+                        // The fourth lane, w·L², gives each pixel's χ² for free.
+                        let l2 = if hat { 0.0 } else { wt * l * l };
+                        [wt * if hat { l.ln() } else { l }, wt, (wt > 0.0) as u8 as f32, l2]
                     })
                 })
                 .collect()
@@ -68,6 +72,7 @@ pub fn merge_images(
     // Each block's tables, typed once for the whole merge (not per chunk).
     let blocks: Vec<BlockLut> = lut.chunks(BLOCK).map(BlockLut::new).collect();
     let started = std::time::Instant::now();
+    let dropped: Vec<AtomicU64> = frames.iter().map(|_| AtomicU64::new(0)).collect();
     let mut map = RadianceMap::zeros(w, h);
     map.pixels
         .par_chunks_mut(CH)
@@ -87,6 +92,13 @@ pub fn merge_images(
                     fold_block(&px, table, sums, b == 0);
                 }
                 for k in 0..rgb.len() {
+                    let mut outlier = false;
+                    if !hat {
+                        for c in 0..3 {
+                            let at = |j: usize| lut[j][pixels[j][start + k * 3 + c] as usize][c];
+                            outlier |= drop_outliers(&mut sums[k * 3 + c], images.len(), &at, &dropped);
+                        }
+                    }
                     let px3: [Sums; 3] = std::array::from_fn(|c| sums[k * 3 + c]);
                     // The common case: every channel measured, noise-optimal
                     // weights — `finalize`'s first branch for all three
@@ -98,7 +110,7 @@ pub fn merge_images(
                         rgb[k] = std::array::from_fn(|c| px3[c][0] * inv[c]);
                         var[k] = inv;
                         valid[k] = px3.iter().map(|s| s[2]).fold(f32::MAX, f32::min) as u8;
-                        flags[k] = 0;
+                        flags[k] = if outlier { FLAG_OUTLIER } else { 0 };
                         continue;
                     }
                     let (mut v, mut f) = (u8::MAX, 0u8);
@@ -129,17 +141,91 @@ pub fn merge_images(
                         v = v.min(count);
                     }
                     valid[k] = v;
-                    flags[k] = f;
+                    flags[k] = f | if outlier { FLAG_OUTLIER } else { 0 };
                 }
             },
         );
     tracing::debug!(fold = ?started.elapsed(), frames = images.len(), "in-cache merge");
+    // Each frame's usable observations, counted only for a frame that lost
+    // some (the share is what names a frame that disagrees as a whole).
+    let any = dropped.iter().any(|d| d.load(Ordering::Relaxed) > 0);
+    let outliers = dropped
+        .iter()
+        .filter(|_| any)
+        .enumerate()
+        .map(|(j, d)| {
+            let d = d.load(Ordering::Relaxed);
+            let used = if d == 0 {
+                0
+            } else {
+                images[j]
+                    .pixels
+                    .par_iter()
+                    .enumerate()
+                    .filter(|(i, &z)| lut[j][z as usize][i % 3][1] > 0.0)
+                    .count() as u64
+            };
+            (d, used)
+        })
+        .collect();
     map.meta = RadianceMeta {
         units: super::UNITS.into(),
         exposures_s: frames.iter().map(|f| f.effective_s()).collect(),
         camera_id: camera_id.into(),
+        outliers,
     };
     Ok(map)
+}
+
+/// A frame's observation is an outlier when it differs from the others'
+/// merged value by more than this many standard deviations of the
+/// difference (a 5σ test: about one false alarm in 1.7 million
+/// observations under the noise model).
+pub const OUTLIER_SIGMA: f32 = 5.0;
+
+/// Tests one pixel channel's observations against each other under the
+/// noise model and takes the worst out of `s` while it fails, keeping at
+/// least two (two that disagree cannot say which is wrong). `at(j)` is frame
+/// j's table entry at this pixel. The test is leave-one-out: frame j's
+/// L_j against the others' L₋ⱼ = (Σw·L − w_j L_j)/(Σw − w_j), with
+/// var(L_j − L₋ⱼ) = 1/w_j + 1/(Σw − w_j). The pixel's χ² = Σw·L² −
+/// (Σw·L)²/Σw, summed in the fold's fourth lane, skips the test where
+/// every frame agrees. Returns whether it took any out (counted per frame
+/// in `dropped`).
+fn drop_outliers(s: &mut Sums, frames: usize, at: &dyn Fn(usize) -> [f32; 4], dropped: &[AtomicU64]) -> bool {
+    let t2 = OUTLIER_SIGMA * OUTLIER_SIGMA;
+    let mut any = false;
+    let mut out = 0u64; // frames taken out (bit j), ≤ 64 frames tested
+    while s[2] >= 3.0 && s[3] - s[0] * s[0] / s[1] > t2 {
+        let mut worst = (t2, usize::MAX);
+        for j in 0..frames.min(64) {
+            let e = at(j);
+            if e[1] <= 0.0 || out & (1 << j) != 0 {
+                continue;
+            }
+            let rest = s[1] - e[1];
+            if rest <= 0.0 {
+                continue;
+            }
+            let d = e[0] / e[1] - (s[0] - e[0]) / rest;
+            let stat = d * d / (1.0 / e[1] + 1.0 / rest);
+            if stat > worst.0 {
+                worst = (stat, j);
+            }
+        }
+        let j = worst.1;
+        if j == usize::MAX {
+            break;
+        }
+        let e = at(j);
+        for (a, b) in s.iter_mut().zip(e) {
+            *a -= b;
+        }
+        out |= 1 << j;
+        dropped[j].fetch_add(1, Ordering::Relaxed);
+        any = true;
+    }
+    any
 }
 
 /// Pixels a task merges: its sums (27 KB) stay in L1.

@@ -195,6 +195,60 @@ pub struct Radiance {
     pub report: Option<RecoveryReport>,
     /// The noise model the merge used, and where it came from.
     pub noise: NoiseUsed,
+    /// Frames that disagreed: each frame's observations left out as
+    /// outliers, in a line (empty: none, or not tested).
+    pub outliers: String,
+    /// What the user should know: a frame that disagrees as a whole.
+    pub warnings: Vec<String>,
+}
+
+/// A frame whose observations fail the outlier test this often disagrees
+/// as a whole (its own curve, motion across it, a light that changed).
+pub const FRAME_DISAGREES: f64 = 0.05;
+
+/// The outlier line and the whole-frame warnings of a merged map.
+fn outlier_report(map: &RadianceMap, stack: &ExposureStack) -> (String, Vec<String>) {
+    let o = &map.meta.outliers;
+    let total: u64 = o.iter().map(|e| e.0).sum();
+    if total == 0 {
+        return (String::new(), Vec::new());
+    }
+    let name = |j: usize| {
+        stack.frames[j]
+            .path
+            .file_name()
+            .map_or_else(|| format!("frame {j}"), |n| n.to_string_lossy().into_owned())
+    };
+    let per: Vec<String> = o
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.0 > 0)
+        .map(|(j, e)| format!("{} {} ({:.2}%)", name(j), e.0, 100.0 * e.0 as f64 / e.1.max(1) as f64))
+        .collect();
+    let line = format!(
+        "outliers: {total} observations disagreed with their pixel's other frames by more than {}σ and were left out (flag 4): {}",
+        super::merge_tiled::OUTLIER_SIGMA,
+        per.join(", ")
+    );
+    // The worst first: a frame with its own curve bends the recovered one,
+    // and a neighbour can then fail more often too.
+    let mut bad: Vec<(usize, &(u64, u64))> = o
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.1 > 0 && e.0 as f64 > FRAME_DISAGREES * e.1 as f64)
+        .collect();
+    bad.sort_by(|a, b| (b.1 .0 as f64 / b.1 .1 as f64).total_cmp(&(a.1 .0 as f64 / a.1 .1 as f64)));
+    let warnings = bad
+        .into_iter()
+        .map(|(j, e)| {
+            format!(
+                "{} disagrees with the other frames at {:.1}% of its pixels (left out there): motion, a light that changed, or a frame the camera processed differently (its own tone curve); re-shoot it, or drop it from the list",
+                name(j),
+                100.0 * e.0 as f64 / e.1 as f64
+            )
+        })
+        .collect();
+    (line, warnings)
 }
 
 /// The merge's noise model and its source.
@@ -251,6 +305,7 @@ impl Radiance {
             read_noise_e: n.read_noise_e,
             read_noise_se: n.estimate.as_ref().map(|e| e.read_noise_se[1]),
             noise: n.line.clone(),
+            outliers: self.outliers.clone(),
         }
     }
 }
@@ -352,10 +407,13 @@ pub fn stack_to_radiance(
             format!("internal: pixel {i} has {what}; please report this"),
         ));
     }
+    let (outliers, warnings) = outlier_report(&map, stack);
     Ok(Radiance {
         map,
         response,
         report,
         noise,
+        outliers,
+        warnings,
     })
 }

@@ -17,7 +17,7 @@ mod rgb;
 pub mod target;
 
 pub use frame::{Frame, ReportedExposure};
-pub use radiance::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK};
+pub use radiance::{RadianceMap, RadianceMeta, FLAG_CLIPPED, FLAG_DARK, FLAG_OUTLIER};
 pub use rgb::RgbImage;
 pub use target::{grey_of, luma601, Gray8, ImageTarget, Target};
 

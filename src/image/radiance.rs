@@ -9,6 +9,9 @@
 pub const FLAG_CLIPPED: u8 = 1;
 /// Flag bit: dark in every frame; the value is an upper bound.
 pub const FLAG_DARK: u8 = 2;
+/// Flag bit: some frame disagreed with the others beyond its noise here
+/// and was left out of the estimate.
+pub const FLAG_OUTLIER: u8 = 4;
 
 /// A radiance map with its uncertainty.
 #[derive(Clone, Debug, PartialEq)]
@@ -38,6 +41,11 @@ pub struct RadianceMeta {
     pub exposures_s: Vec<f64>,
     /// Camera id.
     pub camera_id: String,
+    /// Per frame: its observations (pixel channels) left out as outliers,
+    /// and its observations the merge used or tested. Empty where none was
+    /// left out, or the merge did not test (the streaming merge, used for
+    /// stacks over 768 MB decoded; a map read from a file).
+    pub outliers: Vec<(u64, u64)>,
 }
 
 impl RadianceMap {

@@ -8,7 +8,8 @@
 //!   ([`FLAG_CLIPPED`](crate::image::FLAG_CLIPPED) = 1: clipped in
 //!   every frame, the value is a lower bound;
 //!   [`FLAG_DARK`](crate::image::FLAG_DARK) = 2: dark in every frame,
-//!   an upper bound), PIZ-compressed, written atomically. Text attributes
+//!   an upper bound; [`FLAG_OUTLIER`](crate::image::FLAG_OUTLIER) = 4: a
+//!   frame that disagreed with the others was left out), PIZ-compressed, written atomically. Text attributes
 //!   [`ATTR_UNITS`], [`ATTR_EXPOSURES`] (comma-separated effective exposures in
 //!   seconds), [`ATTR_CAMERA`] and [`ATTR_COLOUR`] record the metadata.
 //!
@@ -340,6 +341,7 @@ pub fn read_radiance_exr(path: &Path) -> Result<RadianceMap, Error> {
         units: text(ATTR_UNITS)?,
         exposures_s,
         camera_id: text(ATTR_CAMERA)?,
+        outliers: Vec::new(),
     };
     Ok(map)
 }

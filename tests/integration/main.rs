@@ -18,6 +18,7 @@ mod hdr_deep;
 mod hdr_extremes;
 mod hdr_memory;
 mod hdr_noise;
+mod hdr_outliers;
 #[cfg(feature = "gpu")]
 mod hmd;
 mod house;

@@ -224,6 +224,12 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
     let made = stack_to_radiance(&stack, response, &cmd.recover.options()?, &opts)?;
     let (map, report) = (made.map, made.report);
     println!("{}", made.noise.line);
+    if !made.outliers.is_empty() {
+        println!("{}", made.outliers);
+    }
+    for w in &made.warnings {
+        tracing::warn!("{w}");
+    }
     if let Some(rep) = &report {
         if let Some(why) = &rep.choice {
             println!("{why}");

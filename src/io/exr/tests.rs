@@ -25,6 +25,7 @@ fn sample_map(w: u32, h: u32) -> RadianceMap {
         units: "camera DN per second at gain 1 (µ-test)".into(),
         exposures_s: vec![1.0 / 200.0, 0.01, 1.0 / 30.0, 0.5, 1.0, 2.0, 1e-5],
         camera_id: "sim-0".into(),
+        outliers: Vec::new(),
     };
     m
 }

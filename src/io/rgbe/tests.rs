@@ -22,6 +22,7 @@ fn sample_map(w: u32, h: u32) -> RadianceMap {
         units: "camera DN per second at gain 1".into(),
         exposures_s: vec![0.005, 0.01, 1.0 / 30.0, 0.5, 1.0, 2.0],
         camera_id: "sim-0".into(),
+        outliers: Vec::new(),
     };
     m
 }

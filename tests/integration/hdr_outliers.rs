@@ -1,0 +1,138 @@
+//! Frames that disagree: a patch that moved in one frame, and a frame with
+//! its own tone curve, in a noisy synthetic bracket whose truth is known.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use lightprobe::hdr::merge::MergeOptions;
+use lightprobe::hdr::pipeline::{stack_to_radiance, Radiance, RecoverOptions};
+use lightprobe::hdr::stack::ExposureStack;
+use lightprobe::image::{Frame, FLAG_OUTLIER};
+use lightprobe::io::png::write_frame_png;
+use lightprobe::rng::Rng;
+
+const W: u32 = 240;
+const H: u32 = 160;
+/// The paper's stops.
+const TIMES: [f64; 6] = [1.0 / 200.0, 1.0 / 100.0, 1.0 / 30.0, 0.5, 1.0, 2.0];
+/// The merge's default noise model: 11 760 e⁻ at full scale, 4 e⁻ read.
+const FULL_E: f64 = 11_760.0;
+
+/// Radiance over four decades.
+fn radiance(p: usize) -> f64 {
+    10f64.powf(-2.5 + 4.0 * p as f64 / (W * H) as f64)
+}
+
+/// The 40×40 patch at (100, 60): where something moved in frame 2.
+fn in_patch(p: usize) -> bool {
+    let (x, y) = (p as u32 % W, p as u32 / W);
+    (100..140).contains(&x) && (60..100).contains(&y)
+}
+
+/// Writes the bracket: shot and read noise as the default model says,
+/// then gamma 2.2 to 8 bits. Frame `moved` sees 3× the radiance in the
+/// patch; frame `own_curve` is encoded with gamma 1.8 instead.
+fn write(dir: &Path, moved: Option<usize>, own_curve: Option<usize>) -> PathBuf {
+    let mut rng = Rng::new(7);
+    let mut list = String::new();
+    for (j, t) in TIMES.iter().enumerate() {
+        let gamma = if own_curve == Some(j) { 1.8 } else { 2.2 };
+        let pixels = (0..(W * H) as usize)
+            .flat_map(|p| {
+                let l = radiance(p) * if moved == Some(j) && in_patch(p) { 3.0 } else { 1.0 };
+                let e = (l * t).min(1.5) * FULL_E;
+                let e = e + e.sqrt() * rng.normal() + 4.0 * rng.normal();
+                let y = (e / FULL_E).clamp(0.0, 1.0).powf(1.0 / gamma);
+                [(y * 255.0).round() as u16; 3]
+            })
+            .collect();
+        let f = Frame {
+            seq: j as u64,
+            timestamp: Duration::ZERO,
+            width: W,
+            height: H,
+            bit_depth: 8,
+            pixels,
+            reported: None,
+        };
+        write_frame_png(&dir.join(format!("f{j}.png")), &f).unwrap();
+        list += &format!("f{j}.png {t:e}\n");
+    }
+    std::fs::write(dir.join("list.txt"), list).unwrap();
+    dir.join("list.txt")
+}
+
+fn merge(moved: Option<usize>, own_curve: Option<usize>) -> Radiance {
+    let d = tempfile::tempdir().unwrap();
+    let stack = ExposureStack::read(&write(d.path(), moved, own_curve)).unwrap();
+    stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default()).unwrap()
+}
+
+/// Median relative error (green, one global scale) over the pixels `keep` admits.
+fn median_error(r: &Radiance, keep: impl Fn(usize) -> bool) -> f64 {
+    let m = &r.map;
+    let idx: Vec<usize> = (0..(W * H) as usize)
+        .filter(|&p| keep(p) && m.flags[p] & 3 == 0)
+        .collect();
+    let mut ratio: Vec<f64> = idx.iter().map(|&p| m.pixels[p][1] as f64 / radiance(p)).collect();
+    ratio.sort_by(f64::total_cmp);
+    let s = ratio[ratio.len() / 2];
+    let mut e: Vec<f64> = ratio.iter().map(|r| (r / s - 1.0).abs()).collect();
+    e.sort_by(f64::total_cmp);
+    e[e.len() / 2]
+}
+
+#[test]
+fn frames_that_agree_lose_almost_nothing() {
+    let r = merge(None, None);
+    let lost: u64 = r.map.meta.outliers.iter().map(|e| e.0).sum();
+    println!("{lost}: {}", r.outliers);
+    // 5σ: about one false alarm in 1.7 million under the noise model; the
+    // recovered curve's own error adds a few.
+    assert!(lost < 200, "{lost} outliers: {}", r.outliers);
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+}
+
+#[test]
+fn a_patch_that_moved_in_one_frame_is_left_out_and_flagged() {
+    let clean = merge(None, None);
+    let r = merge(Some(2), None);
+    let patch = (0..(W * H) as usize).filter(|&p| in_patch(p)).count();
+    // The patch's pixels that frame 2 measured are flagged, and the
+    // radiance there is the other frames': within the clean merge's error.
+    let flagged = (0..(W * H) as usize)
+        .filter(|&p| in_patch(p) && r.map.flags[p] & FLAG_OUTLIER != 0)
+        .count();
+    println!("{}; {flagged} of {patch} patch pixels flagged", r.outliers);
+    let o = &r.map.meta.outliers;
+    assert!(
+        o[2].0
+            > o.iter()
+                .enumerate()
+                .filter(|(j, _)| *j != 2)
+                .map(|(_, e)| e.0)
+                .sum::<u64>()
+                * 10,
+        "{o:?}"
+    );
+    assert!(flagged > patch / 4, "{flagged} of {patch}");
+    let (ours, base) = (median_error(&r, in_patch), median_error(&clean, in_patch));
+    assert!(
+        ours < 2.0 * base + 0.002,
+        "patch error {ours} vs {base} without the motion"
+    );
+    // A patch of 2.6% of the frame is not the whole frame.
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    assert!(r.outliers.contains("f2.png"), "{}", r.outliers);
+}
+
+#[test]
+fn a_frame_with_its_own_curve_is_named() {
+    let r = merge(None, Some(3));
+    println!("{}; {:?}", r.outliers, r.warnings);
+    // Named first (the worst share); a neighbour whose pixels the bent
+    // curve then misplaces may follow (measured: f3 86%, f2 8%).
+    assert!(r.warnings[0].starts_with("f3.png disagrees"), "{:?}", r.warnings);
+    let share = |j: usize| r.map.meta.outliers[j].0 as f64 / r.map.meta.outliers[j].1 as f64;
+    assert!(share(3) > 0.5, "{}", share(3));
+}
