@@ -136,3 +136,62 @@ fn a_frame_with_its_own_curve_is_named() {
     let share = |j: usize| r.map.meta.outliers[j].0 as f64 / r.map.meta.outliers[j].1 as f64;
     assert!(share(3) > 0.5, "{}", share(3));
 }
+
+/// Split-half disagreement of a simulated capture: the even and the odd
+/// stops merged apart (each its own recovered response), the median of
+/// |ratio / median ratio − 1| over pixels both measured (green), and the
+/// whole capture's outlier share.
+fn split_half(extra: &str) -> (f64, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    // No settle ratio check: it assumes one curve for every exposure, which
+    // is exactly what this camera breaks.
+    let mut t: toml::Table = crate::common::small_config_text(extra).parse().unwrap();
+    t["profile"].as_table_mut().unwrap().remove("response");
+    let cfg = lightprobe::config::Config::parse(&toml::to_string(&t).unwrap(), Path::new("t.toml")).unwrap();
+    let (s, _) = crate::common::capture(&cfg, dir.path()).unwrap();
+    let stack = ExposureStack::read(&s.dir.join("manifest.json")).unwrap();
+    let half = |parity: usize| {
+        let mut h = stack.clone();
+        h.frames = stack
+            .frames
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| j % 2 == parity)
+            .map(|(_, f)| f.clone())
+            .collect();
+        stack_to_radiance(&h, None, &RecoverOptions::default(), &MergeOptions::default())
+            .unwrap()
+            .map
+    };
+    let (a, b) = (half(0), half(1));
+    let mut r: Vec<f64> = (0..a.pixels.len())
+        .filter(|&p| a.flags[p] & 3 == 0 && b.flags[p] & 3 == 0)
+        .map(|p| a.pixels[p][1] as f64 / b.pixels[p][1] as f64)
+        .collect();
+    r.sort_by(f64::total_cmp);
+    let m = r[r.len() / 2];
+    let mut e: Vec<f64> = r.iter().map(|v| (v / m - 1.0).abs()).collect();
+    e.sort_by(f64::total_cmp);
+    let whole = stack_to_radiance(&stack, None, &RecoverOptions::default(), &MergeOptions::default()).unwrap();
+    let o = &whole.map.meta.outliers;
+    let share = o.iter().map(|e| e.0).sum::<u64>() as f64 / o.iter().map(|e| e.1).sum::<u64>().max(1) as f64;
+    (e[e.len() / 2], share)
+}
+
+/// The simulator's in-camera processing that varies with exposure
+/// (`exposure_tone`) makes its brackets disagree the way real ones do:
+/// the halves of a bracket part, and the merge finds the frames out.
+#[test]
+fn in_camera_processing_that_varies_with_exposure_parts_the_halves() {
+    let (plain, plain_share) = split_half("");
+    let (toned, toned_share) = split_half("[sim.sensor]\nexposure_tone = 0.1\n");
+    println!(
+        "split-half median: plain {plain:.4}, toned {toned:.4}; outlier share {plain_share:.5} vs {toned_share:.5}"
+    );
+    // Measured: 1.13% → 2.01%, and 0.006% → 0.044% of observations.
+    assert!(toned > 1.5 * plain, "{toned} vs {plain}");
+    assert!(
+        toned_share > 4.0 * plain_share.max(1e-5),
+        "{toned_share} vs {plain_share}"
+    );
+}

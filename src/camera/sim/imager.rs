@@ -77,6 +77,9 @@ impl SimImager {
                 }
             }
         });
+        if let Some(tone) = s.exposure_tone_table(exposure.as_secs_f64()) {
+            out.par_iter_mut().for_each(|z| *z = tone[*z as usize]);
+        }
         out
     }
 

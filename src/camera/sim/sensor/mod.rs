@@ -68,6 +68,12 @@ pub struct SensorParams {
     pub f_number: f64,
     /// The sampler: `fast` (default) or `exact` (the reference).
     pub model: SensorModel,
+    /// In-camera processing that varies with exposure, as real cameras'
+    /// does (the reason real brackets disagree with one curve): each
+    /// frame's codes are raised to the power 1 + k·log₁₀(t / 0.1 s), k this
+    /// value, after the tone curve. 0 (the default): one curve for every
+    /// frame.
+    pub exposure_tone: f64,
 }
 
 impl Default for SensorParams {
@@ -82,6 +88,7 @@ impl Default for SensorParams {
             vignetting: 0.0,
             f_number: crate::units::PAPER_F_NUMBER,
             model: SensorModel::default(),
+            exposure_tone: 0.0,
         }
     }
 }
@@ -113,6 +120,15 @@ impl SensorParams {
         if !(0.0..=1.0).contains(&self.vignetting) {
             return Err(("vignetting", format!("{} must be in [0, 1]", self.vignetting)));
         }
+        if !(self.exposure_tone.abs() <= 0.2) {
+            return Err((
+                "exposure_tone",
+                format!(
+                    "{} must be in [−0.2, 0.2] (the exponent's change per decade of exposure)",
+                    self.exposure_tone
+                ),
+            ));
+        }
         if !(self.f_number >= 0.5 && self.f_number <= 64.0) {
             return Err(("f_number", format!("{} must be in [0.5, 64]", self.f_number)));
         }
@@ -123,6 +139,22 @@ impl SensorParams {
     pub fn mean_electrons(&self, l: f64, c: usize, exposure_s: f64, transmission: f64) -> f64 {
         let aperture = (crate::units::PAPER_F_NUMBER / self.f_number).powi(2);
         l * exposure_s * transmission * self.sensitivity_e[c] * aperture
+    }
+
+    /// The in-camera processing of a frame exposed `exposure_s`
+    /// ([`Self::exposure_tone`]) as a table from code to code; `None` when
+    /// there is none.
+    pub fn exposure_tone_table(&self, exposure_s: f64) -> Option<Vec<u16>> {
+        if self.exposure_tone == 0.0 {
+            return None;
+        }
+        let p = (1.0 + self.exposure_tone * (exposure_s.max(1e-9) / 0.1).log10()).clamp(0.25, 4.0);
+        let max = self.max_code() as f64;
+        Some(
+            (0..=self.max_code())
+                .map(|z| (max * (z as f64 / max).powf(p)).round() as u16)
+                .collect(),
+        )
     }
 
     /// Electrons (at gain 1) that reach the ADC's full scale: 0.98 W.
