@@ -17,9 +17,9 @@
 //! (each bin's weight the inverse variance of its mean variance,
 //! Σ(k − 1)/(2·v²)); c·x² is what scales with the signal from frame to
 //! frame, a light's flicker (Janesick's photon-transfer curve has the same
-//! term for pattern noise). Then k = G/a, electrons at full scale W = k·x_full, and
-//! σ_r = √b/a · G / G = √b·k/G; their standard errors follow from the fit's
-//! covariance. The green channel's (Bayer's two greens: the most pixels)
+//! term for pattern noise). Then k = G/a, electrons at full scale
+//! W = k·x_full, and σ_r = √b·k/G (= √b/a); their standard errors follow
+//! from the fit's covariance (scaled by the Birge ratio). The green channel's (Bayer's two greens: the most pixels)
 //! is the estimate the merge uses; all three are reported.
 
 use crate::hdr::response::Response;
@@ -53,7 +53,7 @@ impl NoiseEstimate {
     /// One line for the report.
     pub fn describe(&self) -> String {
         format!(
-            "noise model measured from {} repeated stop(s), {} pixels: full well {:.0} ± {:.0} e⁻, read noise {:.1} ± {:.1} e⁻ (green; R/G/B full well {:.0}/{:.0}/{:.0})",
+            "noise model measured from {} repeated stop(s), {} pixel samples: full well {:.0} ± {:.0} e⁻, read noise {:.1} ± {:.1} e⁻ (green; R/G/B full well {:.0}/{:.0}/{:.0})",
             self.groups,
             self.samples,
             self.full_well_e[1],
