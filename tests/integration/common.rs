@@ -159,3 +159,26 @@ pub fn files_under(dir: &Path) -> Vec<std::path::PathBuf> {
     out.sort();
     out
 }
+
+/// Writes synthetic frame `j` (RGB samples, `bits` significant bits) as
+/// `fJ.png` in `dir`; returns the file name, for the exposure list.
+pub fn write_synthetic_frame(
+    dir: &std::path::Path,
+    j: usize,
+    (width, height): (u32, u32),
+    bits: u8,
+    pixels: Vec<u16>,
+) -> String {
+    let f = lightprobe::image::Frame {
+        seq: j as u64,
+        timestamp: std::time::Duration::ZERO,
+        width,
+        height,
+        bit_depth: bits,
+        pixels,
+        reported: None,
+    };
+    let name = format!("f{j}.png");
+    lightprobe::io::png::write_frame_png(&dir.join(&name), &f).unwrap();
+    name
+}

@@ -4,14 +4,12 @@
 //! curve: the quantisation-and-noise floor.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use lightprobe::hdr::merge::{merge_stack, MergeOptions};
 use lightprobe::hdr::pipeline::{stack_to_radiance, RecoverOptions};
 use lightprobe::hdr::stack::ExposureStack;
 use lightprobe::hdr::Response;
-use lightprobe::image::{Frame, RadianceMap};
-use lightprobe::io::png::write_frame_png;
+use lightprobe::image::RadianceMap;
 use lightprobe::rng::Rng;
 
 const W: u32 = 320;
@@ -58,17 +56,7 @@ fn write_stack_at(dir: &Path, times: &[f64], bits: u8, curve: fn(f64) -> f64, no
                 [z; 3]
             })
             .collect();
-        let f = Frame {
-            seq: j as u64,
-            timestamp: Duration::ZERO,
-            width: W,
-            height: H,
-            bit_depth: bits,
-            pixels,
-            reported: None,
-        };
-        let name = format!("f{j}.png");
-        write_frame_png(&dir.join(&name), &f).unwrap();
+        let name = crate::common::write_synthetic_frame(dir, j, (W, H), bits, pixels);
         list += &format!("{name} {t:e}\n");
     }
     let p = dir.join("list.txt");

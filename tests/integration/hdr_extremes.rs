@@ -58,17 +58,7 @@ pub(crate) fn write_stack_as(
             .iter()
             .flat_map(|l| [(curve(l * t) * max).round() as u16; 3])
             .collect();
-        let f = Frame {
-            seq: j as u64,
-            timestamp: Duration::ZERO,
-            width: W,
-            height: H,
-            bit_depth: bits,
-            pixels,
-            reported: None,
-        };
-        let name = format!("f{j}.png");
-        write_frame_png(&dir.join(&name), &f).unwrap();
+        let name = crate::common::write_synthetic_frame(dir, j, (W, H), bits, pixels);
         list += &format!("{name} {fields}\n");
     }
     let p = dir.join("list.txt");

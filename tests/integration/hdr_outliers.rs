@@ -2,13 +2,11 @@
 //! its own tone curve, in a noisy synthetic bracket whose truth is known.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use lightprobe::hdr::merge::MergeOptions;
 use lightprobe::hdr::pipeline::{stack_to_radiance, Radiance, RecoverOptions};
 use lightprobe::hdr::stack::ExposureStack;
-use lightprobe::image::{Frame, FLAG_OUTLIER};
-use lightprobe::io::png::write_frame_png;
+use lightprobe::image::FLAG_OUTLIER;
 use lightprobe::rng::Rng;
 
 const W: u32 = 240;
@@ -46,16 +44,7 @@ fn write(dir: &Path, moved: Option<usize>, own_curve: Option<usize>) -> PathBuf 
                 [(y * 255.0).round() as u16; 3]
             })
             .collect();
-        let f = Frame {
-            seq: j as u64,
-            timestamp: Duration::ZERO,
-            width: W,
-            height: H,
-            bit_depth: 8,
-            pixels,
-            reported: None,
-        };
-        write_frame_png(&dir.join(format!("f{j}.png")), &f).unwrap();
+        crate::common::write_synthetic_frame(dir, j, (W, H), 8, pixels);
         list += &format!("f{j}.png {t:e}\n");
     }
     std::fs::write(dir.join("list.txt"), list).unwrap();
