@@ -324,7 +324,7 @@ fn cross_validated(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<
         from_linear.0 * 100.0,
         from_linear.1
     );
-    if let Some(p) = period {
+    if let (Some(p), true) = (period, s.bits > 8) {
         why += &format!(
             "; every exposure ratio is a power of {:.3}, which leaves the curve free by any component periodic in ln z with period {p:.3}, so splines finer than {finest} intervals were not tried (an exposure off that ratio removes the ambiguity)",
             p.exp()
