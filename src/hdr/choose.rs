@@ -28,7 +28,7 @@
 use rayon::prelude::*;
 
 use super::debevec::{self, Lambda, RecoveryReport, Weighting};
-use super::response::{make_monotone, Response};
+use super::response::{make_monotone_counted, Response};
 use super::samples::Samples;
 use super::spline::{self, Observations, INTERVALS};
 
@@ -154,10 +154,8 @@ fn fit(s: &Samples, model: Model, weighting: Weighting, lambda: Lambda) -> Optio
             for (c, f) in fits.into_iter().enumerate() {
                 let f = f?;
                 let mut g = f.spline.curve(bits);
-                let before = g.clone();
                 let ones = vec![1.0; g.len()];
-                make_monotone(&mut g, &ones);
-                rep.monotone_fixes[c] = before.iter().zip(&g).filter(|(a, b)| (*a - *b).abs() > 1e-12).count();
+                rep.monotone_fixes[c] = make_monotone_counted(&mut g, &ones);
                 rep.residual_rms[c] = f.residual;
                 rep.condition[c] = f.condition;
                 curves[c] = g;

@@ -385,16 +385,23 @@ pub fn stack_to_radiance(
     merge: &MergeOptions,
 ) -> Result<Radiance, Error> {
     let first = stack.load(0, None)?;
-    let images = if fits_in_memory(&first, stack.frames.len()) {
-        Some(stack.load_rest(first)?)
+    // Decoded whole when it fits; else frame 0 starts the streaming path.
+    let decoded = if fits_in_memory(&first, stack.frames.len()) {
+        Ok(stack.load_rest(first)?)
     } else {
-        None
+        Err(first)
     };
-    let (response, report) = match (response, &images) {
-        (Some(r), _) => (r, None),
-        (None, Some(im)) => recover_from_images(im, stack, recover)?,
+    let (response, report, images) = match (response, decoded) {
+        (Some(r), d) => (r, None, d.ok()),
+        (None, Ok(im)) => {
+            let (r, rep) = recover_from_images(&im, stack, recover)?;
+            (r, rep, Some(im))
+        }
         // Too big to hold decoded: sampled, then merged, one frame at a time.
-        (None, None) => recover_streaming(stack, stack.load(0, None)?, recover)?,
+        (None, Err(first)) => {
+            let (r, rep) = recover_streaming(stack, first, recover)?;
+            (r, rep, None)
+        }
     };
     let (opts, noise) = noise_model(images.as_deref(), stack, &response, merge);
     let map = match &images {

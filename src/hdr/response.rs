@@ -177,8 +177,13 @@ pub fn plot(r: &Response, path: &Path) -> Result<(), Error> {
 /// often the samples hit it (+0.1, so an unobserved bin still counts a
 /// little); returns how many bins it moved (the reports' `monotone_fixes`).
 pub fn make_monotone_by_counts(g: &mut [f64], counts: &[u32]) -> usize {
+    make_monotone_counted(g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>())
+}
+
+/// [`make_monotone`], returning how many values it moved.
+pub fn make_monotone_counted(g: &mut [f64], w: &[f64]) -> usize {
     let before = g.to_vec();
-    make_monotone(g, &counts.iter().map(|&k| k as f64 + 0.1).collect::<Vec<_>>());
+    make_monotone(g, w);
     before
         .iter()
         .zip(g.iter())

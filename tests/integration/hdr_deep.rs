@@ -77,16 +77,9 @@ fn linear(x: f64) -> f64 {
 /// ratio), against the radiance.
 fn errors(map: &RadianceMap) -> [f64; 3] {
     let truth = radiance();
-    let idx: Vec<usize> = (0..truth.len()).filter(|&i| map.flags[i] == 0).collect();
-    assert!(idx.len() > truth.len() / 2, "most pixels are well exposed somewhere");
-    let mut r: Vec<f64> = idx.iter().map(|&i| map.pixels[i][1] as f64 / truth[i]).collect();
-    r.sort_by(f64::total_cmp);
-    let s = r[r.len() / 2];
-    let mut e: Vec<f64> = idx
-        .iter()
-        .map(|&i| (map.pixels[i][1] as f64 / s / truth[i] - 1.0).abs())
-        .collect();
-    e.sort_by(f64::total_cmp);
+    let well = (0..truth.len()).filter(|&i| map.flags[i] == 0).count();
+    assert!(well > truth.len() / 2, "most pixels are well exposed somewhere");
+    let e = crate::hdr_extremes::scaled_errors(map, &|i| truth[i], &|i| map.flags[i] == 0);
     [e[e.len() / 2], e[e.len() * 95 / 100], e[e.len() - 1]]
 }
 

@@ -70,18 +70,22 @@ pub(crate) fn true_response(bits: u8, curve_inv: fn(f64) -> f64) -> Response {
     Response::from_inverse(bits, curve_inv)
 }
 
-/// Median relative error of unflagged pixels against `truth` after one global scale.
-pub(crate) fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
-    let idx: Vec<usize> = (0..truth.len()).filter(|&i| map.flags[i] == 0).collect();
+/// Relative errors of the green channel, sorted, over the pixels `keep`
+/// admits, after one global scale (the median ratio) against `truth`.
+pub(crate) fn scaled_errors(map: &RadianceMap, truth: &dyn Fn(usize) -> f64, keep: &dyn Fn(usize) -> bool) -> Vec<f64> {
+    let idx: Vec<usize> = (0..map.pixels.len()).filter(|&i| keep(i)).collect();
     assert!(!idx.is_empty());
-    let mut r: Vec<f64> = idx.iter().map(|&i| map.pixels[i][1] as f64 / truth[i]).collect();
+    let mut r: Vec<f64> = idx.iter().map(|&i| map.pixels[i][1] as f64 / truth(i)).collect();
     r.sort_by(f64::total_cmp);
     let s = r[r.len() / 2];
-    let mut e: Vec<f64> = idx
-        .iter()
-        .map(|&i| (map.pixels[i][1] as f64 / s / truth[i] - 1.0).abs())
-        .collect();
+    let mut e: Vec<f64> = r.iter().map(|v| (v / s - 1.0).abs()).collect();
     e.sort_by(f64::total_cmp);
+    e
+}
+
+/// Median relative error of unflagged pixels against `truth` after one global scale.
+pub(crate) fn median_error(map: &RadianceMap, truth: &[f64]) -> f64 {
+    let e = scaled_errors(map, &|i| truth[i], &|i| i < truth.len() && map.flags[i] == 0);
     e[e.len() / 2]
 }
 

@@ -60,14 +60,7 @@ fn merge(moved: Option<usize>, own_curve: Option<usize>) -> Radiance {
 /// Median relative error (green, one global scale) over the pixels `keep` admits.
 fn median_error(r: &Radiance, keep: impl Fn(usize) -> bool) -> f64 {
     let m = &r.map;
-    let idx: Vec<usize> = (0..(W * H) as usize)
-        .filter(|&p| keep(p) && m.flags[p] & 3 == 0)
-        .collect();
-    let mut ratio: Vec<f64> = idx.iter().map(|&p| m.pixels[p][1] as f64 / radiance(p)).collect();
-    ratio.sort_by(f64::total_cmp);
-    let s = ratio[ratio.len() / 2];
-    let mut e: Vec<f64> = ratio.iter().map(|r| (r / s - 1.0).abs()).collect();
-    e.sort_by(f64::total_cmp);
+    let e = crate::hdr_extremes::scaled_errors(m, &radiance, &|p| keep(p) && m.flags[p] & 3 == 0);
     e[e.len() / 2]
 }
 
