@@ -125,7 +125,9 @@ fn fit_curves(
 ) -> Option<Curves> {
     match model {
         Model::Linear => Some(Curves::Linear),
-        Model::FreeForm => debevec::recover(&s.subset(train), weighting, lambda).map(|(r, _)| Curves::Table(r)),
+        Model::FreeForm => {
+            debevec::recover_with(&s.subset(train), weighting, lambda, false).map(|(r, _)| Curves::Table(r))
+        }
         Model::Spline(m) => (0..3)
             .map(|c| spline::solve(&obs[c], &w[c], m, train, false).map(|f| f.spline))
             .collect::<Option<Vec<_>>>()
@@ -257,26 +259,58 @@ fn cross_validated(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<
         })
         .collect::<Option<_>>()?;
     let zmax = ((1u32 << s.bits) - 1) as f64;
-    // errors[m][i * 3 + c]: held-out squared residual and weight.
-    let errors: Vec<Option<Vec<Unit>>> = candidates
+    // Every (candidate, fold) fit is one job, and so is each candidate's fit
+    // on every sample (the one kept if it is chosen), so that the costly
+    // free-form solves run side by side rather than one after another.
+    let folds: Vec<usize> = (0..5).filter(|k| fold.contains(&Some(*k))).collect();
+    let jobs: Vec<(usize, Option<usize>)> = (0..candidates.len())
+        .flat_map(|m| {
+            folds
+                .iter()
+                .map(move |&k| (m, Some(k)))
+                .chain(std::iter::once((m, None)))
+        })
+        .collect();
+    enum Done {
+        Fold(Vec<(usize, Unit)>),
+        Full(Box<Option<(Response, RecoveryReport)>>),
+    }
+    let done: Vec<Option<Done>> = jobs
         .par_iter()
-        .map(|&model| {
-            let mut e = vec![None; s.len() * 3];
-            for k in 0..5 {
-                if !fold.contains(&Some(k)) {
-                    continue;
+        .map(|&(m, k)| {
+            let Some(k) = k else {
+                return Some(Done::Full(Box::new(fit(s, candidates[m], weighting, lambda))));
+            };
+            let train = |i: usize| fold[i].is_some_and(|f| f != k);
+            let curves = fit_curves(s, &obs, &w, &train, candidates[m], weighting, lambda)?;
+            let mut e = Vec::new();
+            for i in (0..s.len()).filter(|&i| fold[i] == Some(k)) {
+                for c in 0..3 {
+                    e.push((
+                        i * 3 + c,
+                        spline::sample_error(&obs[c].samples[i], &w[c][i], &|u| curves.g(c, u, zmax)),
+                    ));
                 }
-                let train = |i: usize| fold[i].is_some_and(|f| f != k);
-                let curves = fit_curves(s, &obs, &w, &train, model, weighting, lambda)?;
-                for i in (0..s.len()).filter(|&i| fold[i] == Some(k)) {
-                    for c in 0..3 {
-                        e[i * 3 + c] = spline::sample_error(&obs[c].samples[i], &w[c][i], &|u| curves.g(c, u, zmax));
+            }
+            Some(Done::Fold(e))
+        })
+        .collect();
+    // errors[m][i * 3 + c]: held-out squared residual and weight.
+    let mut errors: Vec<Option<Vec<Unit>>> = vec![Some(vec![None; s.len() * 3]); candidates.len()];
+    let mut full: Vec<Option<(Response, RecoveryReport)>> = vec![None; candidates.len()];
+    for (&(m, _), d) in jobs.iter().zip(done) {
+        match d {
+            None => errors[m] = None,
+            Some(Done::Full(f)) => full[m] = *f,
+            Some(Done::Fold(e)) => {
+                if let Some(em) = errors[m].as_mut() {
+                    for (u, v) in e {
+                        em[u] = v;
                     }
                 }
             }
-            Some(e)
-        })
-        .collect();
+        }
+    }
     // A candidate that cannot be fitted on some fold (too few samples) ends
     // the comparison: the caller falls back to the default model.
     let errors: Vec<Vec<Unit>> = errors.into_iter().collect::<Option<_>>()?;
@@ -308,7 +342,7 @@ fn cross_validated(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<
     };
     let chosen = (0..candidates.len()).find(|&m| m == best || within(m)).unwrap_or(best);
     let model = candidates[chosen];
-    let (r, mut rep) = fit(s, model, weighting, lambda)?;
+    let (r, mut rep) = full.swap_remove(chosen)?;
     let from_linear = departure(s, &r, &linear);
     let tried: Vec<(Model, f64)> = candidates.iter().copied().zip(score.iter().copied()).collect();
     let list = tried

@@ -385,6 +385,18 @@ pub const DEFAULT_LAMBDA: f64 = 1000.0;
 /// if the samples carry no usable pair (every pixel clipped or black in all
 /// but one frame).
 pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport)> {
+    recover_with(s, weighting, lambda, true)
+}
+
+/// [`recover`], estimating the normal matrix's condition number only where
+/// `condition` asks (30 power and 30 inverse iterations per channel: a
+/// cross-validation fold, which reports none, skips them).
+pub fn recover_with(
+    s: &Samples,
+    weighting: Weighting,
+    lambda: Lambda,
+    condition: bool,
+) -> Option<(Response, RecoveryReport)> {
     let started = std::time::Instant::now();
     let n = s.bins;
     let mut curves: [Vec<f64>; 3] = Default::default();
@@ -412,7 +424,7 @@ pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Res
                 &w,
                 lam,
                 &|_| true,
-                !noise,
+                condition && !noise,
                 Extra {
                     free: &free,
                     offset: &[],
@@ -435,7 +447,7 @@ pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Res
                         &w,
                         lam,
                         &|_| true,
-                        last,
+                        condition && last,
                         Extra {
                             free: &free,
                             offset: &bias,

@@ -169,10 +169,15 @@ fn code_bias(
     let (mut num, mut den) = (0.0, 0.0);
     for k in 0..=STEPS {
         let l = centre - span + 2.0 * span * k as f64 / STEPS as f64;
+        // Exposures the stack never saw weigh nothing: skip their Φs.
+        let density = p(l + top);
+        if density <= 0.0 {
+            continue;
+        }
         let xl = l.exp();
         let sx = sigma(xl);
         let like = phi((x_hi - xl) / sx) - phi((x_lo - xl) / sx);
-        let wgt = p(l + top) * like;
+        let wgt = density * like;
         num += wgt * l;
         den += wgt;
     }

@@ -384,6 +384,7 @@ pub fn stack_to_radiance(
     recover: &RecoverOptions,
     merge: &MergeOptions,
 ) -> Result<Radiance, Error> {
+    let t = std::time::Instant::now();
     let first = stack.load(0, None)?;
     // Decoded whole when it fits; else frame 0 starts the streaming path.
     let decoded = if fits_in_memory(&first, stack.frames.len()) {
@@ -391,6 +392,8 @@ pub fn stack_to_radiance(
     } else {
         Err(first)
     };
+    tracing::debug!(elapsed = ?t.elapsed(), "decoded");
+    let t = std::time::Instant::now();
     let (response, report, images) = match (response, decoded) {
         (Some(r), d) => (r, None, d.ok()),
         (None, Ok(im)) => {
@@ -403,11 +406,16 @@ pub fn stack_to_radiance(
             (r, rep, None)
         }
     };
+    tracing::debug!(elapsed = ?t.elapsed(), "response");
+    let t = std::time::Instant::now();
     let (opts, noise) = noise_model(images.as_deref(), stack, &response, merge);
+    tracing::debug!(elapsed = ?t.elapsed(), "noise model");
+    let t = std::time::Instant::now();
     let map = match &images {
         Some(im) => merge_images(im, &stack.frames, &response, &opts, &stack.camera_id)?,
         None => merge_stack(stack, &response, &opts)?,
     };
+    tracing::debug!(elapsed = ?t.elapsed(), "merged");
     if let Some((i, what)) = map.audit() {
         return Err(Error::invalid(
             "the merge",

@@ -108,6 +108,18 @@ pub fn write_radiance_exr_with(
     precision: Precision,
     compression: ExrCompression,
 ) -> Result<(), Error> {
+    write_exr(path, map, precision, compression, true)
+}
+
+/// The writer; `own_piz`: PIZ through [`piz`] (false: the `exr` crate's
+/// encoder, which the tests compare it with).
+fn write_exr(
+    path: &Path,
+    map: &RadianceMap,
+    precision: Precision,
+    compression: ExrCompression,
+    own_piz: bool,
+) -> Result<(), Error> {
     checked_len(path, map)?;
     if let Some((i, what)) = map.audit() {
         return Err(Error::bad_input(
@@ -187,6 +199,13 @@ pub fn write_radiance_exr_with(
                 )
             });
             let image = Image::from_layer(Layer::new(size, attributes, encoding, channels));
+            if own_piz && compression == ExrCompression::Piz {
+                let headers = image.write().infer_meta_data();
+                let planes = planes(map, 1.0, 1.0);
+                return crate::io::atomic::write_atomic_with(path, |out| {
+                    piz::write(out, headers, &planes).map_err(encode)
+                });
+            }
             crate::io::atomic::write_atomic_with(path, |out| image.write().to_buffered(out).map_err(encode))
         }
         Precision::Half => {
@@ -206,9 +225,57 @@ pub fn write_radiance_exr_with(
                 )
             });
             let image = Image::from_layer(Layer::new(size, attributes, encoding, channels));
+            if own_piz && compression == ExrCompression::Piz {
+                let headers = image.write().infer_meta_data();
+                let planes = planes(map, s1, s2);
+                return crate::io::atomic::write_atomic_with(path, |out| {
+                    piz::write(out, headers, &planes).map_err(encode)
+                });
+            }
             crate::io::atomic::write_atomic_with(path, |out| image.write().to_buffered(out).map_err(encode))
         }
     }
+}
+
+/// The map's channels by name, radiance divided by `s1` and variance by
+/// `s2`, for the PIZ writer ([`piz`]).
+fn planes(map: &RadianceMap, s1: f32, s2: f32) -> Vec<piz::Plane<'_>> {
+    use piz::{Plane, Source};
+    let (rgb, var) = (&map.pixels, &map.variance);
+    vec![
+        Plane {
+            name: "R",
+            source: Source::Triple(rgb, 0, s1),
+        },
+        Plane {
+            name: "G",
+            source: Source::Triple(rgb, 1, s1),
+        },
+        Plane {
+            name: "B",
+            source: Source::Triple(rgb, 2, s1),
+        },
+        Plane {
+            name: "variance.R",
+            source: Source::Triple(var, 0, s2),
+        },
+        Plane {
+            name: "variance.G",
+            source: Source::Triple(var, 1, s2),
+        },
+        Plane {
+            name: "variance.B",
+            source: Source::Triple(var, 2, s2),
+        },
+        Plane {
+            name: "flags",
+            source: Source::Count(&map.flags),
+        },
+        Plane {
+            name: "valid",
+            source: Source::Count(&map.valid),
+        },
+    ]
 }
 
 /// Reads an EXR written by [`write_radiance_exr`] (either precision; the
@@ -458,5 +525,9 @@ fn exr_error(path: &Path, compression: Option<Compression>, e: exr::error::Error
     }
 }
 
+mod huffman;
+mod piz;
+#[cfg(test)]
+mod piz_tests;
 #[cfg(test)]
 mod tests;

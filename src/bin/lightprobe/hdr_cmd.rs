@@ -238,12 +238,14 @@ pub fn merge(cmd: MergeCmd) -> Result<()> {
             tracing::warn!("{w}");
         }
     }
+    let t = std::time::Instant::now();
     if exr {
         let precision = if cmd.half { Precision::Half } else { Precision::F32 };
         write_radiance_exr_with(&cmd.out, &map, precision, cmd.compression.unwrap_or_default())?
     } else {
         lightprobe::io::rgbe::write_rgbe(&cmd.out, &map)?
     }
+    tracing::debug!(elapsed = ?t.elapsed(), "written");
     let clipped = map
         .flags
         .iter()

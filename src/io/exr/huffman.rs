@@ -1,0 +1,322 @@
+//! The Huffman coder that ends OpenEXR's PIZ compression, encoder side
+//! (the `exr` crate decodes). The format is OpenEXR's `hufCompress`
+//! (OpenEXR, `ImfHuf.cpp`; the file layout in "OpenEXR File Layout",
+//! "PIZ"):
+//!
+//! - a 20-byte header: the first and last symbol with a code (`im`, `iM`,
+//!   the run-length pseudo-symbol `iM` included), the packed table's length
+//!   in bytes, the data's length in bits, and a reserved 0, all u32 LE;
+//! - the table: each symbol's code length in 6 bits from `im` to `iM`, runs
+//!   of zero lengths packed as 59–62 (2–5 zeros) or 63 + 8 bits (6–261);
+//! - the data, MSB first: each symbol's code, a run of 2–256 equal symbols
+//!   as the symbol, the pseudo-symbol and the run length less one in 8 bits
+//!   where that is shorter.
+//!
+//! Codes are canonical (only lengths are stored): lengths from a Huffman
+//! tree, codes assigned from the longest length down. Building the tree
+//! was the part of PIZ that dominated writing a radiance map (the low words
+//! of f32 samples take most of the 65 537 symbols): the `exr` crate sifts a
+//! binary heap and walks linked lists; here one sort and two queues
+//! ([`lengths`]). Every Huffman tree codes the data in the same number of
+//! bits; trees differ only where frequencies tie, so a block's size can
+//! differ from the crate's by the odd bit of a run or the table (tested:
+//! the same length sum, and the same file size to 0.1%).
+
+/// Symbols: every u16, plus the run-length pseudo-symbol.
+const SYMBOLS: usize = (1 << 16) + 1;
+/// Longest code the table's 6-bit lengths allow (59–63 are zero runs).
+const MAX_LENGTH: u8 = 58;
+const SHORT_ZEROCODE_RUN: u64 = 59;
+const LONG_ZEROCODE_RUN: u64 = 63;
+const SHORTEST_LONG_RUN: usize = 2 + (LONG_ZEROCODE_RUN - SHORT_ZEROCODE_RUN) as usize;
+const LONGEST_LONG_RUN: usize = 255 + SHORTEST_LONG_RUN;
+/// Bits of a heap key below the frequency: the symbol index.
+const INDEX_BITS: u32 = 17;
+
+/// MSB-first bit writer.
+struct Bits {
+    out: Vec<u8>,
+    acc: u64,
+    held: u32,
+}
+
+impl Bits {
+    fn new(out: Vec<u8>) -> Bits {
+        Bits { out, acc: 0, held: 0 }
+    }
+
+    /// Appends the low `n` bits of `v` (`v < 2ⁿ`). Fewer than 32 bits are
+    /// held between calls, so a code of up to 32 bits fits the 64-bit
+    /// accumulator; whole 32-bit words go out at once.
+    #[inline(always)]
+    fn put(&mut self, n: u32, v: u64) {
+        if n > 32 {
+            self.put(n - 32, v >> 32);
+            self.put(32, v & 0xffff_ffff);
+            return;
+        }
+        self.acc = (self.acc << n) | v;
+        self.held += n;
+        if self.held >= 32 {
+            self.held -= 32;
+            self.out
+                .extend_from_slice(&((self.acc >> self.held) as u32).to_be_bytes());
+        }
+    }
+
+    /// Moves the whole bytes held to the output (fewer than 8 bits stay).
+    fn drain(&mut self) {
+        while self.held >= 8 {
+            self.held -= 8;
+            self.out.push((self.acc >> self.held) as u8);
+        }
+    }
+
+    /// The bytes (the last one padded with zeros) and the bit count.
+    fn finish(mut self) -> (Vec<u8>, u64) {
+        self.drain();
+        let bits = self.out.len() as u64 * 8 + u64::from(self.held);
+        if self.held > 0 {
+            self.out.push((self.acc << (8 - self.held)) as u8);
+        }
+        (self.out, bits)
+    }
+}
+
+/// Code lengths for `freq` (non-zero where a symbol occurs), or `None` if a
+/// code would exceed [`MAX_LENGTH`] bits (it cannot for fewer than ~10⁹
+/// symbols: the longest code grows with the log of the count).
+///
+/// Huffman's tree by van Leeuwen's two queues ("On the construction of
+/// Huffman trees", ICALP 1976): the symbols sorted by frequency, and the
+/// joined nodes, which are made in order of frequency, so the two least
+/// frequent nodes are always at the queues' fronts. Ties go to the symbol
+/// queue, which keeps the longest code short.
+fn lengths(freq: &[u64], first: usize, last: usize) -> Option<Vec<u8>> {
+    let mut leaves: Vec<u64> = (first..=last)
+        .filter(|&i| freq[i] > 0)
+        .map(|i| (freq[i] << INDEX_BITS) | i as u64)
+        .collect();
+    leaves.sort_unstable();
+    let n = leaves.len();
+    // `compress` always adds the run-length pseudo-symbol: two or more.
+    if n < 2 {
+        return None;
+    }
+    // Nodes 0..n are the sorted symbols, n.. the joined nodes.
+    let mut weight: Vec<u64> = leaves.iter().map(|k| k >> INDEX_BITS).collect();
+    weight.reserve(n);
+    let mut parent = vec![u32::MAX; 2 * n - 1];
+    let (mut leaf, mut joined) = (0usize, n);
+    for _ in 1..n {
+        let mut take = || {
+            let k = if leaf < n && (joined >= weight.len() || weight[leaf] <= weight[joined]) {
+                leaf += 1;
+                leaf - 1
+            } else {
+                joined += 1;
+                joined - 1
+            };
+            (k, weight[k])
+        };
+        let ((a, wa), (b, wb)) = (take(), take());
+        parent[a] = weight.len() as u32;
+        parent[b] = weight.len() as u32;
+        weight.push(wa + wb);
+    }
+    // Depths top-down: a parent is always made after its children.
+    let mut depth = vec![0u8; 2 * n - 1];
+    for k in (0..2 * n - 1).rev() {
+        let p = parent[k];
+        if p != u32::MAX {
+            depth[k] = depth[p as usize].checked_add(1)?;
+        }
+    }
+    let mut len = vec![0u8; SYMBOLS];
+    for (k, key) in leaves.iter().enumerate() {
+        if depth[k] > MAX_LENGTH {
+            return None;
+        }
+        len[(key & ((1 << INDEX_BITS) - 1)) as usize] = depth[k];
+    }
+    Some(len)
+}
+
+/// Canonical codes for `len`: OpenEXR's `hufCanonicalCodeTable` (the
+/// decoder rebuilds the same from the lengths).
+fn canonical(len: &[u8]) -> Vec<u64> {
+    let mut count = [0u64; MAX_LENGTH as usize + 1];
+    for &l in len {
+        count[l as usize] += 1;
+    }
+    let mut c = 0u64;
+    for l in (1..=MAX_LENGTH as usize).rev() {
+        let next = (c + count[l]) >> 1;
+        count[l] = c;
+        c = next;
+    }
+    len.iter()
+        .map(|&l| {
+            if l == 0 {
+                return 0;
+            }
+            let code = count[l as usize];
+            count[l as usize] += 1;
+            code
+        })
+        .collect()
+}
+
+/// Writes the code lengths from `first` to `last`, zero runs packed.
+fn pack_table(len: &[u8], first: usize, last: usize, bits: &mut Bits) {
+    let mut i = first;
+    while i <= last {
+        if len[i] == 0 {
+            let mut run = 1;
+            while i < last && run < LONGEST_LONG_RUN && len[i + 1] == 0 {
+                i += 1;
+                run += 1;
+            }
+            if run >= SHORTEST_LONG_RUN {
+                bits.put(6, LONG_ZEROCODE_RUN);
+                bits.put(8, (run - SHORTEST_LONG_RUN) as u64);
+                i += 1;
+                continue;
+            }
+            if run >= 2 {
+                bits.put(6, SHORT_ZEROCODE_RUN + run as u64 - 2);
+                i += 1;
+                continue;
+            }
+        }
+        bits.put(6, u64::from(len[i]));
+        i += 1;
+    }
+}
+
+/// Writes `run` + 1 copies of the symbol coded `sym`: repeated, or (as
+/// OpenEXR's `sendCode`, only where strictly shorter) once, then the
+/// run-length pseudo-symbol `rl` and the count in 8 bits.
+#[inline(always)]
+fn emit(bits: &mut Bits, sym: u64, rl: u64, run: usize) {
+    let (l, c) = ((sym & 63) as u32, sym >> 6);
+    let lr = (rl & 63) as u32;
+    if (l + lr + 8) as usize >= l as usize * run {
+        for _ in 0..=run {
+            bits.put(l, c);
+        }
+    } else {
+        bits.put(l, c);
+        bits.put(lr, rl >> 6);
+        bits.put(8, run as u64);
+    }
+}
+
+/// Huffman-codes `data` (non-empty) in OpenEXR's format; `None` only if a
+/// code would be too long (see [`lengths`]).
+pub(super) fn compress(data: &[u16]) -> Option<Vec<u8>> {
+    let mut freq = vec![0u64; SYMBOLS];
+    for &v in data {
+        freq[v as usize] += 1;
+    }
+    let first = freq.iter().position(|&f| f > 0)?;
+    let rlc = freq.iter().rposition(|&f| f > 0)? + 1;
+    freq[rlc] = 1;
+    let len = lengths(&freq, first, rlc)?;
+    let code = canonical(&len);
+
+    let mut out = Vec::with_capacity(data.len() + 64);
+    out.resize(20, 0);
+    let mut bits = Bits::new(out);
+    pack_table(&len, first, rlc, &mut bits);
+    let (out, table_bits) = bits.finish();
+    let table_len = out.len() - 20;
+    debug_assert_eq!(table_len as u64, table_bits.div_ceil(8));
+
+    // One packed entry per symbol, code << 6 | length (OpenEXR's layout):
+    // one load per symbol from one table.
+    let packed: Vec<u64> = code.iter().zip(&len).map(|(c, l)| (c << 6) | u64::from(*l)).collect();
+    let mut bits = Bits::new(out);
+    let rl = packed[rlc];
+    let (mut s, mut run) = (data[0], 0usize);
+    for &v in &data[1..] {
+        if v == s && run < 255 {
+            run += 1;
+        } else {
+            emit(&mut bits, packed[s as usize], rl, run);
+            run = 0;
+        }
+        s = v;
+    }
+    emit(&mut bits, packed[s as usize], rl, run);
+    let data_start = 20 + table_len;
+    let (mut out, total_bits) = bits.finish();
+    let data_bits = total_bits - data_start as u64 * 8;
+    for (k, v) in [first as u32, rlc as u32, table_len as u32, data_bits as u32, 0]
+        .into_iter()
+        .enumerate()
+    {
+        out[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Σ f·l of an optimal code, by the textbook heap: every join adds its
+    /// weight once per level below it.
+    fn optimal_cost(freq: &[u64]) -> u64 {
+        use std::cmp::Reverse;
+        let mut heap: std::collections::BinaryHeap<Reverse<u64>> =
+            freq.iter().filter(|&&f| f > 0).map(|&f| Reverse(f)).collect();
+        let mut cost = 0;
+        while heap.len() > 1 {
+            let (Reverse(a), Reverse(b)) = (heap.pop().unwrap(), heap.pop().unwrap());
+            cost += a + b;
+            heap.push(Reverse(a + b));
+        }
+        cost
+    }
+
+    #[test]
+    fn lengths_are_optimal_and_complete() {
+        let mut rng = crate::rng::Rng::new(7);
+        for (symbols, spread) in [(2usize, 1.0), (3, 1.0), (300, 2.0), (65_537, 6.0), (5000, 0.0)] {
+            let mut freq = vec![0u64; SYMBOLS];
+            for f in freq.iter_mut().take(symbols) {
+                *f = 10f64.powf(spread * rng.uniform()).round().max(1.0) as u64;
+            }
+            let len = lengths(&freq, 0, symbols - 1).unwrap();
+            let cost: u64 = freq.iter().zip(&len).map(|(f, l)| f * u64::from(*l)).sum();
+            assert_eq!(cost, optimal_cost(&freq), "{symbols} symbols");
+            // Kraft: a full tree, every used symbol coded.
+            let kraft: f64 = len.iter().filter(|&&l| l > 0).map(|&l| 0.5f64.powi(i32::from(l))).sum();
+            assert!((kraft - 1.0).abs() < 1e-12, "{symbols} symbols: Kraft sum {kraft}");
+            assert!(freq.iter().zip(&len).all(|(f, l)| (*f > 0) == (*l > 0)));
+        }
+    }
+
+    #[test]
+    fn canonical_codes_are_prefix_free() {
+        let len: Vec<u8> = [3u8, 3, 2, 2, 3, 3]
+            .into_iter()
+            .chain(std::iter::repeat_n(0, 10))
+            .collect();
+        let code = canonical(&len);
+        let used: Vec<(u64, u8)> = code
+            .iter()
+            .zip(&len)
+            .filter(|(_, l)| **l > 0)
+            .map(|(c, l)| (*c, *l))
+            .collect();
+        for (i, a) in used.iter().enumerate() {
+            for (j, b) in used.iter().enumerate() {
+                if i != j && a.1 <= b.1 {
+                    assert_ne!(b.0 >> (b.1 - a.1), a.0, "code {i} is a prefix of code {j}");
+                }
+            }
+        }
+    }
+}
