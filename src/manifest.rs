@@ -66,7 +66,9 @@ pub struct FrameRecord {
     pub seq: u64,
     /// Device timestamp, seconds since the stream started.
     pub timestamp_s: f64,
-    /// Frames skipped after the exposure change (drained + settle).
+    /// Frames between the exposure change and the stop's first frame:
+    /// drained and skipped, or (a change written ahead by the pipelined
+    /// bracket) the queue and latency, spent on the previous stop's frames.
     pub settle_frames_skipped: u32,
     /// Settle attempts (1, or 2 after a retry).
     pub settle_attempts: u32,

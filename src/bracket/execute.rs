@@ -25,7 +25,7 @@ use super::settle::{frame_stats, FrameStats, Previous, Roi, SettleCheck};
 use crate::camera::Camera;
 use crate::error::Error;
 use crate::image::Frame;
-use crate::units::{fmt_exposure, nd_transmission};
+use crate::units::fmt_exposure;
 
 /// Executor settings.
 pub struct ExecOptions<'a> {
@@ -59,7 +59,9 @@ pub struct KeptFrame {
     pub gain: f64,
     /// ND transmission in the path.
     pub transmission: f64,
-    /// Frames skipped before this stop's window (drained + settle, all attempts).
+    /// Frames between the exposure change and this stop's window: drained
+    /// and skipped (all attempts), or the pipeline's depth q + L where the
+    /// change was written ahead ([`super::pipeline`]).
     pub settle_skipped: u32,
     /// Settle attempts.
     pub attempts: u32,
@@ -98,33 +100,71 @@ pub struct BracketReport {
     pub warnings: Vec<String>,
 }
 
-struct Ctx<'c, 'o> {
-    cam: &'c mut dyn Camera,
-    opts: &'c ExecOptions<'o>,
-    report: BracketReport,
+pub(super) struct Ctx<'c, 'o> {
+    pub(super) cam: &'c mut dyn Camera,
+    pub(super) opts: &'c ExecOptions<'o>,
+    pub(super) report: BracketReport,
+    /// Sequence number of the last frame read.
+    pub(super) last_seq: Option<u64>,
+    /// Buffers the last drain discarded (the camera's queue depth).
+    pub(super) last_drained: u32,
+}
+
+/// The ND and gain in the light path now.
+pub(super) struct Applied {
+    pub(super) od: f64,
+    pub(super) gain: f64,
+    pub(super) transmission: f64,
+}
+
+impl Applied {
+    /// Nothing applied yet.
+    pub(super) fn none() -> Applied {
+        Applied {
+            od: f64::NAN,
+            gain: f64::NAN,
+            transmission: 1.0,
+        }
+    }
+
+    /// Moves the ND filter and sets the gain where `stop` needs other values
+    /// (every time when `force`).
+    pub(super) fn set(&mut self, ctx: &mut Ctx<'_, '_>, stop: &Stop, force: bool) -> Result<(), Error> {
+        if force || stop.od != self.od {
+            self.od = stop.od;
+            self.transmission = ctx.cam.set_nd(stop.od)?;
+        }
+        if force || stop.gain != self.gain {
+            self.gain = ctx.cam.set_gain(stop.gain)?;
+        }
+        Ok(())
+    }
 }
 
 impl Ctx<'_, '_> {
-    fn cancelled(&self) -> Result<(), Error> {
+    pub(super) fn cancelled(&self) -> Result<(), Error> {
         match self.opts.cancel {
             Some(c) if c.load(Ordering::Relaxed) => Err(Error::Cancelled),
             _ => Ok(()),
         }
     }
 
-    fn read(&mut self) -> Result<Frame, Error> {
+    pub(super) fn read(&mut self) -> Result<Frame, Error> {
         self.cancelled()?;
         self.report.frames_read += 1;
-        Ok(self.cam.next_frame()?)
+        let f = self.cam.next_frame()?;
+        self.last_seq = Some(f.seq);
+        Ok(f)
     }
 
-    fn stats(&self, f: &Frame) -> FrameStats {
+    pub(super) fn stats(&self, f: &Frame) -> FrameStats {
         frame_stats(f, self.opts.roi, self.opts.clip, self.opts.dark)
     }
 
     /// Drains, skips `skip`, reads a window. Returns (frames, stats, skipped).
-    fn settle_window(&mut self, skip: u32) -> Result<(Vec<Frame>, Vec<FrameStats>, u32), Error> {
+    pub(super) fn settle_window(&mut self, skip: u32) -> Result<(Vec<Frame>, Vec<FrameStats>, u32), Error> {
         let drained = self.cam.drain()? as u32;
+        self.last_drained = drained;
         self.cancelled()?;
         self.cam.skip_frames(skip as usize)?;
         self.report.frames_read += (drained + skip) as u64;
@@ -155,44 +195,38 @@ pub fn execute_bracket(
         cam,
         opts,
         report: BracketReport::default(),
+        last_seq: None,
+        last_drained: 0,
     };
-    let mut prev: Option<Previous> = None;
-    let mut od = 0.0;
-    let mut gain = f64::NAN;
-    for (i, stop) in plan.stops.iter().enumerate() {
-        progress(Progress::Stop {
-            index: i,
-            total: plan.stops.len(),
-            label: stop.label(),
-            warnings: stop.warnings.clone(),
-        });
-        let transmission = if stop.od != od || i == 0 {
-            od = stop.od;
-            ctx.cam.set_nd(stop.od)?
-        } else {
-            nd_transmission(od)
-        };
-        if stop.gain != gain {
-            gain = ctx.cam.set_gain(stop.gain)?;
+    if on_demand {
+        let mut applied = Applied::none();
+        for (i, stop) in plan.stops.iter().enumerate() {
+            progress(stop_event(plan, i));
+            applied.set(&mut ctx, stop, i == 0)?;
+            shoot_on_demand(&mut ctx, i, stop, applied.gain, applied.transmission, sink, progress)?;
         }
-        if on_demand {
-            shoot_on_demand(&mut ctx, i, stop, gain, transmission, sink, progress)?;
-            continue;
-        }
-        if prev.is_none() {
-            prev = Some(baseline(&mut ctx, stop, gain, transmission)?);
-        }
-        let kept = shoot_streaming(&mut ctx, i, stop, gain, transmission, prev.as_ref(), sink, progress)?;
-        prev = Some(kept);
-        ctx.report.physical_min += interval * opts.settle_frames;
+    } else {
+        super::pipeline::shoot_streaming_stops(&mut ctx, plan, sink, progress)?;
+        ctx.report.physical_min += interval * opts.settle_frames * plan.stops.len() as u32;
     }
     ctx.report.physical_min += plan.stops.iter().map(|s| s.exposure * s.frames).sum::<Duration>();
     ctx.report.wall = start.elapsed();
     Ok(ctx.report)
 }
 
+/// The progress event for starting stop `i`.
+pub(super) fn stop_event(plan: &Plan, i: usize) -> Progress<'static> {
+    let stop = &plan.stops[i];
+    Progress::Stop {
+        index: i,
+        total: plan.stops.len(),
+        label: stop.label(),
+        warnings: stop.warnings.clone(),
+    }
+}
+
 /// Measures a reference 4× away from the first stop, with a generous settle.
-fn baseline(ctx: &mut Ctx<'_, '_>, first: &Stop, gain: f64, transmission: f64) -> Result<Previous, Error> {
+pub(super) fn baseline(ctx: &mut Ctx<'_, '_>, first: &Stop, gain: f64, transmission: f64) -> Result<Previous, Error> {
     let lim = ctx.cam.info().limits.clone();
     let up = first.exposure * 4;
     let t = if up <= lim.exposure_max {
@@ -213,21 +247,25 @@ fn baseline(ctx: &mut Ctx<'_, '_>, first: &Stop, gain: f64, transmission: f64) -
     })
 }
 
+/// Shoots one stop on its own: sets its exposure, drains, skips the settle
+/// frames and checks a window, for `attempts` (1 and 2, the retry skipping
+/// more; or only 2, the retry of a stop the pipeline could not settle).
 #[allow(clippy::too_many_arguments)]
-fn shoot_streaming(
+pub(super) fn shoot_streaming(
     ctx: &mut Ctx<'_, '_>,
     index: usize,
     stop: &Stop,
     gain: f64,
     transmission: f64,
     prev: Option<&Previous>,
+    attempts: std::ops::RangeInclusive<u32>,
     sink: &mut dyn FnMut(KeptFrame) -> Result<(), Error>,
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<Previous, Error> {
     let n = ctx.opts.settle_frames;
     let mut skipped = 0;
     let mut last_err = String::new();
-    for attempt in 1..=2u32 {
+    for attempt in attempts {
         let applied = ctx.cam.set_exposure(stop.exposure)?;
         let effective = applied.as_secs_f64() * gain * transmission;
         let skip = if attempt == 1 { n } else { (2 * n).max(n + 4) };
@@ -265,17 +303,17 @@ fn shoot_streaming(
     })
 }
 
-struct Keep<'s> {
-    index: usize,
-    stop: &'s Stop,
-    applied: Duration,
-    gain: f64,
-    transmission: f64,
-    skipped: u32,
-    attempt: u32,
+pub(super) struct Keep<'s> {
+    pub(super) index: usize,
+    pub(super) stop: &'s Stop,
+    pub(super) applied: Duration,
+    pub(super) gain: f64,
+    pub(super) transmission: f64,
+    pub(super) skipped: u32,
+    pub(super) attempt: u32,
 }
 
-fn keep_frames(
+pub(super) fn keep_frames(
     ctx: &mut Ctx<'_, '_>,
     k: &Keep<'_>,
     window: Vec<Frame>,

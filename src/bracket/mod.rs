@@ -11,6 +11,7 @@
 pub mod auto;
 pub mod execute;
 pub mod latency;
+mod pipeline;
 pub mod plan;
 pub mod settle;
 

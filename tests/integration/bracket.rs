@@ -100,6 +100,93 @@ fn with_three_frames_of_latency_no_stale_frame_is_kept() {
     assert_no_stale(&truth, &shots);
 }
 
+/// The paper's stops with `settle` profile frames on `cam`: the kept
+/// frames, the camera time (the simulator's clock) and the physical minimum.
+fn timed_run(cam: &mut SimCamera, settle: u32) -> (Vec<Shot>, f64, f64) {
+    let truth = cam.truth();
+    let r = truth.sensor.response.clone();
+    let lin = Linearizer::from_fn(8, move |y| r.inverse(y));
+    let plan = plan_bracket(&paper(), &cam.info().limits, 1.0, 1, false);
+    let opts = ExecOptions {
+        settle_frames: settle,
+        window: 3,
+        check: SettleCheck {
+            mains_hz: 0.0,
+            linearizer: Some(&lin),
+        },
+        roi: roi(&truth),
+        clip: 0.98,
+        dark: 0.06,
+        cancel: None,
+    };
+    let mut shots = Vec::new();
+    let report = execute_bracket(
+        cam,
+        &plan,
+        &opts,
+        &mut |k| {
+            shots.push(Shot {
+                seq: k.frame.seq,
+                stop: k.stop,
+                exposure: k.exposure,
+                transmission: k.transmission,
+                clipped: k.stats.clipped,
+            });
+            Ok(())
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    (shots, cam.clock().as_secs_f64(), report.physical_min.as_secs_f64())
+}
+
+#[test]
+fn the_pipelined_bracket_takes_at_most_1_2x_its_physical_minimum() {
+    // 2 queued buffers and 3 frames of latency, the profile right: each
+    // stop's exposure is written while the one before is still coming.
+    let mut cam = small_camera(|p| p.latency_frames = 3);
+    let truth = cam.truth();
+    let (shots, camera_s, min_s) = timed_run(&mut cam, 3);
+    assert_eq!(shots.len(), 21);
+    assert_no_stale(&truth, &shots);
+    assert!(
+        camera_s <= 1.2 * min_s,
+        "camera time {camera_s:.3} s against a minimum of {min_s:.3} s"
+    );
+}
+
+#[test]
+fn an_overestimated_settle_count_falls_back_stop_by_stop_and_keeps_no_stale_frame() {
+    // The profile says 5 frames; the camera takes 3. The pipeline's first
+    // stop then sees the next exposure arrive early, fails its check, and
+    // the bracket goes on stop by stop.
+    let mut cam = small_camera(|p| p.latency_frames = 3);
+    let truth = cam.truth();
+    let (shots, camera_s, min_s) = timed_run(&mut cam, 5);
+    assert_eq!(shots.len(), 21);
+    assert_no_stale(&truth, &shots);
+    assert!(camera_s > 1.2 * min_s, "the fallback is the slow path: {camera_s:.3} s");
+}
+
+#[test]
+fn frames_dropped_inside_a_pipelined_stop_are_shot_again() {
+    // Every 7th frame lost: the 1/30 s stop's window comes up short and the
+    // stop is shot on its own. Every 40th: frame 40 falls inside the 2 s
+    // stack after its window passed, and the rest of the stack is shot on
+    // its own, numbered on from where it stopped.
+    for every in [7, 40] {
+        let mut cam = small_camera(|p| {
+            p.latency_frames = 3;
+            p.faults.drop_every = every;
+        });
+        let truth = cam.truth();
+        let (shots, _, _) = timed_run(&mut cam, 3);
+        assert_no_stale(&truth, &shots);
+        let per_stop: Vec<usize> = (0..6).map(|s| shots.iter().filter(|x| x.stop == s).count()).collect();
+        assert_eq!(per_stop, vec![1, 1, 1, 3, 5, 10], "drop every {every}");
+    }
+}
+
 #[test]
 fn an_underestimated_settle_count_is_caught_and_retried() {
     let mut cam = small_camera(|p| p.latency_frames = 3);

@@ -39,7 +39,9 @@ fn capture_writes_six_stops_whose_exposures_match_the_truth() {
             t.exposure
         );
         assert_eq!(t.gain, f.gain);
-        assert!(f.settle_frames_skipped >= 3);
+        // The first stop is settled on its own (drain + 3 frames); the
+        // others are written ahead, 2 queued + 3 latency frames early.
+        assert!(f.settle_frames_skipped >= if f.stop == 0 { 3 } else { 5 }, "{f:?}");
     }
     // The long stops are stacks, recorded as such, with a warning each.
     let stacked: Vec<u32> = (3..6)
