@@ -208,6 +208,20 @@ impl Candidate<'_> {
     }
 }
 
+/// `map`'s SH projection at `order`, truncated from one at 8 or 16 kept in
+/// `cache`: the cost of a projection is its Fourier sums, W·H·(L + 1) per
+/// map, so orders 1…8 cost 9 instead of 30 and the whole search 26
+/// instead of 60.
+fn projected<'m>(cache: &mut Vec<(&'m LatLongMap, ShCoeffs)>, map: &'m LatLongMap, order: usize) -> ShCoeffs {
+    if let Some((_, sh)) = cache.iter().find(|(k, sh)| std::ptr::eq(*k, map) && sh.order >= order) {
+        return sh.truncated(order);
+    }
+    let sh = project(map, if order <= 8 { 8 } else { order.max(16) });
+    let out = sh.truncated(order);
+    cache.push((map, sh));
+    out
+}
+
 /// [`choose`] against an already computed [`reference_diffuse`] of `map`.
 pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: &Budget) -> Choice {
     let extraction = (budget.max_lights > 0).then(|| extract_dominant(map, budget.max_lights, budget.threshold));
@@ -244,6 +258,7 @@ pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: &Budget) -> 
     // Stable: SH before direct at equal cost, the plain map before lights.
     candidates.sort_by_key(Candidate::values);
     let sizes = budget.sizes();
+    let mut projections: Vec<(&LatLongMap, ShCoeffs)> = Vec::new();
     let mut source: Option<LatLongMap> = None;
     let mut tried = Vec::new();
     let mut best: Option<(f64, Choice)> = None;
@@ -256,7 +271,11 @@ pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: &Budget) -> 
                 lights,
                 emitters,
             } => (
-                project(map, *order),
+                if budget.order.is_some() {
+                    project(map, *order)
+                } else {
+                    projected(&mut projections, map, *order)
+                },
                 lights.to_vec(),
                 emitters.to_vec(),
                 None,

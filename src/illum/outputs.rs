@@ -32,6 +32,15 @@ pub fn write_all_formats(
         Ok(())
     };
     put("", map, "lat-long")?;
+    // The other formats are filtered from a copy no finer than 8 texels of
+    // lat-long width per face texel (box-filtered, so energy is kept): each
+    // target texel then averages ≤ 6×6 samples instead of up to 48×48.
+    // The copy's box is half a cube texel wide, on a map as smooth as
+    // irradiance: less than the bilinear lookups' own blur.
+    let factor = map.width / (8 * size).max(1);
+    let coarse = (factor >= 2 && map.width.is_multiple_of(factor) && map.height.is_multiple_of(factor))
+        .then(|| crate::envmap::downsample(map, factor));
+    let map = coarse.as_ref().unwrap_or(map);
     put(
         "_cube",
         &CubeMap::from_latlong(map, size)?.cross(),

@@ -149,6 +149,78 @@ impl ShCoeffs {
         out
     }
 
+    /// Irradiance E(n) (as [`Self::irradiance`]) at the texel centres of a
+    /// `w × h` lat-long grid of normals, row-major. Separable, as the
+    /// projection is: a row has one cos θ and the columns share their
+    /// φ, so per row the bands fold into one cosine and one sine
+    /// coefficient per m, Σ_l Â_l √2 P̄_l^m(cos θ) L_l,±m, and a texel costs
+    /// O(L) with tabulated cos/sin(mφ) instead of O(L²) with its own
+    /// Legendre recurrence and trig calls.
+    pub fn irradiance_grid(&self, w: u32, h: u32) -> Vec<[f64; 3]> {
+        use rayon::prelude::*;
+        let (w, h, order) = (w as usize, h as usize, self.order);
+        let at = |l: usize, m: usize| l * (l + 1) / 2 + m;
+        // cos/sin(mφ) of each column's centre (φ = atan2(x, z), as eval_basis).
+        let trig: Vec<(f64, f64)> = (0..w)
+            .flat_map(|i| {
+                let d = crate::envmap::latlong_uv_to_dir((i as f64 + 0.5) / w as f64, 0.5);
+                let phi = d.x.atan2(d.z);
+                (0..=order).map(move |m| {
+                    let (s, c) = (m as f64 * phi).sin_cos();
+                    (c, s)
+                })
+            })
+            .collect();
+        let mut out = vec![[0.0f64; 3]; w * h];
+        out.par_chunks_mut(w.max(1)).enumerate().for_each(|(j, row)| {
+            let t = crate::envmap::latlong_uv_to_dir(0.5, (j as f64 + 0.5) / h as f64).y;
+            let mut p = Vec::new();
+            legendre(order, t.clamp(-1.0, 1.0), &mut p);
+            let (mut cm, mut sm) = (vec![[0.0f64; 3]; order + 1], vec![[0.0f64; 3]; order + 1]);
+            for l in 0..=order {
+                let a = a_hat(l);
+                if a == 0.0 {
+                    continue;
+                }
+                let base = l * l + l;
+                for c in 0..3 {
+                    cm[0][c] += a * p[at(l, 0)] * self.rgb[base][c];
+                }
+                for m in 1..=l {
+                    let k = a * std::f64::consts::SQRT_2 * p[at(l, m)];
+                    for c in 0..3 {
+                        cm[m][c] += k * self.rgb[base + m][c];
+                        sm[m][c] += k * self.rgb[base - m][c];
+                    }
+                }
+            }
+            for (i, e) in row.iter_mut().enumerate() {
+                let tr = &trig[i * (order + 1)..(i + 1) * (order + 1)];
+                let mut v = cm[0];
+                for m in 1..=order {
+                    let (co, si) = tr[m];
+                    for c in 0..3 {
+                        v[c] += cm[m][c] * co + sm[m][c] * si;
+                    }
+                }
+                *e = v;
+            }
+        });
+        out
+    }
+
+    /// The first bands, up to `order` (≤ this one's): the projection of
+    /// each coefficient does not depend on the others, so this is the
+    /// projection at `order` — but for the row averages of the Legendre
+    /// functions, which the higher order integrates with more nodes.
+    pub fn truncated(&self, order: usize) -> ShCoeffs {
+        let order = order.min(self.order);
+        ShCoeffs {
+            order,
+            rgb: self.rgb[..n_coeffs(order)].to_vec(),
+        }
+    }
+
     /// `sh.json` (DESIGN.md): order, basis, radiance coefficients, and
     /// whether the lights of `lights.json` were subtracted first.
     pub fn to_json(&self, lights_subtracted: bool) -> serde_json::Value {

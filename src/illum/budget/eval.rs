@@ -27,7 +27,12 @@ pub fn model_value(sh: &ShCoeffs, emitters: &[Emitter], direct: Option<&LatLongM
 /// E/π on a `w × h` lat-long grid of normals from SH plus the lights given
 /// by their texels (unclamped, so tests can see ringing).
 pub fn diffuse_from(sh: &ShCoeffs, emitters: &[Emitter], w: u32, h: u32) -> LatLongMap {
-    LatLongMap::from_texels(w, h, |t| model_value(sh, emitters, None, t.dir))
+    // The SH part on the whole grid at once (separable), the lights per texel.
+    let e = sh.irradiance_grid(w, h);
+    LatLongMap::from_texels(w, h, |t| {
+        let l = irradiance_from_emitters(emitters, t.dir);
+        std::array::from_fn(|c| ((e[t.k][c] + l[c]) / std::f64::consts::PI) as f32)
+    })
 }
 
 /// The lowest irradiance E (not E/π) over a `w × h` grid of normals from SH

@@ -127,3 +127,32 @@ fn a_small_light_gives_its_cosine_lobe() {
         assert!((s - want).abs() < 0.02 * 1000.0 * omega, "SH16 {s} vs {want} at {n}");
     }
 }
+
+#[test]
+fn irradiance_grid_matches_the_per_direction_sum() {
+    let mut rng = crate::rng::Rng::new(11);
+    for order in [0usize, 1, 2, 5, 8, 16] {
+        let sh = ShCoeffs {
+            order,
+            rgb: (0..n_coeffs(order))
+                .map(|_| [rng.normal(), rng.normal(), rng.normal()])
+                .collect(),
+        };
+        let (w, h) = (37u32, 18u32);
+        let grid = sh.irradiance_grid(w, h);
+        let map = LatLongMap::new(w, h, vec![[0.0; 3]; (w * h) as usize]);
+        for t in map.texels().par_map(|t| t) {
+            let want = sh.irradiance(t.dir);
+            for c in 0..3 {
+                assert!(
+                    (grid[t.k][c] - want[c]).abs() <= 1e-12 * (1.0 + want[c].abs()),
+                    "order {order}, texel ({}, {}): {} vs {}",
+                    t.i,
+                    t.j,
+                    grid[t.k][c],
+                    want[c]
+                );
+            }
+        }
+    }
+}
