@@ -126,7 +126,7 @@ fn fit_curves(
     match model {
         Model::Linear => Some(Curves::Linear),
         Model::FreeForm => {
-            debevec::recover_with(&s.subset(train), weighting, lambda, false).map(|(r, _)| Curves::Table(r))
+            debevec::recover_for_scoring(&s.subset(train), weighting, lambda).map(|(r, _)| Curves::Table(r))
         }
         Model::Spline(m) => (0..3)
             .map(|c| spline::solve(&obs[c], &w[c], m, train, false).map(|f| f.spline))

@@ -385,17 +385,24 @@ pub const DEFAULT_LAMBDA: f64 = 1000.0;
 /// if the samples carry no usable pair (every pixel clipped or black in all
 /// but one frame).
 pub fn recover(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport)> {
-    recover_with(s, weighting, lambda, true)
+    recover_with(s, weighting, lambda, true, super::debias::ROUNDS)
 }
 
-/// [`recover`], estimating the normal matrix's condition number only where
-/// `condition` asks (30 power and 30 inverse iterations per channel: a
-/// cross-validation fold, which reports none, skips them).
-pub fn recover_with(
+/// [`recover`] for scoring a held-out fold: no condition number (30 power
+/// and 30 inverse iterations per channel, reported for the final fit only)
+/// and one debiasing round instead of [`super::debias::ROUNDS`] (the second
+/// moves the curve by a fraction of the first's correction: a fold's score
+/// compares model families, which that does not reorder).
+pub fn recover_for_scoring(s: &Samples, weighting: Weighting, lambda: Lambda) -> Option<(Response, RecoveryReport)> {
+    recover_with(s, weighting, lambda, false, 1)
+}
+
+fn recover_with(
     s: &Samples,
     weighting: Weighting,
     lambda: Lambda,
     condition: bool,
+    rounds: usize,
 ) -> Option<(Response, RecoveryReport)> {
     let started = std::time::Instant::now();
     let n = s.bins;
@@ -438,9 +445,9 @@ pub fn recover_with(
                 w = weights_for(n, weighting, Some(&fit.g));
                 // The data's low-SNR bias, from the noise model and the last
                 // curve, taken off the observations (super::debias).
-                for round in 0..super::debias::ROUNDS {
+                for round in 0..rounds {
                     let bias = super::debias::bias(s, c, &fit.g, &w, full_well_e, read_noise_e);
-                    let last = round + 1 == super::debias::ROUNDS;
+                    let last = round + 1 == rounds;
                     fit = solve(
                         s,
                         c,
