@@ -30,8 +30,9 @@
 //! own texels ([`super::lights::irradiance_from_emitters`]), exactly, not as
 //! points: the point model is wrong across a sun's terminator.
 //! The first candidate that meets both targets wins; if none does, the one
-//! closest to them (the least max(rms/target, worst/target)) is taken and
-//! the miss is reported.
+//! closest to them (the least max(rms/target, worst/target)) is taken, at
+//! the smallest size within 5% of its miss (a bigger file that misses by as
+//! much models nothing more), and the miss is reported.
 //!
 //! **Why the size.** A sun puts a kink in E(n) at its terminator (the
 //! clamped cosine; smoothed only over the sun's own width, about 1°). A
@@ -148,6 +149,22 @@ impl Choice {
         match &self.direct {
             Some(d) => format!("direct filtering on {}×{} normals, diffuse {size}", d.width, d.height),
             None => format!("{}, diffuse {size}", sh_name(self.sh.order, self.lights.len())),
+        }
+    }
+
+    /// Values the renderer stores for the model (as [`Tried::values`]).
+    fn values(&self) -> usize {
+        match &self.direct {
+            Some(d) => 3 * (d.width * d.height) as usize,
+            None => 3 * (self.sh.order + 1) * (self.sh.order + 1) + 6 * self.lights.len(),
+        }
+    }
+
+    /// The model without its size, e.g. "SH order 8 + 1 light".
+    fn describe_model(&self) -> String {
+        match &self.direct {
+            Some(d) => format!("direct {}×{}", d.width, d.height),
+            None => sh_name(self.sh.order, self.lights.len()),
         }
     }
 
@@ -337,6 +354,29 @@ pub fn choose_against(map: &LatLongMap, truth: &LatLongMap, budget: &Budget) -> 
             }
         }
     }
-    let (_, b) = best.expect("there are candidates and sizes");
+    let (over, b) = best.expect("there are candidates and sizes");
+    // Nothing met the budget: a larger file that is no nearer to it than a
+    // smaller one models nothing more, so the smallest size within 5% of
+    // the best's miss is written (a forced `--order 2` misses at every
+    // size, and writes 128 wide rather than 1024).
+    let model = |n: DVec3| eval::model_value(&b.sh, &b.emitters, b.direct.as_ref(), n);
+    for &size in sizes.iter().filter(|&&s| s < b.size) {
+        let f = file_figures(&model, size, truth);
+        tried.push(Tried {
+            what: b.describe_model(),
+            values: b.values(),
+            size,
+            figures: f,
+        });
+        if f.over(&budget.targets) <= 1.05 * over {
+            return Choice {
+                tried,
+                size,
+                figures: f,
+                nrmse: f.rms_over_mean,
+                ..b
+            };
+        }
+    }
     Choice { tried, ..b }
 }

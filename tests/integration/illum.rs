@@ -257,7 +257,20 @@ fn a_missed_budget_takes_the_closest_candidate_and_says_so() {
         .iter()
         .map(|t| t.figures.over(&b.targets))
         .fold(f64::INFINITY, f64::min);
-    assert_eq!(c.figures.over(&b.targets), best);
+    // The closest model, at the smallest size that is as close to 5%: a
+    // bigger file that misses by as much models nothing more.
+    let over = c.figures.over(&b.targets);
+    assert!(over <= 1.05 * best, "{over} against the best {best}");
+    let model = c.describe();
+    let model = model.split(", diffuse").next().unwrap();
+    for t in c.tried.iter().filter(|t| t.what == model && t.size < c.size) {
+        assert!(
+            t.figures.over(&b.targets) > 1.05 * best,
+            "{} at {} was as close",
+            t.what,
+            t.size
+        );
+    }
 }
 
 /// Bilinear lookups just inside the paraboloid's rim (the horizon) read

@@ -231,7 +231,8 @@ pub(super) fn compress(data: &[u16]) -> Option<Vec<u8>> {
     pack_table(&len, first, rlc, &mut bits);
     let (out, table_bits) = bits.finish();
     let table_len = out.len() - 20;
-    debug_assert_eq!(table_len as u64, table_bits.div_ceil(8));
+    // The 20 header bytes, then the table, padded to a byte.
+    debug_assert_eq!(out.len() as u64, table_bits.div_ceil(8));
 
     // One packed entry per symbol, code << 6 | length (OpenEXR's layout):
     // one load per symbol from one table.
