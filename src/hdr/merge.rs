@@ -342,17 +342,16 @@ const IN_MEMORY_BUDGET: usize = 768 << 20;
 /// registers ([`super::merge_tiled`]); larger ones stream, one frame in
 /// memory at a time. Both paths compute the same sums.
 pub fn merge_stack(stack: &ExposureStack, response: &Response, opts: &MergeOptions) -> Result<RadianceMap, Error> {
-    let first = stack.load(0, None)?;
-    if fits_in_memory(&first, stack.frames.len()) {
-        let images = stack.load_rest(first)?;
-        return super::merge_tiled::merge_images(&images, &stack.frames, response, opts, &stack.camera_id);
+    match load_stack(stack)? {
+        Ok(images) => super::merge_tiled::merge_images(&images, &stack.frames, response, opts, &stack.camera_id),
+        Err(first) => stream(stack, Some(first), response, opts),
     }
-    stream(stack, Some(first), response, opts)
 }
 
-/// Whether `frames` frames like `first` fit the in-cache merge's budget.
-pub fn fits_in_memory(first: &RgbImage, frames: usize) -> bool {
-    first.pixels.len() * 2 * frames <= IN_MEMORY_BUDGET
+/// The stack decoded whole where it fits the in-cache merge's budget,
+/// else its frame 0 to start streaming ([`ExposureStack::load_within`]).
+pub fn load_stack(stack: &ExposureStack) -> Result<Result<Vec<RgbImage>, RgbImage>, Error> {
+    stack.load_within(IN_MEMORY_BUDGET)
 }
 
 /// The streaming merge: one frame in memory at a time.

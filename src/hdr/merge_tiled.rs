@@ -158,12 +158,14 @@ pub fn merge_images(
             let used = if d == 0 {
                 0
             } else {
+                // Whole pixels per step: the channel is the place in the
+                // triple, with no division per sample.
+                let usable = |p: &[u16]| (0..3).filter(|&c| lut[j][p[c] as usize][c][1] > 0.0).count() as u64;
                 images[j]
                     .pixels
-                    .par_iter()
-                    .enumerate()
-                    .filter(|(i, &z)| lut[j][z as usize][i % 3][1] > 0.0)
-                    .count() as u64
+                    .par_chunks(3 << 12)
+                    .map(|run| run.chunks_exact(3).map(usable).sum::<u64>())
+                    .sum()
             };
             (d, used)
         })

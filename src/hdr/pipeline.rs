@@ -1,7 +1,7 @@
 //! Stack → response → radiance map, as the CLI and `capture` run it.
 
 use super::debevec::{self, Lambda, RecoveryReport, Weighting};
-use super::merge::{fits_in_memory, merge_stack, MergeOptions, MergeWeighting};
+use super::merge::{load_stack, merge_stack, MergeOptions, MergeWeighting};
 use super::merge_tiled::merge_images;
 use super::noise::{estimate, NoiseEstimate};
 use super::response::Response;
@@ -68,11 +68,10 @@ pub fn recover_response(
     stack: &ExposureStack,
     opts: &RecoverOptions,
 ) -> Result<(Response, Option<RecoveryReport>), Error> {
-    let first = stack.load(0, None)?;
-    if fits_in_memory(&first, stack.frames.len()) {
-        return recover_from_images(&stack.load_rest(first)?, stack, opts);
+    match load_stack(stack)? {
+        Ok(images) => recover_from_images(&images, stack, opts),
+        Err(first) => recover_streaming(stack, first, opts),
     }
-    recover_streaming(stack, first, opts)
 }
 
 /// [`recover_response`] one frame at a time, from an already decoded frame 0.
@@ -385,13 +384,8 @@ pub fn stack_to_radiance(
     merge: &MergeOptions,
 ) -> Result<Radiance, Error> {
     let t = std::time::Instant::now();
-    let first = stack.load(0, None)?;
     // Decoded whole when it fits; else frame 0 starts the streaming path.
-    let decoded = if fits_in_memory(&first, stack.frames.len()) {
-        Ok(stack.load_rest(first)?)
-    } else {
-        Err(first)
-    };
+    let decoded = load_stack(stack)?;
     tracing::debug!(elapsed = ?t.elapsed(), "decoded");
     let t = std::time::Instant::now();
     let (response, report, images) = match (response, decoded) {

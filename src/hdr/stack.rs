@@ -178,25 +178,32 @@ impl ExposureStack {
 
     /// Loads every frame, checking sizes and bit depths against the first.
     pub fn load_all(&self) -> Result<Vec<RgbImage>, Error> {
-        let first = self.load(0, None)?;
-        self.load_rest(first)
+        let (w, h, bits) = crate::io::png::png_info(&self.frames[0].path)?;
+        self.load_parallel(0, (w, h), bits)
     }
 
-    /// Loads frames 1.. in parallel after an already decoded frame 0. Errors
-    /// come in frame order, as a sequential load would give them.
-    pub fn load_rest(&self, first: RgbImage) -> Result<Vec<RgbImage>, Error> {
+    /// The whole stack decoded (every frame at once, in parallel) if its
+    /// decoded samples fit in `budget` bytes, else frame 0 alone, to
+    /// stream the rest: frame 0's header says which before anything is
+    /// decoded.
+    pub fn load_within(&self, budget: usize) -> Result<Result<Vec<RgbImage>, RgbImage>, Error> {
+        let (w, h, bits) = crate::io::png::png_info(&self.frames[0].path)?;
+        let bytes = (w as usize * h as usize * 3 * 2).saturating_mul(self.frames.len());
+        if bytes <= budget {
+            return Ok(Ok(self.load_parallel(0, (w, h), bits)?));
+        }
+        Ok(Err(self.load(0, None)?))
+    }
+
+    /// Loads frames `from..` in parallel, each checked against `size` and
+    /// `bits`; errors in frame order.
+    fn load_parallel(&self, from: usize, size: (u32, u32), bits: u8) -> Result<Vec<RgbImage>, Error> {
         use rayon::prelude::*;
-        let (size, bits) = ((first.width, first.height), first.bit_depth);
-        let rest: Vec<Result<RgbImage, Error>> = (1..self.frames.len())
+        let loaded: Vec<Result<RgbImage, Error>> = (from..self.frames.len())
             .into_par_iter()
             .map(|i| self.load_like(i, size, bits))
             .collect();
-        let mut images = Vec::with_capacity(self.frames.len());
-        images.push(first);
-        for im in rest {
-            images.push(im?);
-        }
-        Ok(images)
+        loaded.into_iter().collect()
     }
 
     /// Loads frame `i`, checking it has the first frame's `size` and `bits`.

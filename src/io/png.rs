@@ -67,18 +67,34 @@ pub fn write_frame_png(path: &Path, frame: &Frame) -> Result<(), Error> {
     write_atomic_with(path, |w| std::io::Write::write_all(w, &bytes))
 }
 
-/// Reads an 8- or 16-bit PNG (grey, RGB or RGBA) as RGB.
-pub fn read_png(path: &Path) -> Result<RgbImage, Error> {
+/// A PNG's decoder after its header, set to expand to 8 or 16 bits.
+fn open_png(path: &Path) -> Result<png::Reader<std::io::BufReader<std::fs::File>>, Error> {
     let file = std::fs::File::open(path).map_err(|e| Error::io("cannot open", path, e))?;
-    let corrupt = |e: png::DecodingError| {
-        Error::bad_input(
-            path,
-            format!("not a readable PNG ({e}); re-export or re-capture the frame"),
-        )
-    };
     let mut dec = png::Decoder::new(std::io::BufReader::new(file));
     dec.set_transformations(png::Transformations::EXPAND);
-    let mut reader = dec.read_info().map_err(corrupt)?;
+    dec.read_info().map_err(|e| corrupt_png(path, e))
+}
+
+fn corrupt_png(path: &Path, e: png::DecodingError) -> Error {
+    Error::bad_input(
+        path,
+        format!("not a readable PNG ({e}); re-export or re-capture the frame"),
+    )
+}
+
+/// The width, height and bit depth (8 or 16) that [`read_png`] would give
+/// `path`, from its header alone.
+pub fn png_info(path: &Path) -> Result<(u32, u32, u8), Error> {
+    let reader = open_png(path)?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    let sixteen = reader.output_color_type().1 == png::BitDepth::Sixteen;
+    Ok((w, h, if sixteen { 16 } else { 8 }))
+}
+
+/// Reads an 8- or 16-bit PNG (grey, RGB or RGBA) as RGB.
+pub fn read_png(path: &Path) -> Result<RgbImage, Error> {
+    let corrupt = |e: png::DecodingError| corrupt_png(path, e);
+    let mut reader = open_png(path)?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| Error::bad_input(path, "PNG too large to decode"))?;

@@ -47,13 +47,12 @@ impl Bits {
 
     /// Appends the low `n` bits of `v` (`v < 2ⁿ`). Fewer than 32 bits are
     /// held between calls, so a code of up to 32 bits fits the 64-bit
-    /// accumulator; whole 32-bit words go out at once.
+    /// accumulator; whole 32-bit words go out at once. Longer codes (rare:
+    /// only for very skewed frequencies) go in two steps.
     #[inline(always)]
     fn put(&mut self, n: u32, v: u64) {
         if n > 32 {
-            self.put(n - 32, v >> 32);
-            self.put(32, v & 0xffff_ffff);
-            return;
+            return self.put_long(n, v);
         }
         self.acc = (self.acc << n) | v;
         self.held += n;
@@ -62,6 +61,13 @@ impl Bits {
             self.out
                 .extend_from_slice(&((self.acc >> self.held) as u32).to_be_bytes());
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn put_long(&mut self, n: u32, v: u64) {
+        self.put(n - 32, v >> 32);
+        self.put(32, v & 0xffff_ffff);
     }
 
     /// Moves the whole bytes held to the output (fewer than 8 bits stay).
@@ -93,11 +99,12 @@ impl Bits {
 /// frequent nodes are always at the queues' fronts. Ties go to the symbol
 /// queue, which keeps the longest code short.
 fn lengths(freq: &[u64], first: usize, last: usize) -> Option<Vec<u8>> {
-    let mut leaves: Vec<u64> = (first..=last)
-        .filter(|&i| freq[i] > 0)
-        .map(|i| (freq[i] << INDEX_BITS) | i as u64)
-        .collect();
-    leaves.sort_unstable();
+    let leaves = sort_by_frequency(
+        (first..=last)
+            .filter(|&i| freq[i] > 0)
+            .map(|i| (freq[i] << INDEX_BITS) | i as u64)
+            .collect(),
+    );
     let n = leaves.len();
     // `compress` always adds the run-length pseudo-symbol: two or more.
     if n < 2 {
@@ -140,6 +147,42 @@ fn lengths(freq: &[u64], first: usize, last: usize) -> Option<Vec<u8>> {
         len[(key & ((1 << INDEX_BITS) - 1)) as usize] = depth[k];
     }
     Some(len)
+}
+
+/// Bits per digit of [`sort_by_frequency`].
+const RADIX_BITS: u32 = 11;
+
+/// `keys` (frequency << [`INDEX_BITS`] | symbol, in symbol order) sorted
+/// as `sort_unstable` would sort them: a stable LSD radix sort on the
+/// frequency bits alone, [`RADIX_BITS`] at a time, keeps equal frequencies
+/// in symbol order. Two passes for a block's counts (under 2²² symbols),
+/// where a comparison sort of 65 537 keys took 7% of a PIZ write.
+fn sort_by_frequency(keys: Vec<u64>) -> Vec<u64> {
+    let top = keys.iter().map(|k| k >> INDEX_BITS).max().unwrap_or(0);
+    let end = INDEX_BITS + (64 - top.leading_zeros());
+    let (mut src, mut dst) = (keys, Vec::new());
+    let mut shift = INDEX_BITS;
+    while shift < end {
+        let digit = |k: u64| ((k >> shift) & ((1 << RADIX_BITS) - 1)) as usize;
+        let mut at = vec![0usize; 1 << RADIX_BITS];
+        for &k in &src {
+            at[digit(k)] += 1;
+        }
+        let mut sum = 0;
+        for a in at.iter_mut() {
+            (*a, sum) = (sum, sum + *a);
+        }
+        dst.clear();
+        dst.resize(src.len(), 0);
+        for &k in &src {
+            let d = digit(k);
+            dst[at[d]] = k;
+            at[d] += 1;
+        }
+        std::mem::swap(&mut src, &mut dst);
+        shift += RADIX_BITS;
+    }
+    src
 }
 
 /// Canonical codes for `len`: OpenEXR's `hufCanonicalCodeTable` (the
@@ -212,13 +255,45 @@ fn emit(bits: &mut Bits, sym: u64, rl: u64, run: usize) {
     }
 }
 
+/// Codes `data` with `packed` (code << 6 | length per symbol; `rlc` the
+/// run-length pseudo-symbol), runs of equal words as [`emit`] writes them.
+#[inline(always)]
+fn encode<T: Copy + Into<u64>>(data: &[u16], packed: &[T], rlc: usize, bits: &mut Bits) {
+    let rl = packed[rlc].into();
+    let mut i = 0;
+    while i < data.len() {
+        let s = data[i];
+        let sym: u64 = packed[s as usize].into();
+        // Most words differ from the next: one code, no run.
+        if data.get(i + 1) != Some(&s) {
+            bits.put((sym & 63) as u32, sym >> 6);
+            i += 1;
+            continue;
+        }
+        let mut run = 1;
+        while run < 255 && data.get(i + run + 1) == Some(&s) {
+            run += 1;
+        }
+        emit(bits, sym, rl, run);
+        i += run + 1;
+    }
+}
+
 /// Huffman-codes `data` (non-empty) in OpenEXR's format; `None` only if a
 /// code would be too long (see [`lengths`]).
 pub(super) fn compress(data: &[u16]) -> Option<Vec<u8>> {
-    let mut freq = vec![0u64; SYMBOLS];
-    for &v in data {
-        freq[v as usize] += 1;
+    // Two interleaved counts: consecutive equal words (common) then hit
+    // different counters, not one counter's store and reload in a chain.
+    let mut counts = vec![[0u32; 2]; SYMBOLS];
+    let pairs = data.chunks_exact(2);
+    if let [v] = pairs.remainder() {
+        counts[*v as usize][0] += 1;
     }
+    for p in pairs {
+        counts[p[0] as usize][0] += 1;
+        counts[p[1] as usize][1] += 1;
+    }
+    let mut freq: Vec<u64> = counts.iter().map(|c| u64::from(c[0]) + u64::from(c[1])).collect();
     let first = freq.iter().position(|&f| f > 0)?;
     let rlc = freq.iter().rposition(|&f| f > 0)? + 1;
     freq[rlc] = 1;
@@ -235,21 +310,21 @@ pub(super) fn compress(data: &[u16]) -> Option<Vec<u8>> {
     debug_assert_eq!(out.len() as u64, table_bits.div_ceil(8));
 
     // One packed entry per symbol, code << 6 | length (OpenEXR's layout):
-    // one load per symbol from one table.
-    let packed: Vec<u64> = code.iter().zip(&len).map(|(c, l)| (c << 6) | u64::from(*l)).collect();
+    // one load per symbol from one table, of u32 where every code fits in
+    // 26 bits (the usual case): the table is read at random, and half the
+    // size stays in the core's cache.
     let mut bits = Bits::new(out);
-    let rl = packed[rlc];
-    let (mut s, mut run) = (data[0], 0usize);
-    for &v in &data[1..] {
-        if v == s && run < 255 {
-            run += 1;
-        } else {
-            emit(&mut bits, packed[s as usize], rl, run);
-            run = 0;
-        }
-        s = v;
+    if len.iter().all(|&l| l <= 26) {
+        let packed: Vec<u32> = code
+            .iter()
+            .zip(&len)
+            .map(|(c, l)| ((c << 6) as u32) | u32::from(*l))
+            .collect();
+        encode(data, &packed, rlc, &mut bits);
+    } else {
+        let packed: Vec<u64> = code.iter().zip(&len).map(|(c, l)| (c << 6) | u64::from(*l)).collect();
+        encode(data, &packed, rlc, &mut bits);
     }
-    emit(&mut bits, packed[s as usize], rl, run);
     let data_start = 20 + table_len;
     let (mut out, total_bits) = bits.finish();
     let data_bits = total_bits - data_start as u64 * 8;
@@ -296,6 +371,26 @@ mod tests {
             let kraft: f64 = len.iter().filter(|&&l| l > 0).map(|&l| 0.5f64.powi(i32::from(l))).sum();
             assert!((kraft - 1.0).abs() < 1e-12, "{symbols} symbols: Kraft sum {kraft}");
             assert!(freq.iter().zip(&len).all(|(f, l)| (*f > 0) == (*l > 0)));
+        }
+    }
+
+    #[test]
+    fn the_radix_sort_orders_as_a_comparison_sort() {
+        let mut rng = crate::rng::Rng::new(3);
+        for (n, spread) in [
+            (0usize, 1.0),
+            (1, 1.0),
+            (2, 0.0),
+            (1000, 3.0),
+            (65_537, 6.0),
+            (65_537, 9.5),
+        ] {
+            let keys: Vec<u64> = (0..n)
+                .map(|i| ((10f64.powf(spread * rng.uniform()) as u64) << INDEX_BITS) | i as u64)
+                .collect();
+            let mut want = keys.clone();
+            want.sort_unstable();
+            assert_eq!(sort_by_frequency(keys), want, "{n} keys, spread {spread}");
         }
     }
 

@@ -46,20 +46,26 @@ pub(super) enum Source<'a> {
 }
 
 impl Source<'_> {
-    /// Pixels `range` as 16-bit words: one half float each (`half`), else
-    /// the f32's low and high words.
-    fn push_words(&self, range: std::ops::Range<usize>, half: bool, out: &mut Vec<u16>) {
-        let mut push = |v: f32| {
+    /// Pixels `range` as 16-bit words into `out`: one half float each
+    /// (`half`), else the f32's low and high words.
+    fn put_words(&self, range: std::ops::Range<usize>, half: bool, out: &mut [u16]) {
+        fn put(values: impl Iterator<Item = f32>, half: bool, out: &mut [u16]) {
             if half {
-                out.push(f16::from_f32(v).to_bits());
+                for (o, v) in out.iter_mut().zip(values) {
+                    *o = f16::from_f32(v).to_bits();
+                }
             } else {
-                let b = v.to_bits();
-                out.extend([b as u16, (b >> 16) as u16]);
+                for (o, v) in out.chunks_exact_mut(2).zip(values) {
+                    let b = v.to_bits();
+                    (o[0], o[1]) = (b as u16, (b >> 16) as u16);
+                }
             }
-        };
+        }
         match self {
-            Source::Triple(v, c, s) => v[range].iter().for_each(|p| push(p[*c] / s)),
-            Source::Count(v) => v[range].iter().for_each(|&n| push(f32::from(n))),
+            // Dividing by 1 changes nothing: skip it.
+            Source::Triple(v, c, s) if *s == 1.0 => put(v[range].iter().map(|p| p[*c]), half, out),
+            Source::Triple(v, c, s) => put(v[range].iter().map(|p| p[*c] / s), half, out),
+            Source::Count(v) => put(v[range].iter().map(|&n| f32::from(n)), half, out),
         }
     }
 }
@@ -124,11 +130,14 @@ pub(super) fn write<W: Write + Seek>(out: W, headers: Headers, planes: &[Plane])
 /// Lines `y0..y1` as the file stores them: PIZ, or raw where that is not
 /// smaller.
 fn block(order: &[(&Plane, usize)], w: usize, y0: usize, y1: usize) -> Vec<u8> {
-    let mut words = Vec::with_capacity(order.iter().map(|o| o.1).sum::<usize>() * w * (y1 - y0));
+    // The block's rows are contiguous pixels: each channel's in one run.
+    let pixels = w * (y1 - y0);
+    let mut words = vec![0u16; order.iter().map(|o| o.1).sum::<usize>() * pixels];
+    let mut at = 0;
     for (p, n) in order {
-        for y in y0..y1 {
-            p.source.push_words(y * w..(y + 1) * w, *n == 1, &mut words);
-        }
+        p.source
+            .put_words(y0 * w..y1 * w, *n == 1, &mut words[at..at + n * pixels]);
+        at += n * pixels;
     }
     let sizes: Vec<usize> = order.iter().map(|o| o.1).collect();
     match compress(&words, &sizes, w, y1 - y0) {
@@ -155,10 +164,18 @@ fn raw(words: &[u16], sizes: &[usize], w: usize, lines: usize) -> Vec<u8> {
 /// PIZ-codes a block held channel by channel (`sizes`: words per sample of
 /// each channel), `w` × `lines` pixels. `None` if the Huffman coder cannot.
 pub(super) fn compress(words: &[u16], sizes: &[usize], w: usize, lines: usize) -> Option<Vec<u8>> {
-    let mut bitmap = vec![0u8; 1 << 13];
-    for &v in words {
-        bitmap[(v >> 3) as usize] |= 1 << (v & 7);
+    // Two interleaved bitmaps, OR-ed: consecutive words set bits in
+    // different bytes, not one byte's store and reload in a chain.
+    let mut maps = vec![[0u8; 2]; 1 << 13];
+    let pairs = words.chunks_exact(2);
+    if let [v] = pairs.remainder() {
+        maps[(v >> 3) as usize][0] |= 1 << (v & 7);
     }
+    for p in pairs {
+        maps[(p[0] >> 3) as usize][0] |= 1 << (p[0] & 7);
+        maps[(p[1] >> 3) as usize][1] |= 1 << (p[1] & 7);
+    }
+    let mut bitmap: Vec<u8> = maps.iter().map(|m| m[0] | m[1]).collect();
     bitmap[0] &= !1;
     let first = bitmap.iter().position(|&b| b != 0);
     let last = bitmap.iter().rposition(|&b| b != 0);
