@@ -114,6 +114,7 @@ pub fn recover_from_images(
     };
     let t = std::time::Instant::now();
     let samples = Samples::select(images, &eff, opts.samples);
+    tracing::debug!(elapsed = ?t.elapsed(), "sampled");
     solve(&samples, t.elapsed(), stack, opts)
 }
 

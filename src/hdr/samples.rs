@@ -171,25 +171,44 @@ fn select_from(grids: &[&[u16]], mid: &RgbImage, effective_s: &[f64], count: usi
     }
     let reps: Vec<usize> = groups.iter().map(|g| g[0]).collect();
     // One frame's strata per task: this is most of the selection's time.
-    let strata: Vec<Vec<Vec<u32>>> = reps
+    // Strata per channel: a scene's blue (say) may reach codes its green
+    // never does. Each frame's strata are one array of grid points by a
+    // counting sort on the stratum (3 × BINS of them), so each stratum
+    // lists its points in raster order.
+    let bin = |c: usize, z: u16| c * BINS + ((z as usize * BINS) >> bits);
+    let sorted: Vec<(Vec<u32>, Vec<usize>)> = reps
         .par_iter()
         .map(|&j| {
-            // Strata per channel: a scene's blue (say) may reach codes
-            // its green never does.
-            let mut st: Vec<Vec<u32>> = vec![Vec::new(); 3 * BINS];
-            for (g, px) in grids[j].chunks_exact(3).enumerate() {
+            let mut start = vec![0usize; 3 * BINS + 1];
+            for px in grids[j].chunks_exact(3) {
                 for (c, &z) in px.iter().enumerate() {
-                    st[c * BINS + ((z as usize * BINS) >> bits)].push(g as u32);
+                    start[bin(c, z) + 1] += 1;
                 }
             }
-            st
+            for k in 1..start.len() {
+                start[k] += start[k - 1];
+            }
+            let mut at = start.clone();
+            let mut points = vec![0u32; grids[j].len()];
+            for (g, px) in grids[j].chunks_exact(3).enumerate() {
+                for (c, &z) in px.iter().enumerate() {
+                    let b = bin(c, z);
+                    points[at[b]] = g as u32;
+                    at[b] += 1;
+                }
+            }
+            (points, start)
         })
         .collect();
-    let nonempty = strata.iter().flatten().filter(|s| !s.is_empty()).count().max(1);
+    let strata: Vec<&[u32]> = sorted
+        .iter()
+        .flat_map(|(points, start)| (0..3 * BINS).map(move |b| &points[start[b]..start[b + 1]]))
+        .collect();
+    let nonempty = strata.iter().filter(|s| !s.is_empty()).count().max(1);
     let per = count.div_ceil(nonempty).max(1);
     let mut taken = vec![false; points];
     let mut chosen = Vec::with_capacity(count);
-    for s in strata.iter().flatten() {
+    for s in &strata {
         // Evenly spaced picks; each slides forward within its slot to the
         // first point that is neither taken nor on an edge (edges are only
         // tested where a pick lands), or keeps an edge point if the slot

@@ -257,13 +257,12 @@ fn emit(bits: &mut Bits, sym: u64, rl: u64, run: usize) {
 
 /// Codes `data` with `packed` (code << 6 | length per symbol; `rlc` the
 /// run-length pseudo-symbol), runs of equal words as [`emit`] writes them.
-#[inline(always)]
-fn encode<T: Copy + Into<u64>>(data: &[u16], packed: &[T], rlc: usize, bits: &mut Bits) {
-    let rl = packed[rlc].into();
+fn encode(data: &[u16], packed: &[u64], rlc: usize, bits: &mut Bits) {
+    let rl = packed[rlc];
     let mut i = 0;
     while i < data.len() {
         let s = data[i];
-        let sym: u64 = packed[s as usize].into();
+        let sym = packed[s as usize];
         // Most words differ from the next: one code, no run.
         if data.get(i + 1) != Some(&s) {
             bits.put((sym & 63) as u32, sym >> 6);
@@ -277,6 +276,56 @@ fn encode<T: Copy + Into<u64>>(data: &[u16], packed: &[T], rlc: usize, bits: &mu
         emit(bits, sym, rl, run);
         i += run + 1;
     }
+}
+
+/// [`encode`] for codes of at most 26 bits (a u32 table), with the bit
+/// writer's state in locals: the loop's only memory traffic is the data,
+/// the table and the output, so the table's loads overlap.
+fn encode_short(data: &[u16], packed: &[u32], rlc: usize, bits: Bits) -> Bits {
+    let Bits {
+        mut out,
+        mut acc,
+        mut held,
+    } = bits;
+    // At most 26 bits a word, so 4 bytes, and a run's three codes fewer.
+    out.reserve(4 * data.len() + 8);
+    let mut put = |n: u32, v: u64| {
+        acc = (acc << n) | v;
+        held += n;
+        if held >= 32 {
+            held -= 32;
+            out.extend_from_slice(&((acc >> held) as u32).to_be_bytes());
+        }
+    };
+    let rl = packed[rlc];
+    let (lr, cr) = (rl & 63, u64::from(rl >> 6));
+    let mut i = 0;
+    while i < data.len() {
+        let s = data[i];
+        let sym = packed[s as usize];
+        let (l, c) = (sym & 63, u64::from(sym >> 6));
+        if data.get(i + 1) != Some(&s) {
+            put(l, c);
+            i += 1;
+            continue;
+        }
+        let mut run = 1;
+        while run < 255 && data.get(i + run + 1) == Some(&s) {
+            run += 1;
+        }
+        // As [`emit`]: the run's code only where strictly shorter.
+        if (l + lr + 8) as usize >= l as usize * run {
+            for _ in 0..=run {
+                put(l, c);
+            }
+        } else {
+            put(l, c);
+            put(lr, cr);
+            put(8, run as u64);
+        }
+        i += run + 1;
+    }
+    Bits { out, acc, held }
 }
 
 /// Huffman-codes `data` (non-empty) in OpenEXR's format; `None` only if a
@@ -320,7 +369,7 @@ pub(super) fn compress(data: &[u16]) -> Option<Vec<u8>> {
             .zip(&len)
             .map(|(c, l)| ((c << 6) as u32) | u32::from(*l))
             .collect();
-        encode(data, &packed, rlc, &mut bits);
+        bits = encode_short(data, &packed, rlc, bits);
     } else {
         let packed: Vec<u64> = code.iter().zip(&len).map(|(c, l)| (c << 6) | u64::from(*l)).collect();
         encode(data, &packed, rlc, &mut bits);
