@@ -134,6 +134,8 @@ def run_timed(cmd, cwd=None):
 
 
 def bench_one(lp, cmgen, m, work, runs):
+    # cmgen runs inside `work`: every path it is given must be absolute.
+    m, work = m.resolve(), work.resolve()
     lp_dir, o2_dir = work / "lp_default", work / "lp_order2"
     txt = work / "cmgen_sh.txt"
     cmds = {
