@@ -12,7 +12,8 @@
 //! - **Recovery** ([`run_recovering`]), around each job:
 //!   - a camera off the bus when a job starts is waited for, up to
 //!     `service.reconnect_wait_s`, then the job fails naming the device;
-//!   - a job that fails with the camera disconnected, after the watch saw it
+//!   - a job that fails with the camera disconnected or any device error
+//!     (a driver may answer EINVAL before ENODEV), after the watch saw it
 //!     leave the bus, waits for it to come back and is retried once;
 //!   - a job that fails because no frame came (`service.hung_camera_s`) has
 //!     the camera's port reset (`rusb`'s `reset()`), waits for it to
@@ -288,7 +289,13 @@ pub fn run_recovering<T>(r: &Recovery, mut attempt: impl FnMut() -> Result<T, Er
     }
     let removals = lock(&w.seen).removals;
     match attempt() {
-        Err(Error::Camera(CameraError::Disconnected { .. })) if left_bus(w, removals, r.cancel) => {
+        // An unplug mid-stream surfaces as whatever the driver's next call
+        // returns: ENODEV mostly, but uvcvideo can answer EINVAL first (seen
+        // on a bracket's control write racing the disconnect). The watch,
+        // not the errno, says whether the camera left the bus.
+        Err(Error::Camera(CameraError::Disconnected { .. } | CameraError::Device { .. }))
+            if left_bus(w, removals, r.cancel) =>
+        {
             r.retrying("the camera left the USB bus; waiting for it to come back");
             r.await_back(w, None)?;
             attempt()

@@ -5,7 +5,9 @@ use std::time::Duration;
 
 use lightprobe::bracket::auto::auto_plan;
 use lightprobe::bracket::latency::measure_latency;
-use lightprobe::bracket::{execute_bracket, plan_bracket, ExecOptions, Linearizer, RequestedStop, Roi, SettleCheck};
+use lightprobe::bracket::{
+    execute_bracket, plan_bracket, BracketReport, ExecOptions, Linearizer, RequestedStop, Roi, SettleCheck,
+};
 use lightprobe::camera::sim::{SimCamera, SimTruth};
 use lightprobe::camera::Camera;
 use lightprobe::config::AutoLimits;
@@ -37,6 +39,17 @@ fn run(
     mains_hz: f64,
     lin: Option<&Linearizer>,
 ) -> Result<Vec<Shot>, Error> {
+    run_reported(cam, stops, settle, mains_hz, lin).map(|(shots, _)| shots)
+}
+
+/// [`run`], with the executor's report.
+fn run_reported(
+    cam: &mut SimCamera,
+    stops: &[RequestedStop],
+    settle: u32,
+    mains_hz: f64,
+    lin: Option<&Linearizer>,
+) -> Result<(Vec<Shot>, BracketReport), Error> {
     let truth = cam.truth();
     let plan = plan_bracket(stops, &cam.info().limits, 1.0, 1, false);
     let opts = ExecOptions {
@@ -52,7 +65,7 @@ fn run(
         cancel: None,
     };
     let mut shots = Vec::new();
-    execute_bracket(
+    let report = execute_bracket(
         cam,
         &plan,
         &opts,
@@ -68,7 +81,7 @@ fn run(
         },
         &mut |_| {},
     )?;
-    Ok(shots)
+    Ok((shots, report))
 }
 
 fn paper() -> Vec<RequestedStop> {
@@ -103,40 +116,9 @@ fn with_three_frames_of_latency_no_stale_frame_is_kept() {
 /// The paper's stops with `settle` profile frames on `cam`: the kept
 /// frames, the camera time (the simulator's clock) and the physical minimum.
 fn timed_run(cam: &mut SimCamera, settle: u32) -> (Vec<Shot>, f64, f64) {
-    let truth = cam.truth();
-    let r = truth.sensor.response.clone();
+    let r = cam.truth().sensor.response.clone();
     let lin = Linearizer::from_fn(8, move |y| r.inverse(y));
-    let plan = plan_bracket(&paper(), &cam.info().limits, 1.0, 1, false);
-    let opts = ExecOptions {
-        settle_frames: settle,
-        window: 3,
-        check: SettleCheck {
-            mains_hz: 0.0,
-            linearizer: Some(&lin),
-        },
-        roi: roi(&truth),
-        clip: 0.98,
-        dark: 0.06,
-        cancel: None,
-    };
-    let mut shots = Vec::new();
-    let report = execute_bracket(
-        cam,
-        &plan,
-        &opts,
-        &mut |k| {
-            shots.push(Shot {
-                seq: k.frame.seq,
-                stop: k.stop,
-                exposure: k.exposure,
-                transmission: k.transmission,
-                clipped: k.stats.clipped,
-            });
-            Ok(())
-        },
-        &mut |_| {},
-    )
-    .unwrap();
+    let (shots, report) = run_reported(cam, &paper(), settle, 0.0, Some(&lin)).unwrap();
     (shots, cam.clock().as_secs_f64(), report.physical_min.as_secs_f64())
 }
 

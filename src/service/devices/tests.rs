@@ -90,6 +90,30 @@ fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
 }
 
 #[test]
+fn a_device_error_as_the_camera_leaves_the_bus_is_an_unplug() {
+    let (usb, w, events) = watch();
+    let never = AtomicBool::new(false);
+    let publish = |v: Value| events.lock().unwrap().push(v);
+    let r = recovery(&w, Duration::from_secs(5), &never, "job-1", &publish);
+    let tries = Cell::new(0);
+    let out = run_recovering(&r, || {
+        tries.set(tries.get() + 1);
+        if tries.get() == 1 {
+            usb.unplug(Some(Duration::from_millis(100)));
+            return Err(Error::Camera(CameraError::Device {
+                camera: "sim".into(),
+                context: "capture".into(),
+                source: std::io::Error::from_raw_os_error(22),
+            }));
+        }
+        usb.check_open("sim").map_err(Error::from)?;
+        Ok(tries.get())
+    });
+    assert_eq!(out.unwrap(), 2);
+    assert_eq!(states(&events, "job", "status"), ["retrying"]);
+}
+
+#[test]
 fn a_disconnect_without_leaving_the_bus_is_not_retried() {
     let (_usb, w, _) = watch();
     let never = AtomicBool::new(false);
