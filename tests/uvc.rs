@@ -32,7 +32,7 @@ use lightprobe::camera::Camera;
 use lightprobe::config::Config;
 use lightprobe::envmap::{Environment, ProceduralSky};
 use lightprobe::manifest::Manifest;
-use server::{bin, last_stream, out_dir, record_lines, sent_frames, Server, CONFIG};
+use server::{bin, last_stream, out_dir, record_lines, sent_frame, sent_frames, Server, CONFIG};
 
 /// The exposure latency of the simulated sensor (`[sim] latency_frames`).
 const LATENCY: usize = 3;
@@ -107,20 +107,11 @@ fn vm_sim_uvc_conforms_through_uvcvideo() {
         "uvcvideo's card name starts with the USB product: {card:?}"
     );
     let rec = s.record.clone();
-    // The record line of a frame is written as its last payload leaves;
-    // give it a moment to land before the frame's buffer is read.
     let truth = move |seq: u64| {
-        for _ in 0..50 {
-            let frames = sent_frames(&rec);
-            if let Some(f) = frames.get(&(last_stream(&rec), seq)) {
-                return Some(conformance::Truth {
-                    exposure: f.exposure,
-                    at: Duration::from_micros(f.sent_us),
-                });
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        None
+        sent_frame(&rec, seq).map(|f| conformance::Truth {
+            exposure: f.exposure,
+            at: Duration::from_micros(f.sent_us),
+        })
     };
     let interval = cam.info().limits.frame_interval;
     // 333 333 × 100 ns committed; uvcvideo simplifies it to 1/30 s.
@@ -379,12 +370,8 @@ fn vm_the_live_video_source_streams_from_it_stamped_at_mid_exposure() {
                 .unwrap_or_else(|| panic!("frame {i}: none within 5 s"))
         })
         .collect();
-    let sent = sent_frames(&s.record);
-    let stream = last_stream(&s.record);
     for f in &frames[4..] {
-        let r = sent
-            .get(&(stream, f.seq))
-            .unwrap_or_else(|| panic!("frame {} not in the record", f.seq));
+        let r = sent_frame(&s.record, f.seq).unwrap_or_else(|| panic!("frame {} not in the record", f.seq));
         assert_eq!(
             r.exposure, exposure,
             "frame {}: the camera had the locked exposure",

@@ -291,8 +291,8 @@ pub fn run_recovering<T>(r: &Recovery, mut attempt: impl FnMut() -> Result<T, Er
     match attempt() {
         // An unplug mid-stream surfaces as whatever the driver's next call
         // returns: ENODEV mostly, but uvcvideo can answer EINVAL first (seen
-        // on a bracket's control write racing the disconnect). The watch,
-        // not the errno, says whether the camera left the bus.
+        // on a capture call racing the disconnect). The watch, not the
+        // errno, says whether the camera left the bus.
         Err(Error::Camera(CameraError::Disconnected { .. } | CameraError::Device { .. }))
             if left_bus(w, removals, r.cancel) =>
         {

@@ -170,3 +170,16 @@ pub fn sent_frames(path: &Path) -> HashMap<(u64, u64), Sent> {
 pub fn last_stream(path: &Path) -> u64 {
     sent_frames(path).keys().map(|k| k.0).max().unwrap_or(0)
 }
+
+/// Frame `seq` of the last stream in the record, waiting up to a second
+/// for its line: the server records a frame as its last payload leaves,
+/// and uvcvideo may hand the buffer to a reader before that line lands.
+pub fn sent_frame(path: &Path, seq: u64) -> Option<Sent> {
+    for _ in 0..50 {
+        if let Some(f) = sent_frames(path).remove(&(last_stream(path), seq)) {
+            return Some(f);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
