@@ -67,8 +67,9 @@ fn an_unplug_and_replug_are_events_and_counted() {
     assert!(st["device"].as_str().unwrap().contains("address 3"), "{st}");
 }
 
-#[test]
-fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
+/// A job whose first attempt unplugs the camera (back 100 ms later) and
+/// fails with `error`: retried once the camera is back, with these events.
+fn unplugged_job(error: fn() -> Error) {
     let (usb, w, events) = watch();
     let never = AtomicBool::new(false);
     let publish = |v: Value| events.lock().unwrap().push(v);
@@ -78,7 +79,7 @@ fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
         tries.set(tries.get() + 1);
         if tries.get() == 1 {
             usb.unplug(Some(Duration::from_millis(100)));
-            return Err(disconnected());
+            return Err(error());
         }
         // The retry runs only once the camera is back.
         usb.check_open("sim").map_err(Error::from)?;
@@ -90,27 +91,19 @@ fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
 }
 
 #[test]
+fn a_job_that_loses_the_camera_is_retried_once_it_is_back() {
+    unplugged_job(disconnected);
+}
+
+#[test]
 fn a_device_error_as_the_camera_leaves_the_bus_is_an_unplug() {
-    let (usb, w, events) = watch();
-    let never = AtomicBool::new(false);
-    let publish = |v: Value| events.lock().unwrap().push(v);
-    let r = recovery(&w, Duration::from_secs(5), &never, "job-1", &publish);
-    let tries = Cell::new(0);
-    let out = run_recovering(&r, || {
-        tries.set(tries.get() + 1);
-        if tries.get() == 1 {
-            usb.unplug(Some(Duration::from_millis(100)));
-            return Err(Error::Camera(CameraError::Device {
-                camera: "sim".into(),
-                context: "capture".into(),
-                source: std::io::Error::from_raw_os_error(22),
-            }));
-        }
-        usb.check_open("sim").map_err(Error::from)?;
-        Ok(tries.get())
+    unplugged_job(|| {
+        Error::Camera(CameraError::Device {
+            camera: "sim".into(),
+            context: "capture".into(),
+            source: std::io::Error::from_raw_os_error(22),
+        })
     });
-    assert_eq!(out.unwrap(), 2);
-    assert_eq!(states(&events, "job", "status"), ["retrying"]);
 }
 
 #[test]
