@@ -179,7 +179,7 @@ impl ExposureStack {
     /// Loads every frame, checking sizes and bit depths against the first.
     pub fn load_all(&self) -> Result<Vec<RgbImage>, Error> {
         let (w, h, bits) = crate::io::png::png_info(&self.frames[0].path)?;
-        self.load_parallel(0, (w, h), bits)
+        self.load_parallel((w, h), bits)
     }
 
     /// The whole stack decoded (every frame at once, in parallel) if its
@@ -190,16 +190,16 @@ impl ExposureStack {
         let (w, h, bits) = crate::io::png::png_info(&self.frames[0].path)?;
         let bytes = (w as usize * h as usize * 3 * 2).saturating_mul(self.frames.len());
         if bytes <= budget {
-            return Ok(Ok(self.load_parallel(0, (w, h), bits)?));
+            return Ok(Ok(self.load_parallel((w, h), bits)?));
         }
         Ok(Err(self.load(0, None)?))
     }
 
-    /// Loads frames `from..` in parallel, each checked against `size` and
+    /// Loads every frame in parallel, each checked against `size` and
     /// `bits`; errors in frame order.
-    fn load_parallel(&self, from: usize, size: (u32, u32), bits: u8) -> Result<Vec<RgbImage>, Error> {
+    fn load_parallel(&self, size: (u32, u32), bits: u8) -> Result<Vec<RgbImage>, Error> {
         use rayon::prelude::*;
-        let loaded: Vec<Result<RgbImage, Error>> = (from..self.frames.len())
+        let loaded: Vec<Result<RgbImage, Error>> = (0..self.frames.len())
             .into_par_iter()
             .map(|i| self.load_like(i, size, bits))
             .collect();

@@ -237,59 +237,21 @@ fn pack_table(len: &[u8], first: usize, last: usize, bits: &mut Bits) {
     }
 }
 
-/// Writes `run` + 1 copies of the symbol coded `sym`: repeated, or (as
-/// OpenEXR's `sendCode`, only where strictly shorter) once, then the
-/// run-length pseudo-symbol `rl` and the count in 8 bits.
-#[inline(always)]
-fn emit(bits: &mut Bits, sym: u64, rl: u64, run: usize) {
-    let (l, c) = ((sym & 63) as u32, sym >> 6);
-    let lr = (rl & 63) as u32;
-    if (l + lr + 8) as usize >= l as usize * run {
-        for _ in 0..=run {
-            bits.put(l, c);
-        }
-    } else {
-        bits.put(l, c);
-        bits.put(lr, rl >> 6);
-        bits.put(8, run as u64);
-    }
-}
-
 /// Codes `data` with `packed` (code << 6 | length per symbol; `rlc` the
-/// run-length pseudo-symbol), runs of equal words as [`emit`] writes them.
-fn encode(data: &[u16], packed: &[u64], rlc: usize, bits: &mut Bits) {
-    let rl = packed[rlc];
-    let mut i = 0;
-    while i < data.len() {
-        let s = data[i];
-        let sym = packed[s as usize];
-        // Most words differ from the next: one code, no run.
-        if data.get(i + 1) != Some(&s) {
-            bits.put((sym & 63) as u32, sym >> 6);
-            i += 1;
-            continue;
-        }
-        let mut run = 1;
-        while run < 255 && data.get(i + run + 1) == Some(&s) {
-            run += 1;
-        }
-        emit(bits, sym, rl, run);
-        i += run + 1;
-    }
-}
-
-/// [`encode`] for codes of at most 26 bits (a u32 table), with the bit
-/// writer's state in locals: the loop's only memory traffic is the data,
-/// the table and the output, so the table's loads overlap.
-fn encode_short(data: &[u16], packed: &[u32], rlc: usize, bits: Bits) -> Bits {
+/// run-length pseudo-symbol). A run of 2–256 equal words is the code
+/// repeated, or (as OpenEXR's `sendCode`, only where strictly shorter) the
+/// code once, the pseudo-symbol's code and the count less one in 8 bits.
+/// The bit writer's state is in locals: the loop's only memory traffic is
+/// the data, the table and the output, so the table's loads overlap.
+fn encode<T: Copy + Into<u64>>(data: &[u16], packed: &[T], rlc: usize, bits: Bits) -> Bits {
     let Bits {
         mut out,
         mut acc,
         mut held,
     } = bits;
-    // At most 26 bits a word, so 4 bytes, and a run's three codes fewer.
-    out.reserve(4 * data.len() + 8);
-    let mut put = |n: u32, v: u64| {
+    // A word costs at most 8 bytes (4 where codes fit a u32 table).
+    out.reserve(std::mem::size_of::<T>() * data.len() + 8);
+    let mut put32 = |n: u32, v: u64| {
         acc = (acc << n) | v;
         held += n;
         if held >= 32 {
@@ -297,13 +259,26 @@ fn encode_short(data: &[u16], packed: &[u32], rlc: usize, bits: Bits) -> Bits {
             out.extend_from_slice(&((acc >> held) as u32).to_be_bytes());
         }
     };
-    let rl = packed[rlc];
-    let (lr, cr) = (rl & 63, u64::from(rl >> 6));
+    // Fewer than 32 bits are held between calls, so up to 32 go in at once;
+    // longer codes (only from very skewed counts) in two steps.
+    let mut put = |n: u32, v: u64| {
+        if n > 32 {
+            put32(n - 32, v >> 32);
+            put32(32, v & 0xffff_ffff);
+        } else {
+            put32(n, v);
+        }
+    };
+    let split = |e: T| {
+        let e: u64 = e.into();
+        ((e & 63) as u32, e >> 6)
+    };
+    let (lr, cr) = split(packed[rlc]);
     let mut i = 0;
     while i < data.len() {
         let s = data[i];
-        let sym = packed[s as usize];
-        let (l, c) = (sym & 63, u64::from(sym >> 6));
+        let (l, c) = split(packed[s as usize]);
+        // Most words differ from the next: one code, no run.
         if data.get(i + 1) != Some(&s) {
             put(l, c);
             i += 1;
@@ -313,7 +288,6 @@ fn encode_short(data: &[u16], packed: &[u32], rlc: usize, bits: Bits) -> Bits {
         while run < 255 && data.get(i + run + 1) == Some(&s) {
             run += 1;
         }
-        // As [`emit`]: the run's code only where strictly shorter.
         if (l + lr + 8) as usize >= l as usize * run {
             for _ in 0..=run {
                 put(l, c);
@@ -362,18 +336,18 @@ pub(super) fn compress(data: &[u16]) -> Option<Vec<u8>> {
     // one load per symbol from one table, of u32 where every code fits in
     // 26 bits (the usual case): the table is read at random, and half the
     // size stays in the core's cache.
-    let mut bits = Bits::new(out);
-    if len.iter().all(|&l| l <= 26) {
+    let bits = Bits::new(out);
+    let bits = if len.iter().all(|&l| l <= 26) {
         let packed: Vec<u32> = code
             .iter()
             .zip(&len)
             .map(|(c, l)| ((c << 6) as u32) | u32::from(*l))
             .collect();
-        bits = encode_short(data, &packed, rlc, bits);
+        encode(data, &packed, rlc, bits)
     } else {
         let packed: Vec<u64> = code.iter().zip(&len).map(|(c, l)| (c << 6) | u64::from(*l)).collect();
-        encode(data, &packed, rlc, &mut bits);
-    }
+        encode(data, &packed, rlc, bits)
+    };
     let data_start = 20 + table_len;
     let (mut out, total_bits) = bits.finish();
     let data_bits = total_bits - data_start as u64 * 8;
